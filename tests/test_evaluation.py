@@ -307,3 +307,55 @@ def test_errors_from_csv_files(tmp_path):
     np.testing.assert_allclose(summary(err)["nees_horizontal_mean"], (4.0 + 1.0) / 4.0, rtol=1e-5)
     at_imu = errors_from_columns(sol, ref, lever_arm_b_m=(2.0, 1.0, 0.0))
     np.testing.assert_allclose(at_imu["horizontal_m"], 0.0, atol=3e-5)
+
+
+# ---------------------------------------------------------------- streaming (SolutionSampler)
+
+def _streaming_case():
+    rng = np.random.default_rng(7)
+    t = 1000.0 + np.cumsum(np.full(3000, 0.01) + rng.uniform(-1e-3, 1e-3, 3000))
+    t = np.delete(t, np.arange(1200, 1400))  # a 2 s gap: longer than max_gap_s
+    n = len(t)
+    sol = {"t_s": t, "lat_deg": 37.5 + 1e-5 * np.sin(t / 7.0), "lon_deg": 15.07 + 1e-5 * (t - t[0]),
+           "alt_hae_m": 50.0 + np.cos(t), "sigma_north_m": 0.1 + 0.01 * np.arange(n) / n,
+           "sigma_east_m": np.full(n, 0.2), "sigma_down_m": np.full(n, 0.3)}
+    # reference at 4 Hz, with epochs exactly on solution samples, before and after the solution
+    ref_t = np.unique(np.concatenate([np.arange(990.0, 1035.0, 0.25), t[[0, 1, 499, 500, 1199, 1200, n - 1]]]))
+    ref = {"t_s": ref_t, "lat_deg": 37.5 + 1e-5 * np.sin(ref_t / 7.0) + 1e-6,
+           "lon_deg": 15.07 + 1e-5 * (ref_t - t[0]), "alt_hae_m": 50.0 + np.cos(ref_t),
+           "vel_north_mps": np.cos(ref_t / 5.0) * 3.0, "vel_east_mps": np.full(len(ref_t), 1.0),
+           "yaw_deg": np.full(len(ref_t), 20.0)}
+    return sol, ref
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 500, 10000])
+def test_the_streaming_sampler_gives_the_whole_solution_errors_bit_for_bit(chunk):
+    """Chunks (boundaries on reference epochs included) -> exactly errors_from_columns of the whole."""
+    from hybridnav.evaluation import SolutionSampler
+
+    sol, ref = _streaming_case()
+    from hybridnav.evaluation import errors_from_columns
+
+    whole = errors_from_columns(sol, ref, lever_arm_b_m=(0.5, -0.2, 0.1))
+    sampler = SolutionSampler(ref, lever_arm_b_m=(0.5, -0.2, 0.1))
+    n = len(sol["t_s"])
+    sampler.push({k: v[:0] for k, v in sol.items()})  # an empty chunk is allowed
+    for a in range(0, n, chunk):
+        sampler.push({k: v[a:a + chunk] for k, v in sol.items()})
+    got = sampler.errors()
+    assert set(got) == set(whole)
+    for key in whole:
+        np.testing.assert_array_equal(got[key], whole[key], err_msg=key)
+    # the case covers what it should: epochs outside, in the gap, and on samples
+    assert not whole["valid"][0] and whole["valid"].sum() > 100
+    assert (~whole["valid"] & (ref["t_s"] > sol["t_s"][0]) & (ref["t_s"] < sol["t_s"][-1])).any()
+
+
+def test_the_streaming_sampler_refuses_time_going_back():
+    from hybridnav.evaluation import SolutionSampler
+
+    sol, ref = _streaming_case()
+    sampler = SolutionSampler(ref)
+    sampler.push({k: v[10:20] for k, v in sol.items()})
+    with pytest.raises(ValueError, match="increase"):
+        sampler.push({k: v[5:30] for k, v in sol.items()})

@@ -178,6 +178,18 @@ def errors_vs_reference(sol_t, sol_lat_deg, sol_lon_deg, sol_alt_m, ref_t, ref_l
     sigmas = (sol_sigma_north_m, sol_sigma_east_m, sol_sigma_down_m)
     series += [np.asarray(s, dtype=float) for s in sigmas if s is not None]
     interpolated, valid = _interpolate_to(ref_t, sol_t, series, max_gap_s)
+    names = [n for n, s_ in zip(("sigma_north_m", "sigma_east_m", "sigma_down_m"), sigmas) if s_ is not None]
+    return _errors_at_epochs(ref_t, ref_lat, ref_lon, ref_alt, interpolated, valid, names, ref_vel_n,
+                             ref_roll_rad, ref_pitch_rad, ref_yaw_rad, lever_arm_b_m, min_speed_mps)
+
+
+def _errors_at_epochs(ref_t, ref_lat, ref_lon, ref_alt, interpolated, valid, sigma_names, ref_vel_n,
+                      ref_roll_rad, ref_pitch_rad, ref_yaw_rad, lever_arm_b_m, min_speed_mps):
+    """The errors of :func:`errors_vs_reference` from the solution already sampled at the reference epochs.
+
+    ``interpolated``: latitude, unwrapped longitude, height, then the sigmas named in
+    ``sigma_names``, each (N,) at ``ref_t`` (NaN where ``valid`` is False).
+    """
     lat_i, lon_i, alt_i = interpolated[:3]
     lon_i = (lon_i + 180.0) % 360.0 - 180.0
     ned = ned_offsets(lat_i, lon_i, alt_i, ref_lat, ref_lon, ref_alt)
@@ -201,8 +213,7 @@ def errors_vs_reference(sol_t, sol_lat_deg, sol_lon_deg, sol_alt_m, ref_t, ref_l
         "heading_rad": heading,
         "valid": valid,
     }
-    names = [n for n, s_ in zip(("sigma_north_m", "sigma_east_m", "sigma_down_m"), sigmas) if s_ is not None]
-    for name, values in zip(names, interpolated[3:]):
+    for name, values in zip(sigma_names, interpolated[3:]):
         out[name] = values
     return out
 
@@ -233,6 +244,99 @@ def errors_from_columns(solution, reference, lever_arm_b_m=None, **options):
         solution["t_s"], solution["lat_deg"], solution["lon_deg"], solution["alt_hae_m"],
         reference["t_s"], reference["lat_deg"], reference["lon_deg"], reference["alt_hae_m"],
         ref_vel_n=vel, lever_arm_b_m=lever_arm_b_m, **attitude, **sigmas, **options)
+
+
+class SolutionSampler:
+    """The streaming form of :func:`errors_from_columns`: a solution pushed in chunks, sampled at the
+    reference epochs as it goes, so only reference-rate values are kept.
+
+    ``push(columns)`` takes consecutive chunks of solution CSV columns (``t_s`` increasing across
+    chunks; empty chunks allowed); :meth:`errors` then gives what :func:`errors_from_columns`
+    gives for the concatenated solution, bit for bit away from the antimeridian (the interpolation
+    of each reference epoch uses the same two samples; the last sample of a chunk is carried
+    into the next, and an epoch on a chunk's last sample is left to the next chunk or to the
+    end, where the whole-solution rules apply).  Memory: the reference epochs and, per
+    epoch, the sampled values; nothing at the solution's rate.
+    """
+
+    _SIGMAS = ("sigma_north_m", "sigma_east_m", "sigma_down_m")
+
+    def __init__(self, reference, lever_arm_b_m=None, max_gap_s=1.0, min_speed_mps=0.5):
+        self.reference = reference
+        self.lever_arm_b_m = lever_arm_b_m
+        self.max_gap_s = max_gap_s
+        self.min_speed_mps = min_speed_mps
+        self.ref_t = np.asarray(reference["t_s"], dtype=float)
+        if len(self.ref_t) > 1 and not np.all(np.diff(self.ref_t) > 0):
+            i = int(np.flatnonzero(np.diff(self.ref_t) <= 0)[0]) + 1
+            raise ValueError("ref_t must increase strictly: t[%d] = %r after %r" % (i, self.ref_t[i], self.ref_t[i - 1]))
+        self._names = None
+        self._values = None
+        self._valid = np.zeros(len(self.ref_t), dtype=bool)
+        self._carry = None  # (t, [values]) of the last sample pushed
+        self.n_samples = 0
+
+    def _series(self, columns):
+        lon = np.asarray(columns["lon_deg"], dtype=float)
+        if self._carry is None:
+            lon_u = np.unwrap(lon, period=360.0)
+        else:
+            lon_u = np.unwrap(np.concatenate(([self._carry[1][1]], lon)), period=360.0)[1:]
+        out = [np.asarray(columns["lat_deg"], dtype=float), lon_u, np.asarray(columns["alt_hae_m"], dtype=float)]
+        return out + [np.asarray(columns[n], dtype=float) for n in self._names[3:]]
+
+    def _fill(self, sel, t, series):
+        if not sel.size:
+            return
+        got, ok = _interpolate_to(self.ref_t[sel], t, series, self.max_gap_s)
+        for dst, src in zip(self._values, got):
+            dst[sel] = src
+        self._valid[sel] = ok
+
+    def push(self, columns):
+        """Add the next chunk of solution columns (``t_s``, ``lat_deg``, ``lon_deg``, ``alt_hae_m``, sigmas)."""
+        t = np.asarray(columns["t_s"], dtype=float)
+        if not len(t):
+            return
+        if self._names is None:
+            self._names = ["lat_deg", "lon_deg", "alt_hae_m"] + [n for n in self._SIGMAS if n in columns]
+            self._values = [np.full(len(self.ref_t), np.nan) for _ in self._names]
+        if len(t) > 1 and not np.all(np.diff(t) > 0) or (self._carry is not None and t[0] <= self._carry[0]):
+            raise ValueError("SolutionSampler.push: solution t_s must increase strictly across chunks")
+        series = self._series(columns)
+        if self._carry is not None:
+            t = np.concatenate(([self._carry[0]], t))
+            series = [np.concatenate(([c], s)) for c, s in zip(self._carry[1], series)]
+        self.n_samples += len(columns["t_s"])
+        # epochs in [t[0], t[-1]): bracketed by two samples of this chunk (or on its first one)
+        lo = int(np.searchsorted(self.ref_t, t[0], side="left"))
+        hi = int(np.searchsorted(self.ref_t, t[-1], side="left"))
+        if len(t) > 1:
+            self._fill(np.arange(lo, hi), t, series)
+        self._carry = (float(t[-1]), [float(s[-1]) for s in series])
+        self._tail = (t[-2:], [s[-2:] for s in series])
+
+    def errors(self):
+        """The :func:`errors_vs_reference` dictionary at every reference epoch."""
+        if self._carry is None:
+            raise ValueError("SolutionSampler.errors: no solution sample was pushed")
+        # epochs on the very last sample: the whole-solution rule (the last interval's gap applies)
+        t_tail, s_tail = self._tail
+        sel = np.flatnonzero(self.ref_t == self._carry[0])
+        self._fill(sel, t_tail, s_tail)
+        r = self.reference
+        vel = None
+        if "vel_north_mps" in r and "vel_east_mps" in r:
+            vel = np.column_stack([r["vel_north_mps"], r["vel_east_mps"]])
+        attitude = {}
+        for axis in ("roll", "pitch", "yaw"):
+            if axis + "_deg" in r:
+                attitude[axis] = deg_to_rad(np.asarray(r[axis + "_deg"], dtype=float))
+        return _errors_at_epochs(self.ref_t, np.asarray(r["lat_deg"], dtype=float),
+                                 np.asarray(r["lon_deg"], dtype=float), np.asarray(r["alt_hae_m"], dtype=float),
+                                 self._values, self._valid, self._names[3:], vel, attitude.get("roll"),
+                                 attitude.get("pitch"), attitude.get("yaw"), self.lever_arm_b_m,
+                                 self.min_speed_mps)
 
 
 def _lever_arm_n(lever_arm_b_m, roll_rad, pitch_rad, yaw_rad, heading_rad):

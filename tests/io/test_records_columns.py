@@ -3,6 +3,9 @@
 import math
 
 import numpy as np
+import pytest
+
+from conftest import shared_path
 
 from hybridnav.io.csv_formats import read_gnss_csv, read_imu_csv, read_solution_csv, write_gnss_csv, write_imu_csv, write_solution_csv
 from hybridnav.io.records_columns import (
@@ -65,3 +68,50 @@ def test_solution_records_convert_attitude_to_degrees(tmp_path):
     assert [s.update for s in back] == [False, True, False]
     assert all(s.source == "mti-faithful" for s in back)
     np.testing.assert_allclose([s.pitch_rad for s in back], -0.2, rtol=1e-9)
+
+
+def _pos_file(tmp_path, with_velocity):
+    head = ("%  GPST            latitude(deg) longitude(deg) height(m) Q  ns  sdn(m)  sde(m)  sdu(m)"
+            "  sdne(m)  sdeu(m)  sdun(m) age(s)  ratio")
+    if with_velocity:
+        head += "  vn(m/s)  ve(m/s)  vu(m/s)  sdvn  sdve  sdvu  sdvne  sdveu  sdvun"
+    lines = [head]
+    for i, q in enumerate((1, 2, 5, 1, 4, 3, 6, 7, 0)):
+        line = ("2025/07/08 19:34:%06.3f %.7f %.7f %.4f %d 12 %.4f 0.0200 0.0300 0.0 0.0 0.0 0.00 1.5"
+                % (18.0 + 0.25 * i, 40.0966 + 1e-6 * i, -105.1474 - 2e-6 * i, 1601.5 - 0.01 * i, q, 0.01 * (i + 1)))
+        if with_velocity:
+            line += " %.4f %.4f %.4f 0.05 0.06 0.07 0.0 0.0 0.0" % (0.5 * i, -0.25 * i, 0.0 if i == 3 else 0.1 * i)
+        lines.append(line)
+    path = tmp_path / ("v.pos" if with_velocity else "p.pos")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _same_columns(a, b):
+    assert list(a) == list(b)
+    for name in a:
+        np.testing.assert_array_equal(np.asarray(a[name]), np.asarray(b[name]), err_msg=name)
+        # -0.0 and 0.0 compare equal: check the sign bits too
+        np.testing.assert_array_equal(np.signbit(a[name]), np.signbit(b[name]), err_msg=name)
+
+
+@pytest.mark.parametrize("with_velocity", [True, False])
+def test_gnss_columns_from_pos_match_the_record_path(tmp_path, with_velocity):
+    """The array path for .pos files gives exactly the columns of pos_to_fixes + gnss_columns_from_fixes."""
+    from hybridnav.io.records_columns import gnss_columns_from_pos
+    from hybridnav.sensors.rtklib import pos_to_fixes, read_pos
+
+    pos = read_pos(_pos_file(tmp_path, with_velocity))
+    expected, skipped = gnss_columns_from_fixes(pos_to_fixes(pos))
+    assert skipped == 0
+    _same_columns(gnss_columns_from_pos(pos), expected)
+    assert ("vel_north_mps" in expected) == with_velocity
+
+
+def test_gnss_columns_from_pos_on_the_real_drive():
+    from hybridnav.io.records_columns import gnss_columns_from_pos
+    from hybridnav.sensors.rtklib import pos_to_fixes, read_pos
+
+    pos = read_pos(shared_path("gnss_imu", "drive_0708", "gnss_1934_sf.pos"))
+    expected, _ = gnss_columns_from_fixes(pos_to_fixes(pos))
+    _same_columns(gnss_columns_from_pos(pos), expected)

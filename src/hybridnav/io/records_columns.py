@@ -93,6 +93,40 @@ def gnss_columns_from_fixes(fixes):
     return columns, len(fixes) - len(kept)
 
 
+def gnss_columns_from_pos(pos):
+    """An RTKLIB ``.pos`` solution (:class:`hybridnav.sensors.rtklib.PosSolution`) -> GNSS CSV columns.
+
+    The same columns as ``gnss_columns_from_fixes(pos_to_fixes(pos))`` (the record path, kept
+    for the other GNSS sources), built from the arrays without a record per epoch: the
+    ``hybridnav run`` path for ``.pos`` files.  ``vel_down_mps = -vu``, ``sigma_down_m = sdu``,
+    ``fix_quality`` by :data:`hybridnav.sensors.rtklib.RTKLIB_Q_TO_GGA`.
+    """
+    from hybridnav.sensors.rtklib import RTKLIB_Q_TO_GGA
+
+    c = pos.columns
+    n = len(pos)
+
+    def get(name, sign=1.0):
+        return sign * np.asarray(c[name], dtype=float) if name in c else np.full(n, np.nan)
+
+    lut = np.zeros(max(RTKLIB_Q_TO_GGA) + 1)
+    for q, gga in RTKLIB_Q_TO_GGA.items():
+        lut[q] = gga
+    all_columns = {
+        "t_s": get("t_s"), "lat_deg": get("lat_deg"), "lon_deg": get("lon_deg"), "alt_hae_m": get("alt_hae_m"),
+        "vel_north_mps": get("vel_north_mps"), "vel_east_mps": get("vel_east_mps"),
+        "vel_down_mps": get("vel_up_mps", -1.0),
+        "sigma_north_m": get("sigma_north_m"), "sigma_east_m": get("sigma_east_m"),
+        "sigma_down_m": get("sigma_up_m"),
+        "fix_quality": lut[np.asarray(c["q"], dtype=np.int64)],
+    }
+    columns = {name: all_columns[name] for name in GNSS_CSV.required}
+    for name in GNSS_CSV.optional:
+        if not np.all(np.isnan(all_columns[name])):
+            columns[name] = all_columns[name]
+    return columns
+
+
 _ANGLES = (("roll_deg", "roll_rad"), ("pitch_deg", "pitch_rad"), ("yaw_deg", "yaw_rad"))
 
 
