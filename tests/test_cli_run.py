@@ -299,3 +299,12 @@ def test_scenario_outputs_list_rejects_an_unknown_format(tmp_path):
     result = CliRunner().invoke(app, ["run", str(scenario), "--out", str(tmp_path / "run")])
     assert result.exit_code == 2
     assert "output.exports" in result.output and "shapefile" in result.output
+
+
+def test_scenario_check_names_the_outage_schedule():
+    """A scheduled-outage scenario says so (the windows need the GNSS log, so they are not counted)."""
+    result = run("scenario", "check", BUNDLED / "car-drive-15s.toml")
+    assert result.exit_code == 0, result.output
+    assert "0 outage(s) + an outage schedule (15 s every 45 s, from 40 s after the first GNSS epoch)" in result.stdout
+    plain = run("scenario", "check", THESIS)
+    assert "outage schedule" not in plain.stdout

@@ -197,9 +197,14 @@ def scenario_check(
     except ScenarioError as exc:
         _fail(str(exc))
     sources = "simulated" if scenario.simulated else "log files"
-    sys.stdout.write("%s: valid (run %r, %s, %d IMU(s), solutions: %s, %d outage(s))\n" % (
-        file, scenario.run.name, sources, len(scenario.imus), ", ".join(scenario.solution_names()),
-        len(scenario.outages)))
+    outages = "%d outage(s)" % len(scenario.outages)
+    sch = scenario.outage_schedule
+    if sch is not None:
+        # the schedule is placed on the GNSS log's epochs, known only when the run reads it
+        outages += " + an outage schedule (%g s every %g s, from %g s after the first GNSS epoch)" % (
+            sch.length_s, sch.period_s, sch.first_start_after_first_epoch_s)
+    sys.stdout.write("%s: valid (run %r, %s, %d IMU(s), solutions: %s, %s)\n" % (
+        file, scenario.run.name, sources, len(scenario.imus), ", ".join(scenario.solution_names()), outages))
 
 
 
