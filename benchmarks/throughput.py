@@ -10,20 +10,17 @@ Prints (``--json``: one object):
 * ``numpy_ins15_sps``: the same 15-state filter written as straightforward numpy code here
   (numpy arrays, full 15x15 ``@`` products, no numba), over ``--numpy-samples``;
   ``numpy_ratio`` = ``ins15_filter_sps / numpy_ins15_sps``.
-* ``drive_end_to_end_sps``: the real drive ``../shared/data/gnss_imu/drive_0708`` end to end in
-  this process with a warm numba cache (interpreter start and compilation excluded: one
-  untimed warm-up run first): parse the IMU log (:func:`hybridnav.sensors.imu_log.read_imu_log`)
-  and the RTKLIB ``.pos`` (:func:`hybridnav.sensors.rtklib.read_pos`), filter with ins15, write
-  the solution CSV (:func:`hybridnav.io.csv_formats.write_solution_csv`); the whole cycle is
-  repeated until at least ``--drive-samples`` (500,000) IMU samples were processed.  Two
-  paths, labelled: ``drive_pipeline_*`` is :func:`hybridnav.fusion.ins_pipeline.run_ins` (what
-  ``hybridnav run`` uses; null when it fails), ``drive_batch_*`` the batch driver here (the
-  wrapper aligns until the heading is known, then :func:`ins15_run_chunks` takes over).
-  ``drive_end_to_end_sps`` is the pipeline figure when it ran, else the batch one.
-* ``peak_rss_mb``: peak resident set of this process (``resource.getrusage``), and
-  ``stream_rss_10min_mb`` / ``stream_rss_2h_mb``: peak RSS of subprocesses replaying a 10-minute
-  and a 2-hour 100 Hz synthetic log through the chunked ins15 batch path (chunks generated on
-  the fly, never the whole log in memory).
+* ``drive_end_to_end_sps``: ``hybridnav run scenarios/car-drive-15s.toml`` on the real drive
+  (``../shared/data/gnss_imu/drive_0708``, 54,860 IMU rows) in this process with a warm numba
+  cache (interpreter start and compilation excluded: one untimed warm-up run first), through
+  :func:`hybridnav.runner.run_scenario`, the function the command calls: read the raw IMU log
+  and the RTKLIB ``.pos``, run ins15 with its constraints and the 11 scheduled outages, write the
+  run folder (solution, GNSS and reference CSVs, metrics.json, run.json) and evaluate; repeated
+  until at least ``--drive-samples`` (500,000) IMU rows were processed.
+* ``peak_rss_mb``: peak resident set of this process, and ``stream_rss_10min_mb`` /
+  ``stream_rss_2h_mb``: peak RSS (``VmHWM``) of fresh processes running ``run_scenario`` on the
+  drive replayed once (9.1 min) and 13 times back to back (1 h 59 min;
+  ``benchmarks/replay_drive.py``): the log files on disk, read in chunks.
 * ``compile_cold_s`` / ``compile_warm_s``: first call of both drivers in a subprocess with a
   fresh temporary ``NUMBA_CACHE_DIR`` (compile + cache write) and again with that cache.
 * ``micropython_ahrs9_predict_sps``: from ``benchmarks/micropython.py --json`` when it runs,
@@ -49,6 +46,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 DRIVE = ROOT / ".." / "shared" / "data" / "gnss_imu" / "drive_0708"
+SCENARIO_15S = ROOT / "src" / "hybridnav" / "data" / "scenarios" / "car-drive-15s.toml"
 RATE_HZ = 100.0
 CHUNK = 4096
 LAT0_DEG = 45.0
@@ -356,110 +354,23 @@ def bench_numpy(n_samples, repeat):
 # ---------------------------------------------------------------------------
 # the real drive end to end
 # ---------------------------------------------------------------------------
-def _drive_inputs():
-    from hybridnav.sensors.imu_log import mounting_angles_deg, read_imu_log
-    from hybridnav.sensors.rtklib import read_pos
+def drive_run_once(out_dir):
+    """``hybridnav run scenarios/car-drive-15s.toml`` in this process: read, filter, write, evaluate."""
+    from hybridnav.runner import load_scenario_for_run, run_scenario
 
-    angles = mounting_angles_deg((180.0, 0.0, 180.0), (0.0, -6.79, 5.35))
-    log = read_imu_log(DRIVE / "imu_1934.csv", time_offset_s=-0.125).mounted(*angles)
-    pos = read_pos(DRIVE / "gnss_1934_sf.pos")
-    return log, pos
-
-
-def drive_batch_once(out_csv):
-    """Parse, filter (wrapper until the heading is known, then the batch driver), write the CSV."""
-    from hybridnav.core import ins15 as ik
-    from hybridnav.core.constants import deg_to_rad, rad_to_deg
-    from hybridnav.core.ekf import update_work_size
-    from hybridnav.core.ins15_run import ins15_run_chunks
-    from hybridnav.fusion.ins import GnssPosition, GnssVelocity, Ins15Filter
-    from hybridnav.fusion.ins_pipeline import vehicle_noise
-    from hybridnav.io.csv_formats import write_solution_csv
-
-    log, pos = _drive_inputs()
-    fresh = ~log.stale
-    t = log.t_s[fresh]
-    gyro = np.ascontiguousarray(log.gyro_radps[fresh])
-    acc = np.ascontiguousarray(log.acc_mps2[fresh])
-    N = len(t)
-    dt = np.zeros(N)
-    dt[1:] = np.diff(t)
-    c = pos.columns
-    tg = c["t_s"]
-    ok = (tg > t[0]) & (tg <= t[-1])
-    tg = tg[ok]
-    lat_deg, lon_deg, alt = c["lat_deg"][ok], c["lon_deg"][ok], c["alt_hae_m"][ok]
-    sig = np.maximum(np.column_stack([c["sigma_north_m"][ok], c["sigma_east_m"][ok], c["sigma_up_m"][ok]]), 0.1)
-    vel = np.column_stack([c["vel_north_mps"][ok], c["vel_east_mps"][ok], -c["vel_up_mps"][ok]])
-    sigv = np.full((len(tg), 3), 0.2)
-    fk = np.searchsorted(t, tg, side="left").astype(np.int64)
-    lever = (0.0, -0.05, 0.0)  # antenna [0, -0.05, -0.65] minus IMU [0, 0, -0.65] (data README)
-    f = Ins15Filter(vehicle_noise(), reacquire_after=0)
-    i0 = int(fk[0])
-    roll0, pitch0 = ik.level_from_accel(*acc[max(0, i0 - 49):i0 + 1].mean(axis=0))
-    f.initialise(t[i0], lat_deg[0], lon_deg[0], alt[0], roll_rad=roll0, pitch_rad=pitch0)
-    n_static = int(np.searchsorted(t, t[i0] + 30.0))  # the car stands still ~39 s (data README)
-    f.align_static(acc[i0:n_static].mean(axis=0), gyro[i0:n_static].mean(axis=0),
-                   n_samples=n_static - i0, rate_hz=RATE_HZ)
-    n = f.n
-    out = [np.zeros((N, 3)) for _ in range(5)] + [np.zeros(N, dtype=np.int64)]
-    bufs = (np.eye(n).ravel(), np.zeros(ik.work_size(n)), np.zeros(n), np.zeros(6), np.zeros(6 * n),
-            np.zeros(36), np.zeros(update_work_size(n, 6)))
-    gate = f._gate_threshold(3)
-    lever_a = np.array(lever)
-    empty_k = np.zeros(0, dtype=np.int64)
-    empty3 = np.zeros((0, 3))
-    nom, P = f._nom, f._P  # the wrapper's own buffers: its host-side updates and the driver share one state
-    k = i0 + 1
-    j = 0
-    # until the heading is known: the driver between fixes, the wrapper's alignment logic at fixes
-    while not f.heading_aligned and j < len(fk):
-        kj = int(fk[j])
-        if kj >= k:
-            ins15_run_chunks(nom, P, n, gyro, acc, dt, k, kj + 1, CHUNK, empty_k, empty3, empty3, empty3, empty3,
-                             0, lever_a, f._prm, gate, gate, f.reanchor_m, *bufs, *out)
-            k = kj + 1
-            f._last_gyro[:] = gyro[kj]
-        f.update(GnssPosition(lat_deg[j], lon_deg[j], alt[j], sig[j], lever))
-        f.update(GnssVelocity(vel[j], sigv[j], lever))
-        out[5][kj] = 1
-        j += 1
-    fpos = np.column_stack([deg_to_rad(lat_deg[j:]), deg_to_rad(lon_deg[j:]), alt[j:]])
-    st = ins15_run_chunks(nom, P, n, gyro, acc, dt, k, N, CHUNK, fk[j:], fpos, sig[j:], vel[j:], sigv[j:], 0,
-                          lever_a, f._prm, gate, gate, f.reanchor_m, *bufs, *out)
-    geo, vel_o, att, sg, flag = out[1], out[2], out[3], out[4], out[5]
-    s = slice(i0 + 1, N)
-    cols = {
-        "t_s": t[s], "lat_deg": rad_to_deg(geo[s, 0]), "lon_deg": rad_to_deg(geo[s, 1]), "alt_hae_m": geo[s, 2],
-        "vel_north_mps": vel_o[s, 0], "vel_east_mps": vel_o[s, 1], "vel_down_mps": vel_o[s, 2],
-        "roll_deg": rad_to_deg(att[s, 0]), "pitch_deg": rad_to_deg(att[s, 1]), "yaw_deg": rad_to_deg(att[s, 2]),
-        "update": (flag[s] != 0).astype(float),
-        "sigma_north_m": sg[s, 0], "sigma_east_m": sg[s, 1], "sigma_down_m": sg[s, 2],
-        "acc_north_mps2": np.full(N - i0 - 1, np.nan), "acc_east_mps2": np.full(N - i0 - 1, np.nan),
-    }
-    write_solution_csv(out_csv, cols)
-    # quality check against the RTK-fixed reference (every fix was used, so this is a consistency figure)
-    lat_ref = np.interp(t[s], tg, lat_deg)
-    err_n = (cols["lat_deg"] - lat_ref) * math.pi / 180.0 * 6.37e6
-    return len(log), {"status": int(st[0]), "rows": N - i0 - 1, "rejected_fixes": int(np.sum(flag < 0)),
-                      "rms_north_vs_fixes_m": float(np.sqrt(np.mean(err_n ** 2)))}
-
-
-def drive_pipeline_once(out_csv):
-    """The same through :func:`hybridnav.fusion.ins_pipeline.run_ins` (what ``hybridnav run`` uses)."""
-    from hybridnav.fusion.ins_pipeline import GnssColumns, InsOptions, run_ins
-    from hybridnav.io.csv_formats import write_solution_csv
-
-    log, pos = _drive_inputs()
-    res = run_ins(log.t_s, log.gyro_radps, log.acc_mps2, GnssColumns.from_pos(pos),
-                  InsOptions(lever_arm_b_m=(0.0, -0.05, 0.0)), stale=log.stale)
-    write_solution_csv(out_csv, res.columns)
-    return len(log), {"rows": int(len(res.columns["t_s"]))}
+    scenario, text = load_scenario_for_run(SCENARIO_15S)
+    res = run_scenario(scenario, out_dir, scenario_text=text)
+    n = res.stats["imu_log"]["imu"]["rows"]
+    ins = res.stats["ins15"]["imu"]
+    cps = [c["horizontal_m"] for c in res.metrics["checkpoints"] if c["t_into_outage_s"] == 15.0]
+    return n, {"position_updates": ins["position_updates"], "nhc_updates": ins["nhc_updates"],
+               "zupt_updates": ins["zupt_updates"], "median_15s_error_m": float(np.median(cps)),
+               "max_15s_error_m": float(np.max(cps)), "run_elapsed_s": res.elapsed_s}
 
 
 def bench_drive(fn, min_samples):
     with tempfile.TemporaryDirectory() as tmp:
-        out = os.path.join(tmp, "solution.csv")
+        out = os.path.join(tmp, "run")
         n, info = fn(out)  # warm-up: numba cache loaded / compiled, files in the page cache
         total = 0
         t0 = time.perf_counter()
@@ -469,7 +380,7 @@ def bench_drive(fn, min_samples):
             total += n
         el = time.perf_counter() - t0
         info["cpu_time_sps"] = total / max(time.process_time() - c0, 1e-9)
-        info["csv_bytes"] = os.path.getsize(out)
+        info["solution_csv_bytes"] = os.path.getsize(os.path.join(out, "solution_imu-ins15.csv"))
     info["samples"] = total
     info["seconds"] = el
     return total / el, info
@@ -478,21 +389,33 @@ def bench_drive(fn, min_samples):
 # ---------------------------------------------------------------------------
 # subprocess measurements
 # ---------------------------------------------------------------------------
-def stream_child(minutes):
-    """Replay ``minutes`` of a 100 Hz synthetic log through the chunked batch path; print peak RSS."""
-    n_total = int(minutes * 60 * RATE_HZ)
-    b = Ins15Batch(CHUNK)
-    k0 = 0
-    while k0 < n_total:
-        n = min(CHUNK, n_total - k0)
-        gyro, acc, dt = synthetic_chunk(k0, n)
-        fk, fpos, fvel = synthetic_fixes(k0, n)
-        st = b.run(gyro, acc, dt, fk, fpos, fvel, 0, n)
-        if st[0] != 0:
-            raise RuntimeError("stream: kernel status %d at sample %d" % (st[0], k0 + st[1]))
-        k0 += n
-    print(json.dumps({"samples": n_total, "peak_rss_mb": _rss_mb(), "final_north_err_m": float(
-        _north_of(b) - SPEED_MPS * (n_total - 1) / RATE_HZ)}))
+def replay_child(scenario_path):
+    """``hybridnav run`` on a replay (benchmarks/replay_drive.py) in a fresh process; print peak RSS."""
+    from hybridnav.runner import load_scenario_for_run, run_scenario
+
+    scenario, text = load_scenario_for_run(scenario_path)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        res = run_scenario(scenario, tmp, scenario_text=text)
+        el = time.perf_counter() - t0
+        size = os.path.getsize(os.path.join(tmp, "solution_imu-ins15.csv"))
+    n = res.stats["imu_log"]["imu"]["rows"]
+    print(json.dumps({"imu_rows": n, "peak_rss_mb": _rss_mb(), "seconds": el, "sps": n / el,
+                      "solution_csv_mb": size / 1e6, "resets": res.stats["ins15"]["imu"]["resets"],
+                      "n_checkpoints": len(res.metrics["checkpoints"])}))
+
+
+def bench_replays(passes_short, passes_long):
+    from replay_drive import write_replay
+
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, passes in (("short", passes_short), ("long", passes_long)):
+            path, facts = write_replay(os.path.join(tmp, label), passes)
+            d = _child(["--_replay", str(path)])
+            d.update(facts)
+            out[label] = d
+    return out
 
 
 def compile_child():
@@ -550,11 +473,11 @@ def main():
     ap.add_argument("--drive-samples", type=int, default=500_000)
     ap.add_argument("--quick", action="store_true", help="small sizes (a smoke run, not the figures)")
     ap.add_argument("--no-micropython", action="store_true")
-    ap.add_argument("--_stream", type=float, help=argparse.SUPPRESS)
+    ap.add_argument("--_replay", help=argparse.SUPPRESS)
     ap.add_argument("--_compile", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
-    if a._stream is not None:
-        return stream_child(a._stream)
+    if a._replay is not None:
+        return replay_child(a._replay)
     if a._compile:
         return compile_child()
     if a.quick:
@@ -568,25 +491,18 @@ def main():
     r["ins15_filter_sps"], r["ins15_detail"], _ = bench_ins15(a.ins15_samples, a.repeat)
     r["numpy_ins15_sps"], r["numpy_detail"] = bench_numpy(a.numpy_samples, 1)
     r["numpy_ratio"] = r["ins15_filter_sps"] / r["numpy_ins15_sps"]
-    r["drive_batch_sps"] = None
-    r["drive_pipeline_sps"] = None
+    r["drive_end_to_end_sps"] = None
     if DRIVE.exists():
-        r["drive_batch_sps"], r["drive_batch_detail"] = bench_drive(drive_batch_once, a.drive_samples)
-        try:
-            r["drive_pipeline_sps"], r["drive_pipeline_detail"] = bench_drive(drive_pipeline_once, a.drive_samples)
-        except Exception as exc:  # noqa: BLE001 - the other path is still in progress: report why
-            r["drive_pipeline_detail"] = "failed: %s: %s" % (type(exc).__name__, str(exc)[:300])
+        r["drive_end_to_end_sps"], r["drive_detail"] = bench_drive(drive_run_once, a.drive_samples)
+        reps = bench_replays(1, 2 if a.quick else 13)
+        r["stream_rss_10min_mb"] = reps["short"]["peak_rss_mb"]
+        r["stream_rss_2h_mb"] = reps["long"]["peak_rss_mb"]
+        r["stream_rss_ratio"] = r["stream_rss_2h_mb"] / r["stream_rss_10min_mb"]
+        r["stream_detail"] = reps
     else:
         r["drive_detail"] = "%s not found" % DRIVE
-    r["drive_end_to_end_sps"] = r["drive_pipeline_sps"] if r["drive_pipeline_sps"] else r["drive_batch_sps"]
-    r["drive_end_to_end_path"] = "ins_pipeline.run_ins" if r["drive_pipeline_sps"] else "batch (ins15_run)"
+        r["stream_rss_10min_mb"] = r["stream_rss_2h_mb"] = r["stream_rss_ratio"] = None
     r["peak_rss_mb"] = _rss_mb()
-    s10 = _child(["--_stream", "10"])
-    s120 = _child(["--_stream", "120"])
-    r["stream_rss_10min_mb"] = s10["peak_rss_mb"]
-    r["stream_rss_2h_mb"] = s120["peak_rss_mb"]
-    r["stream_rss_ratio"] = s120["peak_rss_mb"] / s10["peak_rss_mb"]
-    r["stream_detail"] = {"10min": s10, "2h": s120}
     if a.no_micropython:
         r["micropython_ahrs9_predict_sps"], r["micropython_detail"] = None, "not run (--no-micropython)"
     else:
@@ -595,13 +511,12 @@ def main():
     if a.json:
         print(json.dumps(r, indent=1, default=float))
         return None
-    for key in ("ahrs9_filter_sps", "ins15_filter_sps", "numpy_ins15_sps", "numpy_ratio", "drive_batch_sps",
-                "drive_pipeline_sps", "drive_end_to_end_sps", "peak_rss_mb", "stream_rss_10min_mb",
+    for key in ("ahrs9_filter_sps", "ins15_filter_sps", "numpy_ins15_sps", "numpy_ratio", "drive_end_to_end_sps", "peak_rss_mb", "stream_rss_10min_mb",
                 "stream_rss_2h_mb", "stream_rss_ratio", "compile_cold_s", "compile_warm_s",
                 "micropython_ahrs9_predict_sps"):
         v = r[key]
         print("%-32s %s" % (key, "null" if v is None else ("%.4g" % v if isinstance(v, float) else v)))
-    for key in ("ahrs9_detail", "ins15_detail", "numpy_detail", "drive_batch_detail", "drive_pipeline_detail",
+    for key in ("ahrs9_detail", "ins15_detail", "numpy_detail", "drive_detail", "stream_detail",
                 "compile_detail", "load_average_start", "load_average_end"):
         if key in r:
             print("%-32s %s" % (key, r[key]))

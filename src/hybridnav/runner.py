@@ -41,16 +41,18 @@ Errors: :class:`RunError` (a ``ValueError``) for input files that cannot be used
 only at run time (an outage outside the run, a bad ``--set``).
 """
 
+import contextlib
 import math
 import shutil
 import time
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
-from hybridnav.evaluation import errors_from_columns, metrics_dict
-from hybridnav.fusion.ins_pipeline import GnssColumns, InsPipelineError, outage_schedule, run_ins
+from hybridnav.evaluation import SolutionSampler, errors_from_columns, metrics_dict
+from hybridnav.fusion.ins_pipeline import GnssColumns, InsPipelineError, InsRun, outage_schedule
 from hybridnav.fusion.pipeline import (
     ControlEvent,
     FilterSettings,
@@ -60,10 +62,13 @@ from hybridnav.fusion.pipeline import (
     PipelineError,
 )
 from hybridnav.io.csv_formats import (
+    SOLUTION_CSV,
+    CsvWriter,
     FormatError,
     read_gnss_csv,
     read_imu_csv,
     read_reference_csv,
+    read_solution_csv,
     write_atomic_text,
     write_gnss_csv,
     write_imu_csv,
@@ -73,6 +78,7 @@ from hybridnav.io.csv_formats import (
 from hybridnav.io.json_formats import write_json, write_metrics
 from hybridnav.io.records_columns import (
     gnss_columns_from_fixes,
+    gnss_columns_from_pos,
     gnss_fixes_from_columns,
     imu_samples_from_columns,
     solution_columns_from_records,
@@ -89,8 +95,8 @@ from hybridnav.io.run_folder import (
     solution_name,
 )
 from hybridnav.scenario import Outage, ScenarioError, scenario_from_dict
-from hybridnav.sensors.imu_log import ImuLogError, mounting_angles_deg, read_imu_log
-from hybridnav.sensors.rtklib import RtklibFormatError, pos_to_fixes, read_pos
+from hybridnav.sensors.imu_log import ImuLogError, iter_imu_log, mounting_angles_deg, read_imu_log
+from hybridnav.sensors.rtklib import RtklibFormatError, gpst_to_utc, pos_to_fixes, read_pos
 from hybridnav.sensors.time_offset import TimeOffsetError, estimate_time_offset
 from hybridnav.sensors.calibration import CalibrationError
 from hybridnav.sensors.nmea import NmeaError, decode_bytes
@@ -268,45 +274,116 @@ def _read_imu_log(scenario, k, imu, stats):
     return imu_samples_from_columns(columns, device=imu.name)
 
 
-def _read_raw_imu_log(scenario, k, imu, gnss, stats):
-    """A raw IMU CSV + TIMETAG (``format = "raw_timetag"``), mounted to vehicle axes, time offset applied.
+#: Rows per chunk of a raw IMU log read by a run (about 6 MB of working arrays a chunk).
+STREAM_CHUNK_ROWS = 65536
 
-    ``time_offset_s = "estimate"``: :func:`hybridnav.sensors.time_offset.estimate_time_offset`
-    (yaw rate against the course rate of ``gnss``, a :class:`GnssColumns`), reported in the stats.
+
+class _RawImuStream:
+    """A raw IMU CSV + TIMETAG (``format = "raw_timetag"``) as mounted chunks, time offset applied.
+
+    The log is read in chunks of :data:`STREAM_CHUNK_ROWS` rows (:func:`iter_imu_log`); the first
+    chunk is read at once, so ``t_first_s`` is the first sample's time, and ``t_last_s`` is the
+    last valid row's time from the TIMETAG (that row maps onto the tag's end, module docstring of
+    :mod:`hybridnav.sensors.imu_log`) until :meth:`chunks` has run, then the last sample's.
+    ``time_offset_s = "estimate"`` (:func:`hybridnav.sensors.time_offset.estimate_time_offset`,
+    yaw rate against the course rate of ``gnss``, a :class:`GnssColumns`) needs the whole log: it
+    is read at once and handed on as one chunk.
     """
-    path = scenario.resolve_path(imu.file)
-    tag = None if imu.tag_file is None else scenario.resolve_path(imu.tag_file)
-    estimate = imu.time_offset_s == "estimate"
-    try:
-        log = read_imu_log(path, tag, time_offset_s=0.0 if estimate else imu.time_offset_s)
-    except ImuLogError as exc:
-        raise RunError("imu[%d].file: %s" % (k, exc)) from None
-    log = log.mounted(*mounting_angles_deg(imu.mounting_deg, imu.misalignment_deg))
-    rep = log.report
-    entry = {
-        "file": str(path), "tag_file": str(rep.tag_path), "lines": rep.lines, "rows": rep.rows,
-        "bad_lines": len(rep.bad_lines),
-        "first_bad_lines": [{"line": b.line, "reason": b.reason} for b in rep.bad_lines[:20]],
-        "stale_rows": rep.stale_count, "time_jumps": len(rep.time_jumps),
-        "first_time_jumps": [{"line": ln, "dt_s": dt} for ln, dt in rep.time_jumps[:20]],
-        "median_dt_s": rep.median_dt_s, "clock_scale": rep.clock_scale,
-    }
-    if estimate:
+
+    def __init__(self, scenario, k, imu, gnss, chunk_rows):
+        self.k = k
+        self.imu = imu
+        self.path = scenario.resolve_path(imu.file)
+        tag = None if imu.tag_file is None else scenario.resolve_path(imu.tag_file)
+        self.angles = mounting_angles_deg(imu.mounting_deg, imu.misalignment_deg)
+        self.estimate = None
         try:
-            est = estimate_time_offset(log.t_s, log.gyro_radps[:, 2], gnss.t_s, gnss.vel_ned_mps[:, 0],
-                                       gnss.vel_ned_mps[:, 1], imu_valid=~log.stale)
-        except TimeOffsetError as exc:
-            raise RunError("imu[%d].time_offset_s = 'estimate': %s" % (k, exc)) from None
-        log.t_s = log.t_s + est.offset_s
-        entry["time_offset_estimate"] = {"offset_s": est.offset_s, "r": est.r, "windows": est.n_samples}
-        entry["time_offset_s"] = est.offset_s
-    else:
-        entry["time_offset_s"] = float(imu.time_offset_s)
-    stats.setdefault("imu_log", {})[imu.name] = entry
-    return log
+            if imu.time_offset_s == "estimate":
+                log = read_imu_log(self.path, tag, time_offset_s=0.0)
+                try:
+                    est = estimate_time_offset(log.t_s, log.mounted(*self.angles).gyro_radps[:, 2], gnss.t_s,
+                                               gnss.vel_ned_mps[:, 0], gnss.vel_ned_mps[:, 1], imu_valid=~log.stale)
+                except TimeOffsetError as exc:
+                    raise RunError("imu[%d].time_offset_s = 'estimate': %s" % (k, exc)) from None
+                log.t_s = log.t_s + est.offset_s
+                self.estimate = est
+                self.offset_s = est.offset_s
+                self._first, self._rest = log, iter(())
+                self.report = log.report
+                self.t_last_s = float(log.t_s[-1])
+            else:
+                self.offset_s = float(imu.time_offset_s)
+                chunks = iter_imu_log(self.path, tag, time_offset_s=self.offset_s, chunk_rows=chunk_rows)
+                self.report = chunks.report
+                self._first = next(chunks)
+                self._rest = chunks
+                self.t_last_s = float(gpst_to_utc(self.report.tag_end_gpst_s)) + self.offset_s
+        except ImuLogError as exc:
+            raise RunError("imu[%d].file: %s" % (k, exc)) from None
+        self.t_first_s = float(self._first.t_s[0])
+
+    def chunks(self):
+        """The log in vehicle axes, chunk by chunk (:class:`hybridnav.sensors.imu_log.ImuLog`)."""
+        try:
+            first, self._first = self._first, None
+            last = first
+            yield first.mounted(*self.angles)
+            for log in self._rest:
+                last = log
+                yield log.mounted(*self.angles)
+        except ImuLogError as exc:
+            raise RunError("imu[%d].file: %s" % (self.k, exc)) from None
+        self.t_last_s = float(last.t_s[-1])
+
+    def stats_entry(self):
+        """The run.json ``stats.imu_log`` entry (totals once :meth:`chunks` has run)."""
+        rep = self.report
+        entry = {
+            "file": str(self.path), "tag_file": str(rep.tag_path), "lines": rep.lines, "rows": rep.rows,
+            "bad_lines": len(rep.bad_lines),
+            "first_bad_lines": [{"line": b.line, "reason": b.reason} for b in rep.bad_lines[:20]],
+            "stale_rows": rep.stale_count, "time_jumps": len(rep.time_jumps),
+            "first_time_jumps": [{"line": ln, "dt_s": dt} for ln, dt in rep.time_jumps[:20]],
+            "median_dt_s": rep.median_dt_s, "clock_scale": rep.clock_scale,
+        }
+        if self.estimate is not None:
+            est = self.estimate
+            entry["time_offset_estimate"] = {"offset_s": est.offset_s, "r": est.r, "windows": est.n_samples}
+        entry["time_offset_s"] = self.offset_s
+        return entry
 
 
-def _read_gnss_log(scenario, stats, keep=None):
+class _GnssInput:
+    """The GNSS log of a run: ``columns`` (the GNSS CSV columns of ``gnss.csv``), ``t_s`` (fix times
+    for the outage schedule), ``fixes()`` (GnssFix records, for the seed's pipeline) and
+    ``ins_columns()`` (:class:`GnssColumns`, for the strapdown runs), each made once on demand."""
+
+    def __init__(self, fixes=None, pos=None):
+        self._fixes = fixes
+        self._pos = pos
+        self._ins = None
+        if pos is not None:
+            self.columns = gnss_columns_from_pos(pos)
+            self.skipped = 0
+            self.n_fixes = len(pos)
+            self.t_s = pos.columns["t_s"]
+        else:
+            self.columns, self.skipped = gnss_columns_from_fixes(fixes)
+            self.n_fixes = len(fixes)
+            self.t_s = [f.t_s for f in fixes if f.t_s is not None]
+
+    def fixes(self):
+        if self._fixes is None:
+            self._fixes = pos_to_fixes(self._pos)
+        return self._fixes
+
+    def ins_columns(self):
+        if self._ins is None:
+            self._ins = GnssColumns.from_pos(self._pos) if self._pos is not None else GnssColumns.from_fixes(self._fixes)
+        return self._ins
+
+
+def _read_gnss_log(scenario, stats):
     path = scenario.resolve_path(scenario.gnss.file)
     if scenario.gnss.file_kind == "pos":
         try:
@@ -315,9 +392,7 @@ def _read_gnss_log(scenario, stats, keep=None):
             raise RunError("gnss.file: %s" % exc) from None
         stats["rtklib_pos"] = {"file": str(path), "epochs": len(pos), "bad_lines": len(pos.bad_lines),
                                "first_bad_lines": [{"line": b.line, "reason": b.reason} for b in pos.bad_lines[:20]]}
-        if keep is not None:
-            keep["columns"] = GnssColumns.from_pos(pos)
-        return pos_to_fixes(pos)
+        return _GnssInput(pos=pos)
     if scenario.gnss.file_kind == "csv":
         try:
             table = read_gnss_csv(path)
@@ -331,7 +406,7 @@ def _read_gnss_log(scenario, stats, keep=None):
                                for r in report.rejected[:20]],
             "summary": report.summary(),
         }
-        return gnss_fixes_from_columns(table.columns)
+        return _GnssInput(fixes=gnss_fixes_from_columns(table.columns))
     try:
         source = NmeaFileSource(path)
         with source:
@@ -339,7 +414,7 @@ def _read_gnss_log(scenario, stats, keep=None):
     except (SourceError, NmeaError) as exc:
         raise RunError("gnss.file: %s" % exc) from None
     stats["nmea"] = dict(source.stats.as_dict(), file=str(path))
-    return fixes
+    return _GnssInput(fixes=fixes)
 
 
 # ---------------------------------------------------------------------------- pipeline
@@ -441,28 +516,92 @@ def _with_outage_schedule(scenario, gnss_t_s, t0_s):
     return scenario.model_copy(update={"outages": outages})
 
 
-def _run_ins(scenario, raw_logs, gnss, t0_s, smooth):
-    """Run the ``kind = "ins15"`` IMUs; returns ({solution name: columns}, {imu: stats dict})."""
-    solutions = {}
-    stats = {}
-    windows = [(t0_s + o.start_s, t0_s + o.end_s) for o in scenario.outages]
+def _evaluation_lever_arm(scenario, imu):
+    """IMU position relative to the reference point (body axes) for the evaluation, or None.
+
+    A GNSS reference is at the antenna: the lever arm is then IMU - antenna.  The simulator puts
+    every IMU at the reference point (None).
+    """
+    if scenario.simulated:
+        return None
+    kind = scenario.evaluation.reference_kind
+    antenna = (np.asarray(scenario.gnss.antenna_lever_arm_b_m, dtype=float)
+               if kind in ("gnss", "gnss_rtk_fixed") else np.zeros(3))
+    return tuple(np.asarray(imu.lever_arm_b_m) - antenna)
+
+
+class _SolutionFile(Mapping):
+    """The columns of a solution CSV in the run folder, read on first use.
+
+    A streamed solution (the ``ins15`` runs) is written chunk by chunk and not kept in memory;
+    :attr:`RunResult.solutions` gives it through this mapping.
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self._columns = None
+
+    def _load(self):
+        if self._columns is None:
+            self._columns = read_solution_csv(self.path).columns
+        return self._columns
+
+    def __getitem__(self, name):
+        return self._load()[name]
+
+    def __iter__(self):
+        return iter(self._load())
+
+    def __len__(self):
+        return len(self._load())
+
+
+def _run_ins_streamed(scenario, source, gnss, windows, out_dir, reference, result, errors, progress, smooth):
+    """One ``kind = "ins15"`` IMU through :class:`InsRun`, chunk by chunk: each chunk's solution rows go
+    to the solution CSV (:class:`CsvWriter`) and to the evaluation (:class:`SolutionSampler`), so the
+    working set does not grow with the log.  Fills ``result`` (files, solutions, stats) and ``errors``."""
+    k, imu = source.k, source.imu
+    name = solution_name(imu.name, "ins15")
     antenna = np.asarray(scenario.gnss.antenna_lever_arm_b_m, dtype=float)
-    for k, imu in enumerate(scenario.imus):
-        if imu.filter.kind != "ins15":
-            continue
-        log = raw_logs[imu.name]
-        name = solution_name(imu.name, "ins15")
-        lever = antenna - np.asarray(imu.lever_arm_b_m, dtype=float)  # IMU -> antenna, body axes
-        options = imu.filter.ins15.options(lever, scenario.gnss.gnss_delay_s, smooth=smooth, name=name)
-        try:
-            res = run_ins(log.t_s, log.gyro_radps, log.acc_mps2, gnss, options, windows, stale=log.stale)
-        except InsPipelineError as exc:
-            raise RunError("imu[%d] (%s): %s" % (k, imu.name, exc)) from None
-        solutions[name] = res.columns
-        if res.smoothed is not None:
-            solutions[solution_name(imu.name, "ins15_smoothed")] = res.smoothed
-        stats[imu.name] = res.stats.as_dict()
-    return solutions, stats
+    lever = antenna - np.asarray(imu.lever_arm_b_m, dtype=float)  # IMU -> antenna, body axes
+    options = imu.filter.ins15.options(lever, scenario.gnss.gnss_delay_s, smooth=smooth, name=name)
+    eval_lever = _evaluation_lever_arm(scenario, imu)
+    sampler = None if reference is None else SolutionSampler(reference, lever_arm_b_m=eval_lever)
+    path = solution_file(out_dir, name)
+    n_rows = 0
+    done = 0
+    try:
+        run = InsRun(gnss, options, windows)
+        with (CsvWriter(path, SOLUTION_CSV, SOLUTION_CSV.required) if scenario.output.solutions
+              else contextlib.nullcontext()) as writer:
+            for log in source.chunks():
+                columns = run.push(log.t_s, log.gyro_radps, log.acc_mps2, stale=log.stale)
+                n_rows += len(columns["t_s"])
+                if writer is not None:
+                    writer.write(columns)
+                if sampler is not None:
+                    sampler.push(columns)
+                done += len(log)
+                if progress is not None:
+                    progress(done, None)
+            res = run.finish()
+    except InsPipelineError as exc:
+        raise RunError("imu[%d] (%s): %s" % (k, imu.name, exc)) from None
+    result.stats.setdefault("imu_log", {})[imu.name] = source.stats_entry()
+    result.stats.setdefault("ins15", {})[imu.name] = res.stats.as_dict()
+    if n_rows and scenario.output.solutions:
+        result.solutions[name] = _SolutionFile(path)
+        result.files.append(path)
+    if sampler is not None and sampler.n_samples:
+        errors[name] = sampler.errors()
+    if res.smoothed is not None:
+        sname = solution_name(imu.name, "ins15_smoothed")
+        result.solutions[sname] = res.smoothed
+        if scenario.output.solutions:
+            write_solution_csv(solution_file(out_dir, sname), res.smoothed)
+            result.files.append(solution_file(out_dir, sname))
+        if reference is not None and len(res.smoothed["t_s"]):
+            errors[sname] = errors_from_columns(res.smoothed, reference, lever_arm_b_m=eval_lever)
 
 
 # ---------------------------------------------------------------------------- results
@@ -600,7 +739,7 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
     euler = {imu.name: imu.euler_convention for imu in scenario.imus}
     reference = None
     raw_logs = {}
-    ins_gnss = None
+    t_end_ahrs9_s = -math.inf
     if scenario.simulated:
         sim = _sim_inputs(scenario)
         result.t0_s = float(sim.truth.t0_s)
@@ -630,28 +769,27 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
     else:
         streams = {imu.name: _read_imu_log(scenario, k, imu, stats) for k, imu in enumerate(scenario.imus)
                    if imu.filter.kind == "ahrs9"}
-        keep = {}
-        fixes = _read_gnss_log(scenario, stats, keep)
-        if any(imu.filter.kind == "ins15" for imu in scenario.imus):
-            ins_gnss = keep.get("columns") or GnssColumns.from_fixes(fixes)
-        raw_logs = {imu.name: _read_raw_imu_log(scenario, k, imu, ins_gnss, stats)
+        gnss_input = _read_gnss_log(scenario, stats)
+        fixes = gnss_input.fixes() if streams else None
+        raw_logs = {imu.name: _RawImuStream(scenario, k, imu, gnss_input.ins_columns(), STREAM_CHUNK_ROWS)
                     for k, imu in enumerate(scenario.imus) if imu.filter.kind == "ins15"}
         times = [s.t_s for samples in streams.values() for s in (samples[0], samples[-1])]
-        times += [t for log in raw_logs.values() for t in (float(log.t_s[0]), float(log.t_s[-1]))]
+        t_end_ahrs9_s = max(times, default=-math.inf)
+        times += [t for log in raw_logs.values() for t in (log.t_first_s, log.t_last_s)]
         result.t0_s = float(min(times))
         result.t_end_s = float(max(times))
-        fix_times = [f.t_s for f in fixes if f.t_s is not None]
-        scenario = _with_outage_schedule(scenario, fix_times, result.t0_s)
+        scenario = _with_outage_schedule(scenario, gnss_input.t_s, result.t0_s)
         result.scenario = scenario
         scenario.validate_against_duration(result.t_end_s - result.t0_s)
     solutions, pipeline_stats = _run_pipelines(scenario, streams, euler, fixes, result.t0_s, progress)
     stats["pipeline"] = pipeline_stats
-    ins_solutions = {}
-    if not scenario.simulated and raw_logs:
-        ins_solutions, stats["ins15"] = _run_ins(scenario, raw_logs, ins_gnss, result.t0_s, smooth)
 
-    gnss_cols, skipped = gnss_columns_from_fixes(fixes)
-    stats["gnss_csv_written"] = {"fixes": len(fixes) - skipped, "skipped_no_time_or_position": skipped}
+    if scenario.simulated:
+        gnss_cols, skipped = gnss_columns_from_fixes(fixes)
+        n_fixes = len(fixes)
+    else:
+        gnss_cols, skipped, n_fixes = gnss_input.columns, gnss_input.skipped, gnss_input.n_fixes
+    stats["gnss_csv_written"] = {"fixes": n_fixes - skipped, "skipped_no_time_or_position": skipped}
     write_gnss_csv(out_dir / GNSS_FILE, gnss_cols)
     result.files.append(out_dir / GNSS_FILE)
 
@@ -676,6 +814,8 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
     if reference is not None and len(reference["t_s"]):
         write_reference_csv(out_dir / REFERENCE_FILE, reference)
         result.files.append(out_dir / REFERENCE_FILE)
+    else:
+        reference = None
 
     for name, records in solutions.items():
         columns = _solution_columns(records)
@@ -687,28 +827,22 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
         if scenario.output.solutions:
             write_solution_csv(solution_file(out_dir, name), columns)
             result.files.append(solution_file(out_dir, name))
-
-    for name, columns in ins_solutions.items():
-        result.solutions[name] = columns
-        if scenario.output.solutions:
-            write_solution_csv(solution_file(out_dir, name), columns)
-            result.files.append(solution_file(out_dir, name))
-
-    result.windows = dead_reckoning_windows(scenario, result.t0_s, result.t_end_s)
-    if reference is not None and len(reference["t_s"]) and result.solutions:
-        lever = {}
-        # a GNSS reference is at the antenna: the evaluation's lever arm is then IMU - antenna
-        antenna = (np.asarray(scenario.gnss.antenna_lever_arm_b_m, dtype=float)
-                   if kind in ("gnss", "gnss_rtk_fixed") else np.zeros(3))
-        for imu in scenario.imus:
-            names = list(imu.solution_names())
-            if imu.filter.kind == "ins15":  # the smoothed solution exists only when smoothing ran
-                names = [n for n in (solution_name(imu.name, "ins15"), solution_name(imu.name, "ins15_smoothed"))
-                         if n in ins_solutions]
-            for name in names:
-                lever[name] = None if scenario.simulated else tuple(np.asarray(imu.lever_arm_b_m) - antenna)
+    errors = {}
+    if reference is not None:
+        lever = {name: _evaluation_lever_arm(scenario, imu) for imu in scenario.imus for name in imu.solution_names()}
         errors = {name: errors_from_columns(cols, reference, lever_arm_b_m=lever[name])
                   for name, cols in result.solutions.items()}
+
+    if raw_logs:
+        windows = [(result.t0_s + o.start_s, result.t0_s + o.end_s) for o in scenario.outages]
+        for log in raw_logs.values():
+            _run_ins_streamed(scenario, log, gnss_input.ins_columns(), windows, out_dir, reference, result, errors,
+                              progress, smooth)
+        # the last sample's time, now that the logs were read (the TIMETAG's end before)
+        result.t_end_s = float(max([t_end_ahrs9_s] + [log.t_last_s for log in raw_logs.values()]))
+
+    result.windows = dead_reckoning_windows(scenario, result.t0_s, result.t_end_s)
+    if errors:
         result.metrics = metrics_dict(errors, [(a, b) for a, b, _ in result.windows],
                                       scenario.evaluation.checkpoints_s, scenario.checkpoint_tolerance_s,
                                       reference=scenario.evaluation.reference)

@@ -1,0 +1,89 @@
+"""``hybridnav run`` on raw IMU logs streams: chunked reading, filtering, writing and evaluation.
+
+The run folder must not depend on how the log is cut into chunks (the solution CSV byte for
+byte, metrics.json and the counts), and the working set must not grow with the log's length.
+References: the same run in one chunk (the whole log at once, as the runner did before it
+streamed), and a log twice as long for the memory bound.
+"""
+
+import json
+import sys
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from conftest import REPO_ROOT, shared_path
+from hybridnav import runner
+from hybridnav.runner import load_scenario_for_run, run_scenario
+
+sys.path.insert(0, str(REPO_ROOT / "tests" / "fusion"))
+sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
+from test_ins_pipeline import _imu, _write_files  # noqa: E402  (the generated raw-log fixture)
+
+
+def _folder(path):
+    out = {}
+    for name in ("solution_imu-ins15.csv", "gnss.csv", "reference.csv"):
+        out[name] = (path / name).read_bytes()
+    out["metrics"] = json.loads((path / "metrics.json").read_text())
+    run = json.loads((path / "run.json").read_text())
+    run.pop("elapsed_s")
+    out["run"] = run
+    return out
+
+
+def _run(scenario_path, out, chunk_rows, monkeypatch, data_dir=None):
+    monkeypatch.setattr(runner, "STREAM_CHUNK_ROWS", chunk_rows)
+    scenario, text = load_scenario_for_run(scenario_path, data_dir=data_dir)
+    return run_scenario(scenario, out, scenario_text=text)
+
+
+def test_a_generated_raw_log_gives_the_same_run_folder_in_any_chunking(tmp_path, monkeypatch):
+    _write_files(tmp_path, _imu())
+    whole = _run(tmp_path / "run.toml", tmp_path / "whole", 10 ** 7, monkeypatch)
+    rows = whole.stats["imu_log"]["imu"]["rows"]
+    assert rows > 10000
+    ref = _folder(tmp_path / "whole")
+    for chunk in (997, 4096):
+        _run(tmp_path / "run.toml", tmp_path / str(chunk), chunk, monkeypatch)
+        got = _folder(tmp_path / str(chunk))
+        for key in ref:
+            assert got[key] == ref[key], (chunk, key)
+    assert ref["metrics"]["checkpoints"] and ref["run"]["stats"]["imu_log"]["imu"]["bad_lines"] == 2
+
+
+def test_the_real_drive_gives_the_same_run_folder_in_chunks(tmp_path, monkeypatch):
+    data = shared_path("gnss_imu", "drive_0708")
+    scenario = REPO_ROOT / "scenarios" / "car-drive-15s.toml"
+    whole = _run(scenario, tmp_path / "whole", 10 ** 7, monkeypatch, data)
+    _run(scenario, tmp_path / "chunks", 4096, monkeypatch, data)  # 14 chunks
+    a, b = _folder(tmp_path / "whole"), _folder(tmp_path / "chunks")
+    for key in a:
+        assert a[key] == b[key], key
+    # the streamed solution is read back from the file on demand, with every row
+    sol = whole.solutions["imu-ins15"]
+    n = whole.stats["ins15"]["imu"]
+    assert 50000 < len(sol["t_s"]) <= n["imu_samples"] - n["stale_skipped"]
+    assert np.all(np.diff(sol["t_s"]) > 0) and set(sol) == set(whole.solutions["imu-ins15"].keys())
+
+
+def test_the_working_set_does_not_grow_with_the_log(tmp_path, monkeypatch):
+    """Peak traced memory (numpy buffers included) of a 1-pass and a 3-pass replay of the drive."""
+    shared_path("gnss_imu", "drive_0708")
+    from replay_drive import write_replay
+
+    peaks = {}
+    for passes in (1, 3):
+        path, facts = write_replay(tmp_path / ("replay%d" % passes), passes)
+        monkeypatch.setattr(runner, "STREAM_CHUNK_ROWS", 8192)
+        scenario, text = load_scenario_for_run(path)
+        tracemalloc.start()
+        res = run_scenario(scenario, tmp_path / ("out%d" % passes), scenario_text=text)
+        peaks[passes] = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert res.stats["imu_log"]["imu"]["rows"] == facts["imu_rows"]
+    # three times the log: the GNSS-rate data (fixes, reference, errors at 4 Hz) grow, the
+    # IMU-rate working set does not; the whole-log runner held ~25 MB more per pass
+    print("peak traced memory [MB]:", {k: round(v / 1e6, 1) for k, v in peaks.items()})
+    assert peaks[3] < 1.25 * peaks[1], peaks
