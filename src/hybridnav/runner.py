@@ -466,15 +466,69 @@ def _counting(samples, progress, counter):
         progress(counter[0], counter[1])
 
 
-def _run_pipelines(scenario, streams, euler, fixes, t0_s, progress):
-    """Run one pipeline per IMU; returns ({solution name: list of NavSolution}, {imu: stats})."""
-    solutions = {}
+class _SolutionSink:
+    """One solution of a run, streamed: each chunk of rows goes to ``solution_<name>.csv``
+    (:class:`CsvWriter`, when the scenario writes solutions) and to the evaluation
+    (:class:`SolutionSampler`, when there is a reference), so no solution is held whole.
+
+    ``push(columns)`` a chunk of solution CSV columns; ``push_record(sol)`` one
+    :class:`NavSolution` (buffered, converted :data:`RECORD_BLOCK` at a time); :meth:`close` ends
+    the file and hands the solution (:class:`_SolutionFile`) and its errors to the run.
+    """
+
+    RECORD_BLOCK = 8192
+
+    def __init__(self, name, scenario, out_dir, reference, lever_arm_b_m):
+        self.name = name
+        self.path = solution_file(out_dir, name)
+        self.writer = CsvWriter(self.path, SOLUTION_CSV, SOLUTION_CSV.required) if scenario.output.solutions else None
+        self.sampler = None if reference is None else SolutionSampler(reference, lever_arm_b_m=lever_arm_b_m)
+        self.n_rows = 0
+        self._records = []
+
+    def push(self, columns):
+        if self.writer is not None:
+            self.writer.write(columns)
+        if self.sampler is not None:
+            self.sampler.push(columns)
+        self.n_rows += len(columns["t_s"])
+
+    def push_record(self, sol):
+        self._records.append(sol)
+        if len(self._records) >= self.RECORD_BLOCK:
+            self._flush()
+
+    def _flush(self):
+        if self._records:
+            self.push(solution_columns_from_records(self._records))
+            self._records = []
+
+    def close(self, result, errors):
+        """Finish the file (a solution with no row leaves none) and record it in ``result`` / ``errors``."""
+        self._flush()
+        if self.writer is not None:
+            if self.n_rows:
+                self.writer.close()
+                result.solutions[self.name] = _SolutionFile(self.path)
+                result.files.append(self.path)
+            else:
+                self.writer.abort()
+        if self.sampler is not None and self.sampler.n_samples:
+            errors[self.name] = self.sampler.errors()
+
+    def abort(self):
+        if self.writer is not None:
+            self.writer.abort()
+
+
+def _run_pipelines(scenario, streams, euler, fixes, t0_s, progress, sinks):
+    """Run one pipeline per IMU, each solution into its sink (``sinks[name]``); returns {imu: stats}."""
     stats = {}
     counter = [0, sum(len(s) for s in streams.values())]
     gnss = GnssSettings(gnss_delay_s=scenario.gnss.gnss_delay_s, hcov_m2=scenario.gnss.hcov_m2)
     for k, imu in enumerate(scenario.imus):
         if imu.filter.kind != "ahrs9":
-            continue  # strapdown IMUs run in _run_ins
+            continue  # strapdown IMUs run in _run_ins_streamed
         samples = streams[imu.name]
         first = next((s.t_s for s in samples if s.t_s is not None and math.isfinite(s.t_s)), t0_s)
         shift = first - t0_s
@@ -482,15 +536,13 @@ def _run_pipelines(scenario, streams, euler, fixes, t0_s, progress):
         outages = [(o.start_s - shift, o.end_s - shift) for o in scenario.outages]
         settings = ImuSettings(imu.name, euler_convention=euler[imu.name], filter=_filter_settings(scenario, k, imu))
         pipe = Pipeline([settings], gnss, events=events, outages=outages)
-        for name in imu.solution_names():
-            solutions[name] = []
         try:
             for name, sol in pipe.run({imu.name: _counting(samples, progress, counter)}, fixes):
-                solutions[name].append(sol)
+                sinks[name].push_record(sol)
         except PipelineError as exc:
             raise RunError("imu[%d] (%s): %s" % (k, imu.name, exc)) from None
         stats[imu.name] = pipe.stats.as_dict()
-    return solutions, stats
+    return stats
 
 
 def _with_outage_schedule(scenario, gnss_t_s, t0_s):
@@ -514,6 +566,30 @@ def _with_outage_schedule(scenario, gnss_t_s, t0_s):
                                 "overlaps an [[outage]] window ending at %.3f s" % (outages[k].start_s,
                                                                                     outages[k - 1].end_s))])
     return scenario.model_copy(update={"outages": outages})
+
+
+def _log_reference(scenario, gnss_cols, stats):
+    """The reference of a log run: the GNSS fixes (``"gnss"``, ``"gnss_rtk_fixed"``) or a reference CSV."""
+    kind = scenario.evaluation.reference_kind
+    if kind in ("gnss", "gnss_rtk_fixed"):
+        ok = np.isfinite(gnss_cols["alt_hae_m"])
+        if kind == "gnss_rtk_fixed":
+            ok &= gnss_cols["fix_quality"] == 4  # GGA 4: RTK fixed (RTKLIB Q = 1)
+        names = ("t_s", "lat_deg", "lon_deg", "alt_hae_m", "vel_north_mps", "vel_east_mps", "vel_down_mps")
+        reference = {name: gnss_cols[name][ok] for name in names if name in gnss_cols}
+        reference["t_s"] = reference["t_s"] - scenario.gnss.gnss_delay_s
+        return reference
+    if kind == "file":
+        path = scenario.resolve_path(scenario.evaluation.reference)
+        try:
+            table = read_reference_csv(path)
+        except FormatError as exc:
+            raise RunError("evaluation.reference: %s" % exc) from None
+        if table.report.rejected:
+            stats["reference_csv"] = {"file": str(path), "summary": table.report.summary(),
+                                      "rejected": {r: n for r, n in table.report.counts.items() if n}}
+        return dict(table.columns)
+    return None
 
 
 def _evaluation_lever_arm(scenario, imu):
@@ -566,34 +642,25 @@ def _run_ins_streamed(scenario, source, gnss, windows, out_dir, reference, resul
     lever = antenna - np.asarray(imu.lever_arm_b_m, dtype=float)  # IMU -> antenna, body axes
     options = imu.filter.ins15.options(lever, scenario.gnss.gnss_delay_s, smooth=smooth, name=name)
     eval_lever = _evaluation_lever_arm(scenario, imu)
-    sampler = None if reference is None else SolutionSampler(reference, lever_arm_b_m=eval_lever)
-    path = solution_file(out_dir, name)
-    n_rows = 0
+    sink = _SolutionSink(name, scenario, out_dir, reference, eval_lever)
     done = 0
     try:
         run = InsRun(gnss, options, windows)
-        with (CsvWriter(path, SOLUTION_CSV, SOLUTION_CSV.required) if scenario.output.solutions
-              else contextlib.nullcontext()) as writer:
-            for log in source.chunks():
-                columns = run.push(log.t_s, log.gyro_radps, log.acc_mps2, stale=log.stale)
-                n_rows += len(columns["t_s"])
-                if writer is not None:
-                    writer.write(columns)
-                if sampler is not None:
-                    sampler.push(columns)
-                done += len(log)
-                if progress is not None:
-                    progress(done, None)
-            res = run.finish()
+        for log in source.chunks():
+            sink.push(run.push(log.t_s, log.gyro_radps, log.acc_mps2, stale=log.stale))
+            done += len(log)
+            if progress is not None:
+                progress(done, None)
+        res = run.finish()
     except InsPipelineError as exc:
+        sink.abort()
         raise RunError("imu[%d] (%s): %s" % (k, imu.name, exc)) from None
+    except BaseException:
+        sink.abort()
+        raise
+    sink.close(result, errors)
     result.stats.setdefault("imu_log", {})[imu.name] = source.stats_entry()
     result.stats.setdefault("ins15", {})[imu.name] = res.stats.as_dict()
-    if n_rows and scenario.output.solutions:
-        result.solutions[name] = _SolutionFile(path)
-        result.files.append(path)
-    if sampler is not None and sampler.n_samples:
-        errors[name] = sampler.errors()
     if res.smoothed is not None:
         sname = solution_name(imu.name, "ins15_smoothed")
         result.solutions[sname] = res.smoothed
@@ -676,12 +743,6 @@ class RunResult:
                              "%d samples with non-increasing time" % (imu, st["gate_rejections"], st["resets"],
                                                                       st["time_not_increasing"]))
         return lines
-
-
-def _solution_columns(records):
-    if not records:
-        return None
-    return solution_columns_from_records(records)
 
 
 def _run_info(result, overrides, scenario_path):
@@ -781,9 +842,6 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
         scenario = _with_outage_schedule(scenario, gnss_input.t_s, result.t0_s)
         result.scenario = scenario
         scenario.validate_against_duration(result.t_end_s - result.t0_s)
-    solutions, pipeline_stats = _run_pipelines(scenario, streams, euler, fixes, result.t0_s, progress)
-    stats["pipeline"] = pipeline_stats
-
     if scenario.simulated:
         gnss_cols, skipped = gnss_columns_from_fixes(fixes)
         n_fixes = len(fixes)
@@ -792,46 +850,28 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
     stats["gnss_csv_written"] = {"fixes": n_fixes - skipped, "skipped_no_time_or_position": skipped}
     write_gnss_csv(out_dir / GNSS_FILE, gnss_cols)
     result.files.append(out_dir / GNSS_FILE)
-
-    kind = scenario.evaluation.reference_kind
-    if kind in ("gnss", "gnss_rtk_fixed"):
-        ok = np.isfinite(gnss_cols["alt_hae_m"])
-        if kind == "gnss_rtk_fixed":
-            ok &= gnss_cols["fix_quality"] == 4  # GGA 4: RTK fixed (RTKLIB Q = 1)
-        names = ("t_s", "lat_deg", "lon_deg", "alt_hae_m", "vel_north_mps", "vel_east_mps", "vel_down_mps")
-        reference = {name: gnss_cols[name][ok] for name in names if name in gnss_cols}
-        reference["t_s"] = reference["t_s"] - scenario.gnss.gnss_delay_s
-    elif kind == "file":
-        path = scenario.resolve_path(scenario.evaluation.reference)
-        try:
-            table = read_reference_csv(path)
-        except FormatError as exc:
-            raise RunError("evaluation.reference: %s" % exc) from None
-        if table.report.rejected:
-            stats["reference_csv"] = {"file": str(path), "summary": table.report.summary(),
-                                      "rejected": {r: n for r, n in table.report.counts.items() if n}}
-        reference = dict(table.columns)
+    if reference is None:
+        reference = _log_reference(scenario, gnss_cols, stats)
     if reference is not None and len(reference["t_s"]):
         write_reference_csv(out_dir / REFERENCE_FILE, reference)
         result.files.append(out_dir / REFERENCE_FILE)
     else:
         reference = None
 
-    for name, records in solutions.items():
-        columns = _solution_columns(records)
-        if columns is None:
+    errors = {}
+    sinks = {name: _SolutionSink(name, scenario, out_dir, reference, _evaluation_lever_arm(scenario, imu))
+             for imu in scenario.imus if imu.filter.kind == "ahrs9" for name in imu.solution_names()}
+    try:
+        stats["pipeline"] = _run_pipelines(scenario, streams, euler, fixes, result.t0_s, progress, sinks)
+    except BaseException:
+        for sink in sinks.values():
+            sink.abort()
+        raise
+    for name, sink in sinks.items():
+        sink.close(result, errors)
+        if not sink.n_rows:
             result.notes.append("%s: no solution (the filter was never initialised: no usable fix after "
                                 "the convergence wait)" % name)
-            continue
-        result.solutions[name] = columns
-        if scenario.output.solutions:
-            write_solution_csv(solution_file(out_dir, name), columns)
-            result.files.append(solution_file(out_dir, name))
-    errors = {}
-    if reference is not None:
-        lever = {name: _evaluation_lever_arm(scenario, imu) for imu in scenario.imus for name in imu.solution_names()}
-        errors = {name: errors_from_columns(cols, reference, lever_arm_b_m=lever[name])
-                  for name, cols in result.solutions.items()}
 
     if raw_logs:
         windows = [(result.t0_s + o.start_s, result.t0_s + o.end_s) for o in scenario.outages]
