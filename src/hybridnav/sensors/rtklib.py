@@ -34,6 +34,13 @@ that does not increase) are never silently dropped: each is recorded in
 :attr:`PosSolution.bad_lines` with its line number and reason (``strict=True`` raises on the
 first one instead).
 
+Two parsers, one result: the per-line parser states every rule; the bulk parser (tried first)
+reads a file in one vectorised pass when it can vouch for every data line, and otherwise hands
+the whole file to the per-line parser, so bad lines are always named by the per-line rules.
+The bulk parser converts the numbers with :func:`decimal_fields`, a numba kernel for plain
+decimals that gives Python's ``float`` bits (also used by :mod:`hybridnav.sensors.imu_log`),
+or ``np.loadtxt`` when a token is not a plain decimal or numba is absent.
+
 GPS time
 --------
 GPST runs without leap seconds; ``GPST - UTC`` is the number of leap seconds inserted since the
@@ -47,11 +54,13 @@ December 2025); later times are converted with the last count.
 
 import calendar
 import datetime
+import io
 import math
 from pathlib import Path
 
 import numpy as np
 
+from hybridnav.core._jit import ENABLED as JIT_ENABLED, jit
 from hybridnav.core.constants import rad_to_deg
 from hybridnav.sensors.records import GnssFix
 from hybridnav.sensors.rejections import BadLine, LogFileError
@@ -212,15 +221,20 @@ class PosSolution:
         ``"GPST"``, ``"UTC"`` or ``"JST"`` (as labelled in the file; ``t_s`` is always UTC).
     time_format : str
         ``"calendar"`` (``yyyy/mm/dd hh:mm:ss``) or ``"week_tow"``.
+    parsed_by : str
+        ``"bulk"`` or ``"lines"``: which parser of :func:`read_pos` read the file (the
+        results are the same; this is for tests and profiles).
     """
 
-    def __init__(self, path, columns, bad_lines, header, time_system, time_format):
+    def __init__(self, path, columns, bad_lines, header, time_system, time_format,
+                 parsed_by="lines"):
         self.path = path
         self.columns = columns
         self.bad_lines = bad_lines
         self.header = header
         self.time_system = time_system
         self.time_format = time_format
+        self.parsed_by = parsed_by
 
     def __len__(self):
         return len(self.columns["t_s"])
@@ -321,7 +335,7 @@ def _week_tow_time_s(week_tok, tow_tok):
     return GPS_EPOCH_POSIX_S + week * SECONDS_PER_WEEK + tow
 
 
-def read_pos(path, strict=False):
+def read_pos(path, strict=False, bulk=True):
     """Read an RTKLIB ``.pos`` solution file (lat/lon/height layout) into columns.
 
     Parameters
@@ -330,6 +344,12 @@ def read_pos(path, strict=False):
     strict : bool
         Raise :class:`RtklibFormatError` at the first bad data line instead of recording it
         in ``bad_lines``.
+    bulk : bool
+        Try the bulk parser first (:func:`_read_pos_bulk`: one vectorised pass over the
+        file, for files whose every data line it can vouch for); it gives the per-line
+        parser's result bit for bit, and the per-line parser reads any file it declines
+        (``PosSolution.parsed_by`` says which one did).  ``False`` forces the per-line
+        parser (the reference the bulk one is tested against).
 
     Returns
     -------
@@ -345,9 +365,298 @@ def read_pos(path, strict=False):
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="ascii", errors="replace")
+        raw = path.read_bytes()
     except OSError as exc:
         raise RtklibFormatError("cannot read file (%s)" % exc.strerror, path) from None
+    if bulk:
+        pos = _read_pos_bulk(path, raw)
+        if pos is not None:
+            return pos
+    # the text the per-line parser has always read (ASCII, undecodable bytes replaced)
+    return _read_pos_lines(path, raw.decode("ascii", errors="replace"), strict)
+
+
+def _pos_solution(path, names, time_system, t_file, table, line_nos, bad, header,
+                  time_format, parsed_by):
+    """The :class:`PosSolution` of parsed rows (``t_file`` in the file's time system)."""
+    if time_system == "GPST":
+        t_s = gpst_to_utc(t_file)
+    else:
+        t_s = t_file - _TIME_SYSTEMS[time_system]
+    columns = {"t_s": np.atleast_1d(t_s)}
+    for j, name in enumerate(names):
+        is_int = name in ("q", "num_sats")
+        columns[name] = table[:, j].astype(np.int64) if is_int else table[:, j]
+    columns["line"] = np.asarray(line_nos, dtype=np.int64)
+    return PosSolution(path, columns, bad, header, time_system, time_format, parsed_by)
+
+
+# ---------------------------------------------------------------- bulk number conversion
+# (shared with hybridnav.sensors.imu_log: the two bulk log readers' one token converter)
+
+_POW10 = np.array([10.0 ** k for k in range(23)])  # exact doubles (10**22 < 2**53 * 2**22)
+_MAX_DIGITS = 15  # significant digits: the mantissa stays below 10**15 < 2**53
+
+
+@jit
+def _decimal_fields_kernel(buf, starts, ends, is_sep, collapse, out, ok):
+    """Plain decimal tokens of each line -> ``out[i, :]``; ``ok[i]`` when the line is exactly
+    ``out.shape[1]`` such tokens.
+
+    A token is ``[+-]digits[.digits]`` (``5.`` and ``.5`` too) with at most 15 significant
+    and 22 fraction digits; its value is ``M / 10**k`` with the integer mantissa ``M`` and
+    ``10**k`` both exact doubles, so the one division is the correctly rounded value of the
+    decimal, which is what Python's ``float`` (and ``np.loadtxt``) return (Clinger 1990, "How
+    to read floating point numbers accurately", the exact fast path).  Anything else (an
+    exponent, more digits, a foreign byte, a wrong count) leaves the line not ok for the
+    caller's general path.  ``is_sep`` (256 bools) marks separator bytes; ``collapse``: a
+    run of separators is one (blanks), else exactly one separator between tokens (commas).
+    """
+    n_cols = out.shape[1]
+    for i in range(len(starts)):
+        p = starts[i]
+        e = ends[i]
+        ok[i] = False
+        if collapse:
+            while p < e and is_sep[buf[p]]:
+                p += 1
+        col = 0
+        good = True
+        while p < e:
+            if col == n_cols:
+                good = False
+                break
+            neg = False
+            c = buf[p]
+            if c == 45 or c == 43:  # - +
+                neg = c == 45
+                p += 1
+            mant = 0
+            sig = 0
+            frac = 0
+            n_dig = 0
+            seen_point = False
+            while p < e:
+                c = buf[p]
+                if 48 <= c <= 57:
+                    n_dig += 1
+                    if mant > 0 or c != 48:
+                        sig += 1
+                    mant = mant * 10 + (c - 48)
+                    if seen_point:
+                        frac += 1
+                elif c == 46 and not seen_point:
+                    seen_point = True
+                else:
+                    break
+                p += 1
+            if n_dig == 0 or sig > _MAX_DIGITS or frac > 22:
+                good = False
+                break
+            if p < e and not is_sep[buf[p]]:
+                good = False  # exponent, second point, foreign byte
+                break
+            value = mant / _POW10[frac]
+            out[i, col] = -value if neg else value
+            col += 1
+            if p < e:  # at a separator
+                p += 1
+                if collapse:
+                    while p < e and is_sep[buf[p]]:
+                        p += 1
+                elif p == e:
+                    good = False  # a trailing separator: an empty last field
+                    break
+        ok[i] = good and col == n_cols
+    return 0
+
+
+def decimal_fields(buf, starts, ends, n_cols, separators, collapse):
+    """Convert the plain decimal fields of many lines at once (host wrapper of the kernel).
+
+    Parameters
+    ----------
+    buf : ndarray of uint8
+        The file bytes.
+    starts, ends : ndarray of int64
+        Each line's first byte and end (exclusive; without its line break).
+    n_cols : int
+        Fields per line.
+    separators : bytes
+        The separator bytes.
+    collapse : bool
+        Runs of separators count as one (and may lead or trail the line).
+
+    Returns
+    -------
+    values : ndarray (n, n_cols)
+        Meaningful where ``ok``.
+    ok : ndarray (n,) of bool
+        Lines of exactly ``n_cols`` plain decimals (see :func:`_decimal_fields_kernel`),
+        converted to the bits Python's ``float`` gives; None when numba is not available
+        (the kernel would then be far slower than ``np.loadtxt``: callers use that instead).
+    """
+    if not JIT_ENABLED:
+        return None, None
+    is_sep = np.zeros(256, dtype=np.bool_)
+    is_sep[np.frombuffer(separators, dtype=np.uint8)] = True
+    out = np.empty((len(starts), n_cols))
+    ok = np.zeros(len(starts), dtype=np.bool_)
+    _decimal_fields_kernel(buf, np.asarray(starts, dtype=np.int64), np.asarray(ends, dtype=np.int64),
+                           is_sep, bool(collapse), out, ok)
+    return out, ok
+
+
+# Bytes the bulk parser accepts in data lines (numbers, the date and time separators, blanks).
+_BULK_DATA_BYTES = b"0123456789+-.eE/: \t\n"
+_DATE_TIME_TO_BLANK = bytes.maketrans(b"/:", b"  ")
+# Bytes that break or end a line for str.splitlines()/str.split() beyond \n and \r (the
+# per-line parser's rules): a file holding any is left to the per-line parser.
+_LINE_BREAK_BYTES = (b"\x0b", b"\x0c", b"\x1c", b"\x1d", b"\x1e", b"\x1f")
+_WS = np.zeros(256, dtype=bool)
+_WS[[32, 9]] = True
+_DIGIT = np.zeros(256, dtype=bool)
+_DIGIT[48:58] = True
+# "yyyy/mm/dd hh:mm:ss": byte class of the first 19 bytes of a calendar data line (RTKLIB's
+# "%04d/%02d/%02d %02d:%02d:%0*.*f" time, outtime() of solution.c)
+_CAL_TEMPLATE = "dddd/dd/dd_dd:dd:dd"
+_CAL_DIGIT_COLS = np.array([i for i, c in enumerate(_CAL_TEMPLATE) if c == "d"])
+_CAL_SLASH_COLS = np.array([i for i, c in enumerate(_CAL_TEMPLATE) if c == "/"])
+_CAL_COLON_COLS = np.array([i for i, c in enumerate(_CAL_TEMPLATE) if c == ":"])
+_CAL_BLANK_COL = _CAL_TEMPLATE.index("_")
+_DAYS_IN_MONTH = np.array([31, 28, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31], dtype=np.int64)
+
+
+def _days_from_civil(y, m, d):
+    """Days since 1970-01-01 of proleptic Gregorian dates (int64 arrays; ``calendar.timegm``
+    / 86400).  H. Hinnant, "chrono-compatible low-level date algorithms" (days_from_civil)."""
+    y = y - (m <= 2)
+    era = np.floor_divide(y, 400)
+    yoe = y - era * 400
+    doy = (153 * (m + np.where(m > 2, -3, 9)) + 2) // 5 + d - 1
+    doe = yoe * 365 + yoe // 4 - yoe // 100 + doy
+    return era * 146097 + doe - 719468
+
+
+def _read_pos_bulk(path, raw):
+    """The bulk parser of :func:`read_pos`: the per-line parser's result, or None.
+
+    It vouches for a file only if the per-line rules cannot reject or read any of its lines
+    differently: no line breaks other than LF and CR LF; no data line starting with a blank;
+    data lines all in one time form (calendar lines laid out as RTKLIB writes them,
+    ``yyyy/mm/dd hh:mm:ss...``, and no other ``/`` or ``:``; week/tow lines with an all-digit
+    week), each of the expected field count; every date, time of day, quality and ``ns`` in
+    range, every value finite and the times strictly increasing.  Anything else returns None:
+    the per-line parser then reads the whole file, so bad lines are always found and named by
+    the per-line rules.  The numbers: :func:`decimal_fields` (plain decimals, numba), else one
+    ``np.loadtxt`` over the number bytes; both give the bits of Python's ``float`` (loadtxt
+    converts with the same correctly rounded ``PyOS_string_to_double``; the tests compare the
+    two parsers on real, made and randomly damaged files).
+    """
+    if any(b in raw for b in _LINE_BREAK_BYTES):
+        return None
+    if b"\r" in raw:
+        if raw.count(b"\r") != raw.count(b"\r\n"):
+            return None
+        raw = raw.replace(b"\r\n", b"\n")
+    # the lines of raw.split(b"\n") (a final empty one included), as byte ranges
+    buf = np.frombuffer(raw, dtype=np.uint8)
+    nl = np.flatnonzero(buf == 10)
+    starts = np.concatenate(([0], nl + 1))
+    lengths = np.concatenate((nl, [len(raw)])) - starts
+    nonempty = np.flatnonzero(lengths > 0)
+    first = buf[starts[nonempty]]
+    header = []  # (line_no, text without the %)
+    # header lines, blank-led lines: few; Python for them only
+    special = nonempty[(first == 37) | _WS[first]]
+    for i in special.tolist():
+        stripped = raw[starts[i]:starts[i] + lengths[i]].strip()
+        if not stripped:
+            continue
+        if not stripped.startswith(b"%"):
+            return None  # a data line led by blanks
+        header.append((i + 1, stripped[1:].decode("ascii", errors="replace")))
+    is_data = np.zeros(len(starts), dtype=bool)
+    is_data[nonempty] = True
+    is_data[special] = False
+    data_idx = np.flatnonzero(is_data)
+    n = len(data_idx)
+    if n == 0:
+        return None
+    first_data = int(data_idx[0])
+    names, time_system = _parse_header(path, [h for h in header if h[0] <= first_data])
+    if data_idx[-1] - data_idx[0] + 1 == n:  # contiguous: slice, no copy of lines
+        data = raw[starts[data_idx[0]]:starts[data_idx[-1]] + lengths[data_idx[-1]]]
+        line_starts = starts[data_idx] - starts[data_idx[0]]
+    else:
+        data = b"\n".join([raw[a:a + k] for a, k in zip(starts[data_idx].tolist(),
+                                                         lengths[data_idx].tolist())])
+        line_starts = np.concatenate(([0], np.cumsum(lengths[data_idx] + 1)[:-1]))
+    dbuf = np.frombuffer(data, dtype=np.uint8)
+    n_slash, n_colon = data.count(b"/"), data.count(b":")
+    if n_slash == 2 * n and n_colon == 2 * n:
+        time_format = "calendar"
+        if np.any(lengths[data_idx] < len(_CAL_TEMPLATE)):
+            return None
+        head = dbuf[line_starts[:, None] + np.arange(len(_CAL_TEMPLATE))]
+        if not (_DIGIT[head[:, _CAL_DIGIT_COLS]].all() and (head[:, _CAL_SLASH_COLS] == 47).all()
+                and (head[:, _CAL_COLON_COLS] == 58).all() and _WS[head[:, _CAL_BLANK_COL]].all()):
+            return None
+        n_time = 6
+    elif n_slash == 0 and n_colon == 0:
+        time_format = "week_tow"
+        # the week (token 0) must be digits only, as int() reads it
+        token_end = np.append(np.flatnonzero(_WS[dbuf] | (dbuf == 10)), len(dbuf))
+        end0 = token_end[np.searchsorted(token_end, line_starts)]
+        non_digit = np.flatnonzero(~_DIGIT[dbuf] & ~_WS[dbuf] & (dbuf != 10))
+        if np.any(np.searchsorted(non_digit, end0) != np.searchsorted(non_digit, line_starts)):
+            return None
+        n_time = 2
+    else:
+        return None
+    n_cols = n_time + len(names)
+    table, ok = decimal_fields(dbuf, line_starts, line_starts + lengths[data_idx], n_cols,
+                               b" \t/:", True)
+    if ok is None or not ok.all():
+        # exponents, long mantissas, no numba: loadtxt over the number bytes (date and time
+        # separators turned into blanks)
+        if data.translate(None, _BULK_DATA_BYTES):
+            return None
+        try:
+            table = np.loadtxt(io.BytesIO(data.translate(_DATE_TIME_TO_BLANK)), dtype=float,
+                               ndmin=2, comments=None)
+        except ValueError:
+            return None
+    if table.shape != (n, n_cols) or not np.all(np.isfinite(table)):
+        return None
+    if time_format == "calendar":
+        y, m, d, hh, mm = (table[:, j].astype(np.int64) for j in range(5))
+        ss = table[:, 5]
+        if not (np.all((y >= 1) & (y <= 9999) & (m >= 1) & (m <= 12) & (d >= 1))
+                and np.all((hh <= 23) & (mm <= 59) & (ss >= 0.0) & (ss < 61.0))):
+            return None
+        leap = (y % 4 == 0) & ((y % 100 != 0) | (y % 400 == 0))
+        if np.any(d > _DAYS_IN_MONTH[m - 1] + (leap & (m == 2))):
+            return None
+        # the per-line sum: integer seconds (exact) plus the float seconds, one rounding
+        t_file = (_days_from_civil(y, m, d) * 86400 + hh * 3600 + mm * 60) + ss
+    else:
+        week, tow = table[:, 0], table[:, 1]
+        if not (np.all(week < 2 ** 31) and np.all((tow >= 0.0) & (tow < SECONDS_PER_WEEK))):
+            return None
+        t_file = (GPS_EPOCH_POSIX_S + week.astype(np.int64) * SECONDS_PER_WEEK) + tow
+    values = table[:, n_time:]
+    q = values[:, names.index("q")]
+    ns = values[:, names.index("num_sats")]
+    if not (np.all((q == np.trunc(q)) & (q >= 0) & (q <= _MAX_Q))
+            and np.all((ns == np.trunc(ns)) & (ns >= 0)) and np.all(np.diff(t_file) > 0)):
+        return None
+    return _pos_solution(path, names, time_system, t_file, values, data_idx + 1, [],
+                         [h for _, h in header], time_format, "bulk")
+
+
+def _read_pos_lines(path, text, strict=False):
+    """The per-line parser of :func:`read_pos` (every rule of a bad line is stated here)."""
     header = []  # (line_no, text without the %)
     names = None
     n_fields = None
@@ -421,18 +730,9 @@ def read_pos(path, strict=False):
     if not times:
         raise RtklibFormatError("no valid data lines (%d bad)" % len(bad), path)
 
-    t_file = np.array(times, dtype=float)
-    if time_system == "GPST":
-        t_s = gpst_to_utc(t_file)
-    else:
-        t_s = t_file - _TIME_SYSTEMS[time_system]
-    table = np.array(values, dtype=float)
-    columns = {"t_s": np.atleast_1d(t_s)}
-    for j, name in enumerate(names):
-        is_int = name in ("q", "num_sats")
-        columns[name] = table[:, j].astype(np.int64) if is_int else table[:, j]
-    columns["line"] = np.array(line_nos, dtype=np.int64)
-    return PosSolution(path, columns, bad, [h for _, h in header], time_system, time_format)
+    return _pos_solution(path, names, time_system, np.array(times, dtype=float),
+                         np.array(values, dtype=float), line_nos, bad,
+                         [h for _, h in header], time_format, "lines")
 
 
 #: RTKLIB solution quality Q -> GGA fix quality (see :func:`gga_quality_from_rtklib_q`).
@@ -463,41 +763,53 @@ def pos_to_fixes(pos):
     file has velocities (the track is noise when the speed is near zero); ``alt_msl_m`` and
     ``geoid_sep_m`` are None (a ``.pos`` height is ellipsoidal unless the header says
     geodetic); ``date_ymd``/``tod_s`` from ``t_s`` (UTC); ``sentences = "RTKLIB-POS"``.
+
+    Column by column (the calendar date once per UTC day); the records get exactly the
+    attributes ``GnssFix(**fields)`` sets, without its per-field keyword handling (most of the
+    cost of thousands of records).  Columnar users should take ``pos.columns`` instead.
     """
     c = pos.columns
     n = len(pos)
     has_vel = "vel_north_mps" in c and "vel_east_mps" in c
+    none = [None] * n
 
     def col(name):
-        return c[name].tolist() if name in c else [None] * n
+        return c[name].tolist() if name in c else none
 
     t_s = c["t_s"].tolist()
-    lat, lon = c["lat_deg"].tolist(), c["lon_deg"].tolist()
-    hae, msl = col("alt_hae_m"), col("alt_msl_m")
+    whole = list(map(math.floor, t_s))
+    tod = [(w % 86400) + round(t - w, 6) for t, w in zip(t_s, whole)]  # file resolution <= 1 us
+    days = {}
+    for day in set(w // 86400 for w in whole):
+        d = datetime.datetime.fromtimestamp(day * 86400, tz=datetime.timezone.utc)
+        days[day] = (d.year, d.month, d.day)
+    date = [days[w // 86400] for w in whole]
     q = c["q"].tolist()
-    ns = c["num_sats"].tolist()
-    sn, se, su = col("sigma_north_m"), col("sigma_east_m"), col("sigma_up_m")
     vn, ve, vu = col("vel_north_mps"), col("vel_east_mps"), col("vel_up_mps")
+    if has_vel:
+        speed = list(map(math.hypot, vn, ve))
+        track = [rad_to_deg(a) % 360.0 for a in map(math.atan2, ve, vn)]
+    else:
+        speed = track = none
+    fields = {
+        "t_s": t_s, "tod_s": tod, "date_ymd": date,
+        "lat_deg": c["lat_deg"].tolist(), "lon_deg": c["lon_deg"].tolist(),
+        "alt_hae_m": col("alt_hae_m"), "alt_msl_m": col("alt_msl_m"),
+        "speed_mps": speed, "track_deg": track,
+        "vel_north_mps": vn, "vel_east_mps": ve,
+        "vel_down_mps": none if vu is none else [-v for v in vu],
+        "fix_quality": list(map(gga_quality_from_rtklib_q, q)), "valid": [v != 0 for v in q],
+        "num_sats": c["num_sats"].tolist(),
+        "sigma_north_m": col("sigma_north_m"), "sigma_east_m": col("sigma_east_m"),
+        "sigma_down_m": col("sigma_up_m"),
+        "sentences": ["RTKLIB-POS"] * n,
+    }
+    names = GnssFix.FIELDS
+    columns = [fields.get(name, none) for name in names]
     fixes = []
-    for i in range(n):
-        t = t_s[i]
-        whole = math.floor(t)
-        day = datetime.datetime.fromtimestamp(whole, tz=datetime.timezone.utc)
-        speed = track = None
-        if has_vel:
-            speed = math.hypot(vn[i], ve[i])
-            track = rad_to_deg(math.atan2(ve[i], vn[i])) % 360.0
-        fixes.append(GnssFix(
-            t_s=t,
-            tod_s=(whole % 86400) + round(t - whole, 6),  # file resolution <= 1 us
-            date_ymd=(day.year, day.month, day.day),
-            lat_deg=lat[i], lon_deg=lon[i], alt_hae_m=hae[i], alt_msl_m=msl[i],
-            speed_mps=speed, track_deg=track,
-            vel_north_mps=vn[i], vel_east_mps=ve[i],
-            vel_down_mps=None if vu[i] is None else -vu[i],
-            fix_quality=gga_quality_from_rtklib_q(q[i]), valid=q[i] != 0,
-            num_sats=ns[i],
-            sigma_north_m=sn[i], sigma_east_m=se[i], sigma_down_m=su[i],
-            sentences="RTKLIB-POS",
-        ))
+    new = GnssFix.__new__
+    for row in zip(*columns):
+        fix = new(GnssFix)
+        fix.__dict__.update(zip(names, row))
+        fixes.append(fix)
     return fixes
