@@ -1,16 +1,32 @@
 """core/ins15.py: strapdown mechanisation against exact truth, and the error-state transition.
 
 References: the simulator's truth (sim/trajectory.py, inverse mechanisation of an analytic
-route), an analytic coning motion integrated here by Gauss-Legendre quadrature, and
-finite differences of the mechanisation itself for the error-state Jacobian.
+route), an analytic coning motion integrated here by Gauss-Legendre quadrature,
+finite differences of the mechanisation itself for the error-state Jacobian, dense numpy
+products of ``Phi`` and ``Q`` written here from the documented error model (the covariance
+step), the frozen pre-issue-6 kernel (``benchmarks/_ins15_baseline.py``) over 10,000 steps,
+and the float64 run for the float32 specialisation (bounds from float32's unit roundoff).
 """
 
+import importlib.util
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from hybridnav.core import _jit
 from hybridnav.core import ins15 as k
+from hybridnav.core.constants import (
+    WGS84_A_M,
+    WGS84_E2,
+    WGS84_F,
+    WGS84_GAMMA_E_MPS2,
+    WGS84_K_SOMIGLIANA,
+    WGS84_M,
+    WGS84_OMEGA_IE_RADPS,
+)
 from hybridnav.core.earth import earth_rate_n, normal_gravity
 from hybridnav.core.frames import curvilinear_offset_from_geodetic
 from hybridnav.core.rotation import dcm_from_euler, dcm_from_quat, quat_from_dcm, quat_from_euler, quat_multiply
@@ -291,3 +307,284 @@ def test_process_noise_grows_the_covariance_as_documented():
     Pm = run(prm)
     # and it integrates into the attitude: sigma^2 q T^3 / 3 for T << tau, q = 2 sigma^2 / tau
     assert Pm[k.ATT + 2, k.ATT + 2] == pytest.approx(2e-8 / 5000.0 * T ** 3 / 3.0, rel=0.01)
+
+
+# ---------------------------------------------------------------------------
+# covariance propagation (issue 6: the block-structured Phi P Phi^T) and float32 buffers
+# ---------------------------------------------------------------------------
+BASELINE = Path(__file__).resolve().parents[2] / "benchmarks" / "_ins15_baseline.py"
+
+
+def _baseline_kernel():
+    """The frozen pre-issue-6 kernel (dense F dt, two passes over its non-zeros, symmetrisation).
+
+    Loaded under the module name ``benchmarks/ins15_kernel.py`` uses: numba's on-disk cache of
+    a function refers to its module by name, so one file must always be loaded under one name.
+    """
+    name = "hybridnav_ins15_baseline"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, BASELINE)
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod
+        spec.loader.exec_module(mod)
+    return sys.modules[name]
+
+
+def _weaving_drive(n_samples, seed=5, dtype=np.float64):
+    """Noisy IMU rates of a weaving, speeding-up car at 100 Hz: every entry of F is non-zero."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n_samples) * 0.01
+    gyro = rng.normal(0.0, 1e-3, (n_samples, 3))
+    gyro[:, 2] += 0.15 * np.sin(2.0 * np.pi * t / 20.0)
+    acc = rng.normal(0.0, 0.03, (n_samples, 3))
+    acc[:, 0] += 0.3 * np.sin(2.0 * np.pi * t / 60.0)
+    acc[:, 1] += 1.5 * np.sin(2.0 * np.pi * t / 20.0)
+    acc[:, 2] -= 9.806
+    return gyro.astype(dtype), acc.astype(dtype), np.full(n_samples, 0.01, dtype=dtype)
+
+
+def _moving_filter(n, tau_s, seed=1):
+    """Nominal state with biases (and scale factors), a dense random covariance and noise parameters."""
+    nom = np.zeros(k.NOM_SIZE)
+    nom[k.NOM_ORIGIN:k.NOM_ORIGIN + 3] = (0.785, 0.133, 250.0)
+    nom[k.NOM_VEL:k.NOM_VEL + 3] = (12.0, 2.0, -0.1)
+    nom[k.NOM_Q:k.NOM_Q + 4] = quat_from_euler(0.05, -0.03, 0.7)
+    nom[k.NOM_BG:k.NOM_BG + 3] = (1e-4, -2e-4, 5e-5)
+    nom[k.NOM_BA:k.NOM_BA + 3] = (0.01, -0.02, 0.03)
+    if n == 21:
+        nom[k.NOM_SG:k.NOM_SG + 3] = (1e-3, -2e-3, 5e-4)
+        nom[k.NOM_SA:k.NOM_SA + 3] = (-1e-3, 4e-4, 6e-4)
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(n, n)) * 0.1
+    P = (a @ a.T + 1e-3 * np.eye(n)).ravel()  # dense: every block of P Phi^T is exercised
+    prm = np.array([1e-3, 1e-2, 1e-5, tau_s, 1e-3, tau_s, 1e-6, 2e-6])
+    return nom, P, prm
+
+
+def _dcm_textbook(q):
+    """C_nb of q = (w, x, y, z), Groves 2013 section 2.2.3, written with 2.0 * (...)."""
+    w, x, y, z = q
+    return np.array([
+        [w * w + x * x - y * y - z * z, 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), w * w - x * x + y * y - z * z, 2.0 * (y * z - w * x)],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), w * w - x * x - y * y + z * z],
+    ])
+
+
+def _skew(v):
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _dense_phi_and_q(nom, n, dtheta, dv, dt, prm):
+    """Phi = I + F dt and Q dt of one step, written out densely from the documented error model.
+
+    ``propagate_increments``' docstring (Groves 2013 eqs. 14.63-14.64 in the package sign
+    convention), with the Earth model written here: WGS84 radii (Groves eqs. 2.105-2.106),
+    Earth rate (eq. 2.123), transport rate (eq. 5.44), the derivative of the TR8350.2 normal
+    gravity with height (analytic), all at the start of the step.
+    """
+    a = WGS84_A_M
+    e2 = WGS84_E2
+
+    def radii(lat):
+        w2 = 1.0 - e2 * math.sin(lat) ** 2
+        return a * (1.0 - e2) / w2 ** 1.5, a / math.sqrt(w2)
+
+    lat0, _, h0 = nom[k.NOM_ORIGIN:k.NOM_ORIGIN + 3]
+    rn0, re0 = radii(lat0)
+    lat = lat0 + nom[k.NOM_POS] / (rn0 + h0)
+    h = h0 - nom[k.NOM_POS + 2]
+    rn, re = radii(lat)
+    vn, ve, _ = nom[k.NOM_VEL:k.NOM_VEL + 3]
+    w_ie = WGS84_OMEGA_IE_RADPS * np.array([math.cos(lat), 0.0, -math.sin(lat)])
+    w_en = np.array([ve / (re + h), -vn / (rn + h), -ve * math.tan(lat) / (re + h)])
+    s2 = math.sin(lat) ** 2
+    g0 = WGS84_GAMMA_E_MPS2 * (1.0 + WGS84_K_SOMIGLIANA * s2) / math.sqrt(1.0 - e2 * s2)
+    dg_ddown = g0 * (2.0 / a * (1.0 + WGS84_F + WGS84_M - 2.0 * WGS84_F * s2) - 6.0 * h / a ** 2)
+    sg = nom[k.NOM_SG:k.NOM_SG + 3] if n == 21 else np.zeros(3)
+    sa = nom[k.NOM_SA:k.NOM_SA + 3] if n == 21 else np.zeros(3)
+    omega_b = (np.asarray(dtheta) - nom[k.NOM_BG:k.NOM_BG + 3] * dt) / (1.0 + sg) / dt
+    f_b = (np.asarray(dv) - nom[k.NOM_BA:k.NOM_BA + 3] * dt) / (1.0 + sa) / dt
+    c = _dcm_textbook(nom[k.NOM_Q:k.NOM_Q + 4])
+    F = np.zeros((n, n))
+    p, v, t, bg, ba = (slice(s, s + 3) for s in (k.POS, k.VEL, k.ATT, k.BG, k.BA))
+    F[p, v] = np.diag([(rn0 + h0) / (rn + h), (re0 + h0) * math.cos(lat0) / ((re + h) * math.cos(lat)), 1.0])
+    F[v, t] = _skew(c @ f_b)
+    F[v, v] = -_skew(2.0 * w_ie + w_en)
+    F[k.VEL + 2, k.POS + 2] = dg_ddown
+    F[v, ba] = -c
+    F[t, t] = -_skew(w_ie + w_en)
+    F[k.ATT, k.VEL + 1] = 1.0 / (re + h)
+    F[k.ATT + 1, k.VEL] = -1.0 / (rn + h)
+    F[k.ATT + 2, k.VEL + 1] = -math.tan(lat) / (re + h)
+    F[t, bg] = c
+    if n == 21:
+        F[v, k.SA:k.SA + 3] = -c @ np.diag(f_b)
+        F[t, k.SG:k.SG + 3] = c @ np.diag(omega_b)
+    gyro_arw, acc_vrw, bg_sigma, bg_tau, ba_sigma, ba_tau, sg_rw, sa_rw = prm
+    q = np.zeros(n)
+    q[t] = gyro_arw ** 2
+    q[v] = acc_vrw ** 2
+    if bg_tau > 0.0:
+        F[bg, bg] = -np.eye(3) / bg_tau
+        q[bg] = 2.0 * bg_sigma ** 2 / bg_tau
+    else:
+        q[bg] = bg_sigma ** 2
+    if ba_tau > 0.0:
+        F[ba, ba] = -np.eye(3) / ba_tau
+        q[ba] = 2.0 * ba_sigma ** 2 / ba_tau
+    else:
+        q[ba] = ba_sigma ** 2
+    if n == 21:
+        q[k.SG:k.SG + 3] = sg_rw ** 2
+        q[k.SA:k.SA + 3] = sa_rw ** 2
+    return np.eye(n) + F * dt, np.diag(q * dt)
+
+
+@pytest.mark.parametrize("n", [15, 21])
+@pytest.mark.parametrize("tau_s", [0.0, 300.0])
+def test_covariance_step_equals_dense_phi_p_phi_t_plus_q(n, tau_s):
+    """Each step's P+ and Phi_acc+ against numpy products of the dense Phi and Q written from the model."""
+    gyro, acc, dt = _weaving_drive(60)
+    nom, P, prm = _moving_filter(n, tau_s)
+    phi = np.eye(n).ravel()
+    work = np.zeros(k.work_size(n))
+    for s in range(len(dt)):
+        dtheta = gyro[s] * dt[s]
+        dv = acc[s] * dt[s]
+        phi_d, q_d = _dense_phi_and_q(nom, n, dtheta, dv, dt[s], prm)
+        P_ref = phi_d @ P.reshape(n, n) @ phi_d.T + q_d
+        acc_ref = phi_d @ phi.reshape(n, n)
+        assert k.propagate_increments(nom, P, n, *dtheta, *dv, dt[s], prm, phi, 1, work) == k.STATUS_OK
+        Pm = P.reshape(n, n)
+        # rounding only (summation order): 1e-13 of the largest entry; the dropped-term size
+        # of a wrong block would be dt * |F_ij| * |P| ~ 1e-9 or more
+        assert np.max(np.abs(Pm - P_ref)) < 1e-13 * np.max(np.abs(P_ref)), s
+        assert np.max(np.abs(phi.reshape(n, n) - acc_ref)) < 1e-13 * np.max(np.abs(acc_ref)), s
+        assert np.array_equal(Pm, Pm.T)  # exactly symmetric (the upper triangle is mirrored)
+
+
+@pytest.mark.parametrize("n", [15, 21])
+@pytest.mark.parametrize("tau_s", [0.0, 300.0])
+@pytest.mark.parametrize("accumulate_phi", [0, 1])
+def test_propagation_agrees_with_the_previous_kernel_over_10000_steps(n, tau_s, accumulate_phi):
+    """The block-structured kernel against the frozen dense one (benchmarks/_ins15_baseline.py).
+
+    Acceptance of issue 6: state 1e-12 relative, P and Phi_acc 1e-12 of their largest entry, over
+    10,000 steps (200 without numba: the plain-Python kernels are ~1000x slower).
+    """
+    old = _baseline_kernel()
+    n_steps = 10_000 if _jit.ENABLED else 200
+    gyro, acc, dt = _weaving_drive(n_steps)
+    out = []
+    for mod in (old, k):
+        nom, P, prm = _moving_filter(n, tau_s)
+        phi = np.eye(n).ravel()
+        work = np.zeros(k.work_size(n))
+        st, kk = mod.propagate_rates_batch(nom, P, n, gyro, acc, dt, 0, n_steps, prm, phi, accumulate_phi, work)
+        assert (st, kk) == (k.STATUS_OK, n_steps)
+        out.append((nom, P, phi))
+    (nom_old, P_old, phi_old), (nom_new, P_new, phi_new) = out
+    used = np.abs(nom_old) > 0.0
+    assert np.all(nom_new[~used] == 0.0)
+    assert np.max(np.abs(nom_new[used] - nom_old[used]) / np.abs(nom_old[used])) <= 1e-12
+    assert np.max(np.abs(P_new - P_old)) <= 1e-12 * np.max(np.abs(P_old))
+    assert np.max(np.abs(phi_new - phi_old)) <= 1e-12 * np.max(np.abs(phi_old))
+    if accumulate_phi == 0:
+        assert np.array_equal(phi_new, np.eye(n).ravel())  # untouched without the option
+    # the run moved the filter: the comparison is not between two unchanged buffers
+    assert np.max(np.abs(P_old - _moving_filter(n, tau_s)[1])) > 1e-3 * np.max(np.abs(P_old))
+
+
+def test_non_finite_covariance_result_is_rejected_and_leaves_the_state_untouched():
+    """The finiteness check of P+ stays: a NaN or an overflow in P never reaches the state."""
+    n = 15
+    gyro, acc, dt = _weaving_drive(2)
+    for bad in ("nan", "overflow"):
+        nom, P, prm = _moving_filter(n, 300.0)
+        if bad == "nan":
+            P[k.ATT * n + k.BA + 1] = math.nan  # one off-diagonal entry, and its mirror image
+            P[(k.BA + 1) * n + k.ATT] = math.nan
+        else:
+            # north position and velocity fully correlated at 1.79e308: P_NN+ = P_NN + 2 K dt P_NV
+            # + ... = 1.79e308 (1 + 2 K dt) overflows
+            for i in (k.POS, k.VEL):
+                for j in (k.POS, k.VEL):
+                    P[i * n + j] = 1.79e308
+        phi = np.eye(n).ravel()
+        work = np.zeros(k.work_size(n))
+        nom0, P0, phi0 = nom.copy(), P.copy(), phi.copy()
+        with np.errstate(over="ignore", invalid="ignore"):  # plain-Python kernels (no numba) on numpy scalars
+            st = k.propagate_increments(nom, P, n, *(gyro[0] * dt[0]), *(acc[0] * dt[0]), dt[0], prm, phi, 1, work)
+        assert st == k.STATUS_NONFINITE_RESULT, bad
+        assert np.array_equal(nom, nom0) and np.array_equal(P, P0, equal_nan=True) and np.array_equal(phi, phi0)
+
+
+def test_dcm_from_quat_is_the_textbook_matrix_to_the_bit_and_type_homogeneous():
+    """Doubling written t + t: the float64 matrix is bit-identical to 2.0 * t, and float32 stays float32."""
+    rng = np.random.default_rng(8)
+    for _ in range(200):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        got = np.array(dcm_from_quat(tuple(float(x) for x in q))).reshape(3, 3)
+        assert np.array_equal(got, _dcm_textbook(q))
+    q32 = tuple(np.float32(x) for x in (0.9, 0.1, -0.2, 0.3))
+    c32 = dcm_from_quat(q32)
+    if _jit.ENABLED:
+        # numba's type of the returned tuple: nine float32, indexable at run time
+        sig = dcm_from_quat.overloads[dcm_from_quat.nopython_signatures[-1].args].signature
+        assert str(sig.return_type) == "UniTuple(float32 x 9)", sig
+    else:
+        assert all(type(x) is np.float32 for x in c32)  # NumPy >= 2: float32 op float32 stays float32
+
+
+@pytest.mark.parametrize("n", [15, 21])
+def test_float32_buffers_compile_and_track_the_float64_run(n):
+    """Every buffer float32 (nom, P, work, prm, phi_acc, inputs): 300 steps against float64 from the same values.
+
+    Bounds from float32's unit roundoff u = 2**-24 (5.96e-8), assuming every step rounds every
+    stored value once and nothing cancels (worst case, linear in the N = 300 steps):
+
+    * attitude: the quaternion's 4 components are rounded each step, an error of up to
+      2 u rad per step (the rotation angle is twice the vector part): 2 N u = 3.6e-5 rad;
+    * velocity (|v| < 16 m/s): its own rounding 16 u m/s per step, plus the tilt error
+      times gravity integrated over T = 3 s: 16 N u + 9.81 * 2 N u * T = 1.34e-3 m/s;
+    * position offset (< 64 m): 64 u m per step plus the velocity error integrated:
+      64 N u + 1.34e-3 * T = 5.2e-3 m;
+    * P and Phi_acc relative to their largest entry: each step rounds P Phi^T, the new P
+      and the F dt coefficients, each an error of u times the largest entry, and adds up to
+      ~12 float32 products per entry (12 u): (3 + 12) N u = 2.7e-4.
+
+    Measured when this test was written (15 / 21 states): attitude 4.4e-7 / 1.0e-6 rad,
+    velocity 5.4e-6 / 5.2e-6 m/s, position 1.3e-5 / 1.2e-5 m, P 2.0e-6 / 3.9e-6, Phi_acc
+    1.9e-6 / 2.2e-6 (rounding errors do not add up linearly: the bounds are worst cases).
+    """
+    u = 2.0 ** -24
+    n_steps = 300
+    T = n_steps * 0.01
+    gyro, acc, dt = _weaving_drive(n_steps, dtype=np.float32)
+    nom, P, prm = _moving_filter(n, 300.0)
+    runs = {}
+    for dtype in (np.float32, np.float64):
+        # the float64 run starts from the float32 values: only the arithmetic differs
+        b = [x.astype(np.float32).astype(dtype) for x in (nom, P, prm, np.eye(n).ravel())]
+        work = np.zeros(k.work_size(n), dtype=dtype)
+        st, kk = k.propagate_rates_batch(b[0], b[1], n, gyro.astype(dtype), acc.astype(dtype), dt.astype(dtype),
+                                         0, n_steps, b[2], b[3], 1, work)
+        assert (st, kk) == (k.STATUS_OK, n_steps)
+        assert all(x.dtype == dtype for x in b)
+        runs[dtype] = [x.astype(np.float64) for x in (b[0], b[1], b[3])]
+    if _jit.ENABLED:
+        assert any("array(float32" in str(sig.args[0]) for sig in k.propagate_rates_batch.nopython_signatures)
+    (nom32, P32, phi32), (nom64, P64, phi64) = runs[np.float32], runs[np.float64]
+    att = np.linalg.norm(k.attitude_error(tuple(nom64[k.NOM_Q:k.NOM_Q + 4]), tuple(nom32[k.NOM_Q:k.NOM_Q + 4])))
+    assert att < 2 * n_steps * u
+    assert np.max(np.abs(nom32[k.NOM_VEL:k.NOM_VEL + 3] - nom64[k.NOM_VEL:k.NOM_VEL + 3])) < \
+        16 * n_steps * u + 9.81 * 2 * n_steps * u * T
+    assert np.max(np.abs(nom64[k.NOM_POS:k.NOM_POS + 3])) < 64.0
+    assert np.max(np.abs(nom32[k.NOM_POS:k.NOM_POS + 3] - nom64[k.NOM_POS:k.NOM_POS + 3])) < \
+        64 * n_steps * u + (16 * n_steps * u + 9.81 * 2 * n_steps * u * T) * T
+    assert np.max(np.abs(P32 - P64)) < 15 * n_steps * u * np.max(np.abs(P64))
+    assert np.max(np.abs(phi32 - phi64)) < 15 * n_steps * u * np.max(np.abs(phi64))
+    # the float64 run really is float64 (else the comparison would be vacuous)
+    assert np.max(np.abs(P32 - P64)) > 0.0

@@ -71,7 +71,7 @@ import math
 from hybridnav.core._jit import jit
 from hybridnav.core.earth import earth_rate_n, normal_gravity, radii_of_curvature, transport_rate_n
 from hybridnav.core.frames import curvilinear_offset_rate, geodetic_from_curvilinear_offset
-from hybridnav.core.linalg import all_finite, symmetrize_inplace
+from hybridnav.core.linalg import all_finite
 from hybridnav.core.rotation import dcm_from_quat, quat_multiply, quat_normalize
 
 # ---------------------------------------------------------------------------
@@ -135,7 +135,8 @@ def work_size(n_state):
     return 3 * n_state * n_state + 16
 
 
-# work layout: W_F (n*n) = F dt, W_A (n*n) = Phi P or Phi Phi_acc, W_B (n*n) the new P
+# work layout: W_F (n*n; CF_SIZE used) the coefficients of F dt, W_A (n*n) P Phi^T, W_B (n*n) the new P,
+# then 16 floats: the new nominal state
 
 
 @jit
@@ -197,6 +198,168 @@ def _gravity_gradient_down(lat_rad, alt_hae_m):
     return 0.5 * (normal_gravity(lat_rad, alt_hae_m - 1.0) - normal_gravity(lat_rad, alt_hae_m + 1.0))
 
 
+# Coefficients of F dt in the first region of ``work`` (offsets from its start), written by
+# propagate_increments and read by _phi_apply
+CF_KN = 0  # d(dp_N)/d(dv_N) dt (offset-rate factor)
+CF_KE = 1  # d(dp_E)/d(dv_E) dt
+CF_KD = 2  # d(dp_D)/d(dv_D) dt (= dt)
+CF_GG = 3  # d(dv_D)/d(dp_D) dt (gravity gradient)
+CF_COR = 4  # (2 w_ie + w_en) dt, 3: d(dv)/d(dv) = -[. x]
+CF_F = 7  # f_n dt, 3: d(dv)/d(psi) = [. x]
+CF_C = 10  # C_nb dt, 9 (row-major): d(dv)/d(dba) = -C, d(psi)/d(dbg) = +C
+CF_WIN = 19  # w_in dt, 3: d(psi)/d(psi) = -[. x]
+CF_TE = 22  # d(psi_N)/d(dv_E) dt = dt / (R_E + h)
+CF_TN = 23  # d(psi_E)/d(dv_N) dt = -dt / (R_N + h)
+CF_TD = 24  # d(psi_D)/d(dv_E) dt = -tan(lat) dt / (R_E + h)
+CF_PHI_BG = 25  # Phi of each gyro bias: 1 - dt / tau (1 for a random walk)
+CF_PHI_BA = 26  # the same for the accelerometer biases
+CF_CF = 27  # C_nb diag(f_b) dt, 9: d(dv)/d(dsa) = -(.)  (n_state 21)
+CF_CG = 36  # C_nb diag(omega_b) dt, 9: d(psi)/d(dsg) = +(.)  (n_state 21)
+CF_SIZE = 45
+
+
+@jit
+def _phi_apply(cf, c0, n, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
+    """``y = Phi x`` for ``n`` vectors, with ``Phi = I + F dt`` written out block by block.
+
+    The error-state ``F`` (:func:`propagate_increments`, Groves 2013 eqs. 14.63-14.64 in the
+    package sign convention) has a fixed structure: ``F dt`` is read from the coefficients
+    ``cf[c0 + CF_*]`` and only its non-zero 3x3 blocks (diagonal, skew-symmetric, full or
+    single entries) are multiplied, with every vector component in a local.
+
+    Vector ``v`` (``0 <= v < n``) is ``x[k] = src[s0 + v*s_vec + k*s_el]`` and its image goes
+    to ``dst[d0 + v*d_vec + k*d_el]``; each vector is read entirely before it is written, so
+    ``dst`` may be ``src`` (in place).  With ``upper`` 1 only the blocks of components
+    ``k >= 3 * (v // 3)`` are written (the upper triangle and the diagonal block, for a
+    symmetric result whose lower triangle the caller copies).
+    """
+    kn = cf[c0 + CF_KN]
+    ke = cf[c0 + CF_KE]
+    kd = cf[c0 + CF_KD]
+    gg = cf[c0 + CF_GG]
+    ox = cf[c0 + CF_COR]
+    oy = cf[c0 + CF_COR + 1]
+    oz = cf[c0 + CF_COR + 2]
+    fx = cf[c0 + CF_F]
+    fy = cf[c0 + CF_F + 1]
+    fz = cf[c0 + CF_F + 2]
+    c00 = cf[c0 + CF_C]
+    c01 = cf[c0 + CF_C + 1]
+    c02 = cf[c0 + CF_C + 2]
+    c10 = cf[c0 + CF_C + 3]
+    c11 = cf[c0 + CF_C + 4]
+    c12 = cf[c0 + CF_C + 5]
+    c20 = cf[c0 + CF_C + 6]
+    c21 = cf[c0 + CF_C + 7]
+    c22 = cf[c0 + CF_C + 8]
+    wx = cf[c0 + CF_WIN]
+    wy = cf[c0 + CF_WIN + 1]
+    wz = cf[c0 + CF_WIN + 2]
+    te = cf[c0 + CF_TE]
+    tn = cf[c0 + CF_TN]
+    td = cf[c0 + CF_TD]
+    pg = cf[c0 + CF_PHI_BG]
+    pa = cf[c0 + CF_PHI_BA]
+    sf = n == N_STATE_SF
+    # scale-factor coefficients and components: zero (and unused) with 15 states
+    a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
+    g00 = g01 = g02 = g10 = g11 = g12 = g20 = g21 = g22 = 0.0
+    x15 = x16 = x17 = x18 = x19 = x20 = 0.0
+    if sf:
+        a00 = cf[c0 + CF_CF]
+        a01 = cf[c0 + CF_CF + 1]
+        a02 = cf[c0 + CF_CF + 2]
+        a10 = cf[c0 + CF_CF + 3]
+        a11 = cf[c0 + CF_CF + 4]
+        a12 = cf[c0 + CF_CF + 5]
+        a20 = cf[c0 + CF_CF + 6]
+        a21 = cf[c0 + CF_CF + 7]
+        a22 = cf[c0 + CF_CF + 8]
+        g00 = cf[c0 + CF_CG]
+        g01 = cf[c0 + CF_CG + 1]
+        g02 = cf[c0 + CF_CG + 2]
+        g10 = cf[c0 + CF_CG + 3]
+        g11 = cf[c0 + CF_CG + 4]
+        g12 = cf[c0 + CF_CG + 5]
+        g20 = cf[c0 + CF_CG + 6]
+        g21 = cf[c0 + CF_CG + 7]
+        g22 = cf[c0 + CF_CG + 8]
+    for v in range(n):
+        s = s0 + v * s_vec
+        x0 = src[s]
+        x1 = src[s + s_el]
+        x2 = src[s + 2 * s_el]
+        x3 = src[s + 3 * s_el]
+        x4 = src[s + 4 * s_el]
+        x5 = src[s + 5 * s_el]
+        x6 = src[s + 6 * s_el]
+        x7 = src[s + 7 * s_el]
+        x8 = src[s + 8 * s_el]
+        x9 = src[s + 9 * s_el]
+        x10 = src[s + 10 * s_el]
+        x11 = src[s + 11 * s_el]
+        x12 = src[s + 12 * s_el]
+        x13 = src[s + 13 * s_el]
+        x14 = src[s + 14 * s_el]
+        if sf:
+            x15 = src[s + 15 * s_el]
+            x16 = src[s + 16 * s_el]
+            x17 = src[s + 17 * s_el]
+            x18 = src[s + 18 * s_el]
+            x19 = src[s + 19 * s_el]
+            x20 = src[s + 20 * s_el]
+        d = d0 + v * d_vec
+        first = 0
+        if upper == 1:
+            first = v - v % 3
+        if first < 3:
+            # position rows: K dv
+            dst[d] = x0 + kn * x3
+            dst[d + d_el] = x1 + ke * x4
+            dst[d + 2 * d_el] = x2 + kd * x5
+        if first < 9:
+            # velocity rows: -[(2 w_ie + w_en) x] dv + [f_n x] psi - C dba + gravity gradient
+            y3 = x3 + (oz * x4 - oy * x5) + (fy * x8 - fz * x7) - (c00 * x12 + c01 * x13 + c02 * x14)
+            y4 = x4 + (ox * x5 - oz * x3) + (fz * x6 - fx * x8) - (c10 * x12 + c11 * x13 + c12 * x14)
+            y5 = x5 + gg * x2 + (oy * x3 - ox * x4) + (fx * x7 - fy * x6) - (c20 * x12 + c21 * x13 + c22 * x14)
+            # attitude rows: -[w_in x] psi + transport-rate error + C dbg
+            y6 = x6 + te * x4 + (wz * x7 - wy * x8) + (c00 * x9 + c01 * x10 + c02 * x11)
+            y7 = x7 + tn * x3 + (wx * x8 - wz * x6) + (c10 * x9 + c11 * x10 + c12 * x11)
+            y8 = x8 + td * x4 + (wy * x6 - wx * x7) + (c20 * x9 + c21 * x10 + c22 * x11)
+            if sf:
+                y3 -= a00 * x18 + a01 * x19 + a02 * x20
+                y4 -= a10 * x18 + a11 * x19 + a12 * x20
+                y5 -= a20 * x18 + a21 * x19 + a22 * x20
+                y6 += g00 * x15 + g01 * x16 + g02 * x17
+                y7 += g10 * x15 + g11 * x16 + g12 * x17
+                y8 += g20 * x15 + g21 * x16 + g22 * x17
+            if first < 6:
+                dst[d + 3 * d_el] = y3
+                dst[d + 4 * d_el] = y4
+                dst[d + 5 * d_el] = y5
+            dst[d + 6 * d_el] = y6
+            dst[d + 7 * d_el] = y7
+            dst[d + 8 * d_el] = y8
+        # biases: first-order Gauss-Markov (or random walk, Phi = 1)
+        if first < 12:
+            dst[d + 9 * d_el] = pg * x9
+            dst[d + 10 * d_el] = pg * x10
+            dst[d + 11 * d_el] = pg * x11
+        if first < 15:
+            dst[d + 12 * d_el] = pa * x12
+            dst[d + 13 * d_el] = pa * x13
+            dst[d + 14 * d_el] = pa * x14
+        if sf:
+            # scale factors: constant or random walk (Phi = I)
+            if first < 18:
+                dst[d + 15 * d_el] = x15
+                dst[d + 16 * d_el] = x16
+                dst[d + 17 * d_el] = x17
+            dst[d + 18 * d_el] = x18
+            dst[d + 19 * d_el] = x19
+            dst[d + 20 * d_el] = x20
+
+
 @jit
 def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv_z, dt_s, prm,
                          phi_acc, accumulate_phi, work):
@@ -236,7 +399,10 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     of the Earth and transport rates and of the offset-rate factors, and the
     transport-rate error times velocity in the Coriolis term.  Discretised to
     first order, ``Phi = I + F dt``, ``Q_d = Q dt``; ``P+ = Phi P Phi^T + Q_d``
-    computed with loops that visit only the non-zero entries of ``F``.
+    computed as ``W = P Phi^T`` then ``Phi W`` by :func:`_phi_apply`, which writes the fixed
+    block structure of ``F`` out explicitly (no dense ``F``, only the upper triangle of
+    ``P+`` computed, the lower one copied from it: exactly symmetric).  ``P`` must be
+    symmetric (as every kernel of the package keeps it).
 
     Parameters
     ----------
@@ -351,102 +517,91 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     work[w_s + 3] = vn1
     work[w_s + 4] = ve1
     work[w_s + 5] = vd1
-    for i in range(4):
-        work[w_s + 6 + i] = q1[i]
+    work[w_s + 6] = q1[0]
+    work[w_s + 7] = q1[1]
+    work[w_s + 8] = q1[2]
+    work[w_s + 9] = q1[3]
     if not all_finite(work, w_s, 10):
         return STATUS_NONFINITE_RESULT
 
-    # --- F dt (dense buffer, only the structural non-zeros written)
-    for k in range(nn):
-        work[w_f + k] = 0.0
+    # --- the non-zeros of F dt, as coefficients (work[w_f + CF_*]); the blocks of F are
+    # fixed (docstring), so _phi_apply writes them out explicitly and nothing dense is built
     r_n, r_e = radii_of_curvature(lat)
     rnh = r_n + h
     reh = r_e + h
     k_n = (r_n0 + nom[NOM_ORIGIN + 2]) / rnh
     k_e = (r_e0 + nom[NOM_ORIGIN + 2]) * math.cos(nom[NOM_ORIGIN]) / (reh * math.cos(lat))
-    work[w_f + (POS + 0) * n + VEL + 0] = k_n * dt_s
-    work[w_f + (POS + 1) * n + VEL + 1] = k_e * dt_s
-    work[w_f + (POS + 2) * n + VEL + 2] = dt_s
-    # specific force in n and corrected rates in b (per second)
+    work[w_f + CF_KN] = k_n * dt_s
+    work[w_f + CF_KE] = k_e * dt_s
+    work[w_f + CF_KD] = dt_s
+    work[w_f + CF_GG] = _gravity_gradient_down(lat, h) * dt_s
+    # d(dv)/d(dv) = -[(2 w_ie + w_en) x]
+    work[w_f + CF_COR] = (2.0 * wie[0] + wen[0]) * dt_s
+    work[w_f + CF_COR + 1] = (2.0 * wie[1] + wen[1]) * dt_s
+    work[w_f + CF_COR + 2] = (2.0 * wie[2] + wen[2]) * dt_s
+    # d(dv)/d(psi) = [f_n x]: specific force in n and corrected rates in b (per second)
     fbx = ux / dt_s
     fby = uy / dt_s
     fbz = uz / dt_s
-    f_x = c[0] * fbx + c[1] * fby + c[2] * fbz
-    f_y = c[3] * fbx + c[4] * fby + c[5] * fbz
-    f_z = c[6] * fbx + c[7] * fby + c[8] * fbz
-    # d(dv)/d(psi) = [f_n x]
-    rv = VEL * n
-    work[w_f + rv + 0 * n + ATT + 1] = -f_z * dt_s
-    work[w_f + rv + 0 * n + ATT + 2] = f_y * dt_s
-    work[w_f + rv + 1 * n + ATT + 0] = f_z * dt_s
-    work[w_f + rv + 1 * n + ATT + 2] = -f_x * dt_s
-    work[w_f + rv + 2 * n + ATT + 0] = -f_y * dt_s
-    work[w_f + rv + 2 * n + ATT + 1] = f_x * dt_s
-    # d(dv)/d(dv) = -[(2 w_ie + w_en) x]
-    ox = 2.0 * wie[0] + wen[0]
-    oy = 2.0 * wie[1] + wen[1]
-    oz = 2.0 * wie[2] + wen[2]
-    work[w_f + rv + 0 * n + VEL + 1] = oz * dt_s
-    work[w_f + rv + 0 * n + VEL + 2] = -oy * dt_s
-    work[w_f + rv + 1 * n + VEL + 0] = -oz * dt_s
-    work[w_f + rv + 1 * n + VEL + 2] = ox * dt_s
-    work[w_f + rv + 2 * n + VEL + 0] = oy * dt_s
-    work[w_f + rv + 2 * n + VEL + 1] = -ox * dt_s
-    work[w_f + rv + 2 * n + POS + 2] = _gravity_gradient_down(lat, h) * dt_s
-    ra = ATT * n
+    work[w_f + CF_F] = (c[0] * fbx + c[1] * fby + c[2] * fbz) * dt_s
+    work[w_f + CF_F + 1] = (c[3] * fbx + c[4] * fby + c[5] * fbz) * dt_s
+    work[w_f + CF_F + 2] = (c[6] * fbx + c[7] * fby + c[8] * fbz) * dt_s
+    # C_nb dt: d(psi)/d(dbg) = C_nb, d(dv)/d(dba) = -C_nb (constant indices: the tuple may mix
+    # float32 and float64 elements, which numba indexes only by constants)
+    work[w_f + CF_C + 0] = c[0] * dt_s
+    work[w_f + CF_C + 1] = c[1] * dt_s
+    work[w_f + CF_C + 2] = c[2] * dt_s
+    work[w_f + CF_C + 3] = c[3] * dt_s
+    work[w_f + CF_C + 4] = c[4] * dt_s
+    work[w_f + CF_C + 5] = c[5] * dt_s
+    work[w_f + CF_C + 6] = c[6] * dt_s
+    work[w_f + CF_C + 7] = c[7] * dt_s
+    work[w_f + CF_C + 8] = c[8] * dt_s
     # d(psi)/d(psi) = -[w_in x]
-    work[w_f + ra + 0 * n + ATT + 1] = win_z * dt_s
-    work[w_f + ra + 0 * n + ATT + 2] = -win_y * dt_s
-    work[w_f + ra + 1 * n + ATT + 0] = -win_z * dt_s
-    work[w_f + ra + 1 * n + ATT + 2] = win_x * dt_s
-    work[w_f + ra + 2 * n + ATT + 0] = win_y * dt_s
-    work[w_f + ra + 2 * n + ATT + 1] = -win_x * dt_s
+    work[w_f + CF_WIN] = win_x * dt_s
+    work[w_f + CF_WIN + 1] = win_y * dt_s
+    work[w_f + CF_WIN + 2] = win_z * dt_s
     # d(psi)/d(dv): transport-rate error (Groves eq. 5.44 differentiated)
-    work[w_f + ra + 0 * n + VEL + 1] = dt_s / reh
-    work[w_f + ra + 1 * n + VEL + 0] = -dt_s / rnh
-    work[w_f + ra + 2 * n + VEL + 1] = -math.tan(lat) / reh * dt_s
-    gbx = tx / dt_s
-    gby = ty / dt_s
-    gbz = tz / dt_s
-    for i in range(3):
-        for j in range(3):
-            cij = c[3 * i + j] * dt_s
-            work[w_f + (VEL + i) * n + BA + j] = -cij
-            work[w_f + (ATT + i) * n + BG + j] = cij
-    if n == N_STATE_SF:
-        for i in range(3):
-            work[w_f + (VEL + i) * n + SA + 0] = -c[3 * i + 0] * fbx * dt_s
-            work[w_f + (VEL + i) * n + SA + 1] = -c[3 * i + 1] * fby * dt_s
-            work[w_f + (VEL + i) * n + SA + 2] = -c[3 * i + 2] * fbz * dt_s
-            work[w_f + (ATT + i) * n + SG + 0] = c[3 * i + 0] * gbx * dt_s
-            work[w_f + (ATT + i) * n + SG + 1] = c[3 * i + 1] * gby * dt_s
-            work[w_f + (ATT + i) * n + SG + 2] = c[3 * i + 2] * gbz * dt_s
+    work[w_f + CF_TE] = dt_s / reh
+    work[w_f + CF_TN] = -dt_s / rnh
+    work[w_f + CF_TD] = -math.tan(lat) / reh * dt_s
     tau_g = prm[PRM_BG_TAU]
     tau_a = prm[PRM_BA_TAU]
-    for i in range(3):
-        if tau_g > 0.0:
-            work[w_f + (BG + i) * n + BG + i] = -dt_s / tau_g
-        if tau_a > 0.0:
-            work[w_f + (BA + i) * n + BA + i] = -dt_s / tau_a
+    work[w_f + CF_PHI_BG] = 1.0
+    work[w_f + CF_PHI_BA] = 1.0
+    if tau_g > 0.0:
+        work[w_f + CF_PHI_BG] = 1.0 - dt_s / tau_g
+    if tau_a > 0.0:
+        work[w_f + CF_PHI_BA] = 1.0 - dt_s / tau_a
+    if n == N_STATE_SF:
+        # d(dv)/d(dsa) = -C_nb diag(f_b), d(psi)/d(dsg) = C_nb diag(omega_b)
+        gbx = tx / dt_s
+        gby = ty / dt_s
+        gbz = tz / dt_s
+        work[w_f + CF_CF + 0] = c[0] * fbx * dt_s
+        work[w_f + CF_CF + 1] = c[1] * fby * dt_s
+        work[w_f + CF_CF + 2] = c[2] * fbz * dt_s
+        work[w_f + CF_CF + 3] = c[3] * fbx * dt_s
+        work[w_f + CF_CF + 4] = c[4] * fby * dt_s
+        work[w_f + CF_CF + 5] = c[5] * fbz * dt_s
+        work[w_f + CF_CF + 6] = c[6] * fbx * dt_s
+        work[w_f + CF_CF + 7] = c[7] * fby * dt_s
+        work[w_f + CF_CF + 8] = c[8] * fbz * dt_s
+        work[w_f + CF_CG + 0] = c[0] * gbx * dt_s
+        work[w_f + CF_CG + 1] = c[1] * gby * dt_s
+        work[w_f + CF_CG + 2] = c[2] * gbz * dt_s
+        work[w_f + CF_CG + 3] = c[3] * gbx * dt_s
+        work[w_f + CF_CG + 4] = c[4] * gby * dt_s
+        work[w_f + CF_CG + 5] = c[5] * gbz * dt_s
+        work[w_f + CF_CG + 6] = c[6] * gbx * dt_s
+        work[w_f + CF_CG + 7] = c[7] * gby * dt_s
+        work[w_f + CF_CG + 8] = c[8] * gbz * dt_s
 
-    # --- A = Phi P = P + (F dt) P, visiting the non-zeros of F only
-    for k in range(nn):
-        work[w_a + k] = P[k]
-    for i in range(n):
-        for kk in range(n):
-            f = work[w_f + i * n + kk]
-            if f != 0.0:
-                for j in range(n):
-                    work[w_a + i * n + j] += f * P[kk * n + j]
-    # --- B = A Phi^T = A + A (F dt)^T: B[i, j] = A[i, j] + sum_k A[i, k] F[j, k]
-    for k in range(nn):
-        work[w_b + k] = work[w_a + k]
-    for j in range(n):
-        for kk in range(n):
-            f = work[w_f + j * n + kk]
-            if f != 0.0:
-                for i in range(n):
-                    work[w_b + i * n + j] += work[w_a + i * n + kk] * f
+    # --- Phi P Phi^T: W = P Phi^T (row j of W = Phi applied to row j of P), then
+    # B = Phi W (row i of B = Phi applied to column i of W; B is symmetric): only the blocks
+    # on or right of the diagonal block of row i; the commit mirrors the upper triangle
+    _phi_apply(work, w_f, n, P, 0, n, 1, work, w_a, n, 1, 0)
+    _phi_apply(work, w_f, n, work, w_a, 1, n, work, w_b, n, 1, 1)
     # --- + Q dt
     q_att = prm[PRM_GYRO_ARW] * prm[PRM_GYRO_ARW] * dt_s
     q_vel = prm[PRM_ACC_VRW] * prm[PRM_ACC_VRW] * dt_s
@@ -466,13 +621,18 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
         if n == N_STATE_SF:
             work[w_b + (SG + i) * n + SG + i] += prm[PRM_SG_RW] * prm[PRM_SG_RW] * dt_s
             work[w_b + (SA + i) * n + SA + i] += prm[PRM_SA_RW] * prm[PRM_SA_RW] * dt_s
-    symmetrize_inplace(work, w_b, n)
-    if not all_finite(work, w_b, nn):
-        return STATUS_NONFINITE_RESULT
+    # the finiteness check keeps a bad sample (or an overflow) out of the state: the upper
+    # triangle is all of the new P
+    for i in range(n):
+        if not all_finite(work, w_b + i * n + i, n - i):
+            return STATUS_NONFINITE_RESULT
 
-    # --- commit
-    for k in range(nn):
-        P[k] = work[w_b + k]
+    # --- commit (the upper triangle, mirrored: P stays exactly symmetric)
+    for i in range(n):
+        for j in range(i, n):
+            p_ij = work[w_b + i * n + j]
+            P[i * n + j] = p_ij
+            P[j * n + i] = p_ij
     for i in range(10):
         nom[NOM_POS + i] = work[w_s + i]
     nom[NOM_PREV_DTHETA] = tx
@@ -483,17 +643,8 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     nom[NOM_PREV_DV + 2] = uz
     nom[NOM_HAVE_PREV] = 1.0
     if accumulate_phi == 1:
-        # Phi_acc <- Phi Phi_acc = Phi_acc + (F dt) Phi_acc, into A then back
-        for k in range(nn):
-            work[w_a + k] = phi_acc[k]
-        for i in range(n):
-            for kk in range(n):
-                f = work[w_f + i * n + kk]
-                if f != 0.0:
-                    for j in range(n):
-                        work[w_a + i * n + j] += f * phi_acc[kk * n + j]
-        for k in range(nn):
-            phi_acc[k] = work[w_a + k]
+        # Phi_acc <- Phi Phi_acc: Phi applied to each column of Phi_acc, in place
+        _phi_apply(work, w_f, n, phi_acc, 0, 1, n, phi_acc, 0, 1, n, 0)
     return STATUS_OK
 
 
@@ -570,8 +721,11 @@ def inject_error(nom, dx, n):
             nom[NOM_SA + i] += dx[SA + i]
     dq = quat_from_rotation_vector(-dx[ATT], -dx[ATT + 1], -dx[ATT + 2])
     q = quat_normalize(quat_multiply(dq, (nom[NOM_Q], nom[NOM_Q + 1], nom[NOM_Q + 2], nom[NOM_Q + 3])))
-    for i in range(4):
-        nom[NOM_Q + i] = q[i]
+    # constant indices: numba indexes a tuple mixing float32 and float64 only by constants
+    nom[NOM_Q] = q[0]
+    nom[NOM_Q + 1] = q[1]
+    nom[NOM_Q + 2] = q[2]
+    nom[NOM_Q + 3] = q[3]
 
 
 @jit

@@ -96,15 +96,27 @@ def quat_from_euler(roll_rad, pitch_rad, yaw_rad):
 
 @jit
 def dcm_from_quat(q):
-    """``C_nb`` from the unit quaternion ``q_nb = (w, x, y, z)``."""
+    """``C_nb`` from the unit quaternion ``q_nb = (w, x, y, z)`` (Groves 2013 section 2.2.3).
+
+    The doubled products are written ``t + t`` rather than ``2.0 * t``: the same value to
+    the bit (doubling is exact), and no float64 literal, so a float32 quaternion gives nine
+    float32 elements, a tuple numba can index at run time (``2.0 * t`` would make the
+    off-diagonal elements float64 beside float32 diagonal ones).
+    """
     w = q[0]
     x = q[1]
     y = q[2]
     z = q[3]
+    xy_m = x * y - w * z
+    xz_p = x * z + w * y
+    xy_p = x * y + w * z
+    yz_m = y * z - w * x
+    xz_m = x * z - w * y
+    yz_p = y * z + w * x
     return (
-        w * w + x * x - y * y - z * z, 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
-        2.0 * (x * y + w * z), w * w - x * x + y * y - z * z, 2.0 * (y * z - w * x),
-        2.0 * (x * z - w * y), 2.0 * (y * z + w * x), w * w - x * x - y * y + z * z,
+        w * w + x * x - y * y - z * z, xy_m + xy_m, xz_p + xz_p,
+        xy_p + xy_p, w * w - x * x + y * y - z * z, yz_m + yz_m,
+        xz_m + xz_m, yz_p + yz_p, w * w - x * x - y * y + z * z,
     )
 
 
