@@ -5,6 +5,8 @@ call per sample (:class:`hybridnav.fusion.filters.Ahrs9Filter`,
 :class:`hybridnav.fusion.ins.Ins15Filter`); on a simulated route with GNSS at 1 Hz and
 several re-anchorings (a small ``reanchor_m``) both must give the same state (1e-12
 relative) and covariance (1e-9 of max|P|), also when the run is split into chunks.  The
+raw-IMU run's compiled phase (``ins15_run_aligned``; against the host path in
+tests/fusion/test_ins_run.py) is checked here for its update counts and JIT vs no JIT.  The
 no-JIT side runs in a subprocess with ``HYBRIDNAV_NO_JIT=1`` (the kernels as plain
 Python, as under MicroPython); values are exchanged as raw float64 bytes.
 """
@@ -299,6 +301,8 @@ def run_short(which, n_short, raw=None):
     With ``raw`` None the inputs are made here and returned with the result (parent side);
     the child reads them back from the bytes so both sides use the very same values.
     """
+    if which == "ins15_aligned":
+        return run_short_aligned(n_short, raw)
     if which == "ahrs9":
         acc, euler, dt, idx, pos, vel = _ahrs9_inputs("corrected")
         parts = [acc[:n_short], euler[:n_short], pos, vel]
@@ -349,7 +353,75 @@ def run_short(which, n_short, raw=None):
     return result if raw is not None else (flat_in, result, len(state), len(P))
 
 
-@pytest.mark.parametrize("which", ["ahrs9", "ins15"])
+def run_short_aligned(n_short, raw=None):
+    """:func:`ins15_run_aligned` (the raw-IMU run's compiled phase) over the first ``n_short`` samples.
+
+    Fixes at 1 Hz with measurement times off the sample grid (the lag shift) and a 300 m outlier
+    (gate-rejected, counted: no re-acquisition), the constraint grid every 5 samples with a
+    "static" stretch (ZUPT + ZARU on a window of 20 samples) and NHC elsewhere, re-anchoring at
+    40 m.  Layout as :func:`run_short`: state (nominal, counters, re-anchor count), P, the
+    rows' lat, lon, h, the update flags.
+    """
+    gyro, acc, dt, idx, pos, vel = _ins15_inputs()
+    parts = [gyro[:n_short], acc[:n_short], pos, vel]
+    if raw is not None:
+        off = 0
+        for a, p in enumerate(parts):
+            parts[a] = raw[off:off + p.size].reshape(p.shape)
+            off += p.size
+    flat_in = np.concatenate([p.ravel() for p in parts])
+    gyro, acc, pos, vel = parts
+    f0 = _ins15_filter(False)
+    n = f0.n
+    nom = f0.nominal()
+    P = f0.P.ravel().copy()
+    keep = idx < n_short
+    t = TRAJ.t_s[:n_short].copy()
+    fix_t = t[idx[keep]] - 0.007  # measured 7 ms before their sample: carried over the lag
+    geo = pos[keep].copy()
+    geo[1, 0] += rad_to_deg(300.0 / 6.37e6)
+    m = int(keep.sum())
+    static = np.zeros(n_short, dtype=bool)
+    static[60:100] = True
+    icfg = np.zeros(ir.IC_SIZE, dtype=np.int64)
+    icfg[ir.IC_STEP] = 5
+    icfg[ir.IC_GRID_OFF] = 0
+    icfg[ir.IC_WINDOW] = 20
+    icfg[ir.IC_USE_VEL] = icfg[ir.IC_NHC] = icfg[ir.IC_ZUPT] = icfg[ir.IC_ZARU] = 1
+    fcfg = np.zeros(ir.FC_SIZE)
+    fcfg[ir.FC_REANCHOR_M] = 40.0
+    fcfg[ir.FC_STATIC_MAX_MPS] = 100.0  # the route's 15 m/s counts as static where flagged
+    fcfg[ir.FC_NHC_LATERAL_MPS] = fcfg[ir.FC_NHC_VERTICAL_MPS] = 0.3
+    fcfg[ir.FC_ZUPT_MPS] = 5.0
+    fcfg[ir.FC_ZARU_RADPS] = 0.01
+    gate = np.zeros(7)
+    for mm in range(1, 7):
+        gate[mm] = chi2_quantile_int(0.999, mm)
+    rows = np.full((n_short, 12), np.nan)
+    update = np.zeros(n_short, dtype=bool)
+    counts = np.zeros(ir.CNT_SIZE, dtype=np.int64)
+    t_last = np.full(ir.TL_SIZE, np.nan)
+    ev, st, e, j, part = ir.ins15_run_aligned(
+        nom, P, n, t, gyro, acc, dt[:n_short], static, 1, n_short, 0, 0,
+        fix_t, geo, vel[keep], np.tile(SIG_POS, (m, 1)), np.tile(SIG_VEL, (m, 1)),
+        np.array(LEVER), np.eye(3).ravel(), f0._prm, gate, icfg, fcfg,
+        np.eye(n).ravel(), np.zeros(ik.work_size(n)), np.zeros(n), np.zeros(6), np.zeros(6 * n), np.zeros(36),
+        np.zeros(update_work_size(n, 6)), rows, update, counts, t_last, np.zeros(2, dtype=np.int64))
+    assert (ev, e, j) == (ir.EVENT_DONE, n_short, m)
+    state = np.concatenate([nom, counts[:ir.CNT_REANCHOR].astype(float), [counts[ir.CNT_REANCHOR]]])
+    result = np.concatenate([state, P, rows[1:, 0:3].ravel(), [0.0, 0.0, 0.0], update.astype(float)])
+    return result if raw is not None else (flat_in, result, len(state), len(P))
+
+
+def test_aligned_run_exercises_every_update_kind():
+    _, res, n_state, _ = run_short_aligned(160)
+    c = res[n_state - 1 - ir.CNT_REANCHOR:n_state - 1]
+    assert c[ir.CNT_POS] == 3 - 1 and c[ir.CNT_VEL] == 3 and c[ir.CNT_GATE] == 1  # fixes at 0, 1, 2 s
+    assert c[ir.CNT_ZUPT] == 8 and c[ir.CNT_ZARU] == 8  # grid samples 60, 65, ..., 95
+    assert c[ir.CNT_NHC] == 159 // 5 - 8
+
+
+@pytest.mark.parametrize("which", ["ahrs9", "ins15", "ins15_aligned"])
 def test_jit_and_no_jit_agree(which, tmp_path):
     if not _jit.ENABLED:
         pytest.skip("numba is not active in this interpreter (HYBRIDNAV_NO_JIT set or numba missing)")

@@ -32,6 +32,7 @@ import numpy as np
 
 from hybridnav.core import ekf
 from hybridnav.core import ins15 as k
+from hybridnav.core import ins15_run
 from hybridnav.core import measurements as meas
 from hybridnav.core.constants import (
     STANDARD_GRAVITY_MPS2,
@@ -515,6 +516,15 @@ class Ins15Filter:
         self._updated = False
 
     # ------------------------------------------------------------------
+    def allocate_smoother(self, capacity, path=None):
+        """Replace the (empty) smoother history before :meth:`initialise`: ``capacity`` epochs, in memory
+        or, with ``path``, in ``np.memmap`` files ``<path>.<array>.npy`` (e.g. sized from a known bound)."""
+        if self._hist is None:
+            raise InsConfigError("Ins15Filter.allocate_smoother: construct the filter with smoother=True")
+        if self.initialised:
+            raise InsStateError("Ins15Filter.allocate_smoother: call it before initialise()")
+        self._hist = _History(self.n, capacity, path)
+
     def _set_prm(self):
         s = self.noise
         p = self._prm
@@ -751,12 +761,10 @@ class Ins15Filter:
 
     def _maybe_reanchor(self):
         """Move the offset origin to the current position (double precision, host side); P is kept."""
-        nom = self._nom
-        n_m, e_m, d_m = nom[k.NOM_POS:k.NOM_POS + 3]
-        if math.hypot(n_m, e_m) <= self.reanchor_m and abs(d_m) <= self.reanchor_m:
+        # the compiled run (core/ins15_run.py) decides and moves with the same two kernels
+        if not ins15_run.reanchor_due(self._nom, self.reanchor_m):
             return
-        nom[k.NOM_ORIGIN:k.NOM_ORIGIN + 3] = k.nominal_geodetic(nom)
-        nom[k.NOM_POS:k.NOM_POS + 3] = 0.0
+        ins15_run.reanchor(self._nom)
         self.n_reanchors += 1
 
     # ------------------------------------------------------------------

@@ -51,8 +51,22 @@ Output
     Solution columns (the solution CSV of docs/formats.md: position at the IMU) at every fresh
     IMU sample from the initialisation on, and :class:`InsRunStats`.
 
-The per-sample work runs in one compiled loop (:func:`_propagate_recording`); Python runs only
-at events (fixes and constraint updates, ~15 per second).
+Streaming (:class:`InsRun`)
+    The GNSS columns and options at construction, then :meth:`InsRun.push` chunk by chunk (the
+    IMU already mounted; any chunk size), each returning the rows it completed, and
+    :meth:`InsRun.finish` the stats.  :func:`run_ins` is one run with one push.  Every per-sample
+    quantity comes from state carried across pushes (:func:`_preprocess`: dropped rows, steps,
+    the stationary detector on exact window statistics, its hold, the static-run means; the
+    last ``static_window - 1`` samples for the window means), and the constraint grid is
+    anchored at the initialisation sample, so any chunking gives the same output bit for bit.
+    The median step is ``1 / rate_hz`` when given, else that of the first push.
+Compiled path
+    Until the heading is aligned (and throughout with ``smooth``) a Python loop runs at the
+    events (fixes and grid samples) with :class:`Ins15Filter` and the compiled propagation
+    between them; once aligned, :func:`hybridnav.core.ins15_run.ins15_run_aligned` runs the
+    rest of each chunk in compiled code with the same kernels in the same order, returning to
+    Python only for a gate-rejected GNSS fix while re-acquisition is on (the filter's
+    ``_reacquire``) or a propagation failure.  ``engine="host"`` keeps the Python loop throughout.
 """
 
 import math
@@ -60,12 +74,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hybridnav.core import ekf
 from hybridnav.core import ins15 as k
+from hybridnav.core import ins15_run as ir
 from hybridnav.core._jit import jit
 from hybridnav.core.constants import rad_to_deg
-from hybridnav.core.earth import radii_of_curvature
-from hybridnav.core.rotation import euler_from_quat
 from hybridnav.fusion.ins import (
+    _EKF_STATUS,
     GnssPosition,
     GnssVelocity,
     ImuNoise,
@@ -75,7 +90,7 @@ from hybridnav.fusion.ins import (
     ZeroAngularRate,
     ZeroVelocity,
 )
-from hybridnav.fusion.pipeline import fix_position_sigma_m
+from hybridnav.fusion.pipeline import GPS_UERE_M, QUALITY_SIGMA_M
 
 
 class InsPipelineError(ValueError):
@@ -241,30 +256,37 @@ class GnssColumns:
                    [val(f.fix_quality) for f in rows], [val(f.hdop) for f in rows])
 
     def position_sigmas(self, sigma_down_default_m):
-        """(M, 3) NED position sigmas: the receiver's, else by quality/HDOP (:func:`fix_position_sigma_m`); NaN: unusable."""
-        from hybridnav.sensors.records import GnssFix
+        """(M, 3) NED position sigmas: the receiver's, else by quality/HDOP; NaN: unusable.
 
-        out = np.full((len(self), 3), np.nan)
-        for i in range(len(self)):
-            s = self.sigma_ned_m[i]
-            q = self.quality[i]
-            fix = GnssFix(sigma_north_m=_num(s[0]), sigma_east_m=_num(s[1]), sigma_down_m=_num(s[2]),
-                          hdop=_num(self.hdop[i]))
-            r = fix_position_sigma_m(fix, None if math.isnan(q) else int(q), sigma_down_default_m)
-            if r is not None:
-                out[i] = r
+        The table of :func:`hybridnav.fusion.pipeline.fix_position_sigma_m`, over the columns:
+        horizontal from the receiver when both its north and east sigmas are finite and > 0, else
+        ``QUALITY_SIGMA_M`` by the (integer) quality, else HDOP x ``GPS_UERE_M`` for quality 1 or 3
+        with a finite HDOP > 0, else the row is NaN; down from the receiver when finite and > 0,
+        else ``sigma_down_default_m``.
+        """
+        s = self.sigma_ned_m
+        sn, se, sd = s[:, 0], s[:, 1], s[:, 2]
+        with np.errstate(invalid="ignore"):
+            receiver = np.isfinite(sn) & np.isfinite(se) & (sn > 0.0) & (se > 0.0)
+            down = np.where(np.isfinite(sd) & (sd > 0.0), sd, float(sigma_down_default_m))
+            q = np.where(np.isfinite(self.quality), np.trunc(self.quality), -1.0)  # int(q) of the table
+            hdop = self.hdop
+            horizontal = np.full(len(self), np.nan)
+            for quality, sigma in QUALITY_SIGMA_M.items():
+                horizontal[q == quality] = sigma
+            gps = ((q == 1.0) | (q == 3.0)) & np.isfinite(hdop) & (hdop > 0.0)
+            horizontal = np.where(gps, hdop * GPS_UERE_M, horizontal)
+        out = np.column_stack([np.where(receiver, sn, horizontal), np.where(receiver, se, horizontal), down])
+        out[~(receiver | np.isfinite(horizontal))] = np.nan
         return out
 
 
 def _shift_geodetic(lat_deg, lon_deg, alt_hae_m, vel_ned_mps, dt_s):
-    """The point reached from ``(lat, lon, h)`` moving at ``vel_ned_mps`` for ``dt_s`` (Groves eq. 2.111, first order)."""
-    if dt_s == 0.0:
-        return lat_deg, lon_deg, alt_hae_m
-    lat = math.radians(lat_deg)
-    r_n, r_e = radii_of_curvature(lat)
-    d_lat = vel_ned_mps[0] * dt_s / (r_n + alt_hae_m)
-    d_lon = vel_ned_mps[1] * dt_s / ((r_e + alt_hae_m) * math.cos(lat))
-    return lat_deg + math.degrees(d_lat), lon_deg + math.degrees(d_lon), alt_hae_m - vel_ned_mps[2] * dt_s
+    """The point reached from ``(lat, lon, h)`` moving at ``vel_ned_mps`` for ``dt_s`` (Groves eq. 2.111, first order;
+    the compiled run's :func:`hybridnav.core.ins15_run.shift_geodetic_deg`)."""
+    v = vel_ned_mps
+    return ir.shift_geodetic_deg(float(lat_deg), float(lon_deg), float(alt_hae_m), float(v[0]), float(v[1]),
+                                 float(v[2]), float(dt_s))
 
 
 def _num(x):
@@ -291,41 +313,33 @@ def outage_schedule(first_epoch_s, last_epoch_s, first_start_after_first_epoch_s
 
 
 # ---------------------------------------------------------------------------
-# vectorised stationary detection (same test as StationaryDetector, over a whole log)
+# stationary detection over a whole log (same test as StationaryDetector)
 # ---------------------------------------------------------------------------
 def stationary_mask(gyro_radps, acc_mps2, detector):
-    """``static[i]``: :meth:`StationaryDetector.stationary` after pushing samples ``0..i`` (vectorised).
+    """``static[i]``: :meth:`StationaryDetector.stationary` after pushing samples ``0..i`` (over a whole log).
 
-    Window statistics (population std and mean of ``|f|`` and ``|omega|`` over the last
-    ``detector.window`` samples) from cumulative sums.
+    The compiled detector of the run (:func:`_preprocess`, exact window statistics: population
+    std and mean of ``|f|`` and ``|omega|`` over the last ``detector.window`` samples), unheld.
     """
+    gyro = np.ascontiguousarray(gyro_radps, dtype=float).reshape(-1, 3)
+    acc = np.ascontiguousarray(acc_mps2, dtype=float).reshape(-1, 3)
+    n = len(gyro)
+    if acc.shape != (n, 3):
+        raise InsPipelineError("stationary_mask: gyro_radps and acc_mps2 must both be (N, 3)")
     w = detector.window
-    am = np.linalg.norm(np.asarray(acc_mps2, dtype=float), axis=1)
-    gm = np.linalg.norm(np.asarray(gyro_radps, dtype=float), axis=1)
-    n = len(am)
-    out = np.zeros(n, dtype=bool)
-    if n < w:
-        return out
-
-    def stats(x):
-        # shift by the first value: the variance from cumulative sums loses no precision
-        x = x - x[0]
-        c1 = np.concatenate(([0.0], np.cumsum(x)))
-        c2 = np.concatenate(([0.0], np.cumsum(x * x)))
-        s1 = c1[w:] - c1[:-w]
-        s2 = c2[w:] - c2[:-w]
-        mean = s1 / w
-        var = np.maximum(s2 / w - mean * mean, 0.0)
-        return mean, np.sqrt(var)
-
-    a_mean, a_std = stats(am)
-    a_mean = a_mean + am[0]
-    g_mean, g_std = stats(gm)
-    g_mean = g_mean + gm[0]
-    ok = ((a_std < detector.acc_std_mps2) & (np.abs(a_mean - detector.gravity_mps2) < detector.acc_mean_tol_mps2)
-          & (g_std < detector.gyro_std_radps) & (g_mean < detector.gyro_mean_max_radps))
-    out[w - 1:] = ok
-    return out
+    fst = np.zeros(_F_SIZE)
+    fst[_F_STEP_LIMIT] = np.inf
+    ist = np.zeros(_I_SIZE, dtype=np.int64)
+    static = np.zeros(n, dtype=np.bool_)
+    scratch3 = np.zeros((n, 3))
+    got = _preprocess(np.arange(n, dtype=float), gyro, acc, np.zeros(n, dtype=np.bool_), False, w, 1,
+                      detector.acc_std_mps2, detector.acc_mean_tol_mps2, detector.gravity_mps2,
+                      detector.gyro_std_radps, detector.gyro_mean_max_radps, fst, ist, np.zeros((w, _RING_COLS)),
+                      np.zeros(6), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n), static, scratch3,
+                      np.zeros((n, 3)), np.zeros(n, dtype=np.int64), 0)
+    if got != n:
+        raise InsPipelineError("stationary_mask: %d of %d samples are not finite" % (n - got, n))
+    return static
 
 
 def hold_mask(mask, n_hold):
@@ -339,44 +353,136 @@ def hold_mask(mask, n_hold):
 
 
 # ---------------------------------------------------------------------------
-# compiled per-sample loop
+# compiled per-sample preprocessing (carried state: any chunking gives the same samples)
 # ---------------------------------------------------------------------------
-@jit
-def _record(nom, P, n, out, i):
-    """Row ``i`` of ``out``: lat, lon [rad], h, v (3), roll, pitch, yaw, sigma N, E, D."""
-    lat, lon, h = k.nominal_geodetic(nom)
-    out[i, 0] = lat
-    out[i, 1] = lon
-    out[i, 2] = h
-    out[i, 3] = nom[k.NOM_VEL]
-    out[i, 4] = nom[k.NOM_VEL + 1]
-    out[i, 5] = nom[k.NOM_VEL + 2]
-    r, p, y = euler_from_quat((nom[k.NOM_Q], nom[k.NOM_Q + 1], nom[k.NOM_Q + 2], nom[k.NOM_Q + 3]))
-    out[i, 6] = r
-    out[i, 7] = p
-    out[i, 8] = y
-    for j in range(3):
-        v = P[(k.POS + j) * n + k.POS + j]
-        out[i, 9 + j] = math.sqrt(v) if v > 0.0 else 0.0
+# float state (fst)
+_F_T_LAST = 0  # time of the last kept sample
+_F_STEP_LIMIT = 1  # jump_factor x median step
+_F_MAX_STEP = 2
+_F_SIZE = 3
+# int state (ist)
+_I_RAW = 0  # raw rows seen
+_I_LAST_RAW = 1  # raw row of the last kept sample
+_I_KEPT = 2  # kept samples
+_I_STATIC_RUN = 3  # consecutive samples the detector said static
+_I_HELD_PREV = 4  # the previous kept sample was (held) static
+_I_RUN_N = 5  # samples in the static-run sums
+_I_NONFINITE = 6
+_I_STALE = 7
+_I_BACK = 8  # time not increasing
+_I_JUMPS = 9
+_I_SIZE = 10
+_RING_COLS = 8  # gyro (3), acc (3), |f|, |omega| of the last `window` kept samples
 
 
 @jit
-def _propagate_recording(nom, P, n, gyro, acc, dt, k0, k1, prm, phi, accumulate_phi, work, out):
-    """:func:`hybridnav.core.ins15.propagate_rates` for samples ``k0 <= i < k1``, recording each row.
+def _window_mean_std(ring, w):
+    """Population means and standard deviations of ``|f|`` and ``|omega|`` (ring columns 6, 7) over the
+    window, in two passes (both columns in each pass)."""
+    sa = 0.0
+    sg = 0.0
+    for r in range(w):
+        sa += ring[r, 6]
+        sg += ring[r, 7]
+    a_mean = sa / w
+    g_mean = sg / w
+    va = 0.0
+    vg = 0.0
+    for r in range(w):
+        da = ring[r, 6] - a_mean
+        dg = ring[r, 7] - g_mean
+        va += da * da
+        vg += dg * dg
+    return a_mean, math.sqrt(va / w), g_mean, math.sqrt(vg / w)
 
-    Returns ``(status, i)``: the first failing status and sample, or ``(0, k1)``.
+
+@jit
+def _preprocess(t, gyro, acc, stale, use_stale, window, n_hold, acc_std, acc_tol, gravity, gyro_std, gyro_mean_max,
+                fst, ist, ring, run_sum, out_t, out_gyro, out_acc, out_dt, out_static, out_run_acc, out_run_gyro,
+                out_run_n, o0):
+    """Keep the usable rows of one chunk and compute their per-sample detector values (module docstring).
+
+    A row is dropped when not finite, ``stale`` (``use_stale``) or not after the last kept time
+    (counted in ``ist``).  For each kept sample: ``dt`` since the previous kept one (0 for the
+    first), a time jump when ``dt`` exceeds the step limit times the raw rows it spans; the
+    stationary test of :class:`hybridnav.fusion.ins.StationaryDetector` on the last ``window``
+    kept samples (exact window statistics), held ``n_hold`` samples; while held static, the
+    static run's mean acc and gyro (from the window start of the run's first sample) and its
+    sample count (``out_run_n``, 0 when not static).  Writes outputs from row ``o0``; returns
+    the next free row.
     """
-    for i in range(k0, k1):
-        st = k.propagate_rates(nom, P, n, gyro[i, 0], gyro[i, 1], gyro[i, 2], acc[i, 0], acc[i, 1], acc[i, 2],
-                               dt[i], prm, phi, accumulate_phi, work)
-        if st != 0:
-            return st, i
-        _record(nom, P, n, out, i)
-    return 0, k1
+    o = o0
+    for i in range(t.shape[0]):
+        raw = ist[_I_RAW]
+        ist[_I_RAW] = raw + 1
+        ti = t[i]
+        if not (math.isfinite(ti) and math.isfinite(gyro[i, 0]) and math.isfinite(gyro[i, 1])
+                and math.isfinite(gyro[i, 2]) and math.isfinite(acc[i, 0]) and math.isfinite(acc[i, 1])
+                and math.isfinite(acc[i, 2])):
+            ist[_I_NONFINITE] += 1
+            continue
+        if use_stale and stale[i]:
+            ist[_I_STALE] += 1
+            continue
+        c = ist[_I_KEPT]
+        dt = 0.0
+        if c > 0:
+            if ti <= fst[_F_T_LAST]:
+                ist[_I_BACK] += 1
+                continue
+            dt = ti - fst[_F_T_LAST]
+            if dt > fst[_F_MAX_STEP]:
+                fst[_F_MAX_STEP] = dt
+            # a step over stale rows spans them: a jump only beyond what the rows allow
+            if dt > fst[_F_STEP_LIMIT] * (raw - ist[_I_LAST_RAW]):
+                ist[_I_JUMPS] += 1
+        fst[_F_T_LAST] = ti
+        ist[_I_LAST_RAW] = raw
+        ist[_I_KEPT] = c + 1
+        r = c % window
+        for a in range(3):
+            ring[r, a] = gyro[i, a]
+            ring[r, 3 + a] = acc[i, a]
+        ring[r, 6] = math.sqrt(acc[i, 0] * acc[i, 0] + acc[i, 1] * acc[i, 1] + acc[i, 2] * acc[i, 2])
+        ring[r, 7] = math.sqrt(gyro[i, 0] * gyro[i, 0] + gyro[i, 1] * gyro[i, 1] + gyro[i, 2] * gyro[i, 2])
+        still = False
+        if c + 1 >= window:
+            a_mean, a_std, g_mean, g_std = _window_mean_std(ring, window)
+            still = (a_std < acc_std and abs(a_mean - gravity) < acc_tol and g_std < gyro_std
+                     and g_mean < gyro_mean_max)
+        if still:
+            ist[_I_STATIC_RUN] += 1
+        else:
+            ist[_I_STATIC_RUN] = 0
+        held = ist[_I_STATIC_RUN] >= n_hold
+        if held:
+            if ist[_I_HELD_PREV] == 0:
+                # a static run starts: its means start at the window of its first sample
+                for a in range(6):
+                    s = 0.0
+                    for q in range(window):
+                        s += ring[(r + 1 + q) % window, a]
+                    run_sum[a] = s
+                ist[_I_RUN_N] = window
+            else:
+                for a in range(6):
+                    run_sum[a] += ring[r, a]
+                ist[_I_RUN_N] += 1
+        ist[_I_HELD_PREV] = 1 if held else 0
+        out_t[o] = ti
+        out_dt[o] = dt
+        out_static[o] = held
+        nrun = ist[_I_RUN_N] if held else 0
+        out_run_n[o] = nrun
+        for a in range(3):
+            out_gyro[o, a] = gyro[i, a]
+            out_acc[o, a] = acc[i, a]
+            out_run_gyro[o, a] = run_sum[a] / nrun if held else math.nan
+            out_run_acc[o, a] = run_sum[3 + a] / nrun if held else math.nan
+        o += 1
+    return o
 
 
-# ---------------------------------------------------------------------------
-# the run
 # ---------------------------------------------------------------------------
 class InsRunStats:
     """Counts of a :func:`run_ins` run (all plain numbers, :meth:`as_dict` for run.json)."""
@@ -463,8 +569,541 @@ def _smoothed_columns(sm):
     }
 
 
-def run_ins(imu_t_s, gyro_radps, acc_mps2, gnss, options=None, outages=(), stale=None):
-    """Run the strapdown INS/GNSS filter over a whole log (module docstring).
+_ENGINES = ("auto", "host")
+
+
+class InsRun:
+    """The strapdown INS/GNSS run of :func:`run_ins` over an IMU stream pushed in chunks (module docstring).
+
+    Parameters
+    ----------
+    gnss : GnssColumns
+        All the fixes (held whole: a few per second).
+    options : InsOptions, optional
+    outages : sequence of (start_s, end_s)
+        POSIX windows in which fixes are withheld.
+    rate_hz : float, optional
+        IMU rate: the median step ``1 / rate_hz`` sets the time-jump limit, the detector hold, the
+        constraint grid and the ZARU sigma.  None: the median step of the first push's finite
+        times (:func:`run_ins` pushes the whole log: its median); that push needs 2 samples.
+    engine : str
+        "auto": once the heading is aligned (and without ``smooth``) the rest runs in compiled code
+        (:func:`hybridnav.core.ins15_run.ins15_run_aligned`); "host": the Python event loop
+        throughout (the reference the compiled path is tested against).
+
+    n_samples : int, optional
+        IMU rows the stream will have (at most): with ``smooth`` it bounds the smoother history
+        (:attr:`smoother_epochs_bound`, :attr:`smoother_bytes_needed`).
+    smoother_dir : str or Path, optional
+        With ``smooth``: keep the history in disk-backed ``np.memmap`` files there
+        (``<dir>/<name>.<array>.npy``), sized from the bound (needs ``n_samples``).
+    smoother_memory_limit_bytes : int, optional
+        With ``smooth`` and ``n_samples``: above this bound the history goes to memmap files
+        (in ``smoother_dir``, else in a temporary folder removed by :meth:`finish`).
+
+    :meth:`push` returns the solution columns of the rows it completed (``_columns_from_rows``
+    keys; no rows before the filter initialises); :meth:`finish` the :class:`InsRunResult` with
+    the stats (and the smoothed columns with ``smooth``; its ``columns`` is None).  Working
+    memory is a fixed state plus the current chunk (and the smoother history with ``smooth``).
+
+    Smoother epochs (:class:`hybridnav.fusion.ins.Ins15Filter`) open at the initialisation, at
+    an update at a new time and when ``smoother_interval_s`` has passed at the end of a
+    propagation; updates and the end-of-propagation bookkeeping happen only at event samples
+    (a fix due or a constraint-grid sample), where both share the sample's time, and once more
+    after the last sample.  Hence at most ``fixes + (n_samples - 1) // step + 3`` epochs.
+    """
+
+    def __init__(self, gnss, options=None, outages=(), rate_hz=None, engine="auto", n_samples=None,
+                 smoother_dir=None, smoother_memory_limit_bytes=None):
+        if engine not in _ENGINES:
+            raise InsPipelineError("InsRun: engine must be one of %s, got %r" % (", ".join(_ENGINES), engine))
+        if rate_hz is not None and not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
+            raise InsPipelineError("InsRun: rate_hz must be None or a number > 0, got %r" % (rate_hz,))
+        opt = InsOptions() if options is None else options
+        self.options = opt
+        self.engine = engine
+        self._rate_given = rate_hz
+        st = self.stats = InsRunStats()
+        # --- GNSS: usable fixes by measurement time, outages withheld ("before start" at the first sample)
+        sig_pos = gnss.position_sigmas(opt.sigma_down_default_m)
+        t_meas = gnss.t_s - opt.gnss_delay_s
+        usable = (np.isfinite(gnss.lat_deg) & np.isfinite(gnss.lon_deg) & np.isfinite(gnss.alt_hae_m)
+                  & np.all(np.isfinite(sig_pos), axis=1))
+        st.fixes = len(gnss)
+        st.fixes_unusable = int(np.sum(~usable))
+        in_out = np.zeros(len(gnss), dtype=bool)
+        for a, b in outages:
+            in_out |= (t_meas >= a) & (t_meas < b)
+        st.fixes_in_outages = int(np.sum(in_out & usable))
+        ids = np.flatnonzero(usable & ~in_out)
+        sig_vel = np.where(np.isfinite(gnss.sigma_vel_ned_mps), gnss.sigma_vel_ned_mps, opt.vel_sigma_default_mps)
+        self._fix_t = np.ascontiguousarray(t_meas[ids])
+        self._fix_geo = np.ascontiguousarray(np.column_stack([gnss.lat_deg[ids], gnss.lon_deg[ids],
+                                                              gnss.alt_hae_m[ids]]).reshape(-1, 3))
+        self._fix_vel = np.ascontiguousarray(gnss.vel_ned_mps[ids].reshape(-1, 3))
+        self._fix_sig_pos = np.ascontiguousarray(np.maximum(sig_pos[ids], opt.fix_sigma_floor_m).reshape(-1, 3))
+        self._fix_sig_vel = np.ascontiguousarray(np.maximum(sig_vel[ids], opt.vel_sigma_floor_mps).reshape(-1, 3))
+        self._fp = None  # next fix (set at the first kept sample: fixes before it are skipped)
+        # --- smoother history: bound and storage (planned once the grid step is known)
+        if n_samples is not None and (int(n_samples) != n_samples or n_samples < 0):
+            raise InsPipelineError("InsRun: n_samples must be an integer >= 0, got %r" % (n_samples,))
+        if opt.smooth and smoother_dir is not None and n_samples is None:
+            raise InsPipelineError("InsRun: smoother_dir needs n_samples (the history is sized from its bound)")
+        self._n_fixes_used = len(ids)
+        self._n_samples = None if n_samples is None else int(n_samples)
+        self._smoother_dir = smoother_dir
+        self._smoother_limit = smoother_memory_limit_bytes
+        self.smoother_epochs_bound = None
+        self.smoother_bytes_needed = None
+        self._tmpdir = None
+        # --- filter
+        self.f = Ins15Filter(opt.noise, gate_chi2_prob=opt.gate_chi2_prob, reacquire_after=opt.reacquire_after,
+                             heading_speed_mps=opt.heading_speed_mps, smoother=opt.smooth,
+                             smoother_interval_s=opt.smoother_interval_s, smoother_capacity=8192,
+                             smoother_path=None, name=opt.name)
+        if opt.smooth and rate_hz is not None:
+            self._plan_smoother(max(1, int(round(opt.constraint_interval_s / (1.0 / float(rate_hz))))))
+        self._det = opt.detector()
+        W = self._det.window
+        self._fst = np.zeros(_F_SIZE)
+        self._ist = np.zeros(_I_SIZE, dtype=np.int64)
+        self._ring = np.zeros((W, _RING_COLS))
+        self._run_sum = np.zeros(6)
+        # the last W - 1 kept samples (the windows reach back over them)
+        self._tail_t = np.zeros(0)
+        self._tail_gyro = np.zeros((0, 3))
+        self._tail_acc = np.zeros((0, 3))
+        self._med = None
+        self.initialised = False
+        self._i0 = None  # global (kept-sample) index of the initialisation
+        self._last_event = -1  # global index of the last event sample
+        self._n_last = -1  # global index of the last kept sample
+        self._t_first = None
+        self._finished = False
+        self._gate = np.zeros(7)
+        for m in range(1, 7):
+            self._gate[m] = self.f._gate_threshold(m)
+        self._c_vb = np.eye(3).ravel()
+        self._lever = np.array(opt.lever_arm_b_m, dtype=float)
+        self._counts = np.zeros(ir.CNT_SIZE, dtype=np.int64)
+        self._t_last = np.full(ir.TL_SIZE, np.nan)
+        self._pending = np.zeros(2, dtype=np.int64)
+
+    # ------------------------------------------------------------------
+    def _plan_smoother(self, step):
+        """With ``smooth`` and ``n_samples``: the bound on the epochs (class docstring) and its storage."""
+        if not self.options.smooth or self._n_samples is None or self.smoother_epochs_bound is not None:
+            return
+        self.smoother_epochs_bound = self._n_fixes_used + max(self._n_samples - 1, 0) // step + 3
+        n = self.f.n
+        # per epoch: t, the nominal state, Pp, Pf and phi (n x n each), u (n)
+        self.smoother_bytes_needed = self.smoother_epochs_bound * 8 * (1 + k.NOM_SIZE + 3 * n * n + n)
+        directory = self._smoother_dir
+        if directory is None and self._smoother_limit is not None and self.smoother_bytes_needed > self._smoother_limit:
+            import tempfile
+
+            self._tmpdir = tempfile.TemporaryDirectory(prefix="hybridnav-smoother-")
+            directory = self._tmpdir.name
+        path = None
+        if directory is not None:
+            import os
+
+            path = os.path.join(str(directory), self.options.name)
+        self.f.allocate_smoother(max(self.smoother_epochs_bound, 2), path)
+
+    def _set_rate(self, t):
+        if self._rate_given is not None:
+            med = 1.0 / float(self._rate_given)
+        else:
+            tf = t[np.isfinite(t)]
+            if len(tf) < 2:
+                raise InsPipelineError("InsRun.push: the first push needs two finite IMU times to take the "
+                                       "median step (or give rate_hz)")
+            med = float(np.median(np.diff(tf)))
+        opt = self.options
+        self._med = med
+        self.stats.median_step_s = med
+        self._fst[_F_STEP_LIMIT] = opt.jump_factor * med
+        self._n_hold = max(1, int(round(opt.static_hold_s / med)))
+        self._step = max(1, int(round(opt.constraint_interval_s / med)))
+        self._rate_hz = 1.0 / med
+        # ZARU: the window-mean gyro of successive (overlapping) windows is not independent; one
+        # update per constraint interval carries the information of that interval's samples only:
+        # sigma = ARW sqrt(rate / step) (the white-noise mean of `step` samples)
+        self._zaru_sigma = (opt.zaru_sigma_radps if opt.zaru_sigma_radps is not None
+                            else opt.noise.gyro_arw_radps_rthz * math.sqrt(self._rate_hz / self._step))
+        self._icfg = np.zeros(ir.IC_SIZE, dtype=np.int64)
+        self._icfg[ir.IC_STEP] = self._step
+        self._icfg[ir.IC_WINDOW] = self._det.window
+        self._icfg[ir.IC_USE_VEL] = 1 if opt.use_gnss_velocity else 0
+        self._icfg[ir.IC_NHC] = 1 if opt.nhc else 0
+        self._icfg[ir.IC_ZUPT] = 1 if opt.zupt else 0
+        self._icfg[ir.IC_ZARU] = 1 if opt.zaru else 0
+        self._icfg[ir.IC_REACQUIRE] = 1 if opt.reacquire_after > 0 else 0
+        self._fcfg = np.zeros(ir.FC_SIZE)
+        self._fcfg[ir.FC_REANCHOR_M] = self.f.reanchor_m
+        self._fcfg[ir.FC_STATIC_MAX_MPS] = opt.static_max_speed_mps
+        nhc_sig = opt.nhc_sigma_mps if np.ndim(opt.nhc_sigma_mps) else (opt.nhc_sigma_mps, opt.nhc_sigma_mps)
+        self._fcfg[ir.FC_NHC_LATERAL_MPS] = float(nhc_sig[0])
+        self._fcfg[ir.FC_NHC_VERTICAL_MPS] = float(nhc_sig[1])
+        self._fcfg[ir.FC_ZUPT_MPS] = opt.zupt_sigma_mps
+        self._fcfg[ir.FC_ZARU_RADPS] = self._zaru_sigma
+        self._plan_smoother(self._step)
+
+    def push(self, t_s, gyro_radps, acc_mps2, stale=None):
+        """Process the next IMU samples (chunk of any size); returns the solution columns of the rows completed.
+
+        ``t_s`` (n,) POSIX on the GNSS clock, ``gyro_radps`` and ``acc_mps2`` (n, 3) in vehicle
+        axes, ``stale`` (n,) bool or None (repeated readings, not used as measurements).
+        """
+        if self._finished:
+            raise InsPipelineError("InsRun.push: the run is finished")
+        t_in = np.ascontiguousarray(t_s, dtype=float)
+        gyro_in = np.ascontiguousarray(gyro_radps, dtype=float)
+        acc_in = np.ascontiguousarray(acc_mps2, dtype=float)
+        n_in = len(t_in)
+        if t_in.ndim != 1 or gyro_in.shape != (n_in, 3) or acc_in.shape != (n_in, 3):
+            raise InsPipelineError("run_ins: imu_t_s must be (N,) and gyro_radps, acc_mps2 (N, 3); got %s, %s, %s"
+                                   % (t_in.shape, gyro_in.shape, acc_in.shape))
+        if stale is None:
+            stale_in = np.zeros(n_in, dtype=np.bool_)
+            use_stale = False
+        else:
+            stale_in = np.ascontiguousarray(stale, dtype=np.bool_)
+            if stale_in.shape != (n_in,):
+                raise InsPipelineError("run_ins: stale must be (N,) bool like imu_t_s")
+            use_stale = True
+        if n_in == 0:
+            return _columns_from_rows(np.zeros(0), np.zeros((0, 12)), np.zeros(0, dtype=bool))
+        if self._med is None:
+            self._set_rate(t_in)
+        det = self._det
+        nt = len(self._tail_t)
+        cap = nt + n_in
+        t = np.empty(cap)
+        gyro = np.empty((cap, 3))
+        acc = np.empty((cap, 3))
+        t[:nt] = self._tail_t
+        gyro[:nt] = self._tail_gyro
+        acc[:nt] = self._tail_acc
+        dt = np.zeros(cap)
+        static = np.zeros(cap, dtype=np.bool_)
+        run_acc = np.full((cap, 3), np.nan)
+        run_gyro = np.full((cap, 3), np.nan)
+        run_n = np.zeros(cap, dtype=np.int64)
+        kept_before = int(self._ist[_I_KEPT])
+        N = _preprocess(t_in, gyro_in, acc_in, stale_in, use_stale, det.window, self._n_hold, det.acc_std_mps2,
+                        det.acc_mean_tol_mps2, det.gravity_mps2, det.gyro_std_radps, det.gyro_mean_max_radps,
+                        self._fst, self._ist, self._ring, self._run_sum, t, gyro, acc, dt, static, run_acc,
+                        run_gyro, run_n, nt)
+        self._base = kept_before - nt  # global index of buffer row 0
+        lo = nt
+        if N > lo and self._t_first is None:
+            self._t_first = float(t[lo])
+            # fixes measured before the first IMU sample are not used
+            self._fp = int(np.searchsorted(self._fix_t, self._t_first, side="left"))
+            self.stats.fixes_before_start = self._fp
+        self._buf = (t, gyro, acc, dt, static, run_acc, run_gyro, run_n)
+        rows = np.full((N, 12), np.nan)
+        update = np.zeros(N, dtype=np.bool_)
+        out_lo = N
+        if N > lo:
+            out_lo = self._filter(lo, N, rows, update)
+            self._n_last = self._base + N - 1
+        # keep the last W - 1 kept samples for the windows of the next push
+        keep = min(det.window - 1, N)
+        self._tail_t = t[N - keep:N].copy()
+        self._tail_gyro = gyro[N - keep:N].copy()
+        self._tail_acc = acc[N - keep:N].copy()
+        self._buf = None
+        return _columns_from_rows(t[out_lo:N], rows[out_lo:N], update[out_lo:N])
+
+    # ------------------------------------------------------------------
+    def _filter(self, lo, N, rows, update):
+        """Run the filter over buffer rows ``lo <= e < N``; returns the first row to output."""
+        t, gyro, acc = self._buf[0], self._buf[1], self._buf[2]
+        f = self.f
+        out_lo = lo
+        fix_t = self._fix_t
+        nf = len(fix_t)
+        if not self.initialised:
+            if self._fp >= nf or fix_t[self._fp] > t[N - 1]:
+                return N  # no fix due yet: no rows
+            i0 = lo + int(np.searchsorted(t[lo:N], fix_t[self._fp], side="left"))
+            self._initialise(i0, rows)
+            out_lo = i0
+            self._event(i0, rows, update, propagate=False)
+            cur = i0 + 1
+        else:
+            cur = lo
+        step = self._step
+        grid_off = (self._base - self._i0) % step
+        compiled = self.engine == "auto" and not self.options.smooth
+        while cur < N:
+            if compiled and f.heading_aligned:
+                self._run_compiled(cur, N, grid_off, rows, update)
+                return out_lo
+            e_grid = cur + (-(cur + grid_off)) % step
+            e_fix = N
+            if self._fp < nf:
+                e_fix = cur + int(np.searchsorted(t[cur:N], fix_t[self._fp], side="left"))
+            e = min(e_grid, e_fix)
+            if e >= N:
+                break
+            self._event(e, rows, update, propagate=True, cur=cur)
+            cur = e + 1
+        if cur < N:
+            # the chunk's last samples before the next event (the event's bookkeeping comes with it)
+            self._propagate(cur, N, rows)
+        return out_lo
+
+    def _propagate(self, k0, k1, rows):
+        t, gyro, acc, dt = self._buf[0], self._buf[1], self._buf[2], self._buf[3]
+        f = self.f
+        f._before_propagate()
+        st, bad = ir.propagate_recording(f._nom, f._P, f.n, gyro, acc, dt, k0, k1, f._prm, f._phi,
+                                         1 if self.options.smooth else 0, f._work, rows)
+        if st != 0:
+            raise InsPipelineError("run_ins: propagation failed at IMU sample t_s %.3f (kernel status %d)"
+                                   % (t[bad], st))
+        f._last_gyro[:] = gyro[k1 - 1]
+        f.t_s = float(t[k1 - 1])
+
+    def _initialise(self, i0, rows):
+        """Start at the first fix due: position, the fix velocity or zero, levelled from the window-mean acc."""
+        t, acc = self._buf[0], self._buf[2]
+        opt = self.options
+        f = self.f
+        j0 = self._fp
+        W = self._det.window
+        a0, a1, a2 = ir.window_mean3(acc, max(0, i0 - W + 1), i0 + 1)
+        roll0, pitch0 = k.level_from_accel(a0, a1, a2)
+        v = self._fix_vel[j0]
+        v0 = v if np.all(np.isfinite(v)) else (0.0, 0.0, 0.0)
+        geo = self._fix_geo[j0]
+        f.initialise(t[i0], geo[0], geo[1], geo[2], vel_n_mps=v0, roll_rad=roll0, pitch_rad=pitch0,
+                     sigma_pos_m=max(float(np.max(self._fix_sig_pos[j0])), 1.0), sigma_vel_mps=1.0)
+        self.stats.init_t_s = float(t[i0])
+        self.initialised = True
+        self._i0 = self._base + i0
+        ir.record_row(f._nom, f._P, f.n, rows, i0)
+
+    def _count(self, res):
+        stats = self.stats
+        if res.status == "rejected":
+            stats.gate_rejections += 1
+        elif res.status == "reset":
+            stats.resets += 1
+        elif res.status == "heading_init" and stats.heading_init_t_s is None:
+            stats.heading_init_t_s = float(self.f.t_s)
+        elif not res.accepted and res.status != "unaligned":
+            stats.rejected_by_reason[res.status] = stats.rejected_by_reason.get(res.status, 0) + 1
+
+    def _event(self, e, rows, update, propagate, cur=None):
+        """The host path at an event sample: propagate up to ``e``, the fixes due, the grid constraint."""
+        t, gyro, acc, dt, static, run_acc, run_gyro, run_n = self._buf
+        f = self.f
+        opt = self.options
+        stats = self.stats
+        if propagate:
+            self._propagate(cur, e + 1, rows)
+            # the filter's own smoother-epoch and re-anchor bookkeeping (as Ins15Filter.propagate_batch)
+            f._after_propagate(float(t[e]))
+        self._last_event = self._base + e
+        changed = False
+        la = opt.lever_arm_b_m
+        fix_t = self._fix_t
+        while self._fp < len(fix_t) and fix_t[self._fp] <= t[e]:
+            j = self._fp
+            self._fp += 1
+            # the fix is applied at the first sample at or after its measurement time, up to one
+            # IMU period later: carry it over that interval with its own velocity (or the filter's)
+            vel = self._fix_vel[j]
+            vel_ok = bool(np.all(np.isfinite(vel)))
+            v_fix = vel if vel_ok else f.velocity_ned_mps()
+            geo = self._fix_geo[j]
+            lat_f, lon_f, alt_f = _shift_geodetic(geo[0], geo[1], geo[2], v_fix, float(t[e] - fix_t[j]))
+            res = f.update(GnssPosition(lat_f, lon_f, alt_f, self._fix_sig_pos[j], la))
+            self._count(res)
+            if res.accepted:
+                stats.position_updates += 1
+                update[e] = True
+            changed = True
+            if opt.use_gnss_velocity and vel_ok:
+                res = f.update(GnssVelocity(vel, self._fix_sig_vel[j], la))
+                self._count(res)
+                if res.accepted:
+                    stats.velocity_updates += 1
+        # constraints on the grid
+        if (self._base + e - self._i0) % self._step == 0 and self._base + e > self._i0:
+            v_est = f._nom[k.NOM_VEL:k.NOM_VEL + 2]
+            kind = ir.constraint_kind(bool(static[e]), v_est[0], v_est[1], opt.static_max_speed_mps)
+            if kind == ir.CONSTRAINT_STATIC:
+                if not f.heading_aligned:
+                    f.align_static(run_acc[e], run_gyro[e], n_samples=int(run_n[e]), rate_hz=self._rate_hz)
+                    stats.static_alignments += 1
+                    changed = True
+                if opt.zupt:
+                    res = f.update(ZeroVelocity(opt.zupt_sigma_mps))
+                    stats.zupt_updates += res.status == "ok"
+                    stats.constraint_rejections += res.status == "rejected"
+                    changed = True
+                if opt.zaru and f.heading_aligned:
+                    gmean = ir.window_mean3(gyro, max(e + 1 - self._det.window, 0), e + 1)
+                    res = f.update(ZeroAngularRate(gmean, self._zaru_sigma))
+                    stats.zaru_updates += res.status == "ok"
+                    stats.constraint_rejections += res.status == "rejected"
+                    changed = True
+            elif opt.nhc and f.heading_aligned:
+                res = f.update(NonHolonomic(None, opt.nhc_sigma_mps))
+                stats.nhc_updates += res.status == "ok"
+                stats.constraint_rejections += res.status == "rejected"
+                changed = True
+        if changed:
+            ir.record_row(f._nom, f._P, f.n, rows, e)
+
+    # ------------------------------------------------------------------
+    def _run_compiled(self, cur, N, grid_off, rows, update):
+        """The aligned rest of the buffer in :func:`hybridnav.core.ins15_run.ins15_run_aligned`."""
+        t, gyro, acc, dt, static = self._buf[:5]
+        f = self.f
+        stats = self.stats
+        self._icfg[ir.IC_GRID_OFF] = grid_off
+        counts = self._counts
+        counts[:] = 0
+        counts[ir.CNT_LAST_EVENT] = -1
+        kinds = (("gnss_position", ir.TL_POS), ("gnss_velocity", ir.TL_VEL), ("nhc", ir.TL_NHC),
+                 ("zupt", ir.TL_ZUPT), ("zaru", ir.TL_ZARU))
+        pend_kinds = ("gnss_position", "gnss_velocity")
+
+        def to_kernel():
+            for kind, slot in kinds:
+                v = f._t_last_accept.get(kind)
+                self._t_last[slot] = np.nan if v is None else v
+            for i, kind in enumerate(pend_kinds):
+                self._pending[i] = 1 if f._pending.get(kind) else 0
+
+        def from_kernel(e_last):
+            for kind, slot in kinds:
+                if not math.isnan(self._t_last[slot]):
+                    f._t_last_accept[kind] = float(self._t_last[slot])
+            for i, kind in enumerate(pend_kinds):
+                if self._pending[i] == 0:
+                    f._pending.pop(kind, None)
+            f._last_gyro[:] = gyro[e_last]
+            f.t_s = float(t[e_last])
+
+        to_kernel()
+        part = 0
+        kk = cur
+        while True:
+            ev, st, kk, j, part = ir.ins15_run_aligned(
+                f._nom, f._P, f.n, t, gyro, acc, dt, static, kk, N, part, self._fp,
+                self._fix_t, self._fix_geo, self._fix_vel, self._fix_sig_pos, self._fix_sig_vel,
+                self._lever, self._c_vb, f._prm, self._gate, self._icfg, self._fcfg,
+                f._phi, f._work, f._dx, f._z, f._H, f._R, f._uwork,
+                rows, update, counts, self._t_last, self._pending)
+            self._fp = j
+            if ev == ir.EVENT_DONE:
+                from_kernel(N - 1)
+                break
+            if ev == ir.EVENT_PROPAGATE_REJECTED:
+                self._fold_counts(counts)
+                raise InsPipelineError("run_ins: propagation failed at IMU sample t_s %.3f (kernel status %d)"
+                                       % (t[kk], st))
+            # a gate-rejected GNSS fix: the wrapper's re-acquisition reads it from f._z / f._R (m = 3);
+            # the model classes carry the kind and reset block it needs
+            from_kernel(kk)
+            model = GnssPosition if ev == ir.EVENT_GNSS_POS_REJECTED else GnssVelocity
+            if f._reacquire(model, 3, f.t_s):
+                stats.resets += 1
+                f._updated = True
+                if model is GnssPosition:
+                    stats.position_updates += 1
+                    update[kk] = True
+                else:
+                    stats.velocity_updates += 1
+            else:
+                stats.gate_rejections += 1
+            to_kernel()
+        self._fold_counts(counts)
+
+    def _fold_counts(self, counts):
+        f = self.f
+        stats = self.stats
+        stats.position_updates += int(counts[ir.CNT_POS])
+        stats.velocity_updates += int(counts[ir.CNT_VEL])
+        stats.gate_rejections += int(counts[ir.CNT_GATE])
+        stats.nhc_updates += int(counts[ir.CNT_NHC])
+        stats.zupt_updates += int(counts[ir.CNT_ZUPT])
+        stats.zaru_updates += int(counts[ir.CNT_ZARU])
+        stats.constraint_rejections += int(counts[ir.CNT_CONS_REJ])
+        f.n_reanchors += int(counts[ir.CNT_REANCHOR])
+        if counts[ir.CNT_LAST_EVENT] >= 0:
+            self._last_event = self._base + int(counts[ir.CNT_LAST_EVENT])
+        for code, reason in _EKF_STATUS.items():
+            if code == ekf.STATUS_OK:
+                continue
+            c = int(counts[ir.CNT_FAIL_ALL + code])
+            if c:
+                f.rejected[reason] = f.rejected.get(reason, 0) + c
+                f._updated = True
+            c = int(counts[ir.CNT_FAIL_GNSS + code])
+            if c:
+                stats.rejected_by_reason[reason] = stats.rejected_by_reason.get(reason, 0) + c
+        if counts[ir.CNT_POS] or counts[ir.CNT_VEL] or counts[ir.CNT_NHC] or counts[ir.CNT_ZUPT] or counts[ir.CNT_ZARU]:
+            f._updated = True
+
+    # ------------------------------------------------------------------
+    def finish(self):
+        """End of the stream: the last bookkeeping, the stats, and the smoothed solution with ``smooth``.
+
+        Returns
+        -------
+        InsRunResult
+            ``columns`` None (the pushes returned them), ``smoothed``, ``stats``, ``filter``.
+
+        Raises
+        ------
+        InsPipelineError
+            Fewer than two usable IMU samples, or no usable GNSS fix inside the IMU record.
+        """
+        if self._finished:
+            raise InsPipelineError("InsRun.finish: called twice")
+        self._finished = True
+        f = self.f
+        stats = self.stats
+        ist = self._ist
+        stats.imu_samples = int(ist[_I_RAW])
+        stats.rejected_by_reason["nonfinite"] = stats.rejected_by_reason.get("nonfinite", 0) + int(ist[_I_NONFINITE])
+        stats.stale_skipped = int(ist[_I_STALE])
+        stats.time_not_increasing = int(ist[_I_BACK])
+        stats.time_jumps = int(ist[_I_JUMPS])
+        stats.max_step_s = float(self._fst[_F_MAX_STEP])
+        if ist[_I_KEPT] < 2:
+            raise InsPipelineError("run_ins: fewer than two usable IMU samples")
+        if not self.initialised:
+            raise InsPipelineError("run_ins: no usable GNSS fix inside the IMU record (%.3f .. %.3f)"
+                                   % (self._t_first, self._fst[_F_T_LAST]))
+        if self._n_last != self._last_event:
+            # the last samples after the last event: the filter's end-of-propagation bookkeeping
+            f._after_propagate(float(self._fst[_F_T_LAST]))
+        for reason, c in f.rejected.items():
+            if reason not in ("rejected", "unaligned"):
+                stats.rejected_by_reason[reason] = stats.rejected_by_reason.get(reason, 0) + c
+        smoothed = None
+        if self.options.smooth:
+            sm = f.smooth()
+            stats.smoother_epochs = int(len(sm["t_s"]))
+            smoothed = _smoothed_columns(sm)
+            if self._tmpdir is not None:
+                self._tmpdir.cleanup()  # the mapped history stays readable until the filter goes
+        return InsRunResult(None, smoothed, stats, f)
+
+
+def run_ins(imu_t_s, gyro_radps, acc_mps2, gnss, options=None, outages=(), stale=None, rate_hz=None, engine="auto",
+            smoother_dir=None, smoother_memory_limit_bytes=None):
+    """Run the strapdown INS/GNSS filter over a whole log (module docstring): one :class:`InsRun`, one push.
 
     Parameters
     ----------
@@ -478,6 +1117,12 @@ def run_ins(imu_t_s, gyro_radps, acc_mps2, gnss, options=None, outages=(), stale
         POSIX windows in which fixes are withheld.
     stale : array_like of bool (N,), optional
         Repeated readings, not used as measurements (time kept).
+    rate_hz : float, optional
+        IMU rate (:class:`InsRun`); None: the median step of the log.
+    engine : str
+        "auto" (compiled once aligned) or "host" (:class:`InsRun`).
+    smoother_dir, smoother_memory_limit_bytes : optional
+        Disk-backed smoother history (:class:`InsRun`; sized from the log's length).
 
     Returns
     -------
@@ -488,219 +1133,21 @@ def run_ins(imu_t_s, gyro_radps, acc_mps2, gnss, options=None, outages=(), stale
     InsPipelineError
         Shapes, no usable fix, a kernel failure (with the sample time).
     """
-    opt = InsOptions() if options is None else options
-    stats = InsRunStats()
-    t_all = np.asarray(imu_t_s, dtype=float)
-    gyro_all = np.asarray(gyro_radps, dtype=float)
-    acc_all = np.asarray(acc_mps2, dtype=float)
-    n_all = len(t_all)
-    if t_all.ndim != 1 or gyro_all.shape != (n_all, 3) or acc_all.shape != (n_all, 3):
-        raise InsPipelineError("run_ins: imu_t_s must be (N,) and gyro_radps, acc_mps2 (N, 3); got %s, %s, %s"
-                               % (t_all.shape, gyro_all.shape, acc_all.shape))
-    stats.imu_samples = n_all
-    keep = np.isfinite(t_all) & np.all(np.isfinite(gyro_all), axis=1) & np.all(np.isfinite(acc_all), axis=1)
-    stats.rejected_by_reason["nonfinite"] = int(np.sum(~keep))
-    if stale is not None:
-        stale = np.asarray(stale, dtype=bool)
-        if stale.shape != (n_all,):
-            raise InsPipelineError("run_ins: stale must be (N,) bool like imu_t_s")
-        stats.stale_skipped = int(np.sum(stale & keep))
-        keep &= ~stale
-    idx = np.flatnonzero(keep)
-    # times must increase: drop a row not after the running maximum of the kept rows before it
-    if len(idx) > 1:
-        tk = t_all[idx]
-        prev_max = np.maximum.accumulate(tk)
-        back = np.zeros(len(tk), dtype=bool)
-        back[1:] = tk[1:] <= prev_max[:-1]
-        stats.time_not_increasing = int(back.sum())
-        idx = idx[~back]
-    t = np.ascontiguousarray(t_all[idx])
-    gyro = np.ascontiguousarray(gyro_all[idx])
-    acc = np.ascontiguousarray(acc_all[idx])
-    N = len(t)
-    if N < 2:
+    t = np.asarray(imu_t_s, dtype=float)
+    if t.ndim != 1 or len(t) < 2:
+        g = np.asarray(gyro_radps)
+        a = np.asarray(acc_mps2)
+        if t.ndim != 1 or g.shape != (len(t), 3) or a.shape != (len(t), 3):
+            raise InsPipelineError("run_ins: imu_t_s must be (N,) and gyro_radps, acc_mps2 (N, 3); got %s, %s, %s"
+                                   % (t.shape, g.shape, a.shape))
         raise InsPipelineError("run_ins: fewer than two usable IMU samples")
-    dt = np.zeros(N)
-    dt[1:] = np.diff(t)
-    # median of the sensor's step; stale rows make double steps, counted as stale, not as jumps
-    med = float(np.median(np.diff(t_all[np.isfinite(t_all)]))) if n_all > 1 else float(np.median(dt[1:]))
-    stats.median_step_s = med
-    stats.max_step_s = float(dt[1:].max())
-    step_limit = opt.jump_factor * med
-    # a step that spans only stale rows is expected; count steps longer than the rows they span allow
-    rows_spanned = np.zeros(N, dtype=np.int64)
-    rows_spanned[1:] = np.diff(idx)
-    stats.time_jumps = int(np.sum(dt[1:] > step_limit * rows_spanned[1:]))
-    rate_hz = 1.0 / med
-
-    # --- GNSS: usable fixes by measurement time
-    sig_pos = gnss.position_sigmas(opt.sigma_down_default_m)
-    t_meas = gnss.t_s - opt.gnss_delay_s
-    usable = (np.isfinite(gnss.lat_deg) & np.isfinite(gnss.lon_deg) & np.isfinite(gnss.alt_hae_m)
-              & np.all(np.isfinite(sig_pos), axis=1))
-    stats.fixes = len(gnss)
-    stats.fixes_unusable = int(np.sum(~usable))
-    in_out = np.zeros(len(gnss), dtype=bool)
-    for a, b in outages:
-        in_out |= (t_meas >= a) & (t_meas < b)
-    stats.fixes_in_outages = int(np.sum(in_out & usable))
-    before = t_meas < t[0]
-    stats.fixes_before_start = int(np.sum(before & usable & ~in_out))
-    use = usable & ~in_out & ~before & (t_meas <= t[-1])
-    fix_ids = np.flatnonzero(use)
-    if len(fix_ids) == 0:
-        raise InsPipelineError("run_ins: no usable GNSS fix inside the IMU record (%.3f .. %.3f)" % (t[0], t[-1]))
-    fix_sample = np.searchsorted(t, t_meas[fix_ids], side="left")
-    sig_pos = np.maximum(sig_pos, opt.fix_sigma_floor_m)
-    sig_vel = np.where(np.isfinite(gnss.sigma_vel_ned_mps), gnss.sigma_vel_ned_mps, opt.vel_sigma_default_mps)
-    sig_vel = np.maximum(sig_vel, opt.vel_sigma_floor_mps)
-    vel = gnss.vel_ned_mps
-
-    # --- stationary detection and static-run means (cumulative sums)
-    det = opt.detector()
-    static = hold_mask(stationary_mask(gyro, acc, det), max(1, int(round(opt.static_hold_s / med))))
-    W = det.window
-    cg = np.vstack([np.zeros((1, 3)), np.cumsum(gyro, axis=0)])
-    ca = np.vstack([np.zeros((1, 3)), np.cumsum(acc, axis=0)])
-    # start of the static run each static sample belongs to (window start of the run's first sample)
-    run_start = np.full(N, -1, dtype=np.int64)
-    s0 = -1
-    for i in np.flatnonzero(static).tolist():
-        if i == 0 or not static[i - 1]:
-            s0 = i - W + 1
-        run_start[i] = s0
-
-    # --- constraint grid
-    step = max(1, int(round(opt.constraint_interval_s / med)))
-    # ZARU: the window-mean gyro of successive (overlapping) windows is not independent; one
-    # update per constraint interval carries the information of that interval's samples only:
-    # sigma = ARW sqrt(rate / step) (the white-noise mean of `step` samples)
-    zaru_sigma = (opt.zaru_sigma_radps if opt.zaru_sigma_radps is not None
-                  else opt.noise.gyro_arw_radps_rthz * math.sqrt(rate_hz / step))
-
-    # --- filter
-    f = Ins15Filter(opt.noise, gate_chi2_prob=opt.gate_chi2_prob, reacquire_after=opt.reacquire_after,
-                    heading_speed_mps=opt.heading_speed_mps, smoother=opt.smooth,
-                    smoother_interval_s=opt.smoother_interval_s, smoother_capacity=8192, name=opt.name)
-    j0 = int(fix_ids[0])
-    i0 = int(fix_sample[0])
-    a_start = max(0, i0 - W + 1)
-    acc0 = (ca[i0 + 1] - ca[a_start]) / (i0 + 1 - a_start)
-    roll0, pitch0 = k.level_from_accel(acc0[0], acc0[1], acc0[2])
-    v0 = vel[j0] if np.all(np.isfinite(vel[j0])) else (0.0, 0.0, 0.0)
-    f.initialise(t[i0], gnss.lat_deg[j0], gnss.lon_deg[j0], gnss.alt_hae_m[j0], vel_n_mps=v0,
-                 roll_rad=roll0, pitch_rad=pitch0, sigma_pos_m=max(float(np.max(sig_pos[j0])), 1.0),
-                 sigma_vel_mps=1.0)
-    stats.init_t_s = float(t[i0])
-    # bias of the gyro rate entry: the first propagation after init uses omega dt (no previous sample)
-    rows = np.full((N, 12), np.nan)
-    update = np.zeros(N, dtype=bool)
-    _record(f._nom, f._P, f.n, rows, i0)
-
-    # events: fix samples and the constraint grid, in sample order
-    cons = np.arange(i0 + step, N, step)
-    ev_idx = np.unique(np.concatenate([fix_sample, cons, [i0]]))
-    fix_ptr = 0
-    n_fix = len(fix_ids)
-    la = opt.lever_arm_b_m
-    cur = i0 + 1  # next sample to propagate
-    accumulate = 1 if opt.smooth else 0
-
-    def count(res):
-        if res.status == "rejected":
-            stats.gate_rejections += 1
-        elif res.status == "reset":
-            stats.resets += 1
-        elif res.status == "heading_init" and stats.heading_init_t_s is None:
-            stats.heading_init_t_s = float(f.t_s)
-        elif not res.accepted and res.status != "unaligned":
-            stats.rejected_by_reason[res.status] = stats.rejected_by_reason.get(res.status, 0) + 1
-
-    for e in ev_idx.tolist():
-        if e >= cur:
-            # f._before/_after_propagate: the filter's own smoother-epoch and re-anchor bookkeeping
-            # (what Ins15Filter.propagate_batch does around its compiled loop)
-            f._before_propagate()
-            st, bad = _propagate_recording(f._nom, f._P, f.n, gyro, acc, dt, cur, e + 1, f._prm, f._phi,
-                                           accumulate, f._work, rows)
-            if st != 0:
-                raise InsPipelineError("run_ins: propagation failed at IMU sample t_s %.3f (kernel status %d)"
-                                       % (t[bad], st))
-            f._last_gyro[:] = gyro[e]
-            f._after_propagate(float(t[e]))
-            cur = e + 1
-        changed = False
-        # fixes applied at this sample
-        while fix_ptr < n_fix and fix_sample[fix_ptr] == e:
-            j = int(fix_ids[fix_ptr])
-            fix_ptr += 1
-            # the fix is applied at the first sample at or after its measurement time, up to one
-            # IMU period later: carry it over that interval with its own velocity (or the filter's)
-            lag = float(t[e] - t_meas[j])
-            v_fix = vel[j] if np.all(np.isfinite(vel[j])) else f.velocity_ned_mps()
-            lat_f, lon_f, alt_f = _shift_geodetic(gnss.lat_deg[j], gnss.lon_deg[j], gnss.alt_hae_m[j], v_fix, lag)
-            res = f.update(GnssPosition(lat_f, lon_f, alt_f, sig_pos[j], la))
-            count(res)
-            if res.accepted:
-                stats.position_updates += 1
-                update[e] = True
-            changed = True
-            if opt.use_gnss_velocity and np.all(np.isfinite(vel[j])):
-                res = f.update(GnssVelocity(vel[j], sig_vel[j], la))
-                count(res)
-                if res.accepted:
-                    stats.velocity_updates += 1
-        # constraints on the grid
-        if (e - i0) % step == 0 and e > i0:
-            v_est = f._nom[k.NOM_VEL:k.NOM_VEL + 2]
-            if static[e] and math.hypot(v_est[0], v_est[1]) < opt.static_max_speed_mps:
-                s = max(int(run_start[e]), 0)
-                nwin = e + 1 - s
-                if not f.heading_aligned:
-                    f.align_static((ca[e + 1] - ca[s]) / nwin, (cg[e + 1] - cg[s]) / nwin, n_samples=nwin,
-                                   rate_hz=rate_hz)
-                    stats.static_alignments += 1
-                    changed = True
-                if opt.zupt:
-                    res = f.update(ZeroVelocity(opt.zupt_sigma_mps))
-                    stats.zupt_updates += res.status == "ok"
-                    stats.constraint_rejections += res.status == "rejected"
-                    changed = True
-                if opt.zaru and f.heading_aligned:
-                    ws = max(e + 1 - W, 0)
-                    gmean = (cg[e + 1] - cg[ws]) / (e + 1 - ws)
-                    res = f.update(ZeroAngularRate(gmean, zaru_sigma))
-                    stats.zaru_updates += res.status == "ok"
-                    stats.constraint_rejections += res.status == "rejected"
-                    changed = True
-            elif opt.nhc and f.heading_aligned:
-                res = f.update(NonHolonomic(None, opt.nhc_sigma_mps))
-                stats.nhc_updates += res.status == "ok"
-                stats.constraint_rejections += res.status == "rejected"
-                changed = True
-        if changed:
-            _record(f._nom, f._P, f.n, rows, e)
-    if cur < N:
-        f._before_propagate()
-        st, bad = _propagate_recording(f._nom, f._P, f.n, gyro, acc, dt, cur, N, f._prm, f._phi, accumulate,
-                                       f._work, rows)
-        if st != 0:
-            raise InsPipelineError("run_ins: propagation failed at IMU sample t_s %.3f (kernel status %d)"
-                                   % (t[bad], st))
-        f._last_gyro[:] = gyro[N - 1]
-        f._after_propagate(float(t[N - 1]))
-    for reason, c in f.rejected.items():
-        if reason not in ("rejected", "unaligned"):
-            stats.rejected_by_reason[reason] = stats.rejected_by_reason.get(reason, 0) + c
-    columns = _columns_from_rows(t[i0:], rows[i0:], update[i0:])
-    smoothed = None
-    if opt.smooth:
-        sm = f.smooth()
-        stats.smoother_epochs = int(len(sm["t_s"]))
-        smoothed = _smoothed_columns(sm)
-    return InsRunResult(columns, smoothed, stats, f)
+    r = InsRun(gnss, options, outages, rate_hz=rate_hz, engine=engine, n_samples=len(t), smoother_dir=smoother_dir,
+               smoother_memory_limit_bytes=smoother_memory_limit_bytes)
+    columns = r.push(t, gyro_radps, acc_mps2, stale)
+    res = r.finish()
+    res.columns = columns
+    return res
 
 
-__all__ = ["GnssColumns", "InsOptions", "InsPipelineError", "InsRunResult", "InsRunStats",
+__all__ = ["GnssColumns", "InsOptions", "InsPipelineError", "InsRun", "InsRunResult", "InsRunStats",
            "outage_schedule", "run_ins", "stationary_mask", "vehicle_noise"]
