@@ -87,3 +87,20 @@ def test_the_working_set_does_not_grow_with_the_log(tmp_path, monkeypatch):
     # IMU-rate working set does not; the whole-log runner held ~25 MB more per pass
     print("peak traced memory [MB]:", {k: round(v / 1e6, 1) for k, v in peaks.items()})
     assert peaks[3] < 1.25 * peaks[1], peaks
+
+
+def test_a_smoothed_run_keeps_its_history_on_disk_above_the_limit(tmp_path, monkeypatch):
+    """--smooth: the history bound is stated in run.json; over the limit (memmap files) the smoothed
+    solution is the one kept in memory."""
+    _write_files(tmp_path, _imu())
+    scenario, text = load_scenario_for_run(tmp_path / "run.toml")
+    in_memory = run_scenario(scenario, tmp_path / "mem", scenario_text=text, smooth=True)
+    monkeypatch.setattr(runner, "SMOOTHER_MEMORY_LIMIT_BYTES", 1)
+    on_disk = run_scenario(scenario, tmp_path / "disk", scenario_text=text, smooth=True)
+    name = "solution_imu-ins15_smoothed.csv"
+    assert (tmp_path / "mem" / name).read_bytes() == (tmp_path / "disk" / name).read_bytes()
+    bound = json.loads((tmp_path / "disk" / "run.json").read_text())["stats"]["ins15"]["imu"]["smoother_bytes_bound"]
+    epochs = on_disk.stats["ins15"]["imu"]["smoother_epochs"]
+    # the bound holds the epochs used (730 floats of 8 bytes an epoch for 15 states)
+    assert bound >= epochs * 8 * (1 + 39 + 3 * 225 + 15) and epochs > 100
+    assert in_memory.stats["ins15"]["imu"]["smoother_bytes_bound"] == bound

@@ -276,6 +276,8 @@ def _read_imu_log(scenario, k, imu, stats):
 
 #: Rows per chunk of a raw IMU log read by a run (about 6 MB of working arrays a chunk).
 STREAM_CHUNK_ROWS = 65536
+#: Above this bound on the RTS smoother's history, a run keeps it in memory-mapped files.
+SMOOTHER_MEMORY_LIMIT_BYTES = 512 * 2 ** 20
 
 
 class _RawImuStream:
@@ -309,6 +311,7 @@ class _RawImuStream:
                 self.estimate = est
                 self.offset_s = est.offset_s
                 self._first, self._rest = log, iter(())
+                self.max_rows = len(log)
                 self.report = log.report
                 self.t_last_s = float(log.t_s[-1])
             else:
@@ -317,6 +320,8 @@ class _RawImuStream:
                 self.report = chunks.report
                 self._first = next(chunks)
                 self._rest = chunks
+                # counters are integer ms and increase: at most one row per ms of the counter's span
+                self.max_rows = int(chunks.ms_end - self._first.counter_ms[0]) + 1
                 self.t_last_s = float(gpst_to_utc(self.report.tag_end_gpst_s)) + self.offset_s
         except ImuLogError as exc:
             raise RunError("imu[%d].file: %s" % (k, exc)) from None
@@ -645,7 +650,10 @@ def _run_ins_streamed(scenario, source, gnss, windows, out_dir, reference, resul
     sink = _SolutionSink(name, scenario, out_dir, reference, eval_lever)
     done = 0
     try:
-        run = InsRun(gnss, options, windows)
+        # the smoother's history is sized from a bound on the rows; above the limit it goes to
+        # memory-mapped files in a temporary folder (InsRun.smoother_bytes_needed)
+        run = InsRun(gnss, options, windows, n_samples=source.max_rows if options.smooth else None,
+                     smoother_memory_limit_bytes=SMOOTHER_MEMORY_LIMIT_BYTES)
         for log in source.chunks():
             sink.push(run.push(log.t_s, log.gyro_radps, log.acc_mps2, stale=log.stale))
             done += len(log)
@@ -661,6 +669,8 @@ def _run_ins_streamed(scenario, source, gnss, windows, out_dir, reference, resul
     sink.close(result, errors)
     result.stats.setdefault("imu_log", {})[imu.name] = source.stats_entry()
     result.stats.setdefault("ins15", {})[imu.name] = res.stats.as_dict()
+    if options.smooth:
+        result.stats["ins15"][imu.name]["smoother_bytes_bound"] = run.smoother_bytes_needed
     if res.smoothed is not None:
         sname = solution_name(imu.name, "ins15_smoothed")
         result.solutions[sname] = res.smoothed
