@@ -19,11 +19,21 @@ Empty fields in optional columns read as NaN (the missing value).  Files whose r
 well formed are parsed by numpy's C reader (:func:`numpy.loadtxt`); a file with a malformed row
 is parsed row by row so that each bad row can be named.
 
-Writing: one header line, then every row formatted by one ``%`` format string mapped over the
-rows (no per-row Python loop body); NaN is written as an empty field; the text goes to a
-temporary file in the same folder, moved into place with :func:`os.replace`, so a reader never
-sees a half-written file.  Measured on this machine (2 shared cores): 240,000 IMU rows (22 MB)
-write in about 1.1 s and read in about 0.6 s.
+Writing: :class:`CsvWriter` writes a file chunk by chunk (:func:`write_csv` is one chunk through
+it): one header line, then one line per row, each column in its printf format
+(:meth:`CsvFormat.number_format`), NaN as an empty field.  The bytes are exactly those of
+Python's ``"%.6f" % x`` (etc.): a compiled formatter (:func:`format_rows`, numba) rounds the
+exact binary value as CPython does, and a row holding a value it cannot vouch for (beyond 2**53
+after scaling, or a "%g" exponent beyond the exact float64 powers of ten; none on the real car
+drive) is formatted by Python's ``%`` itself.  The bytes go to a temporary file in the same
+folder, moved into place with :func:`os.replace` at close, so a reader never sees a
+half-written file, and an error while writing leaves any old file as it was.  Memory: the chunk
+given plus a buffer of 8,192 rows.  Measured on this machine (2 shared cores, other work
+running: load average 1.9-5.4), best of 9 (``benchmarks/csv_write.py``): the car drive's
+53,720-row, 16-column solution (9.9 MB) writes in 0.040-0.096 s, against 0.48-0.97 s for the
+per-row ``%`` writer it replaced in the same runs (8.6-12.3x); a synthetic 54,860-row solution,
+7.8-10.5x.  240,000 IMU rows (22 MB) write in 0.12 s and read in 0.57 s.  The formatter
+compiles once, 9.8-13.3 s, then loads from numba's cache in about 0.4 s.
 """
 
 import io
@@ -32,6 +42,7 @@ import os
 import tempfile
 from pathlib import Path
 
+import numba
 import numpy as np
 
 #: Suffixes an extra (unknown) column must end with, so its unit is never a guess.
@@ -154,7 +165,7 @@ class CsvFormat:
         if column in ("lat_deg", "lon_deg"):
             return "%.10f"  # 1e-10 deg is about 10 um
         if column in ("update", "fix_quality", "counter", "num_sats"):
-            return "%.0f"  # integers, and NaN still formats (as 'nan', blanked afterwards)
+            return "%.0f"  # integers (NaN, like every column, is written as an empty field)
         return "%.10g"
 
 
@@ -406,12 +417,370 @@ def read_solution_csv(path, strict=False):
     return read_csv(path, SOLUTION_CSV, strict)
 
 
-def _blank_nan_fields(text):
-    """Empty every field that is exactly "nan" (Python's %-format of NaN), rows end in "\\n"."""
-    text = "\n" + text
-    text = text.replace(",nan,", ",,").replace(",nan,", ",,")  # matches do not overlap: twice
-    text = text.replace("\nnan,", "\n,").replace(",nan\n", ",\n")
-    return text[1:]
+# ---------------------------------------------------------------------------------------------
+# Writing.  Numbers are formatted by a compiled formatter that reproduces Python's "%.Nf" and
+# "%.Ng" byte for byte (correct rounding of the exact binary value, ties to even, as CPython's
+# dtoa does); the few values it cannot vouch for send their row back to Python's own "%".
+# The helpers are inlined into the row loop (inline="always"): as separate functions each call
+# passing the buffer paid an atomic reference-count increment and decrement (measured: about a
+# fifth of the time).
+# ---------------------------------------------------------------------------------------------
+
+#: Column kinds of the compiled formatter: "%.Nf" and "%.Ng".
+_KIND_FIXED = 0
+_KIND_GENERAL = 1
+#: Largest precisions the compiled formatter takes ("%.Nf": 10**N is an int64; "%.Ng": the N-digit
+#: significand and its half-integer neighbours are exact float64 values).  Never reached by
+#: :meth:`CsvFormat.number_format`; a larger one is refused with ValueError.
+_MAX_FIXED_PRECISION = 18
+_MAX_GENERAL_PRECISION = 15
+#: Bytes a cell can take, its delimiter included: the longest fast-path cell is 21 characters
+#: ("-0." and 18 digits) and "%.15g" takes at most 22 ("-1.23456789012345e-13").
+_CELL_BYTES = 24
+#: 10**k, k = 0..22, as float64 (all exact: 5**22 < 2**53) and 10**k, k = 0..18, as int64.
+_POW10 = np.array([float(10 ** k) for k in range(23)])
+_IPOW10 = np.array([10 ** k for k in range(19)], dtype=np.int64)
+#: Approximate 10**k for k = -40..40 (index k + 40): the first guess of a decimal exponent.
+_POW10_GUESS = np.array([float("1e%d" % k) for k in range(-40, 41)])
+#: "00", "01", ..., "99" as ASCII bytes, and 100 as the unsigned divisor of :func:`_put_digits`.
+_DIGIT_PAIRS = np.frombuffer("".join("%02d" % i for i in range(100)).encode("ascii"), dtype=np.uint8).copy()
+_U100 = np.uint64(100)
+#: 2**53: below it every integer is a float64, so the scaled value's integer part is exact.
+_TWO53 = 9007199254740992.0
+#: 2**27 + 1, Veltkamp's constant that splits a float64 into two 26-bit halves.
+_SPLITTER = 134217729.0
+
+
+@numba.njit(cache=True, inline="always")
+def _product_error(a, b, hi):
+    """The rounding error of ``hi = a * b``: a*b == hi + error exactly.
+
+    Dekker's TwoProduct with Veltkamp's split (Dekker 1971, "A floating-point technique for
+    extending the available precision"; Muller et al., *Handbook of Floating-Point Arithmetic*,
+    2nd ed. 2018, Algorithms 4.9-4.10); no FMA needed.  Exact for |a|, |b| < 2**995 unless the
+    error is below the normal range (only for products below about 1e-292).
+    """
+    c = _SPLITTER * a
+    a_hi = c - (c - a)
+    a_lo = a - a_hi
+    c = _SPLITTER * b
+    b_hi = c - (c - b)
+    b_lo = b - b_hi
+    return ((a_hi * b_hi - hi) + a_hi * b_lo + a_lo * b_hi) + a_lo * b_lo
+
+
+@numba.njit(cache=True, inline="always")
+def _round_scaled(hi, lo):
+    """The integer nearest to the exact sum ``hi + lo``, ties to even.
+
+    ``0 <= hi < 2**53`` and ``|lo| <= ulp(hi) / 2`` (an exact product split by
+    :func:`_product_error`).  The fraction ``hi - floor(hi)`` is exact; minus 0.5 it is exact
+    too (Sterbenz's lemma for a fraction in [0.25, 1), and for hi >= 1 a multiple of ulp(hi)
+    below 1 in magnitude), or at most -0.25 when the fraction is below 0.25 with hi < 1 (where
+    |lo| <= 2**-54).  A floating sum of two doubles has the sign of the exact sum and is zero
+    only when it is, so the comparison with the half-way point is exact.
+    """
+    f = np.floor(hi)
+    s = ((hi - f) - 0.5) + lo
+    q = np.int64(f)
+    # Branch-free: the half-way test is a coin toss on real data (a branch costs ~4x the rest).
+    return q + np.int64((s > 0.0) | ((s == 0.0) & ((q & 1) == 1)))
+
+
+@numba.njit(cache=True, inline="always")
+def _put_digits(buf, pos, value, width):
+    """Write ``value`` (0 <= value < 10**19) in decimal, zero-padded to ``width`` (>= 1) digits; return the end.
+
+    Two digits per unsigned division by 100 (from a table of "00".."99"): the writer's hot loop.
+    """
+    n = width  # a width that is the digit count skips the (poorly predicted) counting loop
+    while n < 19 and value >= _IPOW10[n]:
+        n += 1
+    end = pos + n
+    k = end
+    t = np.uint64(value)
+    while t >= _U100:
+        r = np.int64(t % _U100)
+        t //= _U100
+        buf[k - 1] = _DIGIT_PAIRS[2 * r + 1]
+        buf[k - 2] = _DIGIT_PAIRS[2 * r]
+        k -= 2
+    r = np.int64(t)
+    if r >= 10:
+        buf[k - 1] = _DIGIT_PAIRS[2 * r + 1]
+        buf[k - 2] = _DIGIT_PAIRS[2 * r]
+        k -= 2
+    else:
+        buf[k - 1] = 48 + r
+        k -= 1
+    while k > pos:  # leading zeros up to the width
+        k -= 1
+        buf[k] = 48
+    return end
+
+
+@numba.njit(cache=True, inline="always")
+def _put_fixed(buf, pos, x, prec):
+    """Write ``"%.{prec}f" % x`` for finite x; return the new end, or -1 if it cannot be vouched for.
+
+    Python's "%.Nf" prints the exact binary value rounded to N decimals, ties to even.  Scaling
+    by the exact 10**N in float64 with the product's error kept (:func:`_product_error`) gives
+    that rounding exactly (:func:`_round_scaled`) while the scaled magnitude is below 2**53.
+    """
+    a = abs(x)
+    scale = _POW10[prec]
+    hi = a * scale
+    if not hi < _TWO53:
+        return -1
+    q = _round_scaled(hi, _product_error(a, scale, hi))
+    # Python keeps the sign of -0.0 and of values rounding to 0.  Branch-free: signs are random.
+    buf[pos] = 45  # "-", kept only when negative
+    pos += np.int64(math.copysign(1.0, x) < 0.0)
+    if prec == 0:
+        return _put_digits(buf, pos, q, 1)
+    # Integer and decimal parts without a 64-bit division by a run-time divisor (slow): the
+    # integer part is floor(a), or one more when the decimals round up to 10**prec.
+    unit = _IPOW10[prec]
+    whole = np.int64(np.floor(a))
+    frac = q - whole * unit
+    carry = np.int64(frac >= unit)
+    pos = _put_digits(buf, pos, whole + carry, 1)
+    buf[pos] = 46  # "."
+    return _put_digits(buf, pos + 1, frac - carry * unit, prec)
+
+
+@numba.njit(cache=True, inline="always")
+def _significand(a, prec, e2):
+    """(q, exponent): finite a > 0 rounded to ``prec`` significant digits, ``q * 10**(exponent - prec + 1)``.
+
+    ``10**(prec-1) <= q < 10**prec``, rounded from the exact value, ties to even (what "%e" and
+    "%g" print).  ``e2`` is the binary exponent of a (``a = m 2**e2``, 0.5 <= m < 1, as
+    math.frexp gives it for a normal number), read from the float's bits by the caller (numba's
+    frexp is an out-of-line call); the decimal exponent guessed from it is corrected below.
+    Returns (-1, 0) when the scale is not an exact float64 power of ten (|exponent| beyond about
+    22 from ``prec - 1``), which the caller hands back to Python.
+    """
+    q_min = _IPOW10[prec - 1]
+    q_max = _IPOW10[prec]
+    # log10(a) lies in [(e2 - 1) log10(2), e2 log10(2)) for a = m 2**e2 (0.5 <= m < 1), so the
+    # exponent is this floor or one more; the table decides (a wrong guess is caught below).
+    e10 = np.int64(math.floor((e2 - 1) * 0.30102999566398120))
+    if -41 <= e10 < 40:
+        e10 += np.int64(a >= _POW10_GUESS[e10 + 41])  # branch-free: a coin toss near 10**k
+    for _attempt in range(4):
+        k = prec - 1 - e10
+        if k >= 0:
+            if k > 22:
+                return np.int64(-1), np.int64(0)
+            scale = _POW10[k]
+            hi = a * scale
+            if not hi < _TWO53:
+                return np.int64(-1), np.int64(0)
+            q = _round_scaled(hi, _product_error(a, scale, hi))
+        else:
+            if k < -22:
+                return np.int64(-1), np.int64(0)
+            # Divide: compare a with the half-way point (f + 0.5) * 10**-k, formed exactly as a
+            # double-double; a minus its high part is exact (Sterbenz) whenever f >= 1.
+            scale = _POW10[-k]
+            f = np.floor(a / scale)
+            half = f + 0.5
+            p_hi = half * scale
+            s = (a - p_hi) - _product_error(half, scale, p_hi)
+            q = np.int64(f)
+            q += np.int64((s > 0.0) | ((s == 0.0) & ((q & 1) == 1)))
+        if q < q_min:
+            e10 -= 1
+        elif q > q_max:
+            e10 += 1
+        elif q == q_max:  # rounded up to the next power of ten: 9.9999999995 -> 10.00000000
+            return q_min, e10 + 1
+        else:
+            return q, e10
+    return np.int64(-1), np.int64(0)
+
+
+@numba.njit(cache=True, inline="always")
+def _put_general(buf, pos, x, prec, e2):
+    """Write ``"%.{prec}g" % x`` for finite x; return the new end, or -1 if it cannot be vouched for.
+
+    Python's rules (Python docs, "Format Specification Mini-Language", type 'g'): with the
+    exponent X of the value rounded to ``prec`` significant digits, fixed notation when
+    -4 <= X < prec, else exponent notation ("e+XX", at least two exponent digits); trailing
+    zeros and a bare decimal point removed.
+    """
+    buf[pos] = 45  # "-", kept only when negative (branch-free, as in _put_fixed)
+    pos += np.int64(math.copysign(1.0, x) < 0.0)
+    if x == 0.0:
+        buf[pos] = 48
+        return pos + 1
+    a = abs(x)
+    q, exponent = _significand(a, prec, e2)
+    if q < 0:
+        return -1
+    if 0 <= exponent < prec:  # integer part of exponent + 1 digits, then up to prec - 1 - X decimals
+        # q is a scaled by 10**n_frac, rounded: split it as in _put_fixed (no run-time division).
+        n_frac = prec - 1 - exponent
+        unit = _IPOW10[n_frac]
+        whole = np.int64(np.floor(a))
+        frac = q - whole * unit
+        carry = np.int64(frac >= unit)
+        frac -= carry * unit
+        pos = _put_digits(buf, pos, whole + carry, exponent + 1)
+        if frac == 0:
+            return pos
+        while frac % 10 == 0:
+            frac //= 10
+            n_frac -= 1
+        buf[pos] = 46  # "."
+        return _put_digits(buf, pos + 1, frac, n_frac)
+    n_digits = prec
+    while q % 10 == 0:  # q >= 10**(prec-1) > 0, so this stops
+        q //= 10
+        n_digits -= 1
+    if -4 <= exponent < 0:  # "0." then -X-1 zeros then the significant digits
+        buf[pos] = 48
+        buf[pos + 1] = 46
+        pos += 2
+        for _k in range(-exponent - 1):
+            buf[pos] = 48
+            pos += 1
+        return _put_digits(buf, pos, q, n_digits)
+    unit = _IPOW10[n_digits - 1]
+    buf[pos] = 48 + q // unit
+    pos += 1
+    if n_digits > 1:
+        buf[pos] = 46
+        pos = _put_digits(buf, pos + 1, q % unit, n_digits - 1)
+    buf[pos] = 101  # "e"
+    buf[pos + 1] = 45 if exponent < 0 else 43  # "-" / "+"
+    return _put_digits(buf, pos + 2, abs(exponent), 2)
+
+
+@numba.njit(cache=True)
+def _format_block(data, bits, kinds, precs, buf, row_end, fallback):
+    """Format the rows of ``data`` (float64, rows x columns) as CSV lines into ``buf``.
+
+    ``bits`` is ``data.view(np.uint64)`` (the exponent fields).
+
+    Per column, ``kinds[j]`` is :data:`_KIND_FIXED` or :data:`_KIND_GENERAL` with precision
+    ``precs[j]``; NaN is an empty field, +-inf is "inf"/"-inf" (as "%" prints it).  A row with a
+    value the compiled path cannot vouch for is left out (``fallback[i] = 1``, no bytes);
+    ``row_end[i]`` is the end of row i in ``buf`` (for a left-out row, where it belongs).
+    ``buf`` holds ``_CELL_BYTES`` per cell.  Returns (bytes written, rows left out).
+    """
+    n_rows, n_cols = data.shape
+    pos = 0
+    n_fallback = 0
+    for i in range(n_rows):
+        start = pos
+        ok = True
+        for j in range(n_cols):
+            if j > 0:
+                buf[pos] = 44  # ","
+                pos += 1
+            x = data[i, j]
+            if math.isnan(x):
+                continue
+            if math.isinf(x):
+                if x < 0.0:
+                    buf[pos] = 45
+                    pos += 1
+                buf[pos] = 105  # "inf"
+                buf[pos + 1] = 110
+                buf[pos + 2] = 102
+                pos += 3
+                continue
+            if kinds[j] == _KIND_FIXED:
+                pos = _put_fixed(buf, pos, x, precs[j])
+            else:
+                # the biased exponent field, less 1022: frexp's exponent for a normal number
+                e2 = np.int64((bits[i, j] >> np.uint64(52)) & np.uint64(0x7FF)) - 1022
+                pos = _put_general(buf, pos, x, precs[j], e2)
+            if pos < 0:
+                ok = False
+                break
+        if ok:
+            buf[pos] = 10  # "\n"
+            pos += 1
+            fallback[i] = 0
+        else:
+            pos = start
+            fallback[i] = 1
+            n_fallback += 1
+        row_end[i] = pos
+    return pos, n_fallback
+
+
+def _compiled_formats(formats):
+    """(kinds, precisions) arrays for :func:`_format_block` from "%.Nf" / "%.Ng" strings."""
+    kinds = np.empty(len(formats), dtype=np.int64)
+    precs = np.empty(len(formats), dtype=np.int64)
+    for j, text in enumerate(formats):
+        body = text[2:-1]
+        if not (text.startswith("%.") and text[-1:] in ("f", "g") and body.isdigit()):
+            raise ValueError("number format %r: the CSV writer takes only '%%.Nf' and '%%.Ng'" % text)
+        prec = int(body)
+        if text[-1] == "f":
+            kinds[j], limit = _KIND_FIXED, _MAX_FIXED_PRECISION
+        else:
+            kinds[j], limit = _KIND_GENERAL, _MAX_GENERAL_PRECISION
+            prec = max(prec, 1)  # "%.0g" is "%.1g"
+        if prec > limit:
+            raise ValueError("number format %r: precision above %d" % (text, limit))
+        precs[j] = prec
+    return kinds, precs
+
+
+def _python_row(formats, values):
+    """One CSV line by Python's "%" (the reference the compiled path matches), NaN blank."""
+    return ",".join("" if v != v else f % v for f, v in zip(formats, values)) + "\n"
+
+
+def format_rows(data, formats):
+    """CSV body bytes of a float64 table, one line per row, each column by its printf format.
+
+    Parameters
+    ----------
+    data : array_like, shape (rows, columns)
+    formats : sequence of str
+        One "%.Nf" or "%.Ng" per column (:meth:`CsvFormat.number_format`).
+
+    Returns
+    -------
+    bytes
+        Byte for byte ``",".join(f % x ...) + "\\n"`` per row, with NaN as an empty field.
+    int
+        Rows formatted by Python's "%" because the compiled path could not vouch for a value
+        (magnitudes beyond 2**53 after scaling, "%g" exponents beyond about +-22).
+    """
+    data = np.ascontiguousarray(data, dtype=np.float64)
+    if data.ndim != 2 or data.shape[1] != len(formats) or not formats:
+        raise ValueError("format_rows: expected a 2-D array with one column per format (%d), got shape %s"
+                         % (len(formats), data.shape))
+    kinds, precs = _compiled_formats(formats)
+    buf = np.empty(max(data.size * _CELL_BYTES, 1), dtype=np.uint8)
+    text, n_fallback = _assemble(data, formats, kinds, precs, buf)
+    return bytes(text), n_fallback
+
+
+def _assemble(data, formats, kinds, precs, buf):
+    """Run :func:`_format_block` and splice in Python's lines for the rows it left out."""
+    n_rows = data.shape[0]
+    row_end = np.empty(n_rows, dtype=np.int64)
+    fallback = np.empty(n_rows, dtype=np.uint8)
+    end, n_fallback = _format_block(data, data.view(np.uint64), kinds, precs, buf, row_end, fallback)
+    if not n_fallback:
+        return memoryview(buf)[:end], 0  # no copy: the caller writes it before the next block
+    pieces = []
+    start = 0
+    for i in np.flatnonzero(fallback):
+        cut = int(row_end[i])
+        pieces.append(buf[start:cut].tobytes())
+        pieces.append(_python_row(formats, data[i].tolist()).encode("ascii"))
+        start = cut
+    pieces.append(buf[start:end].tobytes())
+    return b"".join(pieces), int(n_fallback)
 
 
 def _new_file_mode():
@@ -424,6 +793,60 @@ def _new_file_mode():
 _NEW_FILE_MODE = _new_file_mode()
 
 
+class _AtomicFile:
+    """A file written under a temporary name in its target's folder, moved into place at commit.
+
+    The one recipe behind every write of the package: :func:`tempfile.mkstemp` beside the target
+    (same file system, so :func:`os.replace` is atomic), the mode a plain ``open()`` would give,
+    then :func:`os.replace`.  Until :meth:`commit`, readers see the old file or none; :meth:`abort`
+    (or a failed commit) removes the temporary file and leaves any old file untouched.
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        fd, self.tmp = tempfile.mkstemp(dir=self.path.parent, prefix="." + self.path.name + ".", suffix=".tmp")
+        try:
+            self._fh = os.fdopen(fd, "wb")
+        except BaseException:
+            os.close(fd)
+            os.unlink(self.tmp)
+            raise
+        self.finished = False
+
+    def write(self, data):
+        self._fh.write(data)
+
+    def commit(self):
+        try:
+            self._fh.close()
+            # mkstemp creates the file private (0600); give it the mode a plain open() would.
+            os.chmod(self.tmp, _NEW_FILE_MODE)
+            os.replace(self.tmp, self.path)
+        except BaseException:
+            self.abort()
+            raise
+        self.finished = True
+
+    def abort(self):
+        if self.finished:
+            return
+        self.finished = True
+        try:
+            self._fh.close()
+        except OSError:
+            pass
+        if os.path.exists(self.tmp):
+            os.unlink(self.tmp)
+
+    def __del__(self):
+        # Never committed (a writer dropped without close): remove the temporary file, quietly.
+        if not getattr(self, "finished", True):
+            try:
+                self.abort()
+            except Exception:  # noqa: BLE001 - nothing to report to at garbage collection
+                pass
+
+
 def write_atomic_text(path, text):
     """Write text to ``path`` through a temporary file in the same folder and :func:`os.replace`."""
     write_atomic_bytes(path, text.encode("utf-8"))
@@ -432,25 +855,153 @@ def write_atomic_text(path, text):
 def write_atomic_bytes(path, data):
     """Write bytes to ``path`` through a temporary file in the same folder and :func:`os.replace`.
 
-    The one atomic-write helper of the package (text goes through :func:`write_atomic_text`):
-    an interrupted write leaves the old file or none, never half a file under the final name.
+    The atomic-write helper of the package (text goes through :func:`write_atomic_text`, CSV
+    files through :class:`CsvWriter`, both on the same recipe): an interrupted write leaves the
+    old file or none, never half a file under the final name.
     """
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name + ".", suffix=".tmp")
+    out = _AtomicFile(path)
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        # mkstemp creates the file private (0600); give it the mode a plain open() would.
-        os.chmod(tmp, _NEW_FILE_MODE)
-        os.replace(tmp, path)
+        out.write(data)
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        out.abort()
         raise
+    out.commit()
+
+
+def _column_order(fmt, names, path):
+    """The header of a written file: required (format order), optional (format order), extras."""
+    names = list(names)
+    missing = [name for name in fmt.required if name not in names]
+    if missing:
+        raise FormatError("cannot write a %s without column(s) %s" % (fmt.name, ", ".join(missing)), path)
+    order = list(fmt.required) + [n for n in fmt.optional if n in names]
+    order += [n for n in names if n not in order]
+    _check_header(fmt, order, path, None)
+    if len(order) != len(names):  # a name given twice (the header check cannot see it after the merge)
+        twice = sorted({n for n in names if names.count(n) > 1})
+        raise FormatError("column appears twice in the header", path, None, twice[0])
+    return order
+
+
+class CsvWriter:
+    """Write one of the project's CSV files chunk by chunk, atomically, in bounded memory.
+
+    The header is written when the writer is made; each :meth:`write` appends the rows of one
+    chunk; :meth:`close` moves the file into place.  Used as a context manager, an exception
+    inside the ``with`` block removes the temporary file and leaves any existing file at
+    ``path`` untouched.  Memory: the chunk given plus a formatting buffer of at most
+    :attr:`BLOCK_ROWS` rows (24 bytes a cell).
+
+    Parameters
+    ----------
+    path : str or Path
+    fmt : CsvFormat
+    names : iterable of str
+        The columns every chunk will carry: every required column, optional and extra columns
+        as wanted (extras must carry a unit suffix).  Header order: required (format order),
+        then optional (format order), then extras (as given).
+
+    Raises
+    ------
+    FormatError
+        A required column is missing, or an extra one has no unit suffix or appears twice
+        (raised before any file is made); :meth:`write`: a chunk lacks a column, has one not
+        in the header, or has columns of different lengths.
+
+    Examples
+    --------
+    >>> with CsvWriter(path, SOLUTION_CSV, columns) as out:   # doctest: +SKIP
+    ...     for chunk in chunks:
+    ...         out.write(chunk)
+    """
+
+    #: Rows per call of the compiled formatter.
+    BLOCK_ROWS = 8192
+
+    def __init__(self, path, fmt, names):
+        self.path = Path(path)
+        self.fmt = fmt
+        self.names = _column_order(fmt, names, self.path)
+        self.formats = [fmt.number_format(name) for name in self.names]
+        self._kinds, self._precs = _compiled_formats(self.formats)
+        #: Rows written so far, and those of them formatted by Python's "%" (see :func:`format_rows`).
+        self.n_rows = 0
+        self.n_fallback_rows = 0
+        self._block = None
+        self._buf = None
+        self._out = _AtomicFile(self.path)
+        try:
+            self._out.write((",".join(self.names) + "\n").encode("utf-8"))
+        except BaseException:
+            self._out.abort()
+            raise
+
+    @property
+    def closed(self):
+        """True once the file is in place or abandoned."""
+        return self._out.finished
+
+    def write(self, columns):
+        """Append the rows of one chunk.
+
+        Parameters
+        ----------
+        columns : dict of str to array_like
+            Exactly the writer's columns, all the same length (zero rows is allowed).  NaN is
+            written as an empty field.
+        """
+        if self.closed:
+            raise ValueError("%s: the CSV writer is closed" % self.path)
+        missing = [name for name in self.names if name not in columns]
+        if missing:
+            raise FormatError("cannot write a %s without column(s) %s" % (self.fmt.name, ", ".join(missing)),
+                              self.path)
+        extra = [name for name in columns if name not in self.names]
+        if extra:
+            raise FormatError("column(s) %s not in the header (%s)" % (", ".join(extra), ", ".join(self.names)),
+                              self.path)
+        arrays = [np.asarray(columns[name], dtype=float).reshape(-1) for name in self.names]
+        lengths = {len(a) for a in arrays}
+        if len(lengths) > 1:
+            raise FormatError("columns have different lengths %s" % sorted(lengths), self.path)
+        n_rows = len(arrays[0])
+        n_cols = len(arrays)
+        for start in range(0, n_rows, self.BLOCK_ROWS):
+            stop = min(start + self.BLOCK_ROWS, n_rows)
+            if self._block is None or self._block.shape[0] < stop - start:
+                rows = min(self.BLOCK_ROWS, n_rows)
+                self._block = np.empty((rows, n_cols))
+                self._buf = np.empty(rows * n_cols * _CELL_BYTES, dtype=np.uint8)
+            block = self._block[: stop - start]
+            for j, values in enumerate(arrays):
+                block[:, j] = values[start:stop]
+            text, n_fallback = _assemble(block, self.formats, self._kinds, self._precs, self._buf)
+            self._out.write(text)
+            self.n_fallback_rows += n_fallback
+        self.n_rows += n_rows
+
+    def close(self):
+        """Move the file into place (no-op when already closed)."""
+        if not self.closed:
+            self._out.commit()
+
+    def abort(self):
+        """Remove the temporary file; any existing file at ``path`` is left as it was."""
+        self._out.abort()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+        return False
 
 
 def write_csv(path, fmt, columns):
-    """Write columns as one of the project's CSV files, atomically.
+    """Write columns as one of the project's CSV files, atomically (one chunk through :class:`CsvWriter`).
 
     Parameters
     ----------
@@ -462,24 +1013,8 @@ def write_csv(path, fmt, columns):
 
     Column order: required (format order), then optional (format order), then extras (as given).
     """
-    path = Path(path)
-    missing = [name for name in fmt.required if name not in columns]
-    if missing:
-        raise FormatError("cannot write a %s without column(s) %s" % (fmt.name, ", ".join(missing)), path)
-    names = list(fmt.required) + [n for n in fmt.optional if n in columns]
-    names += [n for n in columns if n not in names]
-    _check_header(fmt, names, path, None)
-    arrays = [np.asarray(columns[name], dtype=float).reshape(-1) for name in names]
-    lengths = {len(a) for a in arrays}
-    if len(lengths) > 1:
-        raise FormatError("columns have different lengths %s" % sorted(lengths), path)
-    data = np.column_stack(arrays) if arrays[0].size else np.empty((0, len(names)))
-    row_format = ",".join(fmt.number_format(n) for n in names)
-    # One %-format per row from the C-level map (faster than numpy.savetxt's loop).
-    text = ",".join(names) + "\n" + "".join(map((row_format + "\n").__mod__, map(tuple, data.tolist())))
-    if np.isnan(data).any():
-        text = _blank_nan_fields(text)
-    write_atomic_text(path, text)
+    with CsvWriter(path, fmt, columns) as out:
+        out.write(columns)
 
 
 def write_imu_csv(path, columns):
