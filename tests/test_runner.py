@@ -423,3 +423,29 @@ def test_a_latency_the_pipeline_does_not_undo_is_noted(tmp_path):
     assert load_scenario(path).gnss.gnss_delay_s == 0.0  # the default: time-tagged logs
     assert any("gnss.latency_s = 0.5 s but gnss.gnss_delay_s = 0 s" in n for n in result.notes), result.notes
     assert json.loads((tmp_path / "run" / "run.json").read_text())["notes"] == result.notes
+
+
+def test_a_generic_imu_log_gives_the_same_run_folder_in_any_chunking(short_sim, tmp_path, monkeypatch):
+    """The seed's pipeline reads its IMU CSVs in chunks: the run folder does not depend on their size."""
+    from hybridnav import runner
+
+    _files, sim_dir = short_sim
+    path = _log_scenario(sim_dir)
+    folders = {}
+    for rows in (10 ** 7, 97):
+        monkeypatch.setattr(runner, "CSV_CHUNK_ROWS", rows)
+        res = run_scenario(load_scenario(path), tmp_path / str(rows))
+        folders[rows] = res
+    a, b = tmp_path / str(10 ** 7), tmp_path / "97"
+    names = sorted(p.name for p in a.iterdir())
+    assert names == sorted(p.name for p in b.iterdir()) and "metrics.json" in names
+    for name in names:
+        if name == "run.json":
+            ra, rb = (json.loads((d / name).read_text()) for d in (a, b))
+            ra.pop("elapsed_s"), rb.pop("elapsed_s")
+            assert ra == rb
+        else:
+            assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    # the whole log was read: every accepted row of each IMU CSV became a sample
+    for imu, rep in folders[97].stats["imu_csv"].items():
+        assert rep["accepted"] > 1000 and rep == folders[10 ** 7].stats["imu_csv"][imu]

@@ -8,9 +8,19 @@ Sources
     The simulated receiver's fixes are not handed to the filters as records: its NMEA text is
     decoded by our own reader (:func:`hybridnav.sensors.nmea.decode_bytes`), so a simulated run
     takes the data path a real receiver's log takes (rounding of the NMEA fields included).
-    Without a trajectory the scenario names log files: a generic IMU CSV per IMU
-    (:func:`hybridnav.io.csv_formats.read_imu_csv`, ``imu.time_offset_s`` added) and the GNSS
-    as an NMEA log (:class:`hybridnav.sensors.sources.NmeaFileSource`) or a generic GNSS CSV.
+    Without a trajectory the scenario names log files: a generic IMU CSV per AHRS IMU
+    (:func:`hybridnav.io.csv_formats.iter_csv`, ``imu.time_offset_s`` added) or a raw IMU log
+    with its TIMETAG (:func:`hybridnav.sensors.imu_log.iter_imu_log`), and the GNSS as an NMEA
+    log (:class:`hybridnav.sensors.sources.NmeaFileSource`), a generic GNSS CSV or an RTKLIB
+    ``.pos``.
+Streaming
+    IMU logs are read in chunks and every solution streams into a sink (:class:`_SolutionSink`:
+    the solution CSV written chunk by chunk, the evaluation sampling it at the reference epochs
+    as it goes), so the working set does not grow with the log.  GNSS-rate data (the fixes, the
+    reference, the errors at its epochs) is held whole.  A log's first time comes from its first
+    chunk and its last from the file's tail (the TIMETAG for a raw log), so the outage windows
+    are checked against the run's span before the run; ``RunResult.t_end_s`` is then the last
+    sample's time.
 Pipeline
     One :class:`hybridnav.fusion.pipeline.Pipeline` per IMU, each running that IMU's filter
     models.  The filters of different IMUs never interact, so this is the same as one pipeline
@@ -62,11 +72,13 @@ from hybridnav.fusion.pipeline import (
     PipelineError,
 )
 from hybridnav.io.csv_formats import (
+    IMU_CSV,
     SOLUTION_CSV,
     CsvWriter,
     FormatError,
+    iter_csv,
+    last_row_t_s,
     read_gnss_csv,
-    read_imu_csv,
     read_reference_csv,
     read_solution_csv,
     write_atomic_text,
@@ -250,28 +262,87 @@ def _imu_columns_for_csv(cols):
     return {name: cols[name] for name in IMU_COLUMNS}
 
 
-def _read_imu_log(scenario, k, imu, stats):
-    path = scenario.resolve_path(imu.file)
-    try:
-        table = read_imu_csv(path)
-    except FormatError as exc:
-        raise RunError("imu[%d].file: %s" % (k, exc)) from None
-    report = table.report
-    stats["imu_csv"][imu.name] = {
-        "file": str(path), "rows": report.n_rows, "accepted": report.n_accepted,
-        "rejected": {r: n for r, n in report.counts.items() if n},
-        "first_rejected": [{"line": r.line, "reason": r.reason, "detail": r.detail} for r in report.rejected[:20]],
-        "summary": report.summary(),
-    }
-    missing = [c for c in ("roll_rad", "pitch_rad", "yaw_rad") if c not in table]
-    if missing:
-        raise RunError("imu[%d].file: %s: no %s column(s): the seed's filter takes the device's AHRS "
-                       "angles (docs/formats.md, generic IMU CSV)" % (k, path, ", ".join(missing)))
-    if len(table) == 0:
-        raise RunError("imu[%d].file: %s: no usable IMU rows (%s)" % (k, path, report.summary()))
-    columns = dict(table.columns)
-    columns["t_s"] = columns["t_s"] + imu.time_offset_s
-    return imu_samples_from_columns(columns, device=imu.name)
+#: Rows per chunk of a generic IMU CSV read by a run (each row becomes an ImuSample record).
+CSV_CHUNK_ROWS = 8192
+
+
+class _ImuSamples:
+    """The IMU samples of one AHRS IMU for the seed's pipeline: ``samples()`` (ImuSample records in
+    time order), ``t_first_s``, ``t_last_s``.  From a list (the simulator) or streamed from a generic
+    IMU CSV (:class:`_CsvImuStream`)."""
+
+    def __init__(self, samples):
+        self._list = samples
+        self.t_first_s = samples[0].t_s
+        self.t_last_s = samples[-1].t_s
+        self.n_samples = len(samples)
+
+    def samples(self):
+        return iter(self._list)
+
+
+class _CsvImuStream:
+    """A generic IMU CSV (``imu.file``) read in chunks of :data:`CSV_CHUNK_ROWS` rows
+    (:func:`hybridnav.io.csv_formats.iter_csv`), ``imu.time_offset_s`` added.
+
+    The first chunk is read at once (the AHRS columns are checked there, and ``t_first_s`` is the
+    first accepted row's time); ``t_last_s`` is the last well-formed row's time from the file's
+    tail (:func:`last_row_t_s`) until :meth:`samples` has run, then the last sample's.  The read
+    report goes into ``stats["imu_csv"]`` when the file has been read.
+    """
+
+    def __init__(self, scenario, k, imu, stats, chunk_rows):
+        self.k = k
+        self.imu = imu
+        self.stats = stats
+        self.path = path = scenario.resolve_path(imu.file)
+        self.offset_s = float(imu.time_offset_s)
+        self.n_samples = None
+        try:
+            self._chunks = iter_csv(path, IMU_CSV, chunk_rows=chunk_rows)
+            missing = [c for c in ("roll_rad", "pitch_rad", "yaw_rad") if c not in self._chunks.names]
+            if missing:
+                raise RunError("imu[%d].file: %s: no %s column(s): the seed's filter takes the device's AHRS "
+                               "angles (docs/formats.md, generic IMU CSV)" % (k, path, ", ".join(missing)))
+            self._first = next((c for c in self._chunks if len(c)), None)
+            last = last_row_t_s(path, IMU_CSV)
+        except FormatError as exc:
+            raise RunError("imu[%d].file: %s" % (k, exc)) from None
+        if self._first is None:
+            self._record_stats()
+            raise RunError("imu[%d].file: %s: no usable IMU rows (%s)" % (k, path, self._chunks.report.summary()))
+        self.t_first_s = float(self._first["t_s"][0]) + self.offset_s
+        self.t_last_s = (float(last) if last is not None else float(self._first["t_s"][-1])) + self.offset_s
+
+    def _record_stats(self):
+        report = self._chunks.report
+        self.stats["imu_csv"][self.imu.name] = {
+            "file": str(self.path), "rows": report.n_rows, "accepted": report.n_accepted,
+            "rejected": {r: n for r, n in report.counts.items() if n},
+            "first_rejected": [{"line": r.line, "reason": r.reason, "detail": r.detail}
+                               for r in report.rejected[:20]],
+            "summary": report.summary(),
+        }
+
+    def samples(self):
+        """ImuSample records, chunk by chunk."""
+        n = 0
+        last = None
+        try:
+            chunk, self._first = self._first, None
+            while chunk is not None:
+                if len(chunk):
+                    columns = dict(chunk.columns)
+                    columns["t_s"] = columns["t_s"] + self.offset_s
+                    last = float(columns["t_s"][-1])
+                    n += len(chunk)
+                    yield from imu_samples_from_columns(columns, device=self.imu.name)
+                chunk = next(self._chunks, None)
+        except FormatError as exc:
+            raise RunError("imu[%d].file: %s" % (self.k, exc)) from None
+        self.t_last_s = last
+        self.n_samples = n
+        self._record_stats()
 
 
 #: Rows per chunk of a raw IMU log read by a run (about 6 MB of working arrays a chunk).
@@ -529,20 +600,20 @@ class _SolutionSink:
 def _run_pipelines(scenario, streams, euler, fixes, t0_s, progress, sinks):
     """Run one pipeline per IMU, each solution into its sink (``sinks[name]``); returns {imu: stats}."""
     stats = {}
-    counter = [0, sum(len(s) for s in streams.values())]
+    counter = [0, None if any(s.n_samples is None for s in streams.values()) else
+               sum(s.n_samples for s in streams.values())]
     gnss = GnssSettings(gnss_delay_s=scenario.gnss.gnss_delay_s, hcov_m2=scenario.gnss.hcov_m2)
     for k, imu in enumerate(scenario.imus):
         if imu.filter.kind != "ahrs9":
             continue  # strapdown IMUs run in _run_ins_streamed
-        samples = streams[imu.name]
-        first = next((s.t_s for s in samples if s.t_s is not None and math.isfinite(s.t_s)), t0_s)
-        shift = first - t0_s
+        stream = streams[imu.name]
+        shift = stream.t_first_s - t0_s
         events = [ControlEvent(e.t_s - shift, e.action) for e in scenario.events if e.imu in (None, imu.name)]
         outages = [(o.start_s - shift, o.end_s - shift) for o in scenario.outages]
         settings = ImuSettings(imu.name, euler_convention=euler[imu.name], filter=_filter_settings(scenario, k, imu))
         pipe = Pipeline([settings], gnss, events=events, outages=outages)
         try:
-            for name, sol in pipe.run({imu.name: _counting(samples, progress, counter)}, fixes):
+            for name, sol in pipe.run({imu.name: _counting(stream.samples(), progress, counter)}, fixes):
                 sinks[name].push_record(sol)
         except PipelineError as exc:
             raise RunError("imu[%d] (%s): %s" % (k, imu.name, exc)) from None
@@ -810,7 +881,6 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
     euler = {imu.name: imu.euler_convention for imu in scenario.imus}
     reference = None
     raw_logs = {}
-    t_end_ahrs9_s = -math.inf
     if scenario.simulated:
         sim = _sim_inputs(scenario)
         result.t0_s = float(sim.truth.t0_s)
@@ -820,7 +890,7 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
         for imu in scenario.imus:
             cols = sim.imu[imu.name]
             euler[imu.name] = cols["euler_convention"]  # the simulated device's own convention
-            streams[imu.name] = imu_samples(cols)
+            streams[imu.name] = _ImuSamples(imu_samples(cols))
             write_imu_csv(out_dir / imu_file_name(imu.name), _imu_columns_for_csv(cols))
             result.files.append(out_dir / imu_file_name(imu.name))
             if imu.euler_convention != cols["euler_convention"] and "euler_convention" in imu.model_fields_set:
@@ -838,14 +908,13 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
         if scenario.evaluation.reference_kind == "sim":
             reference = _reference_from_sim(sim, scenario)
     else:
-        streams = {imu.name: _read_imu_log(scenario, k, imu, stats) for k, imu in enumerate(scenario.imus)
-                   if imu.filter.kind == "ahrs9"}
+        streams = {imu.name: _CsvImuStream(scenario, k, imu, stats, CSV_CHUNK_ROWS)
+                   for k, imu in enumerate(scenario.imus) if imu.filter.kind == "ahrs9"}
         gnss_input = _read_gnss_log(scenario, stats)
         fixes = gnss_input.fixes() if streams else None
         raw_logs = {imu.name: _RawImuStream(scenario, k, imu, gnss_input.ins_columns(), STREAM_CHUNK_ROWS)
                     for k, imu in enumerate(scenario.imus) if imu.filter.kind == "ins15"}
-        times = [s.t_s for samples in streams.values() for s in (samples[0], samples[-1])]
-        t_end_ahrs9_s = max(times, default=-math.inf)
+        times = [t for stream in streams.values() for t in (stream.t_first_s, stream.t_last_s)]
         times += [t for log in raw_logs.values() for t in (log.t_first_s, log.t_last_s)]
         result.t0_s = float(min(times))
         result.t_end_s = float(max(times))
@@ -888,8 +957,9 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
         for log in raw_logs.values():
             _run_ins_streamed(scenario, log, gnss_input.ins_columns(), windows, out_dir, reference, result, errors,
                               progress, smooth)
-        # the last sample's time, now that the logs were read (the TIMETAG's end before)
-        result.t_end_s = float(max([t_end_ahrs9_s] + [log.t_last_s for log in raw_logs.values()]))
+    if not scenario.simulated:
+        # the last sample's time, now that the logs were read (the file tails' before)
+        result.t_end_s = float(max(log.t_last_s for log in list(streams.values()) + list(raw_logs.values())))
 
     result.windows = dead_reckoning_windows(scenario, result.t0_s, result.t_end_s)
     if errors:
