@@ -15,9 +15,18 @@ time going backwards or repeated), and reading goes on; ``strict=True`` raises o
 instead.  A row whose ``t_s`` is not greater than that of every row accepted before it is
 rejected (time backwards or duplicate), so a single glitch stamped far in the future rejects the
 rows after it until time passes it again: the report's first rejected line points at it.
-Empty fields in optional columns read as NaN (the missing value).  Files whose rows are all
-well formed are parsed by numpy's C reader (:func:`numpy.loadtxt`); a file with a malformed row
-is parsed row by row so that each bad row can be named.
+Empty fields in optional columns read as NaN (the missing value).  Lines end at "\\n" or
+"\\r\\n" (a lone "\\r" ends no line: line N follows the (N-1)th "\\n"); a UTF-8 byte order
+mark and blank lines before the header are skipped; a byte that is not UTF-8 raises
+:class:`FormatError` naming its line.
+
+Reading in chunks: :func:`iter_csv` reads a file block by block (``chunk_rows`` lines at a time,
+incrementally from disk) and yields a :class:`CsvTable` per block; the time rule carries across
+blocks, so the chunks are :func:`read_csv`'s table bit for bit, and :func:`read_csv` is that
+iterator read to the end (one implementation).  Memory: one block and its arrays, plus the
+rejected rows.  A block whose rows are all well formed is parsed by numpy's C reader
+(:func:`numpy.loadtxt`); a block with a malformed row is parsed row by row so that each bad
+row can be named.  :func:`last_row_t_s` reads only the header and the file's tail.
 
 Writing: :class:`CsvWriter` writes a file chunk by chunk (:func:`write_csv` is one chunk through
 it): one header line, then one line per row, each column in its printf format
@@ -102,7 +111,7 @@ class ReadReport:
         Data rows seen (blank lines after the header are not rows).
     n_accepted : int
     rejected : list of RejectedRow
-        In file order.
+        In line order (whatever the reason).
     """
 
     def __init__(self, path, n_rows, rejected):
@@ -110,6 +119,12 @@ class ReadReport:
         self.n_rows = n_rows
         self.rejected = sorted(rejected, key=lambda r: r.line)
         self.n_accepted = n_rows - len(self.rejected)
+
+    def _add(self, n_rows, rejected):
+        """Count the rows of the next block of the file (``rejected``: its rejections, in line order)."""
+        self.n_rows += n_rows
+        self.rejected.extend(rejected)
+        self.n_accepted = self.n_rows - len(self.rejected)
 
     @property
     def counts(self):
@@ -302,31 +317,295 @@ def _fill_empty_fields(text):
     return text
 
 
-def _parse_fast(body, first_line, n_col):
+def _has_empty_field(text):
+    """True if some line of ``text`` ("\\n"-separated) may have an empty field (a cheap C-level scan)."""
+    return ",," in text or ",\n" in text or "\n," in text or text.startswith(",") or text.endswith(",")
+
+
+def _parse_fast(body, first_line, n_col, has_empty_field=True):
     """Parse with numpy's C reader when every non-blank line is a well-formed row.
 
     Empty fields become "nan" first (missing values; in a key column the row is then rejected
-    as non-finite, exactly as the row-by-row parser does).  Returns (None, None) when some
-    row is malformed, so the caller falls back to :func:`_parse_rows_slowly`, which names it.
+    as non-finite, exactly as the row-by-row parser does); ``has_empty_field=False`` (the
+    caller saw none in the block's text) skips that pass.  Returns (None, None) when some row
+    is malformed, so the caller falls back to :func:`_parse_rows_slowly`, which names it.
     """
-    keep = [i for i, text in enumerate(body) if text.strip()]
-    if not keep:
+    if all(map(str.strip, body)):  # no blank line (the usual case): no per-line Python loop
+        rows = body
+        lines = first_line + np.arange(len(body), dtype=np.int64)
+    else:
+        keep = [i for i, text in enumerate(body) if text.strip()]
+        rows = [body[i] for i in keep]
+        lines = first_line + np.asarray(keep, dtype=np.int64)
+    if not rows:
         return np.empty((0, n_col)), np.empty(0, dtype=np.int64)
-    rows = body if len(keep) == len(body) else [body[i] for i in keep]
-    text = "\n".join(rows)
-    if ",," in text or ",\n" in text or "\n," in text or text.startswith(",") or text.endswith(","):
-        text = _fill_empty_fields(text)
+    if has_empty_field:
+        text = "\n".join(rows)
+        if _has_empty_field(text):
+            rows = _fill_empty_fields(text).split("\n")
     try:
-        data = np.loadtxt(io.StringIO(text), delimiter=",", dtype=float, ndmin=2, comments=None)
+        # A list of lines: numpy reads it about a fifth faster than the same text in a StringIO.
+        data = np.loadtxt(rows, delimiter=",", dtype=float, ndmin=2, comments=None)
     except ValueError:
         return None, None
     if data.shape != (len(rows), n_col):
         return None, None
-    return data, first_line + np.asarray(keep, dtype=np.int64)
+    return data, lines
+
+
+#: Bytes per line assumed when sizing a read (the generic IMU CSV has about 90-170).
+_READ_BYTES_PER_LINE = 64
+#: Bytes read at a time from the end of a file by :func:`last_row_t_s`.
+_TAIL_BLOCK_BYTES = 1 << 16
+
+
+def _block_lines(raw, path, first_line, fmt):
+    """The lines of a block of whole lines (bytes, "\\n"-terminated but maybe the last) as str,
+    and whether some line may have an empty field.
+
+    Lines end at "\\n"; a "\\r" before it (CRLF) is dropped, and so is one ending the last line.
+    A lone "\\r" is not a line end (it stays in its line, which then fails to parse), so line
+    numbers are those editors show on LF and CRLF files.
+    """
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line_start = raw.rfind(b"\n", 0, exc.start) + 1
+        raise FormatError("not UTF-8 text (expected a %s): byte 0x%02x, byte %d of the line (%s)"
+                          % (fmt.name, raw[exc.start], exc.start - line_start + 1, exc.reason),
+                          path, first_line + raw.count(b"\n", 0, exc.start)) from None
+    return _split_text(text)
+
+
+def _split_text(text):
+    """``(lines, may have an empty field)`` of decoded text; see :func:`_block_lines`."""
+    if "\r" in text:
+        text = text.replace("\r\n", "\n")
+        if text.endswith("\r"):
+            text = text[:-1]
+    lines = text.split("\n")
+    if lines[-1] == "":
+        lines.pop()  # the block ended with a newline (it does unless it holds an unterminated last line)
+    return lines, _has_empty_field(text)
+
+
+def _open_for_reading(path, fmt):
+    try:
+        return open(path, "rb")
+    except FileNotFoundError:
+        raise FormatError("no such file (expected a %s)" % fmt.name, path) from None
+    except OSError as exc:
+        raise FormatError("cannot read (%s; expected a %s)" % (exc.strerror or exc, fmt.name), path) from None
+
+
+def _read_header(f, path, fmt, chunk_rows):
+    """Find and check the header line: ``(names, header_line, rest, body_offset, blocks)``.
+
+    ``blocks`` is the file's generator of ``(bytes, first line number)`` blocks of
+    ``chunk_rows`` lines, positioned after the block holding the header; ``rest`` is that
+    block's ``(bytes, first line number)`` after the header (only the header is decoded here);
+    ``body_offset`` is the byte offset in the file where ``rest`` starts.  Blank lines before
+    the header are skipped; a UTF-8 byte order mark at the start of the file is dropped.
+    """
+    # Deferred import: the block splitter is the raw IMU reader's (one implementation).
+    from hybridnav.sensors.imu_log import _line_blocks
+
+    blocks = _line_blocks(f, chunk_rows, max(1 << 16, _READ_BYTES_PER_LINE * chunk_rows))
+    offset = 0  # bytes of the file before the current block
+    for raw, first_line in blocks:
+        pos = 3 if offset == 0 and raw.startswith(b"\xef\xbb\xbf") else 0
+        line_no = first_line
+        while pos < len(raw):
+            end = raw.find(b"\n", pos)
+            end = len(raw) if end < 0 else end + 1
+            text = _block_lines(raw[pos:end], path, line_no, fmt)[0]
+            pos = end
+            if text and text[0].strip():
+                names = [name.strip() for name in text[0].lstrip("\ufeff").split(",")]
+                _check_header(fmt, names, path, line_no)
+                return names, line_no, (raw[pos:], line_no + 1), offset + pos, blocks
+            line_no += 1
+        offset += len(raw)
+    raise FormatError("empty file (expected a %s header: %s)" % (fmt.name, ", ".join(fmt.required)), path, 1)
+
+
+class _RowChecker:
+    """The per-row rules of a format's file: column count, numbers, finite key values (no time rule)."""
+
+    def __init__(self, names, fmt):
+        self.names = names
+        self.fmt = fmt
+        self.key_index = [names.index(name) for name in fmt.key if name in names]
+
+    def rows(self, body, first_line, rejected, has_empty_field=True):
+        """(values, line numbers, rows seen) of the lines ``body``; rejections appended to ``rejected``."""
+        names = self.names
+        n_before = len(rejected)
+        data, lines = _parse_fast(body, first_line, len(names), has_empty_field)
+        if data is None:
+            data, lines = _parse_rows_slowly(body, first_line, names, self.fmt, rejected)
+        n_rows = len(lines) + len(rejected) - n_before
+        # Key values must be finite (NaN, inf or empty in a key column rejects the row).
+        finite = np.all(np.isfinite(data[:, self.key_index]), axis=1)
+        if not finite.all():
+            for i in np.flatnonzero(~finite):
+                bad_cols = [names[j] for j in self.key_index if not np.isfinite(data[i, j])]
+                rejected.append(RejectedRow(int(lines[i]), "non_finite", "column(s) %s" % ", ".join(bad_cols)))
+            data = data[finite]
+            lines = lines[finite]
+        return data, lines, n_rows
+
+
+class CsvChunks:
+    """Iterator over one of the project's CSV files in chunks of lines (see :func:`iter_csv`).
+
+    Attributes
+    ----------
+    path : Path
+    fmt : CsvFormat
+    names : list of str
+        The header's columns, in order (every chunk has these columns).
+    header_line : int
+        1-based line of the header.
+    report : ReadReport
+        Shared by every chunk and updated as chunks are read: the file's totals once the
+        iteration has ended.
+    """
+
+    def __init__(self, path, fmt, chunk_rows=65536, strict=False):
+        if isinstance(chunk_rows, bool) or not isinstance(chunk_rows, int) or chunk_rows < 1:
+            raise ValueError("chunk_rows must be a positive integer, not %r" % (chunk_rows,))
+        self.path = path = Path(path)
+        self.fmt = fmt
+        self.chunk_rows = chunk_rows
+        self.strict = bool(strict)
+        self.report = ReadReport(path, 0, [])
+        self._file = _open_for_reading(path, fmt)
+        try:
+            self.names, self.header_line, rest, _, blocks = _read_header(self._file, path, fmt, chunk_rows)
+        except BaseException:
+            self._file.close()
+            raise
+        self._chunks = self._generate(rest, blocks)
+
+    def __iter__(self):
+        return self
+
+    def __next__(self):
+        return next(self._chunks)
+
+    def close(self):
+        """Close the file (iterating to the end, or an error while reading, also closes it)."""
+        self._chunks.close()
+        self._file.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        self.close()
+        return False
+
+    def __del__(self):
+        # Dropped before the end of the file: close it quietly (no ResourceWarning).
+        f = getattr(self, "_file", None)
+        if f is not None:
+            f.close()
+
+    def _generate(self, block, blocks):
+        try:
+            checker = _RowChecker(self.names, self.fmt)
+            t_index = self.names.index("t_s")
+            max_t_s = -math.inf  # the largest t_s accepted so far (the time rule crosses chunks)
+            while block is not None:
+                raw, first_line = block
+                body, has_empty = _block_lines(raw, self.path, first_line, self.fmt)
+                raw = block = None  # keep only the lines while parsing
+                if body:
+                    table, max_t_s = self._chunk(checker, t_index, body, first_line, max_t_s, has_empty)
+                    body = None
+                    if len(table):
+                        yield table
+                    table = None
+                block = next(blocks, None)
+        finally:
+            self._file.close()
+
+    def _chunk(self, checker, t_index, body, first_line, max_t_s, has_empty):
+        rejected = []
+        data, lines, n_rows = checker.rows(body, first_line, rejected, has_empty)
+        # Time must increase: accept a row only if t_s exceeds every earlier accepted t_s (of
+        # this chunk and the ones before).  A rejected row's time never exceeds that maximum,
+        # so the running maximum over all rows is the same as over the accepted ones.
+        t = data[:, t_index]
+        if len(t):
+            running = np.maximum.accumulate(np.concatenate(([max_t_s], t)))
+            prev_max = running[:-1]
+            order_ok = t > prev_max
+            if not order_ok.all():
+                for i in np.flatnonzero(~order_ok):
+                    reason = "time_duplicate" if t[i] == prev_max[i] else "time_backwards"
+                    rejected.append(RejectedRow(int(lines[i]), reason, "t_s %.6f after %.6f" % (t[i], prev_max[i])))
+                data = data[order_ok]
+                lines = lines[order_ok]
+            max_t_s = float(running[-1])
+        rejected.sort(key=lambda r: r.line)
+        self.report._add(n_rows, rejected)
+        if self.strict and rejected:
+            first = rejected[0]
+            raise FormatError("row rejected (%s: %s)" % (first.reason.replace("_", " "), first.detail),
+                              self.path, first.line)
+        columns = {name: np.ascontiguousarray(data[:, j]) for j, name in enumerate(self.names)}
+        return CsvTable(columns, lines, self.report), max_t_s
+
+
+def iter_csv(path, fmt, chunk_rows=65536, strict=False):
+    """Read one of the project's CSV files chunk by chunk, in bounded memory.
+
+    The header is read and checked when the iterator is made (a bad header fails before any
+    chunk).  Then each chunk is a :class:`CsvTable` of the rows accepted among the next
+    ``chunk_rows`` lines of the file (the header's block: the lines after the header; blank
+    lines count as lines); a block with no accepted row yields no chunk.  The rules are
+    :func:`read_csv`'s, applied across chunks: the time rule compares each ``t_s`` with every
+    earlier accepted one, line numbers are the file's (1-based), ``strict=True`` raises
+    :class:`FormatError` at the first rejected row, naming file and line.  Concatenated, the
+    chunks are :func:`read_csv`'s table bit for bit (``read_csv`` is this iterator read to the end).
+
+    Memory: one block of lines (read from the file as it goes) and its arrays, plus the
+    rejected rows' list.  Lines end at "\\n" or "\\r\\n"; a UTF-8 byte order mark at the start
+    of the file and a last line without a newline are read as expected.
+
+    Parameters
+    ----------
+    path : str or Path
+    fmt : CsvFormat
+    chunk_rows : int
+        Lines per chunk (positive).
+    strict : bool
+        Raise on the first rejected row instead of counting it.
+
+    Returns
+    -------
+    CsvChunks
+        An iterator of :class:`CsvTable`; its ``report`` (shared by every chunk) holds the
+        totals once the iteration has ended; ``names`` is the header.
+
+    Raises
+    ------
+    FormatError
+        When made: the file is missing or unreadable, has no header, or its header lacks a
+        required column or has a duplicated or unit-less unknown column.  While iterating:
+        a line is not UTF-8 (file and line named), or (strict) a row is rejected.
+    ValueError
+        ``chunk_rows`` is not a positive integer.
+    """
+    return CsvChunks(path, fmt, chunk_rows, strict)
 
 
 def read_csv(path, fmt, strict=False):
     """Read one of the project's CSV files into columns.
+
+    The concatenation of :func:`iter_csv`'s chunks (one implementation of the rules).
 
     Parameters
     ----------
@@ -334,67 +613,82 @@ def read_csv(path, fmt, strict=False):
     fmt : CsvFormat
         One of :data:`IMU_CSV`, :data:`GNSS_CSV`, :data:`REFERENCE_CSV`, :data:`SOLUTION_CSV`.
     strict : bool
-        Raise :class:`FormatError` on the first rejected row instead of counting it.
+        Raise :class:`FormatError` on the first (lowest-numbered) rejected row instead of
+        counting it.
 
     Returns
     -------
     CsvTable
+        ``report.rejected`` is in line order.
 
     Raises
     ------
     FormatError
         The file is missing, has no header, lacks a required column, has a duplicated or
-        unit-less unknown column; or (strict) a row is bad.
+        unit-less unknown column, is not UTF-8 text; or (strict) a row is bad.
+    """
+    chunks = CsvChunks(path, fmt, strict=strict)
+    parts = {name: [] for name in chunks.names}
+    lines = []
+    for table in chunks:
+        for name, values in table.columns.items():
+            parts[name].append(values)
+        lines.append(table.lines)
+    if len(lines) == 1:  # one chunk (files up to 65,536 lines): its arrays, no copy
+        columns = {name: values[0] for name, values in parts.items()}
+        return CsvTable(columns, lines[0], chunks.report)
+    columns = {name: np.concatenate(values) if values else np.empty(0) for name, values in parts.items()}
+    return CsvTable(columns, np.concatenate(lines) if lines else np.empty(0, dtype=np.int64), chunks.report)
+
+
+def last_row_t_s(path, fmt):
+    """``t_s`` of the file's last well-formed row, from its header and tail only.
+
+    A run learns a log's end without reading it.  Well formed: :func:`read_csv`'s per-row rules
+    (column count, numbers, finite key values); the time-order rule needs the rows before, so
+    the result is the last accepted row's ``t_s`` unless that row is rejected for time order.
+    The file is read backwards from its end, block by block (a line cut by a block start is
+    joined to the block before it), until a block holds such a row; a line that is not UTF-8
+    is not well formed here (:func:`read_csv` names it).
+
+    Parameters
+    ----------
+    path : str or Path
+    fmt : CsvFormat
+
+    Returns
+    -------
+    float or None
+        None when no row is well formed (or the file has only a header).
+
+    Raises
+    ------
+    FormatError
+        As :func:`iter_csv` when made (missing file, bad header).
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FormatError("no such file (expected a %s)" % fmt.name, path) from None
-    except UnicodeDecodeError as exc:
-        raise FormatError("not UTF-8 text (expected a %s): %s" % (fmt.name, exc), path) from None
-    all_lines = text.splitlines()
-    header_index = 0
-    while header_index < len(all_lines) and not all_lines[header_index].strip():
-        header_index += 1
-    if header_index == len(all_lines):
-        raise FormatError("empty file (expected a %s header: %s)" % (fmt.name, ", ".join(fmt.required)), path, 1)
-    header_line = header_index + 1
-    names = [name.strip() for name in all_lines[header_index].lstrip("\ufeff").split(",")]
-    _check_header(fmt, names, path, header_line)
-    body = all_lines[header_index + 1:]
-    first_line = header_line + 1
-    rejected = []
-    data, lines = _parse_fast(body, first_line, len(names))
-    if data is None:
-        data, lines = _parse_rows_slowly(body, first_line, names, fmt, rejected)
-    n_rows = len(lines) + len(rejected)
-    # Key values must be finite (NaN, inf or empty in a key column rejects the row).
-    key_index = [names.index(name) for name in fmt.key if name in names]
-    finite = np.all(np.isfinite(data[:, key_index]), axis=1)
-    for i in np.flatnonzero(~finite):
-        bad_cols = [names[j] for j in key_index if not np.isfinite(data[i, j])]
-        rejected.append(RejectedRow(int(lines[i]), "non_finite", "column(s) %s" % ", ".join(bad_cols)))
-    data = data[finite]
-    lines = lines[finite]
-    # Time must increase: accept a row only if t_s exceeds every earlier accepted t_s.  A
-    # rejected row's time never exceeds that maximum, so the running maximum over all rows is
-    # the same as over the accepted ones (vectorised).
-    t = data[:, names.index("t_s")]
-    if len(t) > 1:
-        prev_max = np.maximum.accumulate(t)[:-1]
-        order_ok = np.concatenate(([True], t[1:] > prev_max))
-        for i in np.flatnonzero(~order_ok):
-            reason = "time_duplicate" if t[i] == prev_max[i - 1] else "time_backwards"
-            rejected.append(RejectedRow(int(lines[i]), reason, "t_s %.6f after %.6f" % (t[i], prev_max[i - 1])))
-        data = data[order_ok]
-        lines = lines[order_ok]
-    report = ReadReport(path, n_rows, rejected)
-    if strict and report.rejected:
-        first = report.rejected[0]
-        raise FormatError("row rejected (%s: %s)" % (first.reason.replace("_", " "), first.detail), path, first.line)
-    columns = {name: np.ascontiguousarray(data[:, j]) for j, name in enumerate(names)}
-    return CsvTable(columns, lines, report)
+    with _open_for_reading(path, fmt) as f:
+        names, _, _, body_offset, _ = _read_header(f, path, fmt, 64)
+        checker = _RowChecker(names, fmt)
+        t_index = names.index("t_s")
+        end = os.fstat(f.fileno()).st_size
+        carry = b""  # the start of the line that continues into the block read last
+        while end > body_offset:
+            start = max(body_offset, end - _TAIL_BLOCK_BYTES)
+            f.seek(start)
+            data = f.read(end - start) + carry
+            end = start
+            if start > body_offset:
+                k = data.find(b"\n")
+                if k < 0:
+                    carry = data
+                    continue
+                carry, data = data[:k], data[k + 1:]
+            body = _split_text(data.decode("utf-8", errors="replace"))[0]
+            values = checker.rows(body, 0, [])[0]
+            if len(values):
+                return float(values[-1, t_index])
+    return None
 
 
 def read_imu_csv(path, strict=False):
