@@ -11,7 +11,8 @@ same loop N times.  Written here:
     The TIMETAG of the original with the same start; its last ms value stretched so the IMU
     clock scale (GPST seconds per counter second) stays the original's.
 ``gnss.pos``
-    The RTKLIB solution, pass ``k`` shifted by ``k * P * scale`` (rounded to 1 ms) in GPST.
+    The RTKLIB solution, pass ``k`` shifted by ``k * P * scale`` (rounded to 1 ms) in GPST; the
+    epochs past the IMU's span (the last one or two of a pass) are left out before the next pass.
 ``scenario.toml``
     ``scenarios/car-drive-15s.toml`` pointed at these files.
 
@@ -63,7 +64,7 @@ def write_replay(out_dir, passes):
     new_pairs = pairs.astype(np.int64).copy()
     new_pairs[-1, 0] = int(round(scale * span_new))
     (out / "imu.csv.tag").write_bytes(fixed + new_pairs.astype("<u4").tobytes())
-    shift_ms = [int(round(k * period_ms * scale)) for k in range(passes)]
+    shift_ms = [int(round(k * period_ms * scale)) for k in range(passes + 1)]
     header, data = [], []
     for line in (DRIVE / "gnss_1934_sf.pos").read_text().splitlines():
         (header if line.startswith("%") else data).append(line)
@@ -72,11 +73,16 @@ def write_replay(out_dir, passes):
     for line in data:
         d, t, rest = line.split(None, 2)
         parsed.append((datetime.datetime.strptime(d + " " + t, fmt), rest))
+    # the GNSS log runs 0.26 s past the IMU's last row: each pass's epochs stop before the next
+    # pass's first one, so the times keep increasing
+    t_first = parsed[0][0]
     with open(out / "gnss.pos", "w") as fh:
         fh.write("\n".join(header) + "\n")
         for k in range(passes):
             dt = datetime.timedelta(milliseconds=shift_ms[k])
-            fh.write("".join("%s %s\n" % ((when + dt).strftime(fmt)[:-3], rest) for when, rest in parsed))
+            stop = t_first + datetime.timedelta(milliseconds=shift_ms[k + 1] - shift_ms[k]) if k + 1 < passes else None
+            fh.write("".join("%s %s\n" % ((when + dt).strftime(fmt)[:-3], rest) for when, rest in parsed
+                             if stop is None or when < stop))
     text = SCENARIO.read_text()
     text = text.replace('name = "car_drive_15s"', 'name = "car_drive_replay_%d"' % passes)
     text = text.replace('data_dir = "../../../../../shared/data/gnss_imu/drive_0708"', 'data_dir = "%s"' % out.resolve())

@@ -354,3 +354,39 @@ def test_pos_to_fixes_equals_record_by_record_conversion(tmp_path):
 def test_pos_to_fixes_real_drive():
     pos = read_pos(shared_path("gnss_imu", "drive_0708", "gnss_1934_sf.pos"))
     _assert_same_fixes(pos_to_fixes(pos), _reference_fixes(pos))
+
+
+@pytest.mark.parametrize("block_lines", [1, 3, 1000])
+def test_the_bulk_parser_in_blocks_equals_the_per_line_parser(tmp_path, monkeypatch, block_lines):
+    """Blocks of a few lines (header repeated in front of each): the same solution, line numbers and
+    header as the per-line parser, on the real file and on one with a comment line among the data."""
+    import hybridnav.sensors.rtklib as rtk
+
+    monkeypatch.setattr(rtk, "_BULK_BLOCK_LINES", block_lines)
+    real = shared_path("gnss_imu", "drive_0708", "gnss_1934_sf.pos")
+    text = real.read_text().splitlines()
+    first_data = next(i for i, line in enumerate(text) if not line.startswith("%"))
+    made = text[:first_data + 7] + ["% a comment among the data", ""] + text[first_data + 7:first_data + 40]
+    path = tmp_path / "made.pos"
+    path.write_text("\n".join(made) + "\n")
+    for p in (real, path):
+        fast, lines = read_pos(p), read_pos(p, bulk=False)
+        assert fast.parsed_by == "bulk"
+        assert set(fast.columns) == set(lines.columns)
+        for name in lines.columns:
+            np.testing.assert_array_equal(fast.columns[name], lines.columns[name], err_msg=name)
+        assert fast.header == lines.header and fast.bad_lines == lines.bad_lines == []
+
+
+def test_the_bulk_parser_in_blocks_refuses_time_going_back_across_blocks(tmp_path, monkeypatch):
+    import hybridnav.sensors.rtklib as rtk
+
+    monkeypatch.setattr(rtk, "_BULK_BLOCK_LINES", 2)
+    text = shared_path("gnss_imu", "drive_0708", "gnss_1934_sf.pos").read_text().splitlines()
+    first_data = next(i for i, line in enumerate(text) if not line.startswith("%"))
+    made = text[:first_data] + [text[first_data + 2], text[first_data + 3], text[first_data], text[first_data + 1]]
+    path = tmp_path / "back.pos"
+    path.write_text("\n".join(made) + "\n")
+    fast, lines = read_pos(path), read_pos(path, bulk=False)
+    assert fast.parsed_by == "lines"  # the blocks parse alone; their order is the per-line parser's case
+    assert [b.line for b in fast.bad_lines] == [b.line for b in lines.bad_lines] and fast.bad_lines

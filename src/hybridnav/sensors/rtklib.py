@@ -369,7 +369,7 @@ def read_pos(path, strict=False, bulk=True):
     except OSError as exc:
         raise RtklibFormatError("cannot read file (%s)" % exc.strerror, path) from None
     if bulk:
-        pos = _read_pos_bulk(path, raw)
+        pos = _read_pos_blocks(path, raw)
         if pos is not None:
             return pos
     # the text the per-line parser has always read (ASCII, undecodable bytes replaced)
@@ -536,6 +536,77 @@ def _days_from_civil(y, m, d):
     doy = (153 * (m + np.where(m > 2, -3, 9)) + 2) // 5 + d - 1
     doe = yoe * 365 + yoe // 4 - yoe // 100 + doy
     return era * 146097 + doe - 719468
+
+
+#: Data lines per call of the bulk parser: its working arrays (a few bytes per byte of text) stay
+#: at a few MB whatever the file's length (an hour of 4 Hz epochs is 14,400 lines).
+_BULK_BLOCK_LINES = 4096
+
+
+def _read_pos_blocks(path, raw):
+    """:func:`_read_pos_bulk` block by block: the per-line parser's result, or None.
+
+    The lines before the first data line (the ``%`` header) are put in front of every block of
+    :data:`_BULK_BLOCK_LINES` lines, so each block is parsed as a file of its own; line numbers
+    are moved back to the file's, the header's copies are dropped, and the times must still
+    increase across blocks.  Any block the bulk parser declines sends the whole file to the
+    per-line parser, as for one block.
+    """
+    nl = [-1]
+    start = 0
+    while True:  # end of the header: the line before the first line not blank and not '%'
+        end = raw.find(b"\n", start)
+        line = raw[start:] if end < 0 else raw[start:end]
+        text = line.strip()
+        if text and not text.startswith(b"%"):
+            break
+        if end < 0:
+            return _read_pos_bulk(path, raw)  # no data line: the bulk parser's own verdict
+        start = end + 1
+    prefix = raw[:start]
+    n_prefix = prefix.count(b"\n")
+    # block boundaries: _BULK_BLOCK_LINES data lines each (blank and '%' lines ride along); a
+    # tail without data lines joins the last block
+    bounds = []
+    pos = start
+    while pos < len(raw):
+        end = pos
+        n_data = 0
+        while end < len(raw) and n_data < _BULK_BLOCK_LINES:
+            k = raw.find(b"\n", end)
+            nxt = len(raw) if k < 0 else k + 1
+            text = raw[end:nxt].strip()
+            if text and not text.startswith(b"%"):
+                n_data += 1
+            end = nxt
+        if n_data == 0 and bounds:
+            bounds[-1] = (bounds[-1][0], end)
+        else:
+            bounds.append((pos, end))
+        pos = end
+    parts = []
+    first_line = n_prefix + 1  # 1-based file line of the block's first line
+    for pos, end in bounds:
+        block = raw[pos:end]
+        sol = _read_pos_bulk(path, prefix + block)
+        if sol is None:
+            return None
+        shift = first_line - 1 - n_prefix
+        sol.columns["line"] = sol.columns["line"] + shift
+        parts.append((sol, shift))
+        first_line += block.count(b"\n")
+    if len(parts) == 1:
+        return parts[0][0]
+    first = parts[0][0]
+    cols = {name: np.concatenate([p.columns[name] for p, _ in parts]) for name in first.columns}
+    if not np.all(np.diff(cols["t_s"]) > 0) or any(p.time_format != first.time_format for p, _ in parts):
+        return None
+    n_prefix_header = sum(1 for line in prefix.split(b"\n") if line.strip().startswith(b"%"))
+    header = list(first.header)
+    for p, _ in parts[1:]:
+        # a later block's header list is the prefix's copy, then any '%' comment line of its own
+        header += p.header[n_prefix_header:]
+    return PosSolution(path, cols, [], header, first.time_system, first.time_format, "bulk")
 
 
 def _read_pos_bulk(path, raw):
