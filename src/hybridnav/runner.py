@@ -345,8 +345,8 @@ class _CsvImuStream:
         self._record_stats()
 
 
-#: Rows per chunk of a raw IMU log read by a run (about 6 MB of working arrays a chunk).
-STREAM_CHUNK_ROWS = 65536
+#: Rows per chunk of a raw IMU log read by a run (about 1 MB of input and 1 MB of output arrays a chunk).
+STREAM_CHUNK_ROWS = 8192
 #: Above this bound on the RTS smoother's history, a run keeps it in memory-mapped files.
 SMOOTHER_MEMORY_LIMIT_BYTES = 512 * 2 ** 20
 
@@ -452,6 +452,11 @@ class _GnssInput:
         if self._fixes is None:
             self._fixes = pos_to_fixes(self._pos)
         return self._fixes
+
+    def release(self):
+        """Drop the parsed ``.pos`` once the forms the run uses were made (it is the largest)."""
+        if self._ins is not None or self._fixes is not None:
+            self._pos = None
 
     def ins_columns(self):
         if self._ins is None:
@@ -914,6 +919,7 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
         fixes = gnss_input.fixes() if streams else None
         raw_logs = {imu.name: _RawImuStream(scenario, k, imu, gnss_input.ins_columns(), STREAM_CHUNK_ROWS)
                     for k, imu in enumerate(scenario.imus) if imu.filter.kind == "ins15"}
+        gnss_input.release()
         times = [t for stream in streams.values() for t in (stream.t_first_s, stream.t_last_s)]
         times += [t for log in raw_logs.values() for t in (log.t_first_s, log.t_last_s)]
         result.t0_s = float(min(times))
