@@ -13,21 +13,24 @@ then dead reckoning from the scenario's ``updates_off`` event).  The same for in
 Configurations (:data:`CONFIG_DTYPES`, buffer groups: state, cov, work, inputs, geo, out):
 
 ``all32``
-    every buffer float32.  numba cannot compile either driver so (reported, not worked around;
-    the kernels are not changed here): both kernels build a 9-tuple whose elements mix float32
-    and float64 and then index it with a run-time index, which numba allows only for a
-    homogeneous tuple.  ahrs9 (``_propagate_corrected``, ``row[j]``): in the velocity-row branch
-    ``a0 = 0.0`` and ``a1 = 0.0`` are float64 literals while ``a2..a8`` are float32 (float32 P
-    times float32 work stays float32), so ``row`` is ``Tuple(float64, float64, float32 x 7)``.
-    ins15 (``propagate_increments``, ``c[3 * i + j]``): :func:`~hybridnav.core.rotation.dcm_from_quat`
-    of a float32 quaternion gives float32 diagonal terms (``w * w - x * x ...``) and float64
-    off-diagonal ones (``2.0 * (...)``).
+    every buffer float32, the geodetic quantities (offset origin, fix lat/lon in radians, output
+    lat/lon) included.  Both drivers compile so: their kernels build no tuple that mixes float32 and
+    float64 elements and is indexed at run time (numba indexes only a homogeneous tuple so; ahrs9's
+    ``_propagate_corrected`` is written out without a row tuple, ins15's ``dcm_from_quat`` doubles
+    with ``t + t`` instead of ``2.0 * t``).  If a kernel stops compiling, the row reports the
+    numba typing error instead of a number.
+``all32_geo64``
+    every filter buffer float32, the geodetic quantities float64 (what a device would do: a float32
+    latitude in radians near 37.5 deg has a resolution of 2**-24 rad, 0.38 m north).  For ins15 the
+    offset origin lives in the nominal state buffer and stays float32 here (only the fix lat/lon
+    and the outputs are float64).
 ``work64`` (ahrs9)
-    the largest set that compiles: state, covariance, inputs, geodetic origin and fix lat/lon,
-    outputs float32; the work buffer (and ``y``, ``r_var``) float64.
+    state, covariance, inputs, geodetic origin and fix lat/lon, outputs float32; the work buffer
+    (and ``y``, ``r_var``) float64 (the largest set that compiled before the kernels' tuples were
+    made homogeneous).
 ``nom64`` (ins15)
-    the largest set that compiles: covariance, work, inputs, fix lat/lon, outputs float32; the
-    nominal state (which also holds the offset origin) float64.
+    covariance, work, inputs, fix lat/lon, outputs float32; the nominal state (which also holds the
+    offset origin) float64.
 ``work64_geo64``, ``nom64_geo64``
     the same with the geodetic quantities (offset origin, fix lat/lon in radians, output
     lat/lon) in float64.  A float32 latitude in radians near 37.5 deg has a resolution of
@@ -51,10 +54,10 @@ arithmetic operation of the filter is rounded to single precision, as on a singl
 What stays double: the insides of ``math`` functions (``math.sin`` of a float32 returns a
 double, rounded at its next operation, like an exactly rounded ``sinf``), arithmetic between
 two Python floats (the scalar parameters among themselves), and the geodetic conversions
-(float64 origin and fixes).  The emulation needs no numba typing, so the work buffer (ahrs9)
-and the nominal state (ins15) are float32 too, which the compiled runs cannot do.  ins15's
-nominal buffer holds the offset origin, so its ``emulated32`` rounds the origin to float32;
-``emulated32_nom64`` keeps the nominal state double.
+(float64 origin and fixes).  The work buffer (ahrs9) and the nominal state (ins15) are float32
+in the emulation, as in the compiled ``all32_geo64``.  ins15's nominal buffer holds the offset
+origin, so its ``emulated32`` rounds the origin to float32; ``emulated32_nom64`` keeps the
+nominal state double.
 
 The faithful model is double-only (it stores latitude and longitude in radians in its state,
 THESIS.md section 4), so it is not run.
@@ -166,14 +169,17 @@ F64 = np.float64
 CONFIG_DTYPES = {
     "float64": dict(state=F64, cov=F64, work=F64, inputs=F64, geo=F64, out=F64),
     "all32": dict(state=F32, cov=F32, work=F32, inputs=F32, geo=F32, out=F32),
+    "all32_geo64": dict(state=F32, cov=F32, work=F32, inputs=F32, geo=F64, out=F64),
     "work64": dict(state=F32, cov=F32, work=F64, inputs=F32, geo=F32, out=F32),
     "work64_geo64": dict(state=F32, cov=F32, work=F64, inputs=F32, geo=F64, out=F64),
     "nom64": dict(state=F64, cov=F32, work=F32, inputs=F32, geo=F32, out=F32),
     "nom64_geo64": dict(state=F64, cov=F32, work=F32, inputs=F32, geo=F64, out=F64),
 }
-# per filter: every buffer float32 (reported if numba cannot type it), then the largest float32
-# sets that compile, with the geodetic quantities in float32 and in float64
-FILTER_CONFIGS = {"ahrs9_corrected": ("all32", "work64", "work64_geo64"), "ins15": ("all32", "nom64", "nom64_geo64")}
+# per filter: every buffer float32 (a numba typing error is reported, not hidden), every filter
+# buffer float32 with the geodetic values double, then the mixed sets (work buffer or nominal
+# state double), with the geodetic quantities in float32 and in float64
+FILTER_CONFIGS = {"ahrs9_corrected": ("all32", "all32_geo64", "work64", "work64_geo64"),
+                  "ins15": ("all32", "all32_geo64", "nom64", "nom64_geo64")}
 
 
 def _dtypes(config):
@@ -350,10 +356,13 @@ def compare(a64, a32, t_s, t_off_s):
         "cov_diag_rel_diff_max": float(np.max(np.abs(np.diag(p32) - np.diag(p64)) / np.abs(np.diag(p64)))),
         "sigma_pos_rel_diff_max": float(np.max(np.abs(a32["sig"][1:] - a64["sig"][1:]) / a64["sig"][1:])),
         "P32_min_eig": float(np.min(np.linalg.eigvalsh(0.5 * (p32 + p32.T)))),
+        "P64_min_eig": float(np.min(np.linalg.eigvalsh(0.5 * (p64 + p64.T)))),
         "P32_asym_max": float(np.max(np.abs(p32 - p32.T))),
         "same_fix_flags": bool(np.array_equal(a32["flag"], a64["flag"])),
         "status": list(a32["status"]),
     }
+    if "n_reanchors" in a32:
+        res["n_reanchors"] = int(a32["n_reanchors"])
     if t_off_s is not None and t_off_s < t_s[-1]:
         on = t_s <= t_off_s
         res["horizontal_pos_diff_max_gnss_m"] = float(np.max(dh[1:][on[1:]]))

@@ -1,5 +1,7 @@
 """core/ahrs9.py kernels: the seed's equations worked out independently, the shared vectors, the
-corrected model's Jacobian and noise model, Joseph-form update, rejection of bad input."""
+corrected model's Jacobian, covariance product and noise model, Joseph-form update, rejection of
+bad input and of non-finite results, independence from the work buffer's old contents, and
+float32 buffers against float64."""
 
 import json
 import math
@@ -257,6 +259,105 @@ def test_corrected_update_is_the_joseph_form_with_a_measurement_subset():
     assert np.linalg.eigvalsh(Pn).min() > 0
 
 
+def _spd(seed, scale=1.0):
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(9, 9))
+    return scale * (a @ a.T + 0.1 * np.eye(9))
+
+
+def test_corrected_covariance_step_is_fd_p_fd_transpose_for_a_full_covariance():
+    """With ``Q = 0`` the covariance step is the congruence ``Fd P Fd^T`` for any full ``P``: the
+    written-out product (position rows, velocity rows column by column, bias rows, mirrored upper
+    triangle) against numpy's with the ``Fd`` the kernel applies to unit covariances (itself checked
+    against the numerical Jacobian above)."""
+    x0 = _x_corrected()
+    a = _corrected_args(x0)
+    Fd = _fd_columns_from_kernel(x0, a)
+    for seed in (1, 2, 3):
+        P0 = _spd(seed, scale=10.0 ** (seed - 2))
+        P = _flat(P0)
+        x = x0.copy()
+        assert _run_corrected(x, P, a) == k.STATUS_OK
+        ref = Fd @ P0 @ Fd.T
+        Pn = P.reshape(9, 9)
+        assert np.array_equal(Pn, Pn.T)
+        np.testing.assert_allclose(Pn, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+        # a wrong product would differ in the order of its largest term, not in the 13th digit
+        assert np.abs(Pn - P0).max() > 1e-6 * np.abs(P0).max()
+
+
+@pytest.mark.parametrize("model", ["corrected", "faithful"])
+def test_predict_does_not_depend_on_what_the_work_buffer_held(model):
+    """Every ``F`` entry the covariance step reads is written by the prediction itself: a work
+    buffer full of leftovers (here large random values) gives exactly the zeroed buffer's result."""
+    rng = np.random.default_rng(11)
+    P0 = _flat(_spd(4))
+    out = []
+    for work in (np.zeros(k.WORK_SIZE), rng.uniform(-1e3, 1e3, size=k.WORK_SIZE)):
+        if model == "corrected":
+            x = _x_corrected()
+            P = P0.copy()
+            assert _run_corrected(x, P, _corrected_args(x), 1.62, 5e-7, work=work) == k.STATUS_OK
+        else:
+            x = np.array([0.65, 0.26, 50.0, 8.0, 3.0, 0.1, 0.01, -0.02, 0.005])
+            P = P0.copy()
+            st = k.faithful_predict(x, P, 0.2, -0.7, -9.8, 0.01, -0.03, 0.5, 0.02, 0.04, 6378137.0, 6356752.3,
+                                    9.81, np.array([0, 0, 0, 0.03, 0.03, 0.03, 1e-8, 1e-8, 1e-8]), work)
+            assert st == k.STATUS_OK
+        out.append((x, P))
+    assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
+
+
+def test_corrected_kernels_run_over_float32_buffers_within_float32_rounding():
+    """Every buffer float32 (numba compiles a float32 specialisation; without numba the same code
+    runs on numpy float32 scalars): a predict and a six-row update stay within float32 rounding of
+    the float64 run, and the buffers really hold float32 values.
+
+    Bounds, from the float32 unit roundoff u = 2**-24 (6e-8): the predict rounds the inputs and
+    every stored value (``Fd`` is near the identity, so a few u of each state's scale and of
+    max|P|: 1e-6 leaves a margin above 10); the update solves with ``S = H P H^T + R``, whose
+    rounding errors grow with its condition number: 10 cond(S) u times the state's size plus its
+    change.  A float16 path (u = 5e-4) would fail both."""
+    u32 = 2.0**-24
+    x0 = _x_corrected()
+    a = _corrected_args(x0)
+    P0 = _flat(_spd(6))
+    # a filter-like covariance for the update: metres, m/s and bias with some correlation
+    Pu = np.diag([4.0, 4.0, 9.0, 0.25, 0.25, 0.2, 1e-2, 1e-2, 1e-2])
+    Pu[0, 3] = Pu[3, 0] = 0.4
+    Pu[4, 7] = Pu[7, 4] = 0.01
+    y = np.array([905.0, -398.0, -19.0, 13.8, -9.1, 0.35])
+    r = np.array([4.0, 4.0, 9.0, 0.25, 0.25, 0.2])
+    idx = np.arange(6, dtype=np.int64)
+    res = {}
+    for dt in (np.float64, np.float32):
+        x = x0.astype(dt)
+        P = P0.astype(dt)
+        work = np.zeros(k.WORK_SIZE, dtype=dt)
+        assert _run_corrected(x, P, a, 1.62, 5e-7, work=work) == k.STATUS_OK
+        xp = x.astype(float)
+        Pp = P.astype(float)
+        P = _flat(Pu).astype(dt)
+        assert k.corrected_update(x, P, y.astype(dt), r.astype(dt), idx, 6, work) == k.STATUS_OK
+        assert x.dtype == dt and P.dtype == dt and work.dtype == dt
+        res[dt] = (xp, Pp, x.astype(float), P.astype(float).reshape(9, 9))
+    x64p, P64p, x64, P64 = res[np.float64]
+    x32p, P32p, x32, P32 = res[np.float32]
+    scale = np.array([1000.0, 1000.0, 100.0, 10.0, 10.0, 1.0, 0.1, 0.1, 0.1])
+    assert np.all(np.abs(x32p - x64p) <= 1e-6 * scale), np.abs(x32p - x64p) / scale
+    assert np.abs(P32p - P64p).max() <= 1e-6 * np.abs(P64p).max()
+    cond = np.linalg.cond(Pu[:6, :6] + np.diag(r))
+    bound = 10.0 * cond * u32 * (np.abs(x64) + np.abs(x64 - x64p))
+    assert np.all(np.abs(x32 - x64) <= bound), (np.abs(x32 - x64), bound)
+    assert np.abs(P32 - P64).max() <= 10.0 * cond * u32 * np.abs(Pu).max()
+    assert np.array_equal(P32, P32.T)
+    # rounded to float32 indeed (a silent float64 path would agree exactly)
+    assert np.abs(P32p - P64p).max() > 0.0 and np.abs(x32 - x64).max() > 0.0
+    assert np.array_equal(P32, P32.astype(np.float32).astype(float))
+    if hasattr(k.corrected_predict, "signatures"):  # numba: the float32 specialisation was compiled
+        assert any("float32" in str(sig[0]) for sig in k.corrected_predict.signatures)
+
+
 @pytest.mark.parametrize("which", ["acc", "angle", "dt", "origin"])
 def test_predict_rejects_nonfinite_input_and_leaves_state(which):
     x0 = _x_corrected()
@@ -323,6 +424,34 @@ def test_nonfinite_result_is_not_committed():
         status = _run_corrected(x, P, a)
     assert status == k.STATUS_NONFINITE_RESULT
     assert np.array_equal(x, x0) and np.array_equal(P, P0)
+
+
+@pytest.mark.parametrize("where", ["one_entry", "bias_entry", "process_noise", "state"])
+def test_corrected_predict_rejects_a_single_nonfinite_entry(where):
+    """Each way an entry of the new state can stop being finite is caught: covariance entries
+    off the diagonal overflowing in the product, a bias-block entry (copied, not multiplied), the
+    process noise overflowing (finite densities, huge step), and the state itself."""
+    x0 = _x_corrected()
+    a = _corrected_args(x0)
+    P0 = _flat(np.eye(9))
+    q_vel = 1.0
+    if where == "one_entry":
+        # B[0, 6] = P[0, 6] + F[0, 3] P[3, 6] overflows (and the entries it feeds); the diagonal stays finite
+        P0[0 * 9 + 6] = P0[6 * 9 + 0] = 1.79e308
+        P0[3 * 9 + 6] = P0[6 * 9 + 3] = 1.79e308
+    elif where == "bias_entry":
+        P0[6 * 9 + 8] = P0[8 * 9 + 6] = np.inf
+    elif where == "process_noise":
+        q_vel = 1e308  # finite density; q dt^3 / 3 overflows at dt = 50 s
+        a["dt"] = 50.0
+    else:
+        x0[2] = -1.79e308  # 1.79e308 m up: the normal-gravity height terms overflow, then vD and the down offset
+    x = x0.copy()
+    P = P0.copy()
+    with np.errstate(over="ignore", invalid="ignore"):
+        status = _run_corrected(x, P, a, q_vel, 1e-6)
+    assert status == k.STATUS_NONFINITE_RESULT
+    assert np.array_equal(x, x0, equal_nan=True) and np.array_equal(P, P0)
 
 
 _PORTABLE_SCRIPT = r"""

@@ -1,28 +1,37 @@
 """The batch drivers over float32 buffers (numba's float32 specialisation) against the float64 run.
 
 A short (20 s, GNSS at 1 Hz) window of the simulated thesis route, run by
-``benchmarks/float32.py``'s helpers (the benchmark reports the 100 s figures).  The float32 run
-keeps the geodetic quantities (offset origin, fix lat/lon, output lat/lon) in float64 and
-stores everything else the kernels allow in float32 (ahrs9: state, covariance, inputs; the work
-buffer stays float64 because numba cannot type the kernels' mixed-precision tuples; ins15:
-covariance, work, inputs, with the nominal state in float64 for the same reason; the benchmark
-prints the typing errors).  It must stay finite, keep P symmetric positive definite, apply the
-same fixes, and stay within ``POS_BOUND_M`` of the float64 position.
+``benchmarks/float32.py``'s helpers (the benchmark reports the 100 s figures).  Configurations
+(``CONFIG_DTYPES`` there): ahrs9 with every buffer float32 (``all32``) and with every filter buffer
+float32 but the geodetic quantities (offset origin, fix lat/lon, output lat/lon) in float64
+(``all32_geo64``); ins15 with every buffer float32 (``all32``) and with the nominal state (which
+holds the offset origin) in float64 (``nom64_geo64``).  Each run must stay finite, keep P symmetric
+positive definite, apply the same fixes, and stay within a bound of the float64 position.
 
-Bound, from float32 resolution: the offsets stay below 256 m on this route (its footprint is
-about 167 m by 111 m), where a float32 spacing is 2**-16 m (1.5e-5 m), so each stored position
-component is off by at most 7.6e-6 m per step; the velocity (below 16 m/s, spacing 2**-20 m/s)
-by at most 4.8e-7 m/s per step, which integrated over the window contributes at most
-1000 steps * 4.8e-7 m/s * 20 s = 9.5e-3 m.  Summed without any cancellation and over 1000
-steps: 7.6e-3 + 9.5e-3 m, under ``POS_BOUND_M`` = 0.02 m (measured when this test was written:
-2.5e-5 m for ahrs9, 3.2e-5 m for ins15: storage rounding is not systematic and the fixes pull
-both runs to the same track).  Deliberate breaks checked when this test was written: storing
-the ahrs9 state and covariance through float16 after every sample gives 1.11 m and fails;
-keeping the geodetic origin and fix lat/lon in float32 (0.38 m north resolution here) gives
-0.40 m and fails; rounding only the IMU inputs through float16 gives 9.2e-5 m and passes (the
-1 Hz fixes absorb it: this bound is on the filter's own storage, not on input quantisation).
-The same bound holds for the benchmark's per-operation float32 emulation (plain-Python kernels
-over float32 numpy scalars), which rounds every operation and not only the stored values.
+Bound with the geodetic quantities in float64, from float32 resolution: the offsets stay below
+256 m on this route (its footprint is about 167 m by 111 m), where a float32 spacing is 2**-16 m
+(1.5e-5 m), so each stored position component is off by at most 7.6e-6 m per step; the velocity
+(below 16 m/s, spacing 2**-20 m/s) by at most 4.8e-7 m/s per step, which integrated over the window
+contributes at most 1000 steps * 4.8e-7 m/s * 20 s = 9.5e-3 m.  Summed without any cancellation and
+over 1000 steps: 7.6e-3 + 9.5e-3 m, under ``POS_BOUND_M`` = 0.02 m (measured when this test was
+written: 3.3e-5 m for ahrs9 ``all32_geo64``, 2.5e-5 m for ahrs9 with its work buffer float64,
+2.8e-5 m for ins15 ``nom64_geo64``: storage rounding is not systematic and the fixes pull both runs
+to the same track).
+
+Bound with the geodetic quantities in float32 (``all32``): a latitude in radians near 37.5 deg has a
+float32 spacing of 2**-24 rad (0.38 m north; the longitude 0.15 m east), computed below from the
+route; the origin, each fix and each output lat/lon are rounded by at most half a spacing, so the
+three roundings move the position by at most 1.5 spacings north and east (``geo32_bound_m``, 0.61 m
+here) on top of ``POS_BOUND_M``, and the velocity by at most that per 1 s fix interval (measured:
+0.40 m and 0.14 m/s for ahrs9, 0.28 m and 1.3e-3 m/s for ins15).
+
+Deliberate breaks checked when this test was written: storing the ahrs9 state and covariance
+through float16 after every sample gives 1.11 m and fails; keeping the geodetic origin and fix
+lat/lon in float32 (0.38 m north resolution here) gives 0.40 m and fails ``POS_BOUND_M``; rounding
+only the IMU inputs through float16 gives 9.2e-5 m and passes (the 1 Hz fixes absorb it: this bound
+is on the filter's own storage, not on input quantisation).  The same bound holds for the
+benchmark's per-operation float32 emulation (plain-Python kernels over float32 numpy scalars), which
+rounds every operation and not only the stored values.
 """
 
 import importlib.util
@@ -56,7 +65,15 @@ def route():
     return b, b.route_inputs(t_start_s=40.0, window_s=WINDOW_S)
 
 
-def _check_pair(b, r, a64, a32):
+def geo32_bound_m(r):
+    """1.5 float32 spacings of the route's latitude and longitude [m], north and east combined."""
+    lat = r.truth_lat_rad[0]
+    north = float(np.spacing(np.float32(lat))) * 6.36e6
+    east = float(np.spacing(np.float32(r.truth_lon_rad[0]))) * 6.39e6 * np.cos(lat)
+    return 1.5 * float(np.hypot(north, east))
+
+
+def _check_pair(b, r, a64, a32, pos_bound_m=POS_BOUND_M, vel_bound_mps=VEL_BOUND_MPS):
     n = len(r.t_s)
     assert a64["status"] == (0, n, len(r.fix_k)) and a32["status"] == a64["status"]
     assert len(r.fix_k) >= 19  # GNSS all through the window
@@ -68,17 +85,18 @@ def _check_pair(b, r, a64, a32):
     assert np.array_equal(a32["flag"], a64["flag"]) and np.count_nonzero(a32["flag"] == 1) == len(r.fix_k)
     dh = b.horizontal_m(a32["geo"][1:], a64["geo"][1:])
     dv = np.linalg.norm(a32["vel"][1:] - a64["vel"][1:], axis=1)
-    assert np.max(dh) < POS_BOUND_M, np.max(dh)
-    assert np.max(dv) < VEL_BOUND_MPS, np.max(dv)
+    assert np.max(dh) < pos_bound_m, np.max(dh)
+    assert np.max(dv) < vel_bound_mps, np.max(dv)
     # the float32 path really rounded (a silent float64 run would give exactly the same numbers)
     assert np.max(dh) > 0.0 and np.max(np.abs(a32["P"] - a64["P"])) > 0.0
     return dh, dv
 
 
-def test_ahrs9_corrected_float32_stays_within_float32_resolution_of_float64(route):
+def test_ahrs9_corrected_every_filter_buffer_float32_stays_within_float32_resolution_of_float64(route):
+    """``all32_geo64``: state, covariance, work buffer, inputs float32; geodetic values float64."""
     b, r = route
     a64 = b.run_ahrs9(r, "float64")
-    a32 = b.run_ahrs9(r, "work64_geo64")
+    a32 = b.run_ahrs9(r, "all32_geo64")
     _check_pair(b, r, a64, a32)
     # the covariance agrees to float32 precision accumulated over the run (relative to max|P|)
     assert np.max(np.abs(a32["P"] - a64["P"])) <= 1e-4 * np.max(np.abs(a64["P"]))
@@ -92,13 +110,18 @@ def test_ins15_float32_covariance_stays_within_float32_resolution_of_float64(rou
     assert np.max(np.abs(a32["P"] - a64["P"])) <= 1e-4 * np.max(np.abs(a64["P"]))
 
 
-def test_every_buffer_float32_is_reported_not_hidden(route):
-    """With every buffer float32 numba cannot type the kernels (a mixed float32/float64 tuple indexed
-    at run time); the benchmark must report that, not a number."""
+@pytest.mark.parametrize("filt", ["ahrs9", "ins15"])
+def test_every_buffer_float32_compiles_and_stays_within_the_geodetic_float32_spacing(route, filt):
+    """``all32``: numba compiles both drivers with every buffer float32 (the kernels build no
+    mixed float32/float64 tuple); the extra error is the float32 spacing of lat/lon in radians."""
     b, r = route
-    with pytest.raises(Exception) as info:
-        b.run_ahrs9(r, "all32")
-    assert "getitem(Tuple(" in b.failure_reason(info.value)
+    run = b.run_ahrs9 if filt == "ahrs9" else b.run_ins15
+    a64 = run(r, "float64")
+    a32 = run(r, "all32")
+    bound = geo32_bound_m(r) + POS_BOUND_M
+    assert 0.5 < bound < 0.7  # 0.61 m + 0.02 m on this route
+    dh, _ = _check_pair(b, r, a64, a32, pos_bound_m=bound, vel_bound_mps=bound / 1.0)
+    assert np.max(np.abs(a32["P"] - a64["P"])) <= 1e-4 * np.max(np.abs(a64["P"]))
 
 
 def test_per_operation_single_precision_emulation_stays_within_the_same_bound(route):

@@ -58,8 +58,9 @@ VEL0 = 3  # vN, vE, vD [m/s]
 BIAS0 = 6  # accelerometer bias in body axes [m/s^2]
 N_STATE = 9
 N_MEAS = 6  # GNSS measurement: the position triple and the NED velocity, H = [I6 | 0]
-# _propagate_faithful and _propagate_corrected are written out for exactly this layout (rows of
-# nine, literal offsets such as P[54] = P[BIAS0 * N_STATE]): a layout change means rewriting them.
+# _propagate_faithful, _propagate_corrected, _copy_new_state and the F and Q part of corrected_predict
+# are written out for exactly this layout (rows of nine, literal offsets such as P[54] =
+# P[BIAS0 * N_STATE]): a layout change means rewriting them.
 
 # ---------------------------------------------------------------------------
 # Status codes returned by every kernel
@@ -190,15 +191,38 @@ def _propagate_faithful(P, work):
 
 
 @jit
-def _propagate_corrected(P, work):
-    """``work[W_B] = Fd P Fd^T`` for the corrected model's ``F`` at ``work[W_F]``, exactly symmetric.
+def _propagate_corrected(P, work, q_nn, q_ee, q_dd, q_nv, q_ev, q_dv, q_vv, q_bb):
+    """``work[W_B] = Fd P Fd^T + Q`` for the corrected model's ``F`` at ``work[W_F]``, exactly symmetric.
+
+    The covariance propagation of the Kalman filter (Groves 2013 section 3.2.2).  ``Q`` is
+    given by its non-zeros: ``q_nn, q_ee, q_dd`` the position variances, ``q_nv, q_ev, q_dv``
+    the position/velocity covariances (north/vN, east/vE, down/vD), ``q_vv`` each velocity
+    variance and ``q_bb`` each bias variance; each is added to its entry of the propagated
+    product (``(Fd P Fd^T)[i, j] + Q[i, j]``, the same rounding as adding ``Q`` afterwards).
+
+    Returns ``z``, the sum of ``B[i, j] * 0.0`` over the upper triangle: ``0.0`` when every entry
+    of the new covariance is finite and NaN otherwise (``inf * 0`` and ``nan * 0`` are NaN and NaN
+    survives the sum); formed from the values in hand, it replaces a second pass over the 81
+    stored entries (the lower triangle holds the same values).
 
     Known non-zeros of ``F``: ``F[i, 3+i]`` (position rows) and, in the
     velocity rows, columns 2..8 (the down-position column holds the gravity
-    gradient of the vD row; ``F[3, 2]`` and ``F[4, 2]`` must be zero in the
-    work buffer, columns 0 and 1 are not read).  Row by row as
-    :func:`_propagate_faithful`; only the upper triangle of ``B`` is kept and
-    mirrored into the lower one.
+    gradient of the vD row; the structural zeros ``F[3, 2]``, ``F[4, 2]`` and
+    ``F[5, 5]`` are read too, so the caller writes them; columns 0 and 1 are
+    not read).  As :func:`_propagate_faithful`,
+    ``A[i, j] = P[i, j] + sum_k F[i, k] P[k, j]`` and
+    ``B[i, j] = A[i, j] + sum_k A[i, k] F[j, k]`` with every sum over ``k``
+    ascending, but only the upper triangle of ``B`` (``j >= i``) is formed and
+    mirrored into the lower one, so only the ``A`` entries it reads are formed.
+
+    Written out in straight lines, for two reasons.  An interpreter
+    (MicroPython) pays per float operation (each result is a new heap object),
+    per buffer read and per loop iteration: the velocity rows of ``A`` are
+    formed column by column so that each ``P[k, j]`` is read once for the three
+    rows, and nothing below the diagonal is computed.  And numba indexes a tuple
+    at run time only when its elements share one type: no row tuple is built,
+    so the kernel compiles over float32 buffers as over float64 ones.  The
+    arithmetic (operands and order) is the loop form's, to the bit.
     """
     n = N_STATE
     wb = W_B
@@ -230,84 +254,266 @@ def _propagate_corrected(P, work):
     f56 = work[r5 + 6]
     f57 = work[r5 + 7]
     f58 = work[r5 + 8]
-    for i in range(BIAS0):
-        if i < VEL0:
-            # position row: A[i] = P[i] + F[i, 3+i] P[3+i]
-            f = work[wf + i * n + VEL0 + i]
-            rp = i * n
-            rv = (VEL0 + i) * n
-            a0 = P[rp] + f * P[rv]
-            a1 = P[rp + 1] + f * P[rv + 1]
-            a2 = P[rp + 2] + f * P[rv + 2]
-            a3 = P[rp + 3] + f * P[rv + 3]
-            a4 = P[rp + 4] + f * P[rv + 4]
-            a5 = P[rp + 5] + f * P[rv + 5]
-            a6 = P[rp + 6] + f * P[rv + 6]
-            a7 = P[rp + 7] + f * P[rv + 7]
-            a8 = P[rp + 8] + f * P[rv + 8]
-        else:
-            # velocity row: A[i] = P[i] + F[i, 2:9] P[2:9] (P[18 + j] is P[2 * N_STATE + j] ...)
-            ri = i * n
-            rf = wf + ri
-            g2 = work[rf + 2]
-            g3 = work[rf + 3]
-            g4 = work[rf + 4]
-            g5 = work[rf + 5]
-            g6 = work[rf + 6]
-            g7 = work[rf + 7]
-            g8 = work[rf + 8]
-            # columns 0 and 1 of a velocity row only feed B[i, 0:2], below the diagonal (not kept)
-            a0 = 0.0
-            a1 = 0.0
-            a2 = (
-                P[ri + 2] + g2 * P[20] + g3 * P[29] + g4 * P[38] + g5 * P[47]
-                + g6 * P[56] + g7 * P[65] + g8 * P[74]
-            )
-            a3 = (
-                P[ri + 3] + g2 * P[21] + g3 * P[30] + g4 * P[39] + g5 * P[48]
-                + g6 * P[57] + g7 * P[66] + g8 * P[75]
-            )
-            a4 = (
-                P[ri + 4] + g2 * P[22] + g3 * P[31] + g4 * P[40] + g5 * P[49]
-                + g6 * P[58] + g7 * P[67] + g8 * P[76]
-            )
-            a5 = (
-                P[ri + 5] + g2 * P[23] + g3 * P[32] + g4 * P[41] + g5 * P[50]
-                + g6 * P[59] + g7 * P[68] + g8 * P[77]
-            )
-            a6 = (
-                P[ri + 6] + g2 * P[24] + g3 * P[33] + g4 * P[42] + g5 * P[51]
-                + g6 * P[60] + g7 * P[69] + g8 * P[78]
-            )
-            a7 = (
-                P[ri + 7] + g2 * P[25] + g3 * P[34] + g4 * P[43] + g5 * P[52]
-                + g6 * P[61] + g7 * P[70] + g8 * P[79]
-            )
-            a8 = (
-                P[ri + 8] + g2 * P[26] + g3 * P[35] + g4 * P[44] + g5 * P[53]
-                + g6 * P[62] + g7 * P[71] + g8 * P[80]
-            )
-        row = (
-            a0 + a3 * fp0,
-            a1 + a4 * fp1,
-            a2 + a5 * fp2,
-            a3 + a2 * f32 + a3 * f33 + a4 * f34 + a5 * f35 + a6 * f36 + a7 * f37 + a8 * f38,
-            a4 + a2 * f42 + a3 * f43 + a4 * f44 + a5 * f45 + a6 * f46 + a7 * f47 + a8 * f48,
-            a5 + a2 * f52 + a3 * f53 + a4 * f54 + a5 * f55 + a6 * f56 + a7 * f57 + a8 * f58,
-            a6,
-            a7,
-            a8,
-        )
-        for j in range(i, n):
-            s = row[j]
-            work[wb + i * n + j] = s
-            work[wb + j * n + i] = s
-    # bias rows: B[i, j] = A[i, j] = P[i, j] for j >= i >= 6
-    for i in range(BIAS0, n):
-        for j in range(i, n):
-            s = P[i * n + j]
-            work[wb + i * n + j] = s
-            work[wb + j * n + i] = s
+    z = 0.0
+    # row 0 (position): A[0, j] = P[0, j] + F[0, 3] P[3, j] for j >= 0
+    f = work[wf + 3]
+    a0 = P[0] + f * P[27]
+    a1 = P[1] + f * P[28]
+    a2 = P[2] + f * P[29]
+    a3 = P[3] + f * P[30]
+    a4 = P[4] + f * P[31]
+    a5 = P[5] + f * P[32]
+    a6 = P[6] + f * P[33]
+    a7 = P[7] + f * P[34]
+    a8 = P[8] + f * P[35]
+    s = a0 + a3 * fp0 + q_nn
+    work[wb + 0] = s
+    z += s * 0.0
+    s = a1 + a4 * fp1
+    work[wb + 1] = s
+    work[wb + 9] = s
+    z += s * 0.0
+    s = a2 + a5 * fp2
+    work[wb + 2] = s
+    work[wb + 18] = s
+    z += s * 0.0
+    s = a3 + a2 * f32 + a3 * f33 + a4 * f34 + a5 * f35 + a6 * f36 + a7 * f37 + a8 * f38 + q_nv
+    work[wb + 3] = s
+    work[wb + 27] = s
+    z += s * 0.0
+    s = a4 + a2 * f42 + a3 * f43 + a4 * f44 + a5 * f45 + a6 * f46 + a7 * f47 + a8 * f48
+    work[wb + 4] = s
+    work[wb + 36] = s
+    z += s * 0.0
+    s = a5 + a2 * f52 + a3 * f53 + a4 * f54 + a5 * f55 + a6 * f56 + a7 * f57 + a8 * f58
+    work[wb + 5] = s
+    work[wb + 45] = s
+    z += s * 0.0
+    work[wb + 6] = a6
+    work[wb + 54] = a6
+    z += a6 * 0.0
+    work[wb + 7] = a7
+    work[wb + 63] = a7
+    z += a7 * 0.0
+    work[wb + 8] = a8
+    work[wb + 72] = a8
+    z += a8 * 0.0
+    # row 1 (position): A[1, j] = P[1, j] + F[1, 4] P[4, j] for j >= 1
+    f = work[wf + 13]
+    a1 = P[10] + f * P[37]
+    a2 = P[11] + f * P[38]
+    a3 = P[12] + f * P[39]
+    a4 = P[13] + f * P[40]
+    a5 = P[14] + f * P[41]
+    a6 = P[15] + f * P[42]
+    a7 = P[16] + f * P[43]
+    a8 = P[17] + f * P[44]
+    s = a1 + a4 * fp1 + q_ee
+    work[wb + 10] = s
+    z += s * 0.0
+    s = a2 + a5 * fp2
+    work[wb + 11] = s
+    work[wb + 19] = s
+    z += s * 0.0
+    s = a3 + a2 * f32 + a3 * f33 + a4 * f34 + a5 * f35 + a6 * f36 + a7 * f37 + a8 * f38
+    work[wb + 12] = s
+    work[wb + 28] = s
+    z += s * 0.0
+    s = a4 + a2 * f42 + a3 * f43 + a4 * f44 + a5 * f45 + a6 * f46 + a7 * f47 + a8 * f48 + q_ev
+    work[wb + 13] = s
+    work[wb + 37] = s
+    z += s * 0.0
+    s = a5 + a2 * f52 + a3 * f53 + a4 * f54 + a5 * f55 + a6 * f56 + a7 * f57 + a8 * f58
+    work[wb + 14] = s
+    work[wb + 46] = s
+    z += s * 0.0
+    work[wb + 15] = a6
+    work[wb + 55] = a6
+    z += a6 * 0.0
+    work[wb + 16] = a7
+    work[wb + 64] = a7
+    z += a7 * 0.0
+    work[wb + 17] = a8
+    work[wb + 73] = a8
+    z += a8 * 0.0
+    # row 2 (position): A[2, j] = P[2, j] + F[2, 5] P[5, j] for j >= 2
+    f = work[wf + 23]
+    a2 = P[20] + f * P[47]
+    a3 = P[21] + f * P[48]
+    a4 = P[22] + f * P[49]
+    a5 = P[23] + f * P[50]
+    a6 = P[24] + f * P[51]
+    a7 = P[25] + f * P[52]
+    a8 = P[26] + f * P[53]
+    s = a2 + a5 * fp2 + q_dd
+    work[wb + 20] = s
+    z += s * 0.0
+    s = a3 + a2 * f32 + a3 * f33 + a4 * f34 + a5 * f35 + a6 * f36 + a7 * f37 + a8 * f38
+    work[wb + 21] = s
+    work[wb + 29] = s
+    z += s * 0.0
+    s = a4 + a2 * f42 + a3 * f43 + a4 * f44 + a5 * f45 + a6 * f46 + a7 * f47 + a8 * f48
+    work[wb + 22] = s
+    work[wb + 38] = s
+    z += s * 0.0
+    s = a5 + a2 * f52 + a3 * f53 + a4 * f54 + a5 * f55 + a6 * f56 + a7 * f57 + a8 * f58 + q_dv
+    work[wb + 23] = s
+    work[wb + 47] = s
+    z += s * 0.0
+    work[wb + 24] = a6
+    work[wb + 56] = a6
+    z += a6 * 0.0
+    work[wb + 25] = a7
+    work[wb + 65] = a7
+    z += a7 * 0.0
+    work[wb + 26] = a8
+    work[wb + 74] = a8
+    z += a8 * 0.0
+    # rows 3..5 (velocity): A[i, j] = P[i, j] + sum_k F[i, k] P[k, j], k = 2..8 ascending, for
+    # j = 2..8 (columns 0 and 1 only feed B[i, 0:2], below the diagonal); column by column so
+    # that each P[k, j] is read once for the three rows (A[3, j] is uj, A[4, j] vj, A[5, j] wj)
+    p2 = P[20]
+    p3 = P[29]
+    p4 = P[38]
+    p5 = P[47]
+    p6 = P[56]
+    p7 = P[65]
+    p8 = P[74]
+    u2 = p3 + f32 * p2 + f33 * p3 + f34 * p4 + f35 * p5 + f36 * p6 + f37 * p7 + f38 * p8
+    v2 = p4 + f42 * p2 + f43 * p3 + f44 * p4 + f45 * p5 + f46 * p6 + f47 * p7 + f48 * p8
+    w2 = p5 + f52 * p2 + f53 * p3 + f54 * p4 + f55 * p5 + f56 * p6 + f57 * p7 + f58 * p8
+    p2 = P[21]
+    p3 = P[30]
+    p4 = P[39]
+    p5 = P[48]
+    p6 = P[57]
+    p7 = P[66]
+    p8 = P[75]
+    u3 = p3 + f32 * p2 + f33 * p3 + f34 * p4 + f35 * p5 + f36 * p6 + f37 * p7 + f38 * p8
+    v3 = p4 + f42 * p2 + f43 * p3 + f44 * p4 + f45 * p5 + f46 * p6 + f47 * p7 + f48 * p8
+    w3 = p5 + f52 * p2 + f53 * p3 + f54 * p4 + f55 * p5 + f56 * p6 + f57 * p7 + f58 * p8
+    p2 = P[22]
+    p3 = P[31]
+    p4 = P[40]
+    p5 = P[49]
+    p6 = P[58]
+    p7 = P[67]
+    p8 = P[76]
+    u4 = p3 + f32 * p2 + f33 * p3 + f34 * p4 + f35 * p5 + f36 * p6 + f37 * p7 + f38 * p8
+    v4 = p4 + f42 * p2 + f43 * p3 + f44 * p4 + f45 * p5 + f46 * p6 + f47 * p7 + f48 * p8
+    w4 = p5 + f52 * p2 + f53 * p3 + f54 * p4 + f55 * p5 + f56 * p6 + f57 * p7 + f58 * p8
+    p2 = P[23]
+    p3 = P[32]
+    p4 = P[41]
+    p5 = P[50]
+    p6 = P[59]
+    p7 = P[68]
+    p8 = P[77]
+    u5 = p3 + f32 * p2 + f33 * p3 + f34 * p4 + f35 * p5 + f36 * p6 + f37 * p7 + f38 * p8
+    v5 = p4 + f42 * p2 + f43 * p3 + f44 * p4 + f45 * p5 + f46 * p6 + f47 * p7 + f48 * p8
+    w5 = p5 + f52 * p2 + f53 * p3 + f54 * p4 + f55 * p5 + f56 * p6 + f57 * p7 + f58 * p8
+    p2 = P[24]
+    p3 = P[33]
+    p4 = P[42]
+    p5 = P[51]
+    p6 = P[60]
+    p7 = P[69]
+    p8 = P[78]
+    u6 = p3 + f32 * p2 + f33 * p3 + f34 * p4 + f35 * p5 + f36 * p6 + f37 * p7 + f38 * p8
+    v6 = p4 + f42 * p2 + f43 * p3 + f44 * p4 + f45 * p5 + f46 * p6 + f47 * p7 + f48 * p8
+    w6 = p5 + f52 * p2 + f53 * p3 + f54 * p4 + f55 * p5 + f56 * p6 + f57 * p7 + f58 * p8
+    p2 = P[25]
+    p3 = P[34]
+    p4 = P[43]
+    p5 = P[52]
+    p6 = P[61]
+    p7 = P[70]
+    p8 = P[79]
+    u7 = p3 + f32 * p2 + f33 * p3 + f34 * p4 + f35 * p5 + f36 * p6 + f37 * p7 + f38 * p8
+    v7 = p4 + f42 * p2 + f43 * p3 + f44 * p4 + f45 * p5 + f46 * p6 + f47 * p7 + f48 * p8
+    w7 = p5 + f52 * p2 + f53 * p3 + f54 * p4 + f55 * p5 + f56 * p6 + f57 * p7 + f58 * p8
+    p2 = P[26]
+    p3 = P[35]
+    p4 = P[44]
+    p5 = P[53]
+    p6 = P[62]
+    p7 = P[71]
+    p8 = P[80]
+    u8 = p3 + f32 * p2 + f33 * p3 + f34 * p4 + f35 * p5 + f36 * p6 + f37 * p7 + f38 * p8
+    v8 = p4 + f42 * p2 + f43 * p3 + f44 * p4 + f45 * p5 + f46 * p6 + f47 * p7 + f48 * p8
+    w8 = p5 + f52 * p2 + f53 * p3 + f54 * p4 + f55 * p5 + f56 * p6 + f57 * p7 + f58 * p8
+    s = u3 + u2 * f32 + u3 * f33 + u4 * f34 + u5 * f35 + u6 * f36 + u7 * f37 + u8 * f38 + q_vv
+    work[wb + 30] = s
+    z += s * 0.0
+    s = u4 + u2 * f42 + u3 * f43 + u4 * f44 + u5 * f45 + u6 * f46 + u7 * f47 + u8 * f48
+    work[wb + 31] = s
+    work[wb + 39] = s
+    z += s * 0.0
+    s = u5 + u2 * f52 + u3 * f53 + u4 * f54 + u5 * f55 + u6 * f56 + u7 * f57 + u8 * f58
+    work[wb + 32] = s
+    work[wb + 48] = s
+    z += s * 0.0
+    work[wb + 33] = u6
+    work[wb + 57] = u6
+    z += u6 * 0.0
+    work[wb + 34] = u7
+    work[wb + 66] = u7
+    z += u7 * 0.0
+    work[wb + 35] = u8
+    work[wb + 75] = u8
+    z += u8 * 0.0
+    s = v4 + v2 * f42 + v3 * f43 + v4 * f44 + v5 * f45 + v6 * f46 + v7 * f47 + v8 * f48 + q_vv
+    work[wb + 40] = s
+    z += s * 0.0
+    s = v5 + v2 * f52 + v3 * f53 + v4 * f54 + v5 * f55 + v6 * f56 + v7 * f57 + v8 * f58
+    work[wb + 41] = s
+    work[wb + 49] = s
+    z += s * 0.0
+    work[wb + 42] = v6
+    work[wb + 58] = v6
+    z += v6 * 0.0
+    work[wb + 43] = v7
+    work[wb + 67] = v7
+    z += v7 * 0.0
+    work[wb + 44] = v8
+    work[wb + 76] = v8
+    z += v8 * 0.0
+    s = w5 + w2 * f52 + w3 * f53 + w4 * f54 + w5 * f55 + w6 * f56 + w7 * f57 + w8 * f58 + q_vv
+    work[wb + 50] = s
+    z += s * 0.0
+    work[wb + 51] = w6
+    work[wb + 59] = w6
+    z += w6 * 0.0
+    work[wb + 52] = w7
+    work[wb + 68] = w7
+    z += w7 * 0.0
+    work[wb + 53] = w8
+    work[wb + 77] = w8
+    z += w8 * 0.0
+    # rows 6..8 (bias): B[i, j] = A[i, j] = P[i, j]
+    s = P[60] + q_bb
+    work[wb + 60] = s
+    z += s * 0.0
+    s = P[61]
+    work[wb + 61] = s
+    work[wb + 69] = s
+    z += s * 0.0
+    s = P[62]
+    work[wb + 62] = s
+    work[wb + 78] = s
+    z += s * 0.0
+    s = P[70] + q_bb
+    work[wb + 70] = s
+    z += s * 0.0
+    s = P[71]
+    work[wb + 71] = s
+    work[wb + 79] = s
+    z += s * 0.0
+    s = P[80] + q_bb
+    work[wb + 80] = s
+    z += s * 0.0
+    return z
+
 
 
 @jit
@@ -315,21 +521,122 @@ def _commit(x, P, work):
     """Copy the new state from the work buffer if it is finite; return the status."""
     if not all_finite(work, W_X, N_STATE) or not all_finite(work, W_B, _NN):
         return STATUS_NONFINITE_RESULT
-    # element loops, not slice assignment: numba cannot slice array.array buffers
-    wx = W_X
-    for i in range(N_STATE):
-        x[i] = work[wx + i]
-    wb = W_B
-    for i in range(_NN):
-        P[i] = work[wb + i]
+    _copy_new_state(x, P, work)
     return STATUS_OK
 
 
 @jit
+def _copy_new_state(x, P, work):
+    """Copy the new ``x`` and ``P`` from the work buffer (the caller has checked them).
+
+    Element by element, not by slice assignment: numba cannot slice array.array buffers, and
+    MicroPython assigns an array slice only from an array of the same typecode (a float32 ``P``
+    from a float64 work buffer raises "lhs and rhs should be compatible"; slice assignment is
+    optional per port).  Written out rather than looped: under MicroPython the loop costs more
+    than the copy (measured in the WebAssembly port: 93 us for the 81-element loop, 54-66 us
+    written out).
+    """
+    wx = W_X
+    x[0] = work[wx]
+    x[1] = work[wx + 1]
+    x[2] = work[wx + 2]
+    x[3] = work[wx + 3]
+    x[4] = work[wx + 4]
+    x[5] = work[wx + 5]
+    x[6] = work[wx + 6]
+    x[7] = work[wx + 7]
+    x[8] = work[wx + 8]
+    wb = W_B
+    P[0] = work[wb]
+    P[1] = work[wb + 1]
+    P[2] = work[wb + 2]
+    P[3] = work[wb + 3]
+    P[4] = work[wb + 4]
+    P[5] = work[wb + 5]
+    P[6] = work[wb + 6]
+    P[7] = work[wb + 7]
+    P[8] = work[wb + 8]
+    P[9] = work[wb + 9]
+    P[10] = work[wb + 10]
+    P[11] = work[wb + 11]
+    P[12] = work[wb + 12]
+    P[13] = work[wb + 13]
+    P[14] = work[wb + 14]
+    P[15] = work[wb + 15]
+    P[16] = work[wb + 16]
+    P[17] = work[wb + 17]
+    P[18] = work[wb + 18]
+    P[19] = work[wb + 19]
+    P[20] = work[wb + 20]
+    P[21] = work[wb + 21]
+    P[22] = work[wb + 22]
+    P[23] = work[wb + 23]
+    P[24] = work[wb + 24]
+    P[25] = work[wb + 25]
+    P[26] = work[wb + 26]
+    P[27] = work[wb + 27]
+    P[28] = work[wb + 28]
+    P[29] = work[wb + 29]
+    P[30] = work[wb + 30]
+    P[31] = work[wb + 31]
+    P[32] = work[wb + 32]
+    P[33] = work[wb + 33]
+    P[34] = work[wb + 34]
+    P[35] = work[wb + 35]
+    P[36] = work[wb + 36]
+    P[37] = work[wb + 37]
+    P[38] = work[wb + 38]
+    P[39] = work[wb + 39]
+    P[40] = work[wb + 40]
+    P[41] = work[wb + 41]
+    P[42] = work[wb + 42]
+    P[43] = work[wb + 43]
+    P[44] = work[wb + 44]
+    P[45] = work[wb + 45]
+    P[46] = work[wb + 46]
+    P[47] = work[wb + 47]
+    P[48] = work[wb + 48]
+    P[49] = work[wb + 49]
+    P[50] = work[wb + 50]
+    P[51] = work[wb + 51]
+    P[52] = work[wb + 52]
+    P[53] = work[wb + 53]
+    P[54] = work[wb + 54]
+    P[55] = work[wb + 55]
+    P[56] = work[wb + 56]
+    P[57] = work[wb + 57]
+    P[58] = work[wb + 58]
+    P[59] = work[wb + 59]
+    P[60] = work[wb + 60]
+    P[61] = work[wb + 61]
+    P[62] = work[wb + 62]
+    P[63] = work[wb + 63]
+    P[64] = work[wb + 64]
+    P[65] = work[wb + 65]
+    P[66] = work[wb + 66]
+    P[67] = work[wb + 67]
+    P[68] = work[wb + 68]
+    P[69] = work[wb + 69]
+    P[70] = work[wb + 70]
+    P[71] = work[wb + 71]
+    P[72] = work[wb + 72]
+    P[73] = work[wb + 73]
+    P[74] = work[wb + 74]
+    P[75] = work[wb + 75]
+    P[76] = work[wb + 76]
+    P[77] = work[wb + 77]
+    P[78] = work[wb + 78]
+    P[79] = work[wb + 79]
+    P[80] = work[wb + 80]
+
+
+@jit
 def _finite_inputs(a, b, c, d, e, f, g, h):
+    """True when the eight scalars are all finite."""
+    isfinite = math.isfinite  # one module lookup, not eight (they dominate under an interpreter)
     return (
-        math.isfinite(a) and math.isfinite(b) and math.isfinite(c) and math.isfinite(d)
-        and math.isfinite(e) and math.isfinite(f) and math.isfinite(g) and math.isfinite(h)
+        isfinite(a) and isfinite(b) and isfinite(c) and isfinite(d)
+        and isfinite(e) and isfinite(f) and isfinite(g) and isfinite(h)
     )
 
 
@@ -531,38 +838,44 @@ def corrected_predict(
         return STATUS_BAD_DT
     if q_vel_psd_m2ps3 < 0.0 or q_bias_psd_m2ps5 < 0.0:
         return STATUS_BAD_VARIANCE
-    n = N_STATE
+    # Written out for an interpreter (see _propagate_faithful): the rotation and the F entries
+    # in locals, work-buffer offsets as literals from the declared layout, no per-step loops.
     lat_rad, lon_rad, h_m = geodetic_from_curvilinear_offset(
         x[POS0], x[POS0 + 1], x[POS0 + 2], lat0_rad, lon0_rad, alt0_hae_m
     )
     v_n = x[VEL0]
     v_e = x[VEL0 + 1]
     v_d = x[VEL0 + 2]
-    c = mat3_mul(dcm_about_down(declination_rad), dcm_from_euler(roll_rad, pitch_rad, yaw_rad))
+    b_x = x[BIAS0]
+    b_y = x[BIAS0 + 1]
+    b_z = x[BIAS0 + 2]
+    c0, c1, c2, c3, c4, c5, c6, c7, c8 = mat3_mul(
+        dcm_about_down(declination_rad), dcm_from_euler(roll_rad, pitch_rad, yaw_rad)
+    )
     wc = W_C
-    work[wc] = c[0]
-    work[wc + 1] = c[1]
-    work[wc + 2] = c[2]
-    work[wc + 3] = c[3]
-    work[wc + 4] = c[4]
-    work[wc + 5] = c[5]
-    work[wc + 6] = c[6]
-    work[wc + 7] = c[7]
-    work[wc + 8] = c[8]
-    fx = acc_x_mps2 - x[BIAS0]
-    fy = acc_y_mps2 - x[BIAS0 + 1]
-    fz = acc_z_mps2 - x[BIAS0 + 2]
+    work[wc] = c0
+    work[wc + 1] = c1
+    work[wc + 2] = c2
+    work[wc + 3] = c3
+    work[wc + 4] = c4
+    work[wc + 5] = c5
+    work[wc + 6] = c6
+    work[wc + 7] = c7
+    work[wc + 8] = c8
+    fx = acc_x_mps2 - b_x
+    fy = acc_y_mps2 - b_y
+    fz = acc_z_mps2 - b_z
     r_n, r_e = radii_of_curvature(lat_rad)
     g_mps2 = normal_gravity(lat_rad, h_m)
-    wie = earth_rate_n(lat_rad)
-    wen = transport_rate_n(lat_rad, h_m, v_n, v_e)
+    wie_n, wie_e, wie_d = earth_rate_n(lat_rad)
+    wen_n, wen_e, wen_d = transport_rate_n(lat_rad, h_m, v_n, v_e)
     # w = 2 w_ie + w_en; Coriolis + transport term w x v
-    wx = 2.0 * wie[0] + wen[0]
-    wy = 2.0 * wie[1] + wen[1]
-    wz = 2.0 * wie[2] + wen[2]
-    a_n = c[0] * fx + c[1] * fy + c[2] * fz - (wy * v_d - wz * v_e)
-    a_e = c[3] * fx + c[4] * fy + c[5] * fz - (wz * v_n - wx * v_d)
-    a_d = c[6] * fx + c[7] * fy + c[8] * fz + g_mps2 - (wx * v_e - wy * v_n)
+    wx = 2.0 * wie_n + wen_n
+    wy = 2.0 * wie_e + wen_e
+    wz = 2.0 * wie_d + wen_d
+    a_n = c0 * fx + c1 * fy + c2 * fz - (wy * v_d - wz * v_e)
+    a_e = c3 * fx + c4 * fy + c5 * fz - (wz * v_n - wx * v_d)
+    a_d = c6 * fx + c7 * fy + c8 * fz + g_mps2 - (wx * v_e - wy * v_n)
     v_n1 = v_n + a_n * dt_s
     v_e1 = v_e + a_e * dt_s
     v_d1 = v_d + a_d * dt_s
@@ -573,70 +886,76 @@ def corrected_predict(
     lat_mid = lat_rad + 0.5 * dt_s * vm_n / (r_n + h_m)
     h_mid = h_m - 0.5 * dt_s * vm_d
     dn, de, dd = curvilinear_offset_rate(vm_n, vm_e, vm_d, lat_mid, h_mid, lat0_rad, alt0_hae_m)
-    work[W_X + POS0] = x[POS0] + dn * dt_s
-    work[W_X + POS0 + 1] = x[POS0 + 1] + de * dt_s
-    work[W_X + POS0 + 2] = x[POS0 + 2] + dd * dt_s
-    work[W_X + VEL0] = v_n1
-    work[W_X + VEL0 + 1] = v_e1
-    work[W_X + VEL0 + 2] = v_d1
-    for i in range(3):
-        work[W_X + BIAS0 + i] = x[BIAS0 + i]
+    wx0 = W_X
+    work[wx0 + POS0] = x[POS0] + dn * dt_s
+    work[wx0 + POS0 + 1] = x[POS0 + 1] + de * dt_s
+    work[wx0 + POS0 + 2] = x[POS0 + 2] + dd * dt_s
+    work[wx0 + VEL0] = v_n1
+    work[wx0 + VEL0 + 1] = v_e1
+    work[wx0 + VEL0 + 2] = v_d1
+    work[wx0 + BIAS0] = b_x
+    work[wx0 + BIAS0 + 1] = b_y
+    work[wx0 + BIAS0 + 2] = b_z
     # offset-rate scale factors at the start of the interval, for F and Q
     k_n, k_e, k_d = curvilinear_offset_rate(1.0, 1.0, 1.0, lat_rad, h_m, lat0_rad, alt0_hae_m)
-    # F dt (Groves section 14.2.4 F_22, F_23, with the position in offset metres)
-    # (only the entries _propagate_corrected reads are written, its structural zeros included)
-    work[W_F + (VEL0 + 0) * n + POS0 + 2] = 0.0
-    work[W_F + (VEL0 + 1) * n + POS0 + 2] = 0.0
-    work[W_F + (POS0 + 0) * n + VEL0 + 0] = k_n * dt_s
-    work[W_F + (POS0 + 1) * n + VEL0 + 1] = k_e * dt_s
-    work[W_F + (POS0 + 2) * n + VEL0 + 2] = k_d * dt_s
+    # F dt (Groves section 14.2.4 F_22, F_23, with the position in offset metres): only the
+    # entries _propagate_corrected reads are written, its structural zeros F[3, 2], F[4, 2],
+    # F[5, 5] included; F[i, j] is work[W_F + 9 i + j] (N_STATE = 9, POS0 = 0, VEL0 = 3, BIAS0 = 6)
+    wf = W_F
+    f03 = k_n * dt_s
+    f14 = k_e * dt_s
+    f25 = k_d * dt_s
+    work[wf + 3] = f03
+    work[wf + 13] = f14
+    work[wf + 23] = f25
+    work[wf + 29] = 0.0
+    work[wf + 38] = 0.0
+    work[wf + 50] = 0.0  # F[5, 5]: vD does not depend on vD (Groves F_22^n)
     omega = WGS84_OMEGA_IE_RADPS
     sl = math.sin(lat_rad)
     cl = math.cos(lat_rad)
     tl = sl / cl
     rnh = r_n + h_m
     reh = r_e + h_m
-    r0 = W_F + VEL0 * n + VEL0
-    work[r0 + 0] = v_d / rnh * dt_s
-    work[r0 + 1] = (-2.0 * v_e * tl / reh - 2.0 * omega * sl) * dt_s
-    work[r0 + 2] = v_n / rnh * dt_s
-    r0 += n
-    work[r0 + 0] = (v_e * tl / reh + 2.0 * omega * sl) * dt_s
-    work[r0 + 1] = (v_n * tl + v_d) / reh * dt_s
-    work[r0 + 2] = (v_e / reh + 2.0 * omega * cl) * dt_s
-    r0 += n
-    work[r0 + 0] = -2.0 * v_n / rnh * dt_s
-    work[r0 + 1] = (-2.0 * v_e / reh - 2.0 * omega * cl) * dt_s
-    work[W_F + (VEL0 + 2) * n + POS0 + 2] = _gravity_gradient_down(lat_rad, h_m) * dt_s
-    rf = W_F + VEL0 * n + BIAS0  # -C_nb dt, written out (see _propagate_faithful)
-    work[rf] = -c[0] * dt_s
-    work[rf + 1] = -c[1] * dt_s
-    work[rf + 2] = -c[2] * dt_s
-    rf += n
-    work[rf] = -c[3] * dt_s
-    work[rf + 1] = -c[4] * dt_s
-    work[rf + 2] = -c[5] * dt_s
-    rf += n
-    work[rf] = -c[6] * dt_s
-    work[rf + 1] = -c[7] * dt_s
-    work[rf + 2] = -c[8] * dt_s
-    _propagate_corrected(P, work)
-    # + Q (white acceleration noise integrated over dt; bias random walk)
+    work[wf + 30] = v_d / rnh * dt_s
+    work[wf + 31] = (-2.0 * v_e * tl / reh - 2.0 * omega * sl) * dt_s
+    work[wf + 32] = v_n / rnh * dt_s
+    work[wf + 39] = (v_e * tl / reh + 2.0 * omega * sl) * dt_s
+    work[wf + 40] = (v_n * tl + v_d) / reh * dt_s
+    work[wf + 41] = (v_e / reh + 2.0 * omega * cl) * dt_s
+    work[wf + 48] = -2.0 * v_n / rnh * dt_s
+    work[wf + 49] = (-2.0 * v_e / reh - 2.0 * omega * cl) * dt_s
+    work[wf + 47] = _gravity_gradient_down(lat_rad, h_m) * dt_s
+    # -C_nb dt
+    work[wf + 33] = -c0 * dt_s
+    work[wf + 34] = -c1 * dt_s
+    work[wf + 35] = -c2 * dt_s
+    work[wf + 42] = -c3 * dt_s
+    work[wf + 43] = -c4 * dt_s
+    work[wf + 44] = -c5 * dt_s
+    work[wf + 51] = -c6 * dt_s
+    work[wf + 52] = -c7 * dt_s
+    work[wf + 53] = -c8 * dt_s
+    # Q: white acceleration noise integrated over dt and bias random walk, added inside the
+    # covariance step; kp is the offset-rate factor k_n, k_e, k_d as F holds it (k dt / dt)
     qv = q_vel_psd_m2ps3 * dt_s
     qpv = q_vel_psd_m2ps3 * dt_s * dt_s * 0.5
     qpp = q_vel_psd_m2ps3 * dt_s * dt_s * dt_s / 3.0
-    qb = q_bias_psd_m2ps5 * dt_s
-    wb = W_B
-    for i in range(3):
-        kp = work[W_F + (POS0 + i) * n + VEL0 + i] / dt_s  # the offset-rate factor k_n, k_e, k_d
-        rp = wb + (POS0 + i) * n
-        rv = wb + (VEL0 + i) * n
-        work[rp + POS0 + i] += kp * kp * qpp
-        work[rp + VEL0 + i] += kp * qpv
-        work[rv + POS0 + i] += kp * qpv
-        work[rv + VEL0 + i] += qv
-        work[wb + (BIAS0 + i) * (n + 1)] += qb
-    return _commit(x, P, work)
+    kp = f03 / dt_s
+    q_nn = kp * kp * qpp
+    q_nv = kp * qpv
+    kp = f14 / dt_s
+    q_ee = kp * kp * qpp
+    q_ev = kp * qpv
+    kp = f25 / dt_s
+    q_dd = kp * kp * qpp
+    q_dv = kp * qpv
+    z = _propagate_corrected(P, work, q_nn, q_ee, q_dd, q_nv, q_ev, q_dv, qv, q_bias_psd_m2ps5 * dt_s)
+    # z is 0.0 when the new P is finite (NaN otherwise): only the new x is left to check
+    if not (z == 0.0 and all_finite(work, W_X, N_STATE)):
+        return STATUS_NONFINITE_RESULT
+    _copy_new_state(x, P, work)
+    return STATUS_OK
 
 
 @jit

@@ -110,7 +110,8 @@ def symmetrize_inplace(a, a0, n):
 @jit
 def all_finite(a, a0, n):
     """True when the ``n`` entries of ``a`` from index ``a0`` are all finite."""
+    isfinite = math.isfinite  # a local: under MicroPython the module lookup per element costs as much as the test
     for i in range(a0, a0 + n):
-        if not math.isfinite(a[i]):
+        if not isfinite(a[i]):
             return False
     return True
