@@ -23,8 +23,9 @@ Prints (``--json``: one object):
   ``benchmarks/replay_drive.py``): the log files on disk, read in chunks.
 * ``compile_cold_s`` / ``compile_warm_s``: first call of both drivers in a subprocess with a
   fresh temporary ``NUMBA_CACHE_DIR`` (compile + cache write) and again with that cache.
-* ``micropython_ahrs9_predict_sps``: from ``benchmarks/micropython.py --json`` when it runs,
-  else null.
+* ``micropython_ahrs9_predict_sps``: from ``benchmarks/micropython.py --json`` when it runs
+  (the WebAssembly port under Node), the slower of the corrected and the faithful model's
+  median predict rates; else null.
 
 Run from the repository root::
 
@@ -456,10 +457,10 @@ def micropython_figure():
         d = json.loads(proc.stdout[proc.stdout.index("{"):])
     except Exception as exc:  # noqa: BLE001 - report why the figure is missing
         return None, "micropython.py failed: %s" % (str(exc)[:200],)
-    for key in ("ahrs9_predict_sps", "micropython_ahrs9_predict_sps", "predict_sps"):
-        if key in d:
-            v = d[key]
-            return (v.get("median") if isinstance(v, dict) else v), d
+    # the slower of the two models' median CPU-time predict rates (the target holds for both)
+    keys = ("micropython_ahrs9_corrected_predict_sps", "micropython_ahrs9_faithful_predict_sps")
+    if all(k in d for k in keys):
+        return min(d[k] for k in keys), {k: d[k] for k in keys}
     return None, d
 
 

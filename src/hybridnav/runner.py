@@ -453,10 +453,13 @@ class _GnssInput:
             self._fixes = pos_to_fixes(self._pos)
         return self._fixes
 
-    def release(self):
-        """Drop the parsed ``.pos`` once the forms the run uses were made (it is the largest)."""
+    def release(self, ins_columns=False):
+        """Drop the parsed ``.pos`` once the forms the run uses were made (it is the largest), and
+        with ``ins_columns`` the :class:`GnssColumns` too (after the last strapdown run took its fixes)."""
         if self._ins is not None or self._fixes is not None:
             self._pos = None
+        if ins_columns:
+            self._ins = None
 
     def ins_columns(self):
         if self._ins is None:
@@ -713,7 +716,8 @@ class _SolutionFile(Mapping):
         return len(self._load())
 
 
-def _run_ins_streamed(scenario, source, gnss, windows, out_dir, reference, result, errors, progress, smooth):
+def _run_ins_streamed(scenario, source, gnss_input, last, windows, out_dir, reference, result, errors, progress,
+                      smooth):
     """One ``kind = "ins15"`` IMU through :class:`InsRun`, chunk by chunk: each chunk's solution rows go
     to the solution CSV (:class:`CsvWriter`) and to the evaluation (:class:`SolutionSampler`), so the
     working set does not grow with the log.  Fills ``result`` (files, solutions, stats) and ``errors``."""
@@ -728,8 +732,10 @@ def _run_ins_streamed(scenario, source, gnss, windows, out_dir, reference, resul
     try:
         # the smoother's history is sized from a bound on the rows; above the limit it goes to
         # memory-mapped files in a temporary folder (InsRun.smoother_bytes_needed)
-        run = InsRun(gnss, options, windows, n_samples=source.max_rows if options.smooth else None,
+        run = InsRun(gnss_input.ins_columns(), options, windows, n_samples=source.max_rows if options.smooth else None,
                      smoother_memory_limit_bytes=SMOOTHER_MEMORY_LIMIT_BYTES)
+        if last:
+            gnss_input.release(ins_columns=True)  # InsRun keeps the fixes it uses
         for log in source.chunks():
             sink.push(run.push(log.t_s, log.gyro_radps, log.acc_mps2, stale=log.stale))
             done += len(log)
@@ -942,6 +948,8 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
         result.files.append(out_dir / REFERENCE_FILE)
     else:
         reference = None
+    if not scenario.simulated:
+        gnss_input.columns = gnss_cols = None  # written; the reference holds its own copy
 
     errors = {}
     sinks = {name: _SolutionSink(name, scenario, out_dir, reference, _evaluation_lever_arm(scenario, imu))
@@ -960,9 +968,9 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
 
     if raw_logs:
         windows = [(result.t0_s + o.start_s, result.t0_s + o.end_s) for o in scenario.outages]
-        for log in raw_logs.values():
-            _run_ins_streamed(scenario, log, gnss_input.ins_columns(), windows, out_dir, reference, result, errors,
-                              progress, smooth)
+        for i, log in enumerate(raw_logs.values()):
+            _run_ins_streamed(scenario, log, gnss_input, i == len(raw_logs) - 1, windows, out_dir, reference,
+                              result, errors, progress, smooth)
     if not scenario.simulated:
         # the last sample's time, now that the logs were read (the file tails' before)
         result.t_end_s = float(max(log.t_last_s for log in list(streams.values()) + list(raw_logs.values())))
