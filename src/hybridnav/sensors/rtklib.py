@@ -877,10 +877,5 @@ def pos_to_fixes(pos):
     }
     names = GnssFix.FIELDS
     columns = [fields.get(name, none) for name in names]
-    fixes = []
-    new = GnssFix.__new__
-    for row in zip(*columns):
-        fix = new(GnssFix)
-        fix.__dict__.update(zip(names, row))
-        fixes.append(fix)
-    return fixes
+    # through the records' own constructor (its field check), one keyword dict per epoch
+    return [GnssFix(**dict(zip(names, row))) for row in zip(*columns)]
