@@ -16,6 +16,12 @@ same loop N times.  Written here:
 ``scenario.toml``
     ``scenarios/car-drive-15s.toml`` pointed at these files.
 
+The seam is not seamless in heading: the car ends parked facing about 60 deg and starts facing
+about 0 deg (the filter's yaw on the single drive), a turn the IMU never saw.  After each seam the
+filter keeps the old heading until GNSS velocity corrects it; an outage that starts in the
+standstill after a seam (outage #12 of a 2-pass replay) then reaches 22 m at 15 s and is
+followed by re-acquisitions.  A memory and speed replay, not an accuracy one.
+
 Used by ``benchmarks/throughput.py`` (peak RSS of ``hybridnav run`` on a 1-pass and a 13-pass
 replay).  Run alone: ``.venv/bin/python benchmarks/replay_drive.py OUT_DIR PASSES``.
 """
