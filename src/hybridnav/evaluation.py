@@ -232,18 +232,25 @@ def errors_from_columns(solution, reference, lever_arm_b_m=None, **options):
     **options
         ``max_gap_s``, ``min_speed_mps``.
     """
+    vel, attitude = _reference_motion(reference)
+    sigmas = {"sol_" + k: solution[k] for k in ("sigma_north_m", "sigma_east_m", "sigma_down_m") if k in solution}
+    return errors_vs_reference(
+        solution["t_s"], solution["lat_deg"], solution["lon_deg"], solution["alt_hae_m"],
+        reference["t_s"], reference["lat_deg"], reference["lon_deg"], reference["alt_hae_m"],
+        ref_vel_n=vel, lever_arm_b_m=lever_arm_b_m, **{"ref_%s_rad" % a: v for a, v in attitude.items()},
+        **sigmas, **options)
+
+
+def _reference_motion(reference):
+    """A reference's optional horizontal velocity (N, 2) and attitude {"roll": rad, ...} columns."""
     vel = None
     if "vel_north_mps" in reference and "vel_east_mps" in reference:
         vel = np.column_stack([reference["vel_north_mps"], reference["vel_east_mps"]])
     attitude = {}
     for axis in ("roll", "pitch", "yaw"):
         if axis + "_deg" in reference:
-            attitude["ref_%s_rad" % axis] = deg_to_rad(np.asarray(reference[axis + "_deg"], dtype=float))
-    sigmas = {"sol_" + k: solution[k] for k in ("sigma_north_m", "sigma_east_m", "sigma_down_m") if k in solution}
-    return errors_vs_reference(
-        solution["t_s"], solution["lat_deg"], solution["lon_deg"], solution["alt_hae_m"],
-        reference["t_s"], reference["lat_deg"], reference["lon_deg"], reference["alt_hae_m"],
-        ref_vel_n=vel, lever_arm_b_m=lever_arm_b_m, **attitude, **sigmas, **options)
+            attitude[axis] = deg_to_rad(np.asarray(reference[axis + "_deg"], dtype=float))
+    return vel, attitude
 
 
 class SolutionSampler:
@@ -325,13 +332,7 @@ class SolutionSampler:
         sel = np.flatnonzero(self.ref_t == self._carry[0])
         self._fill(sel, t_tail, s_tail)
         r = self.reference
-        vel = None
-        if "vel_north_mps" in r and "vel_east_mps" in r:
-            vel = np.column_stack([r["vel_north_mps"], r["vel_east_mps"]])
-        attitude = {}
-        for axis in ("roll", "pitch", "yaw"):
-            if axis + "_deg" in r:
-                attitude[axis] = deg_to_rad(np.asarray(r[axis + "_deg"], dtype=float))
+        vel, attitude = _reference_motion(r)
         return _errors_at_epochs(self.ref_t, np.asarray(r["lat_deg"], dtype=float),
                                  np.asarray(r["lon_deg"], dtype=float), np.asarray(r["alt_hae_m"], dtype=float),
                                  self._values, self._valid, self._names[3:], vel, attitude.get("roll"),
