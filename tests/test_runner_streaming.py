@@ -104,3 +104,20 @@ def test_a_smoothed_run_keeps_its_history_on_disk_above_the_limit(tmp_path, monk
     # the bound holds the epochs used (730 floats of 8 bytes an epoch for 15 states)
     assert bound >= epochs * 8 * (1 + 39 + 3 * 225 + 15) and epochs > 100
     assert in_memory.stats["ins15"]["imu"]["smoother_bytes_bound"] == bound
+
+
+def test_a_raw_log_cut_short_against_its_tag_is_refused(tmp_path):
+    """The CSV cut at 60 % of the drive: stretched over the tag's span every time would be 65 % off;
+    the run refuses it, naming the file, before it writes a solution."""
+    from hybridnav.runner import RunError
+    from replay_drive import write_replay
+
+    shared_path("gnss_imu", "drive_0708")
+    path, _ = write_replay(tmp_path / "replay", 1)
+    imu = tmp_path / "replay" / "imu.csv"
+    lines = imu.read_text().splitlines(keepends=True)
+    imu.write_text("".join(lines[: int(0.6 * len(lines))]))
+    scenario, text = load_scenario_for_run(path)
+    with pytest.raises(RunError, match=r"imu\[0\]\.file: .*imu\.csv: .*clock scale 1\.6.*cut short"):
+        run_scenario(scenario, tmp_path / "out", scenario_text=text)
+    assert not (tmp_path / "out" / "solution_imu-ins15.csv").exists()

@@ -347,6 +347,8 @@ class _CsvImuStream:
 
 #: Rows per chunk of a raw IMU log read by a run (about 1 MB of input and 1 MB of output arrays a chunk).
 STREAM_CHUNK_ROWS = 8192
+#: Largest |clock scale - 1| a run accepts between a raw log's counters and its TIMETAG (1 %).
+MAX_CLOCK_SCALE_ERROR = 0.01
 #: Above this bound on the RTS smoother's history, a run keeps it in memory-mapped files.
 SMOOTHER_MEMORY_LIMIT_BYTES = 512 * 2 ** 20
 
@@ -396,6 +398,14 @@ class _RawImuStream:
                 self.t_last_s = float(gpst_to_utc(self.report.tag_end_gpst_s)) + self.offset_s
         except ImuLogError as exc:
             raise RunError("imu[%d].file: %s" % (k, exc)) from None
+        scale = self.report.clock_scale
+        if not abs(scale - 1.0) <= MAX_CLOCK_SCALE_ERROR:
+            # two clocks differ by ppm (the drive: 257 ppm); a large stretch means the CSV was cut
+            # short or the tag is another log's, and every time of the run would be wrong
+            raise RunError("imu[%d].file: %s: the CSV's counters and the TIMETAG %s disagree about the "
+                           "log's length (clock scale %.6f, more than %g %% from 1): the CSV is cut short "
+                           "or the tag belongs to another log"
+                           % (k, self.path, self.report.tag_path, scale, 100 * MAX_CLOCK_SCALE_ERROR))
         self.t_first_s = float(self._first.t_s[0])
 
     def chunks(self):
