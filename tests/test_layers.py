@@ -25,6 +25,10 @@
 Every ``import`` / ``from ... import`` statement counts, wherever it is (function bodies,
 ``try`` blocks, ``if TYPE_CHECKING``), and so do ``importlib.import_module("...")`` and
 ``__import__("...")`` with a literal name.  Relative imports are resolved to absolute names.
+
+(c) Private names stay private (STYLE.md, "a test refuses private names used across modules"):
+    no ``X._name`` unless ``X`` is the bare ``self`` or ``cls``, and no ``from X import _name``;
+    the details and the one exception are in :func:`private_name_uses`.
 """
 
 import ast
@@ -247,3 +251,94 @@ def test_relative_imports_resolve():
     assert names == ["hybridnav.sim.a", "hybridnav.b.c", "hybridnav.sim.d.e"]
     names = [n for n, _ in imported_names("from . import x\n", "hybridnav.core", True)]
     assert names == ["hybridnav.core.x"]
+
+
+# --------------------------------------------------------------------------
+# Private names stay inside their object and their module
+# --------------------------------------------------------------------------
+
+#: namedtuple's public API, underscored only to keep clear of field names (Python docs,
+#: collections.namedtuple): not private, whoever calls it.
+NAMEDTUPLE_API = {"_replace", "_asdict", "_fields", "_field_defaults", "_make"}
+
+
+def is_private_name(name):
+    """``_x`` and ``__x`` are private; dunders (``__init__``) are not."""
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def private_name_uses(source, filename="<string>"):
+    """Uses of private names across objects or modules in ``source``: ``["file:line: expr", ...]``.
+
+    (a) ``X._name`` (read, write or delete) where ``X`` is anything but the bare name ``self``
+        or ``cls``: ``f._P``, ``other._state``, ``module._helper``, ``self.f._x``,
+        ``type(self)._x``, ``super()._x``.  Only the attribute counts: ``_numba.config`` (a module
+        imported under a private alias, in core/_jit.py) reads the public ``config``.
+    (b) ``from X import _name`` (with or without ``as``): a private name taken from another
+        module.  The reverse, a public name bound to a private alias (``from X import y as _y``),
+        is fine, and so is a public name of a private module (``from hybridnav.core._jit import
+        jit``: ``_jit`` is the library's one JIT shim, shared by design).
+    The one exception: namedtuple's ``_replace``, ``_asdict`` ... (:data:`NAMEDTUPLE_API`).
+    """
+    tree = ast.parse(source, filename=filename)
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute):
+            if not is_private_name(node.attr) or node.attr in NAMEDTUPLE_API:
+                continue
+            if isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"):
+                continue
+            found.append((node.lineno, node.col_offset, ast.unparse(node)))
+        elif isinstance(node, ast.ImportFrom):
+            for alias in node.names:
+                if is_private_name(alias.name):
+                    found.append((node.lineno, node.col_offset, "from %s%s import %s" % (
+                        "." * node.level, node.module or "", alias.name)))
+    return ["%s:%d: %s" % (filename, line, text) for line, _, text in sorted(found)]
+
+
+def test_no_private_names_used_across_objects_or_modules():
+    """Objects talk through public names (STYLE.md: "a test refuses private names used across
+    modules"); see :func:`private_name_uses` for what counts and the one exception."""
+    problems = []
+    for path in source_files():
+        problems += private_name_uses(path.read_text(encoding="utf-8"), str(path.relative_to(SRC)))
+    assert not problems, "private names used across objects or modules:\n" + "\n".join(problems)
+
+
+PRIVATE_BAD = [
+    ("f._P[0] = 1.0\n", "f._P"),
+    ("x = other._state\n", "other._state"),
+    ("import hybridnav.core.ekf as ekf\nekf._helper(1)\n", "ekf._helper"),
+    ("def g(self):\n    return self.f._nom\n", "self.f._nom"),
+    ("del obj._cache\n", "obj._cache"),
+    ("y = type(self)._table\n", "type(self)._table"),
+    ("y = super()._step()\n", "super()._step"),
+    ("y = a.b._c.d\n", "a.b._c"),
+    ("y = obj.__mangled\n", "obj.__mangled"),
+    ("from hybridnav.fusion.ins import _EKF_STATUS\n", "from hybridnav.fusion.ins import _EKF_STATUS"),
+    ("from .imu_log import _line_blocks as blocks\n", "from .imu_log import _line_blocks"),
+    ("from hybridnav.core import _jit\n", "from hybridnav.core import _jit"),
+]
+
+PRIVATE_GOOD = [
+    "class A:\n    def f(self):\n        self._x = 1\n        return self._x\n",
+    "class A:\n    @classmethod\n    def f(cls):\n        return cls._registry\n",
+    "import numba as _numba\n_numba.config.CACHE_DIR = 'x'\n",
+    "from hybridnav.core._jit import ENABLED as JIT_ENABLED, jit\n",
+    "from hybridnav.sensors.imu_log import line_blocks as _line_blocks\n",
+    "y = obj.__class__.__name__\n",
+    "p = point._replace(x=1)._asdict()\n",
+    "_private_here = 1\ndef _helper():\n    return _private_here\n",
+]
+
+
+@pytest.mark.parametrize("source, expression", PRIVATE_BAD)
+def test_private_name_checker_reports(source, expression):
+    problems = private_name_uses(source, "m.py")
+    assert any(p.startswith("m.py:") and p.endswith(": " + expression) for p in problems), problems
+
+
+@pytest.mark.parametrize("source", PRIVATE_GOOD)
+def test_private_name_checker_accepts(source):
+    assert private_name_uses(source, "m.py") == []

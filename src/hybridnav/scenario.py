@@ -23,7 +23,7 @@ import tomllib
 import typing
 from datetime import datetime
 from pathlib import Path
-from typing import Annotated, List, Literal, Optional, Tuple, Union
+from typing import Annotated, Dict, List, Literal, Optional, Tuple, Union
 
 from pydantic import (
     AwareDatetime,
@@ -47,6 +47,7 @@ IMU_PRESETS = ("mti", "inemo", "consumer", "tactical")
 FILTER_MODELS = ("faithful", "corrected")
 SEGMENT_KINDS = ("accelerate", "straight", "turn", "climb", "wait", "stop")
 NMEA_SUFFIXES = (".nmea", ".log", ".txt", ".ubx")
+ROSBAG_SUFFIXES = (".bag", ".db3", ".mcap")
 
 
 class ScenarioError(ValueError):
@@ -211,68 +212,86 @@ class Trajectory(_Strict):
 
 
 class Ins15Settings(_Strict):
-    """``[imu.filter.ins15]``: the strapdown INS/GNSS filter (:mod:`hybridnav.fusion.ins_pipeline`).
+    """``[imu.filter.ins15]``: the strapdown INS/GNSS filter (:mod:`hybridnav.core.engine_ins15` says what each does).
 
-    Noise densities left out take the car-drive values of
-    :func:`hybridnav.fusion.ins_pipeline.vehicle_noise` (data sheet x40 gyro, x20 accelerometer
-    for vibration); bias figures those of :meth:`hybridnav.fusion.ins.ImuNoise.consumer_mems`.
+    Every setting of the filter is here with its default (the one table of defaults).  Noise
+    densities left out take the car-drive values of :func:`hybridnav.fusion.ins.vehicle_noise`
+    (data sheet x40 gyro, x20 accelerometer for vibration); bias figures those of
+    :meth:`hybridnav.fusion.ins.ImuNoise.consumer_mems`.
     """
 
     nhc: bool = Field(True, description="non-holonomic constraint (no lateral/vertical vehicle velocity) while moving")
     zupt: bool = Field(True, description="zero-velocity updates while the stationary detector says static")
     zaru: bool = Field(True, description="zero-angular-rate updates while static")
     smooth: bool = Field(False, description="also write the RTS-smoothed solution (<imu>-ins15_smoothed)")
+    scale_factors: bool = Field(False, description="estimate gyro and accelerometer scale-factor errors (21 states)")
+    update_qualities: Literal["thesis", "any_valid"] = Field(
+        "any_valid", description="which fixes update (as [imu.filter] update_qualities for the seed's filter)")
     gyro_arw_degps_rthz: Optional[Positive] = Field(None, description="gyro white-noise density [deg/s/sqrt(Hz)]")
     accel_vrw_ug_rthz: Optional[Positive] = Field(None, description="accelerometer white-noise density [ug/sqrt(Hz)]")
     gyro_bias_instability_degph: Optional[Positive] = Field(None, description="in-run gyro bias sigma [deg/h]")
     accel_bias_instability_ug: Optional[Positive] = Field(None, description="in-run accelerometer bias sigma [ug]")
     bias_tau_s: Optional[Positive] = Field(None, description="bias Gauss-Markov correlation time [s]")
+    gyro_bias_sigma0_degps: Optional[Positive] = Field(None, description="turn-on gyro bias sigma [deg/s] (0.5)")
+    accel_bias_sigma0_mg: Optional[Positive] = Field(None, description="turn-on accelerometer bias sigma [mg] (20)")
     nhc_sigma_mps: Positive = Field(0.3, description="NHC 1-sigma lateral and vertical velocity [m/s]")
     zupt_sigma_mps: Positive = Field(0.02, description="ZUPT 1-sigma [m/s]")
+    zaru_sigma_degps: Optional[Positive] = Field(
+        None, description="ZARU 1-sigma [deg/s] (default: the white-noise mean of one constraint interval)")
+    odometer: bool = Field(False, description="odometer / wheel-speed updates (the IMU source's speed_mps)")
+    odometer_sigma_mps: Positive = Field(0.1, description="odometer 1-sigma [m/s]")
+    ahrs_aiding: Literal["off", "yaw", "attitude"] = Field(
+        "off", description="the IMU's own AHRS as a measurement: its yaw, or roll, pitch and yaw (it also gives "
+                           "the first heading)")
+    ahrs_interval_s: Positive = Field(1.0, description="time between AHRS measurements [s]")
+    ahrs_tilt_sigma_deg: Positive = Field(2.0, description="AHRS roll/pitch 1-sigma [deg]")
+    ahrs_yaw_sigma_deg: Positive = Field(3.0, description="AHRS yaw 1-sigma [deg]")
     heading_speed_mps: Positive = Field(1.0, description="GNSS speed above which its course sets the heading")
+    heading_offset_deg: float = Field(0.0, description="yaw of the IMU x axis from the direction of travel [deg]")
     fix_sigma_floor_m: Positive = Field(0.05, description="lower bound of the GNSS position sigmas [m]")
     vel_sigma_floor_mps: Positive = Field(0.1, description="lower bound of the GNSS velocity sigmas [m/s]")
+    vel_sigma_default_mps: Positive = Field(0.2, description="GNSS velocity 1-sigma when the receiver gives none")
+    sigma_horizontal_default_m: Positive = Field(
+        4.0, description="GNSS horizontal 1-sigma when neither the receiver nor its quality and HDOP give one [m] "
+                         "(the 4 m UERE at HDOP 1)")
+    sigma_down_default_m: Positive = Field(3.0, description="GNSS vertical 1-sigma when the receiver gives none [m]")
     gnss_velocity: bool = Field(True, description="use the GNSS velocity (it also gives the initial heading)")
     gate_chi2_prob: Annotated[float, Field(gt=0, lt=1)] = Field(0.999, description="chi-square innovation gate")
-
-    def options(self, lever_arm_b_m, gnss_delay_s, smooth=None, name="ins15"):
-        """The :class:`hybridnav.fusion.ins_pipeline.InsOptions` these settings describe."""
-        from hybridnav.core.constants import STANDARD_GRAVITY_MPS2, degps_to_radps
-        from hybridnav.fusion.ins_pipeline import InsOptions, vehicle_noise
-
-        changes = {}
-        if self.gyro_arw_degps_rthz is not None:
-            changes["gyro_arw_radps_rthz"] = degps_to_radps(self.gyro_arw_degps_rthz)
-        if self.accel_vrw_ug_rthz is not None:
-            changes["accel_vrw_mps2_rthz"] = self.accel_vrw_ug_rthz * 1e-6 * STANDARD_GRAVITY_MPS2
-        if self.gyro_bias_instability_degph is not None:
-            changes["gyro_bias_instability_radps"] = degps_to_radps(self.gyro_bias_instability_degph / 3600.0)
-        if self.accel_bias_instability_ug is not None:
-            changes["accel_bias_instability_mps2"] = self.accel_bias_instability_ug * 1e-6 * STANDARD_GRAVITY_MPS2
-        if self.bias_tau_s is not None:
-            changes["gyro_bias_tau_s"] = changes["accel_bias_tau_s"] = self.bias_tau_s
-        return InsOptions(
-            noise=vehicle_noise().replace(**changes), nhc=self.nhc, zupt=self.zupt, zaru=self.zaru,
-            smooth=self.smooth if smooth is None else smooth, use_gnss_velocity=self.gnss_velocity,
-            lever_arm_b_m=tuple(lever_arm_b_m), gnss_delay_s=gnss_delay_s,
-            fix_sigma_floor_m=self.fix_sigma_floor_m, vel_sigma_floor_mps=self.vel_sigma_floor_mps,
-            heading_speed_mps=self.heading_speed_mps, nhc_sigma_mps=(self.nhc_sigma_mps, self.nhc_sigma_mps),
-            zupt_sigma_mps=self.zupt_sigma_mps, gate_chi2_prob=self.gate_chi2_prob, name=name)
+    reacquire_after: Annotated[int, Field(ge=0, le=16)] = Field(
+        3, description="consistent gate-rejected GNSS fixes after which the filter resets to them (0: never)")
+    reacquire_tol_sigma: Positive = Field(4.0, description="their consistency tolerance [combined sigmas]")
+    constraint_interval_s: Positive = Field(0.1, description="time between NHC/ZUPT/ZARU/odometer updates [s]")
+    static_window: Annotated[int, Field(ge=2, le=1024)] = Field(
+        100, description="stationary-detector window [samples]")
+    static_acc_std_mps2: Positive = Field(0.2, description="stationary: |f| standard deviation below [m/s^2]")
+    static_acc_tol_mps2: Positive = Field(0.3, description="stationary: |f| mean within this of gravity [m/s^2]")
+    static_gyro_std_radps: Positive = Field(0.025, description="stationary: |omega| standard deviation below [rad/s]")
+    static_gyro_mean_max_radps: Positive = Field(0.05, description="stationary: |omega| mean below [rad/s]")
+    static_hold_s: Positive = Field(0.5, description="stationary for this long before ZUPT/ZARU [s]")
+    static_max_speed_mps: Positive = Field(0.2, description="... and the filter's own speed below this [m/s]")
+    jump_factor: Positive = Field(2.0, description="an IMU step longer than this many periods is a time jump")
+    smoother_interval_s: Positive = Field(0.25, description="longest time between smoother epochs [s]")
+    reanchor_m: Positive = Field(2000.0, description="move the position offset's origin beyond this [m]")
+    init_sigma_pos_min_m: Positive = Field(1.0, description="initial position sigma at least [m] (else the fix's)")
+    init_sigma_vel_mps: Positive = Field(1.0, description="initial velocity sigma [m/s]")
+    init_sigma_tilt_deg: Positive = Field(5.0, description="initial roll/pitch sigma [deg]")
+    init_sigma_yaw_deg: Positive = Field(180.0, description="initial yaw sigma while the heading is unknown [deg]")
 
 
 class FilterSettings(_Strict):
     """``[imu.filter]``: the filters run on one IMU and their settings (THESIS.md section 4).
 
-    ``kind = "ahrs9"`` (default): the seed's 9-state filter on the device's AHRS angles, one per
-    ``models`` entry (the other keys below).  ``kind = "ins15"``: the strapdown INS/GNSS filter
-    on raw gyro and accelerometer data (``[imu.filter.ins15]``); its solutions are
-    ``<imu>-ins15`` and, when smoothing, ``<imu>-ins15_smoothed``.
+    ``models`` lists them: ``"faithful"`` and ``"corrected"`` are the seed's 9-state filter on
+    the device's AHRS angles (the other keys below), ``"ins15"`` the strapdown INS/GNSS filter on
+    the raw rates (``[imu.filter.ins15]``); solutions are ``<imu>-<model>`` (and, smoothing,
+    ``<imu>-ins15_smoothed``).  ``kind = "ins15"`` (the older spelling) runs ``ins15`` alone.
     """
 
-    kind: Literal["ahrs9", "ins15"] = Field("ahrs9", description="ahrs9: the seed's filter(s) on AHRS angles; "
-                                            "ins15: strapdown INS/GNSS on raw rates")
+    kind: Literal["ahrs9", "ins15"] = Field("ahrs9", description="ins15: the strapdown filter alone (models = "
+                                            "['ins15']); ahrs9: the filters of models")
     ins15: Ins15Settings = Field(default_factory=Ins15Settings)
-    models: Annotated[List[Literal["faithful", "corrected"]], Field(min_length=1)] = ["faithful", "corrected"]
+    models: Annotated[List[Literal["faithful", "corrected", "ins15"]], Field(min_length=1)] = Field(
+        ["faithful", "corrected"], description="filters on this IMU: faithful, corrected (the seed's), ins15")
     convergence_s: NonNegative = Field(10.0, description="samples discarded while the IMU's AHRS converges")
     levelling: Literal["off", "roll_pitch", "roll"] = "roll_pitch"
     levelling_s: NonNegative = Field(10.0, description="averaging window after convergence (0: no levelling)")
@@ -281,12 +300,23 @@ class FilterSettings(_Strict):
     pcov_rad2: Positive = Field((1e-5 * math.pi / 180.0) ** 2, description="R: lat/lon variance [rad^2]")
     vcov_m2ps2: Positive = Field(9.0, description="R: north/east velocity variance [m^2/s^2]")
     vd_var_m2ps2: Positive = Field(0.2, description="R: down velocity variance [m^2/s^2]")
+    vd_pseudo_measurement: bool = Field(True, description="measure vD = 0 at fixes without a vertical velocity "
+                                                          "(the seed's R)")
     q_vel_var: NonNegative = Field(0.18 ** 2, description="Q: velocity process variance [m^2/s^2 per step]")
     q_bias_var: NonNegative = Field(1e-8, description="Q: bias process variance [m^2/s^4 per step]")
+    reanchor_m: Positive = Field(2000.0, description="corrected model: move the offset's origin beyond this [m]")
     declination_deg: Union[Literal["wmm"], float, None] = Field(
-        "wmm", validate_default=True, description="magnetic declination: 'wmm' (World Magnetic Model) or degrees, east positive "
-                           "(read as None for 'wmm', the pipeline's FilterSettings.declination_deg)")
+        "wmm", validate_default=True, description="magnetic declination: 'wmm' (World Magnetic Model) or degrees, east "
+        "positive (read as None for 'wmm'); also the ins15 AHRS aiding's")
     calibration: Optional[str] = Field(None, description="six-position accelerometer calibration JSON file")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _kind_means_models(cls, values):
+        # kind = "ins15" without models: the strapdown filter alone (the older spelling)
+        if isinstance(values, dict) and values.get("kind") == "ins15" and "models" not in values:
+            values = dict(values, models=["ins15"])
+        return values
 
     @field_validator("models")
     @classmethod
@@ -306,59 +336,95 @@ class FilterSettings(_Strict):
             return float(value)
         raise ValueError("expected 'wmm' or a number of degrees in [-180, 180] (east positive)")
 
+    @property
+    def ahrs9_models(self):
+        return [m for m in self.models if m != "ins15"]
+
+
+class Odometer(_Strict):
+    """``[imu.odometer]``: where the vehicle's forward speed comes from (the ins15 filter uses it with
+    ``[imu.filter.ins15] odometer = true``): a generic IMU CSV's ``speed_mps`` column, a file of its
+    own (``t_s, speed_mps``, the latest value at or before each IMU sample), or the simulator."""
+
+    file: Optional[str] = Field(None, description="odometer CSV (t_s, speed_mps); default: the IMU log's speed column")
+    max_age_s: Positive = Field(0.2, description="an odometer value older than this at an IMU sample is not used")
+    noise_mps: NonNegative = Field(0.05, description="sim: 1-sigma white speed noise [m/s]")
+    scale_error: float = Field(0.002, description="sim: scale-factor error of the wheel speed [-]")
+
 
 class Imu(_Strict):
-    """``[[imu]]``: one IMU, simulated (``preset``) or from a log (``file``, generic IMU CSV)."""
+    """``[[imu]]``: one IMU, simulated (``preset``) or from a log (``file``: a generic IMU CSV, a raw
+    CSV with its TIMETAG, or a ROS bag)."""
 
     name: Name = Field(description="lower-case letters, digits, '_'; solutions are named <name>-<model>")
     preset: Optional[Literal["mti", "inemo", "consumer", "tactical"]] = Field(
         None, description="simulated error model")
-    file: Optional[str] = Field(None, description="generic IMU CSV (docs/formats.md)")
-    rate_hz: Positive = Field(50.0, description="sampling rate (simulated; nominal for a file)")
+    file: Optional[str] = Field(None, description="generic IMU CSV (docs/formats.md), raw CSV + TIMETAG, or ROS bag")
+    rate_hz: Optional[Positive] = Field(
+        None, description="sampling rate (simulated: 50 by default; a log: its median step when left out)")
     euler_convention: Literal["ned", "nwu"] = Field("ned", description="the device's AHRS Euler convention")
-    format: Literal["generic", "raw_timetag"] = Field(
+    format: Literal["generic", "raw_timetag", "rosbag"] = Field(
         "generic", description="generic: the generic IMU CSV (docs/formats.md); raw_timetag: a raw 7-column "
-                               "CSV (ax, ay, az [g], gx, gy, gz [deg/s], t [ms]) with an RTKLIB TIMETAG file")
+                               "CSV (ax, ay, az [g], gx, gy, gz [deg/s], t [ms]) with an RTKLIB TIMETAG file; "
+                               "rosbag: a ROS 1 .bag or ROS 2 bag (sensor_msgs/Imu on `topic`)")
     tag_file: Optional[str] = Field(None, description="raw_timetag: the TIMETAG file (default: file + '.tag')")
+    topic: Optional[str] = Field(None, description="rosbag: the sensor_msgs/Imu topic")
+    columns: Dict[str, str] = Field(
+        default_factory=dict, description="generic CSV: the file's header name of each canonical column, e.g. "
+        "{t_s = 'time', acc_x_mps2 = 'ax'}")
+    units: Dict[str, str] = Field(
+        default_factory=dict, description="generic CSV: units of mapped columns: time s|ms|us, acc mps2|g, "
+        "gyro radps|degps, mag ut|gauss|nt, angles rad|deg, speed mps|kmph")
+    ahrs: Literal["auto", "device", "computed"] = Field(
+        "auto", description="where the seed's filter gets its Euler angles: the device's AHRS output, or our AHRS "
+                            "(the simulator's Mahony filter) computed from the raw rates; auto: the device's when "
+                            "the source has them")
+    ahrs_kp_radps: Positive = Field(1.0, description="computed AHRS: proportional gain [rad/s]")
+    ahrs_ki_radps2: NonNegative = Field(0.01, description="computed AHRS: integral gain [rad/s^2]")
     mounting_deg: Vector3 = Field(
-        (0.0, 0.0, 0.0), description="raw_timetag: IMU orientation roll, pitch, yaw [deg], ZYX: the attitude of "
+        (0.0, 0.0, 0.0), description="IMU orientation roll, pitch, yaw [deg], ZYX: the attitude of "
         "the vehicle axes (forward-right-down) relative to the IMU axes (rotate the IMU axes by yaw about z, "
         "then pitch about the new y, then roll about the new x); v_vehicle = C(roll, pitch, yaw)^T v_imu")
     misalignment_deg: Vector3 = Field(
-        (0.0, 0.0, 0.0), description="raw_timetag: body misalignment [deg], added angle by angle to mounting_deg "
+        (0.0, 0.0, 0.0), description="body misalignment [deg], added angle by angle to mounting_deg "
                                      "(the GNSS_IMU convention)")
     time_offset_s: Union[float, Literal["estimate"]] = Field(
         0.0, description="added to the IMU times (log time alignment); 'estimate' (raw_timetag): estimated "
                          "from yaw rate vs GNSS course rate and reported in run.json")
     lever_arm_b_m: Vector3 = Field(
         (0.0, 0.0, 0.0), description="IMU position from the vehicle reference point, body FRD [m]")
+    odometer: Odometer = Field(default_factory=Odometer)
     filter: FilterSettings = Field(default_factory=FilterSettings)
 
     @model_validator(mode="after")
     def _preset_or_file(self):
         if (self.preset is None) == (self.file is None):
-            raise ValueError("give exactly one of preset (simulated: %s) and file (an IMU CSV log)"
+            raise ValueError("give exactly one of preset (simulated: %s) and file (an IMU log)"
                              % " | ".join(IMU_PRESETS))
-        if self.format == "raw_timetag":
-            if self.file is None:
-                raise ValueError("format = 'raw_timetag' needs file = '<raw IMU CSV>'")
-            if self.filter.kind != "ins15":
-                raise ValueError("format = 'raw_timetag': a raw log has no AHRS angles for the seed's filter; "
-                                 "set filter.kind = 'ins15'")
-        else:
-            if self.tag_file is not None:
-                raise ValueError("tag_file is only for format = 'raw_timetag'")
-            if self.time_offset_s == "estimate":
-                raise ValueError("time_offset_s = 'estimate' is only for format = 'raw_timetag' (a number here)")
+        if self.format == "raw_timetag" and self.file is None:
+            raise ValueError("format = 'raw_timetag' needs file = '<raw IMU CSV>'")
+        if self.format == "rosbag" and (self.file is None or self.topic is None):
+            raise ValueError("format = 'rosbag' needs file = '<bag>' and topic = '<sensor_msgs/Imu topic>'")
+        if self.format != "raw_timetag" and self.tag_file is not None:
+            raise ValueError("tag_file is only for format = 'raw_timetag'")
+        if self.format != "raw_timetag" and self.time_offset_s == "estimate":
+            raise ValueError("time_offset_s = 'estimate' is only for format = 'raw_timetag' (a number here)")
+        if self.format != "generic" and (self.columns or self.units):
+            raise ValueError("columns and units are for format = 'generic' (a generic IMU CSV)")
+        if self.format == "raw_timetag" and self.ahrs == "device":
+            raise ValueError("ahrs = 'device': a raw log has no AHRS angles (use 'computed' or 'auto')")
         return self
 
+    @property
+    def nominal_rate_hz(self):
+        """The rate the simulator uses (50 Hz when not given)."""
+        return 50.0 if self.rate_hz is None else self.rate_hz
+
     def solution_names(self):
-        if self.filter.kind == "ins15":
-            names = [solution_name(self.name, "ins15")]
-            if self.filter.ins15.smooth:
-                names.append(solution_name(self.name, "ins15_smoothed"))
-            return names
-        return [solution_name(self.name, model) for model in self.filter.models]
+        names = [solution_name(self.name, model) for model in self.filter.models]
+        if "ins15" in self.filter.models and self.filter.ins15.smooth:
+            names.append(solution_name(self.name, "ins15_smoothed"))
+        return names
 
 
 # --------------------------------------------------------------------------------------------
@@ -370,8 +436,16 @@ class Gnss(_Strict):
     """``[gnss]``: simulated receiver or a log (NMEA or generic GNSS CSV, by extension)."""
 
     source: Literal["sim", "file"] = "sim"
-    file: Optional[str] = Field(None, description="when source = 'file': .nmea/.log/.txt/.ubx (NMEA), .csv or "
-                                              ".pos (RTKLIB solution, GPST converted to UTC)")
+    file: Optional[str] = Field(None, description="when source = 'file': .nmea/.log/.txt/.ubx (NMEA), .csv, "
+                                              ".pos (RTKLIB solution, GPST converted to UTC) or a ROS bag "
+                                              "(.bag, .db3, .mcap, or a ROS 2 bag folder: `topic`)")
+    topic: Optional[str] = Field(None, description="ROS bag: the sensor_msgs/NavSatFix topic")
+    velocity_topic: Optional[str] = Field(None, description="ROS bag: a geometry_msgs/TwistStamped topic of the "
+                                                            "GNSS velocity")
+    velocity_frame: Literal["enu", "ned"] = Field("enu", description="ROS bag: the velocity topic's frame")
+    late_fix_history_s: NonNegative = Field(
+        2.0, description="pipeline: how long each filter keeps its history to apply a fix that arrives after its "
+                         "measurement time (live sources)")
     rate_hz: Positive = Field(1.0, description="fix rate")
     latency_s: NonNegative = Field(0.5, description="sim: how late the receiver stamps its fixes")
     gnss_delay_s: NonNegative = Field(
@@ -400,8 +474,10 @@ class Gnss(_Strict):
         if self.source == "sim" and self.file is not None:
             raise ValueError("file is only for source = 'file' (source is 'sim')")
         if self.file is not None and self.file_kind is None:
-            raise ValueError("file %r: expected a .csv (GNSS CSV), .pos (RTKLIB solution) or %s (NMEA) extension"
-                             % (self.file, "/".join(NMEA_SUFFIXES)))
+            raise ValueError("file %r: expected a .csv (GNSS CSV), .pos (RTKLIB solution), %s (NMEA) or %s (ROS "
+                             "bag) extension" % (self.file, "/".join(NMEA_SUFFIXES), "/".join(ROSBAG_SUFFIXES)))
+        if self.file_kind == "rosbag" and self.topic is None:
+            raise ValueError("a ROS bag needs topic = '<sensor_msgs/NavSatFix topic>'")
         return self
 
     def sim_model_values(self):
@@ -421,12 +497,15 @@ class Gnss(_Strict):
 
     @property
     def file_kind(self):
-        """'nmea', 'csv', 'pos' (RTKLIB) or None (no file or an unknown extension)."""
+        """'nmea', 'csv', 'pos' (RTKLIB), 'rosbag' or None (no file or an unknown extension); a name
+        without an extension with a ``topic`` is a ROS 2 bag folder."""
         if self.file is None:
             return None
         suffix = Path(self.file).suffix.lower()
         if suffix == ".pos":
             return "pos"
+        if suffix in ROSBAG_SUFFIXES or (suffix == "" and self.topic is not None):
+            return "rosbag"
         return "csv" if suffix == ".csv" else "nmea" if suffix in NMEA_SUFFIXES else None
 
 
@@ -539,15 +618,14 @@ class Scenario(_Strict):
             if imu.file is not None and self.trajectory is not None:
                 problems.append("imu[%d].file: with a [trajectory] every IMU is simulated (use preset)" % i)
             if imu.preset is not None and self.trajectory is not None:
-                ratio = self.trajectory.rate_hz / imu.rate_hz
+                ratio = self.trajectory.rate_hz / imu.nominal_rate_hz
                 if abs(ratio - round(ratio)) > 1e-9 * ratio:
                     problems.append("imu[%d].rate_hz: %r must divide trajectory.rate_hz (%r): the simulator "
-                                    "samples the truth" % (i, imu.rate_hz, self.trajectory.rate_hz))
+                                    "samples the truth" % (i, imu.nominal_rate_hz, self.trajectory.rate_hz))
+            if imu.odometer.file is not None and imu.preset is not None:
+                problems.append("imu[%d].odometer.file: a simulated IMU's odometer is simulated" % i)
         if self.gnss.source == "sim" and self.trajectory is None:
             problems.append("gnss.source: 'sim' needs a [trajectory] table (or use source = 'file')")
-        for i, imu in enumerate(self.imus):
-            if imu.filter.kind == "ins15" and imu.preset is not None:
-                problems.append("imu[%d].filter.kind: 'ins15' runs on raw IMU logs (format = 'raw_timetag')" % i)
         if self.evaluation.reference == "sim" and self.trajectory is None:
             problems.append("evaluation.reference: 'sim' needs a [trajectory] table ('gnss' or a reference CSV)")
         for k in range(1, len(self.outages)):
@@ -563,6 +641,12 @@ class Scenario(_Strict):
         return self
 
     # -- derived values ---------------------------------------------------------------------
+
+    def locate(self, path, base_dir):
+        """Record the scenario file (None: built in memory) and the folder relative paths resolve against."""
+        self._path = None if path is None else Path(path)
+        self._base_dir = Path(base_dir)
+        return self
 
     @property
     def simulated(self):
@@ -603,6 +687,8 @@ class Scenario(_Strict):
                 files.append(("imu[%d].tag_file" % i, imu.tag_file or imu.file + ".tag"))
             if imu.filter.calibration is not None:
                 files.append(("imu[%d].filter.calibration" % i, imu.filter.calibration))
+            if imu.odometer.file is not None:
+                files.append(("imu[%d].odometer.file" % i, imu.odometer.file))
         if self.gnss.file is not None:
             files.append(("gnss.file", self.gnss.file))
         if self.evaluation.reference_kind == "file":
@@ -614,7 +700,7 @@ class Scenario(_Strict):
         problems = []
         for key, raw in self.input_files():
             path = self.resolve_path(raw)
-            if not path.is_file():
+            if not (path.is_file() or (path.is_dir() and (path / "metadata.yaml").is_file())):
                 problems.append((key, "file not found: %r (looked for %s; relative paths resolve against %s)"
                                  % (raw, path, self.base_dir)))
         if problems:
@@ -765,7 +851,6 @@ def scenario_from_dict(document, path="<scenario>", data_dir=None, check_files=T
     except ValidationError as exc:
         raise ScenarioError(path, _problems(exc)) from None
     if path != "<scenario>":
-        scenario._path = Path(path)
         folder = Path(path).resolve().parent
     else:
         folder = Path.cwd()
@@ -774,7 +859,7 @@ def scenario_from_dict(document, path="<scenario>", data_dir=None, check_files=T
     else:
         base = Path(scenario.run.data_dir).expanduser()
         base = (base if base.is_absolute() else folder / base).resolve()
-    scenario._base_dir = base
+    scenario.locate(None if path == "<scenario>" else path, base)
     if check_files:
         scenario.check_files()
     return scenario
@@ -821,3 +906,119 @@ def scenario_json_schema():
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
     schema["title"] = "hybridnav scenario"
     return schema
+
+
+# --------------------------------------------------------------------------------------------
+# The one translator: scenario -> pipeline configuration
+# --------------------------------------------------------------------------------------------
+
+
+def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None):
+    """The :class:`hybridnav.fusion.config.Ins15Config` of an ``[imu.filter.ins15]`` table (an
+    :class:`Ins15Settings`); ``lever_arm_b_m`` is the antenna relative to the IMU in body axes.
+    Unit conversions go through the named converters of :mod:`hybridnav.core.constants`."""
+    from hybridnav.core.constants import degps_to_radps, g_to_mps2
+    from hybridnav.fusion.config import Ins15Config
+    from hybridnav.fusion.ins import vehicle_noise
+
+    st = settings
+    changes = {}
+    if st.gyro_arw_degps_rthz is not None:
+        changes["gyro_arw_radps_rthz"] = degps_to_radps(st.gyro_arw_degps_rthz)
+    if st.accel_vrw_ug_rthz is not None:
+        changes["accel_vrw_mps2_rthz"] = g_to_mps2(st.accel_vrw_ug_rthz * 1e-6)
+    if st.gyro_bias_instability_degph is not None:
+        changes["gyro_bias_instability_radps"] = degps_to_radps(st.gyro_bias_instability_degph / 3600.0)
+    if st.accel_bias_instability_ug is not None:
+        changes["accel_bias_instability_mps2"] = g_to_mps2(st.accel_bias_instability_ug * 1e-6)
+    if st.bias_tau_s is not None:
+        changes["gyro_bias_tau_s"] = changes["accel_bias_tau_s"] = st.bias_tau_s
+    if st.gyro_bias_sigma0_degps is not None:
+        changes["gyro_bias_sigma0_radps"] = degps_to_radps(st.gyro_bias_sigma0_degps)
+    if st.accel_bias_sigma0_mg is not None:
+        changes["accel_bias_sigma0_mps2"] = g_to_mps2(st.accel_bias_sigma0_mg * 1e-3)
+    return Ins15Config(
+        noise=vehicle_noise().replace(**changes), scale_factors=st.scale_factors,
+        update_qualities=st.update_qualities, nhc=st.nhc, zupt=st.zupt, zaru=st.zaru, odometer=st.odometer,
+        smooth=st.smooth, use_gnss_velocity=st.gnss_velocity, ahrs_aiding=st.ahrs_aiding,
+        lever_arm_b_m=tuple(float(v) for v in lever_arm_b_m), fix_sigma_floor_m=st.fix_sigma_floor_m,
+        vel_sigma_floor_mps=st.vel_sigma_floor_mps, vel_sigma_default_mps=st.vel_sigma_default_mps,
+        sigma_horizontal_default_m=st.sigma_horizontal_default_m, sigma_down_default_m=st.sigma_down_default_m,
+        heading_speed_mps=st.heading_speed_mps, heading_offset_deg=st.heading_offset_deg,
+        constraint_interval_s=st.constraint_interval_s, nhc_sigma_mps=(st.nhc_sigma_mps, st.nhc_sigma_mps),
+        zupt_sigma_mps=st.zupt_sigma_mps,
+        zaru_sigma_radps=None if st.zaru_sigma_degps is None else degps_to_radps(st.zaru_sigma_degps),
+        odometer_sigma_mps=st.odometer_sigma_mps, ahrs_interval_s=st.ahrs_interval_s,
+        ahrs_tilt_sigma_deg=st.ahrs_tilt_sigma_deg, ahrs_yaw_sigma_deg=st.ahrs_yaw_sigma_deg,
+        declination_deg=declination_deg, gate_chi2_prob=st.gate_chi2_prob, reacquire_after=st.reacquire_after,
+        reacquire_tol_sigma=st.reacquire_tol_sigma, static_window=st.static_window,
+        static_acc_std_mps2=st.static_acc_std_mps2, static_acc_tol_mps2=st.static_acc_tol_mps2,
+        static_gyro_std_radps=st.static_gyro_std_radps, static_gyro_mean_max_radps=st.static_gyro_mean_max_radps,
+        static_hold_s=st.static_hold_s, static_max_speed_mps=st.static_max_speed_mps, jump_factor=st.jump_factor,
+        smoother_interval_s=st.smoother_interval_s, reanchor_m=st.reanchor_m,
+        init_sigma_pos_min_m=st.init_sigma_pos_min_m, init_sigma_vel_mps=st.init_sigma_vel_mps,
+        init_sigma_tilt_deg=st.init_sigma_tilt_deg, init_sigma_yaw_deg=st.init_sigma_yaw_deg)
+
+
+def ahrs9_config(settings, model, hcov_m2):
+    """The :class:`hybridnav.fusion.config.Ahrs9Config` of one model of an ``[imu.filter]`` table (a
+    :class:`FilterSettings`); ``hcov_m2`` is the seed's height variance of ``[gnss]``."""
+    from hybridnav.fusion.config import Ahrs9Config
+
+    st = settings
+    return Ahrs9Config(model=model, convergence_s=st.convergence_s, levelling=st.levelling,
+                       levelling_s=st.levelling_s, update_qualities=st.update_qualities, pcov_rad2=st.pcov_rad2,
+                       vcov_m2ps2=st.vcov_m2ps2, vd_var_m2ps2=st.vd_var_m2ps2, hcov_m2=hcov_m2,
+                       q_vel_var=st.q_vel_var, q_bias_var=st.q_bias_var, declination_deg=st.declination_deg,
+                       vd_pseudo_measurement=st.vd_pseudo_measurement, reanchor_m=st.reanchor_m)
+
+
+def pipeline_config(scenario, t0_s=None, imu_facts=None):
+    """The :class:`hybridnav.fusion.config.PipelineConfig` a scenario describes (the one translator).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    t0_s : float, optional
+        The run start (POSIX); None: the first IMU sample the pipeline gets.
+    imu_facts : dict, optional
+        IMU name -> ``{"rate_hz": ..., "euler_convention": ...}`` as its source found them (the
+        rate of a log, the convention of a simulated preset); default: the scenario's.
+
+    Raises
+    ------
+    ScenarioError
+        A calibration file that cannot be read (naming the key).
+    """
+    from hybridnav.fusion.config import ControlEvent, ImuConfig, PipelineConfig
+    from hybridnav.sensors.calibration import CalibrationError, load_calibration
+
+    facts = imu_facts or {}
+    antenna = scenario.gnss.antenna_lever_arm_b_m
+    imus = []
+    for i, imu in enumerate(scenario.imus):
+        fact = facts.get(imu.name, {})
+        fs = imu.filter
+        filters = [ahrs9_config(fs, model, scenario.gnss.hcov_m2) for model in fs.ahrs9_models]
+        if "ins15" in fs.models:
+            lever = tuple(a - b for a, b in zip(antenna, imu.lever_arm_b_m))  # IMU -> antenna, body axes
+            filters.append(ins15_config(fs.ins15, lever, fs.declination_deg))
+        calibration = None
+        if fs.calibration is not None:
+            try:
+                calibration = load_calibration(scenario.resolve_path(fs.calibration))
+            except (CalibrationError, OSError, ValueError) as exc:
+                raise ScenarioError(scenario.path or "<scenario>", [("imu[%d].filter.calibration" % i, str(exc))]) from None
+        imus.append(ImuConfig(name=imu.name, euler_convention=fact.get("euler_convention", imu.euler_convention),
+                              rate_hz=fact.get("rate_hz", imu.nominal_rate_hz), calibration=calibration,
+                              filters=tuple(filters)))
+    events = tuple(ControlEvent(t_s=e.t_s, action=e.action, imu=e.imu) for e in scenario.events)
+    outages = tuple((o.start_s, o.end_s) for o in scenario.outages)
+    return PipelineConfig(imus=tuple(imus), gnss_delay_s=scenario.gnss.gnss_delay_s, events=events, outages=outages,
+                          history_s=scenario.gnss.late_fix_history_s, t0_s=t0_s)
+
+
+def pipeline_config_from_dict(document, t0_s=None, imu_facts=None):
+    """:func:`pipeline_config` of a scenario document (a dict as TOML gives it), files not checked:
+    the way to build a pipeline's configuration, with every default of the schema, in code."""
+    return pipeline_config(scenario_from_dict(document, check_files=False), t0_s, imu_facts)

@@ -37,6 +37,8 @@ def _random_columns(fmt, n, rng, optional=True):
             cols[name] = rng.integers(0, 2, n).astype(float)
         elif name == "fix_quality":
             cols[name] = rng.integers(0, 9, n).astype(float)
+        elif name == "num_sats":
+            cols[name] = rng.integers(0, 40, n).astype(float)
         else:
             cols[name] = rng.normal(0, 10, n)
     return cols
@@ -229,3 +231,48 @@ def test_real_raw_imu_log_is_refused_clearly(shared_data):
     with pytest.raises(FormatError) as info:
         read_imu_csv(path)
     assert info.value.line == 1 and "unit suffix" in str(info.value)
+
+
+_NO_JIT_CHILD = r"""
+import sys
+import numpy as np
+import hybridnav.io.csv_formats as c
+
+imported = "numba" in sys.modules
+data = np.load(sys.argv[1])
+text, n_fallback = c.format_rows(data, sys.argv[3].split(","))
+with open(sys.argv[2], "wb") as out:
+    out.write(text)
+c.write_imu_csv(sys.argv[2] + ".csv", {name: 100.0 + 0.01 * np.arange(len(data)) if name == "t_s" else data[:, 1]
+                                       for name in c.IMU_CSV.required})
+table = c.read_imu_csv(sys.argv[2] + ".csv")
+print(imported, "numba" in sys.modules, hasattr(c._format_block, "py_func"), n_fallback, len(table))
+"""
+
+
+def test_no_jit_formats_the_same_bytes_without_numba(tmp_path):
+    """HYBRIDNAV_NO_JIT=1: csv_formats imports no numba, compiles nothing, writes the same bytes."""
+    import subprocess
+    import sys
+
+    from hybridnav.core._jit import ENABLED
+    from hybridnav.io.csv_formats import _format_block, format_rows
+
+    rng = np.random.default_rng(11)
+    n = 300
+    data = np.column_stack([1339754400.0 + np.cumsum(rng.uniform(0.005, 0.02, n)), rng.uniform(-180, 180, n),
+                            np.round(rng.normal(0, 5, n)), rng.normal(0, 10, n) * 10.0 ** rng.integers(-8, 9, n)])
+    # NaN, infinities, signed zeros, exact ties and values the compiled path hands back to Python's %.
+    data[:12, 3] = [np.nan, np.inf, -np.inf, -0.0, 0.0, 2.5, 9.9999999995e9, 1e16, 1e300, 5e-324, 1e-300, -1e40]
+    data[:4, 2] = [0.5, 1.5, -0.5, 4503599627370495.5]
+    data[5, 0] = 1e300  # "%.6f" beyond 2**53 after scaling
+    formats = ["%.6f", "%.10f", "%.0f", "%.10g"]
+    expected, expected_fallback = format_rows(data, formats)
+    np.save(tmp_path / "data.npy", data)
+    env = dict(os.environ, HYBRIDNAV_NO_JIT="1")
+    out = subprocess.run([sys.executable, "-c", _NO_JIT_CHILD, str(tmp_path / "data.npy"), str(tmp_path / "out"),
+                          ",".join(formats)], env=env, capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.split() == ["False", "False", "False", str(expected_fallback), str(n)]
+    assert (tmp_path / "out").read_bytes() == expected and expected_fallback >= 3
+    if ENABLED:  # this interpreter compiles it (the reference the child matched)
+        assert hasattr(_format_block, "py_func")

@@ -176,15 +176,17 @@ def test_gps_tsv_date_time_speed_track_and_last_imu_times(tmp_path):
     gnss = {"t_s": t, "lat_deg": np.array([37.5, 37.5001, 37.5002]), "lon_deg": np.full(3, 15.08),
             "alt_hae_m": np.array([50.0, np.nan, 51.0]), "vel_north_mps": np.array([0.0, 3.0, -2.0]),
             "vel_east_mps": np.array([5.0, 4.0, 0.0]), "fix_quality": np.array([1.0, 2.0, 1.0]),
-            "num_sats": np.array([8.0, 9.0, 7.0])}
+            "num_sats": np.array([8.0, 9.0, 7.0]), "hdop": np.array([0.9, np.nan, 1.25])}
     imu_t = midnight - 1.0 + 0.02 * np.arange(150)  # 50 Hz, up to midnight + 1.98 s
     columns, names = exports.gps_tsv_columns(gnss, {"mti": imu_t, "late": np.array([midnight + 1.0])})
     path = tmp_path / "gps.tsv"
     exports.write_tsv(path, columns, names)
     header, rows = _read_tsv(path)
-    assert header[:10] == ["t_s", "date_yyyymmdd", "tod_s", "lat_deg", "lon_deg", "alt_hae_m", "speed_mps",
-                           "track_deg", "fix_quality", "num_sats"]
-    assert header[10:] == ["last_imu_t_s_mti", "last_imu_t_s_late"]
+    assert header[:11] == ["t_s", "date_yyyymmdd", "tod_s", "lat_deg", "lon_deg", "alt_hae_m", "speed_mps",
+                           "track_deg", "fix_quality", "num_sats", "hdop"]
+    assert header[11:] == ["last_imu_t_s_mti", "last_imu_t_s_late"]
+    assert [r[header.index("num_sats")] for r in rows] == ["8", "9", "7"]
+    assert [r[header.index("hdop")] for r in rows] == ["0.9", "NaN", "1.25"]
     for i, row in enumerate(rows):
         rec = dict(zip(header, row))
         dt = datetime.fromtimestamp(t[i], tz=timezone.utc)
@@ -199,6 +201,28 @@ def test_gps_tsv_date_time_speed_track_and_last_imu_times(tmp_path):
     assert rows[1][header.index("alt_hae_m")] == "NaN"
     assert [r[header.index("last_imu_t_s_late")] for r in rows] == ["NaN", "NaN", "%.6f" % (midnight + 1.0)]
     assert [r[1] for r in rows] == ["20120615", "20120616", "20120616"]
+
+
+def test_gps_tsv_num_sats_and_hdop_come_through_gnss_csv(tmp_path):
+    """Fixes -> gnss.csv -> gps.tsv (the export's path): the satellites and HDOP arrive, missing stays NaN."""
+    from hybridnav.io.csv_formats import read_gnss_csv, write_gnss_csv
+    from hybridnav.io.records_columns import gnss_columns_from_fixes
+    from hybridnav.sensors.records import GnssFix
+
+    fixes = [GnssFix(t_s=T0 + i, lat_deg=37.5, lon_deg=15.08, alt_hae_m=50.0, fix_quality=1, valid=True,
+                     num_sats=n, hdop=h) for i, (n, h) in enumerate(((7, 1.3), (12, 0.8), (None, None)))]
+    columns, _ = gnss_columns_from_fixes(fixes)
+    write_gnss_csv(tmp_path / "gnss.csv", columns)
+    gps, names = exports.gps_tsv_columns(read_gnss_csv(tmp_path / "gnss.csv").columns)
+    exports.write_tsv(tmp_path / "gps.tsv", gps, names)
+    header, rows = _read_tsv(tmp_path / "gps.tsv")
+    assert header.index("hdop") == header.index("num_sats") + 1
+    assert [r[header.index("num_sats")] for r in rows] == ["7", "12", "NaN"]
+    assert [r[header.index("hdop")] for r in rows] == ["1.3", "0.8", "NaN"]
+    # A GNSS CSV without them (an older run folder): NaN columns, same header.
+    old = {k: v for k, v in columns.items() if k not in ("num_sats", "hdop")}
+    gps, names = exports.gps_tsv_columns(old)
+    assert names == list(exports.GPS_TSV_COLUMNS) and np.isnan(gps["hdop"]).all() and np.isnan(gps["num_sats"]).all()
 
 
 def test_imu_tsv_angles_in_degrees_device_and_missing_counter(tmp_path):

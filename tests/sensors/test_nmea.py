@@ -448,7 +448,8 @@ def test_writer_reader_round_trip():
         text = rmc_sentence(fix, talker="GN") + gga_sentence(fix, talker="GN")
         for line in text.split("\r\n")[:-1]:
             assert _xor(line[1:line.index("*")]) == int(line[-2:], 16)
-        (out,), st = decode_bytes(text.encode())
+        # rule off: a date in [1999-08-22, 2000-01-01) would be read 1024 weeks later
+        (out,), st = decode_bytes(text.encode(), rollover_pivot_ymd=None)
         assert st.rejected == {} and out.sentences == "RMC+GGA" and out.talker == "GN"
         assert abs(out.lat_deg - fix.lat_deg) < 1e-9 and abs(out.lon_deg - fix.lon_deg) < 1e-9
         assert out.tod_s == pytest.approx(fix.tod_s, abs=1e-9) and out.date_ymd == fix.date_ymd

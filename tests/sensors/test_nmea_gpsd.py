@@ -209,11 +209,12 @@ def test_gp320fw_coldboot_truncated_and_bad_checksums(gpsd_results):
     # "The RMC on data line 7 shows what one looks like with no date": the first cycles are undated
     assert fixes[0].t_s is None and fixes[0].date_ymd is None
     dates = [f.date_ymd for f in fixes if f.date_ymd is not None]
-    # the receiver's own dates, as sent: 2019-04-07, the garbage 2006-12-16 after the reboot,
-    # then 1999-08-22 (GPS week 0).  We report what the receiver says; gpsd fixes the rollover.
-    assert (2019, 4, 7) in dates and (2006, 12, 16) in dates and dates[-1] == (1999, 8, 22)
-    rebooted = [f for f in fixes if f.date_ymd == (2006, 12, 16)]
-    assert any(f.valid is False for f in rebooted)
+    # the receiver sends 2019-04-07, garbage dates (2006-12-16 ...) with status V after the reboot,
+    # then 1999-08-22 (GPS week 1024).  The void RMCs' dates give way to the trusted 2019-04-07
+    # and 1999-08-22 is moved 1024 weeks forward (tests/sensors/test_nmea_rollover.py).
+    assert set(dates) == {(2019, 4, 6), (2019, 4, 7)} and dates[-1] == (2019, 4, 7)
+    assert st.warnings == {"gps_week_rollover": 14, "void_rmc_date": 8}
+    assert all(f.valid is False for f in fixes[2:])
 
 
 def test_gp320fw_overflow_rollover_dates(gpsd_results):

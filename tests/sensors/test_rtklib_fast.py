@@ -19,7 +19,7 @@ from hybridnav.sensors.records import GnssFix
 from hybridnav.sensors.rtklib import (
     RtklibFormatError, decimal_fields, gga_quality_from_rtklib_q, pos_to_fixes, read_pos)
 
-from conftest import shared_path
+from conftest import SHARED_DATA, shared_path
 
 HEADER = ("%  GPST            latitude(deg) longitude(deg) height(m) Q  ns  sdn(m)  sde(m)  sdu(m)"
           "  sdne(m)  sdeu(m)  sdun(m) age(s)  ratio  vn(m/s)  ve(m/s)  vu(m/s)  sdvn  sdve  sdvu"
@@ -390,3 +390,59 @@ def test_the_bulk_parser_in_blocks_refuses_time_going_back_across_blocks(tmp_pat
     fast, lines = read_pos(path), read_pos(path, bulk=False)
     assert fast.parsed_by == "lines"  # the blocks parse alone; their order is the per-line parser's case
     assert [b.line for b in fast.bad_lines] == [b.line for b in lines.bad_lines] and fast.bad_lines
+
+
+# ---------------------------------------------------------------- HYBRIDNAV_NO_JIT
+
+_NO_JIT_SCRIPT = r"""
+import json, sys
+import numpy as np
+from hybridnav.sensors.rtklib import pos_to_fixes, read_pos
+out = {}
+for i, path in enumerate(sys.argv[2:]):
+    pos = read_pos(path)
+    np.savez(sys.argv[1] + "_%d.npz" % i, **pos.columns)
+    out[path] = {"parsed_by": pos.parsed_by, "header": pos.header, "time_system": pos.time_system,
+                 "time_format": pos.time_format,
+                 "bad": [[b.line, b.reason, b.text] for b in pos.bad_lines],
+                 "fixes": [f.as_dict() for f in pos_to_fixes(pos)]}
+out["numba_imported"] = "numba" in sys.modules
+print(json.dumps(out))
+"""
+
+
+def test_no_jit_reads_the_same_without_importing_numba(tmp_path):
+    """HYBRIDNAV_NO_JIT=1 in a fresh interpreter: rtklib never imports numba (its kernel goes
+    through core._jit.jit) and read_pos/pos_to_fixes give this process's results bit for bit."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    made = _write(tmp_path, [HEADER] + _good_lines(60, seed=7), name="made.pos")
+    odd = _write(tmp_path, [HEADER] + _good_lines(5, seed=8) + ["2025/07/08 19:40:00.000 1 2"],
+                 name="bad_line.pos")
+    paths = [made, odd]
+    real = SHARED_DATA / "gnss_imu" / "drive_0708" / "gnss_1934_sf.pos"
+    if real.exists():  # the real drive too when ../shared is there (the made files always)
+        paths.append(real)
+    env = dict(os.environ, HYBRIDNAV_NO_JIT="1")
+    res = subprocess.run([sys.executable, "-c", _NO_JIT_SCRIPT, str(tmp_path / "cols")]
+                         + [str(p) for p in paths], env=env, capture_output=True, text=True,
+                         timeout=300, check=True)
+    got = json.loads(res.stdout)
+    assert got["numba_imported"] is False
+    for i, path in enumerate(paths):
+        ref = read_pos(path)
+        sub = got[str(path)]
+        assert sub["parsed_by"] == ref.parsed_by
+        assert (sub["header"], sub["time_system"], sub["time_format"]) == (
+            ref.header, ref.time_system, ref.time_format)
+        assert sub["bad"] == [[b.line, b.reason, b.text] for b in ref.bad_lines]
+        # JSON keeps every float exactly (shortest repr round trip)
+        assert sub["fixes"] == json.loads(json.dumps([f.as_dict() for f in pos_to_fixes(ref)]))
+        with np.load(str(tmp_path / "cols") + "_%d.npz" % i) as cols:
+            assert sorted(cols.files) == sorted(ref.keys())
+            for name in ref.keys():
+                a, b = cols[name], ref[name]
+                assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), (path, name)

@@ -60,8 +60,44 @@ if ENABLED:
     _use_stamped_cache_dir()
 
 
+def _unliteral_call_template(dispatcher):
+    """Make ``dispatcher`` compile one specialisation per argument *type*, not per constant.
+
+    Called from another compiled function with a constant argument (``all_finite(work, 0, 3)``),
+    numba types that argument as a literal and compiles a separate specialisation of the callee
+    for each literal value (the 15-state run had 120 compilations for 60 functions).  The kernels
+    never need literal arguments, so the call's argument types are widened to their non-literal
+    types before the dispatcher compiles and resolves the call.
+    """
+    types = _numba.core.types
+    base = type(dispatcher).get_call_template
+
+    def get_call_template(args, kws):
+        args = tuple(types.unliteral(a) for a in args)
+        kws = {key: types.unliteral(v) for key, v in kws.items()}
+        return base(dispatcher, args, kws)
+
+    dispatcher.get_call_template = get_call_template
+    return dispatcher
+
+
 def jit(fn):
-    """Compile ``fn`` with numba when enabled, else return it untouched."""
+    """Compile ``fn`` with numba when enabled (one specialisation per argument types), else return it."""
     if ENABLED:
-        return _numba.njit(cache=True)(fn)
+        return _unliteral_call_template(_numba.njit(cache=True)(fn))
+    return fn
+
+
+def jit_inline(fn):
+    """:func:`jit`, and inlined into its compiled callers at numba's IR level.
+
+    For the steps of a compiled loop: numba compiles every called function into a module of
+    its own and re-optimises the code of every function it calls, transitively, when it links
+    them into the caller, so a deep chain of small steps costs its depth in compile time
+    (measured on the strapdown loop: 43 s on a cold cache).  An inlined step is typed and
+    optimised once, inside the loop that calls it; called from Python it still compiles on its
+    own.  Without numba it is ``fn`` itself.
+    """
+    if ENABLED:
+        return _unliteral_call_template(_numba.njit(cache=True, inline="always")(fn))
     return fn

@@ -21,11 +21,12 @@ each prediction takes the AHRS Euler angles as an input.  Two models:
 In both the bias is an accelerometer bias in body axes entering as in the
 seed, ``f_true = f_meas - b`` (``F[3:6, 6:9] = -C_nb dt``).
 
-Measurement subsets (a fix without velocity, or without the faithful
-model's pseudo ``vD``) are handled by one batch update over the measured
-rows of ``H = [I6 | 0]`` (:func:`ekf_update_selector`, an index list), not by
-sequential scalar updates: the faithful model then performs exactly the
-seed's single matrix update.
+The GNSS measurement (:func:`gnss_measurement`) fills ``(z, H, R)`` for the one update of the
+package, :func:`hybridnav.core.ekf.ekf_update`: position and velocity in one batch over the
+measured rows of ``H = [I6 | 0]`` (a fix without velocity, or without the faithful model's
+pseudo ``vD``, has fewer rows), not sequential scalar updates, so the faithful model performs
+exactly the seed's single matrix update (``ekf_update`` with ``joseph`` 0, the standard form;
+the corrected model with ``joseph`` 1).
 
 Buffers are flat and row-major: ``x`` (9), ``P`` (81, ``P[i*9 + j]``) and a
 caller-provided ``work`` buffer of at least ``WORK_SIZE`` floats; nothing is
@@ -40,15 +41,20 @@ import math
 from hybridnav.core._jit import jit
 from hybridnav.core.constants import WGS84_A_M, WGS84_F, WGS84_M, WGS84_OMEGA_IE_RADPS
 from hybridnav.core.earth import earth_rate_n, normal_gravity, radii_of_curvature, transport_rate_n
-from hybridnav.core.frames import curvilinear_offset_rate, geodetic_from_curvilinear_offset
-from hybridnav.core.linalg import (
-    LINALG_OK,
-    all_finite,
-    cholesky_inplace,
-    cholesky_solve_inplace,
-    symmetrize_inplace,
+from hybridnav.core.frames import (
+    curvilinear_offset_from_geodetic,
+    curvilinear_offset_rate,
+    geodetic_from_curvilinear_offset,
 )
+from hybridnav.core.linalg import all_finite
 from hybridnav.core.rotation import dcm_about_down, dcm_from_euler, dcm_thesis, mat3_mul
+from hybridnav.core.status import (
+    STATUS_BAD_DT,
+    STATUS_BAD_VARIANCE,
+    STATUS_NONFINITE_INPUT,
+    STATUS_NONFINITE_RESULT,
+    STATUS_OK,
+)
 
 # ---------------------------------------------------------------------------
 # State layout (declared once; nothing else uses bare indices)
@@ -63,26 +69,6 @@ N_MEAS = 6  # GNSS measurement: the position triple and the NED velocity, H = [I
 # P[BIAS0 * N_STATE]): a layout change means rewriting them.
 
 # ---------------------------------------------------------------------------
-# Status codes returned by every kernel
-# ---------------------------------------------------------------------------
-STATUS_OK = 0
-STATUS_NONFINITE_INPUT = 1
-STATUS_NOT_POSITIVE_DEFINITE = 2
-STATUS_NONFINITE_RESULT = 3
-STATUS_BAD_DT = 4
-STATUS_BAD_VARIANCE = 5
-STATUS_BAD_MEASUREMENT_INDEX = 6
-STATUS_NAMES = (
-    "ok",
-    "nonfinite_input",
-    "not_positive_definite",
-    "nonfinite_result",
-    "bad_dt",
-    "bad_variance",
-    "bad_measurement_index",
-)
-
-# ---------------------------------------------------------------------------
 # Work buffer layout (offsets into ``work``)
 # ---------------------------------------------------------------------------
 _NN = N_STATE * N_STATE
@@ -91,11 +77,9 @@ W_B = W_A + _NN  # 81: the new P before it is committed
 W_F = W_B + _NN  # 81: the discrete F (Fd = I + F)
 W_X = W_F + _NN  # 9: the new x before it is committed
 W_C = W_X + N_STATE  # 9: dcm (faithful: R_dec DCM dt; corrected: C_nb)
-W_S = W_C + 9  # 36: innovation covariance, then its Cholesky factor
-W_HP = W_S + N_MEAS * N_MEAS  # 54: H P (rows of P selected by the measurement)
-W_KT = W_HP + N_MEAS * N_STATE  # 54: K^T = S^-1 H P
-W_NU = W_KT + N_MEAS * N_STATE  # 6: innovation y - H x
-WORK_SIZE = W_NU + N_MEAS
+WORK_SIZE = W_C + 9
+# the measurement update (core/ekf.py ekf_update) takes its own work buffer:
+# ekf.update_work_size(N_STATE, N_MEAS) floats
 
 # The seed's constants (THESIS.md section 4)
 THESIS_Q_VEL_VAR_PER_STEP = 0.18 * 0.18  # [(m/s)^2 per step], 50 Hz
@@ -959,98 +943,59 @@ def corrected_predict(
 
 
 @jit
-def ekf_update_selector(x, P, y, r_var, meas_idx, m, joseph, work):
-    """EKF update for a measurement that selects ``m`` states: ``H`` rows are unit vectors.
+def gnss_measurement(x, faithful, lat_rad, lon_rad, alt_hae_m, lat0_rad, lon0_rad, alt0_hae_m,
+                     var_north, var_east, var_down, vel_north_mps, vel_east_mps, vel_down_mps,
+                     var_vel_north, var_vel_east, var_vel_down, z, H, R):
+    """Fill ``(z, H, R)`` of one GNSS fix for :func:`hybridnav.core.ekf.ekf_update` (seed section 4.1.3).
 
-    Seed section 4.1.3 with ``H = [I6 | 0]`` restricted to the measured
-    components (a measurement subset, e.g. position without velocity, is the
-    rows ``meas_idx[0:m]`` of ``H``):
-    ``S = H P H^T + R``; ``K = P H^T S^-1``; ``x += K (y - H x)``;
-    standard form ``P = (I - K H) P`` (``joseph`` 0, the seed's), or the
-    Joseph form ``P = (I - K H) P (I - K H)^T + K R K^T`` then exact
-    symmetrisation (``joseph`` 1; Bucy and Joseph 1968, Groves section 3.2.2),
-    which keeps ``P`` positive semi-definite for any gain.
-    ``S^-1`` is applied through an in-place Cholesky factorisation.
-
-    Parameters
-    ----------
-    x, P : buffers (9) and (81), updated in place.
-    y : buffer, ``y[a]`` measures state ``meas_idx[a]`` for ``a < m``.
-    r_var : buffer, ``r_var[a]`` its variance (diagonal R), > 0.
-    meas_idx : int buffer of state indices in ``[0, N_MEAS)``, distinct.
-    m : int, number of measured components, ``1 <= m <= N_MEAS``.
-    joseph : int, 1 for the Joseph form, 0 for the standard form.
-    work : buffer of at least ``WORK_SIZE``.
+    ``H = [I6 | 0]`` restricted to the measured rows: the position triple always (faithful:
+    ``lat_rad, lon_rad, h``; corrected: the fix's curvilinear offset about the origin
+    ``lat0_rad, lon0_rad, alt0_hae_m``), then each velocity component that is finite (NaN: not
+    measured).  ``R`` is diagonal; its position variances are in the model's state units
+    (faithful: rad^2 for latitude and longitude, m^2 for height; corrected: m^2).  ``x`` is only
+    read for its size (the innovation ``z - H x`` is formed by the update).
 
     Returns
     -------
-    int status; ``x`` and ``P`` are unchanged unless ``STATUS_OK``.
+    int ``m``, the rows filled (3 to 6).
     """
-    n = N_STATE
-    if m < 1 or m > N_MEAS:
-        return STATUS_BAD_MEASUREMENT_INDEX
-    for a in range(m):
-        ia = meas_idx[a]
-        if ia < 0 or ia >= N_MEAS:
-            return STATUS_BAD_MEASUREMENT_INDEX
-        for b in range(a):
-            if meas_idx[b] == ia:
-                return STATUS_BAD_MEASUREMENT_INDEX
-    if not all_finite(y, 0, m) or not all_finite(r_var, 0, m):
-        return STATUS_NONFINITE_INPUT
-    for a in range(m):
-        if not r_var[a] > 0.0:
-            return STATUS_BAD_VARIANCE
-    # H P (rows of P), innovation, S = H P H^T + R
-    for a in range(m):
-        ia = meas_idx[a]
-        for j in range(n):
-            work[W_HP + a * n + j] = P[ia * n + j]
-            work[W_KT + a * n + j] = P[ia * n + j]
-        work[W_NU + a] = y[a] - x[ia]
-        for b in range(m):
-            work[W_S + a * m + b] = P[ia * n + meas_idx[b]]
-        work[W_S + a * m + a] += r_var[a]
-    if cholesky_inplace(work, W_S, m) != LINALG_OK:
-        return STATUS_NOT_POSITIVE_DEFINITE
-    # K^T = S^-1 H P  (S symmetric, so K = P H^T S^-1 = (S^-1 H P)^T)
-    cholesky_solve_inplace(work, W_S, m, work, W_KT, n)
-    # x += K nu
-    for i in range(n):
-        s = x[i]
-        for a in range(m):
-            s += work[W_KT + a * n + i] * work[W_NU + a]
-        work[W_X + i] = s
-    # A = (I - K H) P = P - K (H P)
-    for i in range(n):
-        for j in range(n):
-            s = P[i * n + j]
-            for a in range(m):
-                s -= work[W_KT + a * n + i] * work[W_HP + a * n + j]
-            work[W_A + i * n + j] = s
-    if joseph == 1:
-        # B = A (I - K H)^T + K R K^T = A - (A H^T) K^T + K R K^T
-        for i in range(n):
-            for j in range(n):
-                s = work[W_A + i * n + j]
-                for a in range(m):
-                    s -= work[W_A + i * n + meas_idx[a]] * work[W_KT + a * n + j]
-                    s += work[W_KT + a * n + i] * r_var[a] * work[W_KT + a * n + j]
-                work[W_B + i * n + j] = s
-        symmetrize_inplace(work, W_B, n)
+    if faithful == 1:
+        p0 = lat_rad
+        p1 = lon_rad
+        p2 = alt_hae_m
     else:
-        for k in range(_NN):
-            work[W_B + k] = work[W_A + k]
-    return _commit(x, P, work)
-
-
-@jit
-def faithful_update(x, P, y, r_var, meas_idx, m, work):
-    """The seed's update (section 4.1.3): standard form ``P = (I - KH) P``, no symmetrisation."""
-    return ekf_update_selector(x, P, y, r_var, meas_idx, m, 0, work)
-
-
-@jit
-def corrected_update(x, P, y, r_var, meas_idx, m, work):
-    """Joseph-form update, exactly symmetric ``P`` (see :func:`ekf_update_selector`)."""
-    return ekf_update_selector(x, P, y, r_var, meas_idx, m, 1, work)
+        p0, p1, p2 = curvilinear_offset_from_geodetic(lat_rad, lon_rad, alt_hae_m, lat0_rad, lon0_rad, alt0_hae_m)
+    use_vn = math.isfinite(vel_north_mps)
+    use_ve = math.isfinite(vel_east_mps)
+    use_vd = math.isfinite(vel_down_mps)
+    m = 3 + (1 if use_vn else 0) + (1 if use_ve else 0) + (1 if use_vd else 0)
+    n = N_STATE
+    for k in range(m * n):
+        H[k] = 0.0
+    for k in range(m * m):
+        R[k] = 0.0
+    z[0] = p0
+    z[1] = p1
+    z[2] = p2
+    R[0] = var_north
+    R[m + 1] = var_east
+    R[2 * m + 2] = var_down
+    H[POS0] = 1.0
+    H[n + POS0 + 1] = 1.0
+    H[2 * n + POS0 + 2] = 1.0
+    a = 3
+    if use_vn:
+        z[a] = vel_north_mps
+        H[a * n + VEL0] = 1.0
+        R[a * m + a] = var_vel_north
+        a += 1
+    if use_ve:
+        z[a] = vel_east_mps
+        H[a * n + VEL0 + 1] = 1.0
+        R[a * m + a] = var_vel_east
+        a += 1
+    if use_vd:
+        z[a] = vel_down_mps
+        H[a * n + VEL0 + 2] = 1.0
+        R[a * m + a] = var_vel_down
+    return m

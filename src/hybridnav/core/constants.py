@@ -58,3 +58,19 @@ def degph_to_radps(x_degph):
 
 def kmph_to_mps(x_kmph):
     return x_kmph / 3.6
+
+
+def ms_to_s(x_ms):
+    return x_ms / 1000.0  # a division: the exact quotient rounded once (1e-3 is not a float64)
+
+
+def us_to_s(x_us):
+    return x_us / 1e6
+
+
+def gauss_to_ut(x_gauss):
+    return x_gauss * 100.0  # 1 G = 1e-4 T = 100 uT
+
+
+def nt_to_ut(x_nt):
+    return x_nt / 1000.0

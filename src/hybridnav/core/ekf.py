@@ -23,14 +23,15 @@ from hybridnav.core.linalg import (
     cholesky_solve_inplace,
     symmetrize_inplace,
 )
-
-STATUS_OK = 0
-STATUS_NONFINITE_INPUT = 1
-STATUS_NOT_POSITIVE_DEFINITE = 2
-STATUS_NONFINITE_RESULT = 3
-STATUS_BAD_VARIANCE = 5
-STATUS_BAD_SIZE = 6
-STATUS_GATE_REJECTED = 8
+from hybridnav.core.status import (
+    STATUS_BAD_SIZE,
+    STATUS_BAD_VARIANCE,
+    STATUS_GATE_REJECTED,
+    STATUS_NONFINITE_INPUT,
+    STATUS_NONFINITE_RESULT,
+    STATUS_NOT_POSITIVE_DEFINITE,
+    STATUS_OK,
+)
 
 
 @jit
@@ -40,15 +41,20 @@ def update_work_size(n, m):
 
 
 @jit
-def ekf_update(x, P, n, z, H, R, m, gate_chi2, work):
+def ekf_update(x, P, n, z, H, R, m, gate_chi2, joseph, work):
     """Kalman update ``x += K (z - H x)`` with the Joseph-form covariance, gated on the NIS.
+
+    The one measurement update of the package: the error-state INS and the seed's 9-state
+    filter (both models) call it.
 
     ``nu = z - H x``; ``S = H P H^T + R``; ``NIS = nu^T S^-1 nu``.  When
     ``gate_chi2 > 0`` and ``NIS > gate_chi2`` the update is rejected and
     nothing changes.  Otherwise ``K = P H^T S^-1`` (through a Cholesky
     factorisation of ``S``), ``x += K nu`` and
     ``P = (I - K H) P (I - K H)^T + K R K^T`` (Joseph form, positive
-    semi-definite for any gain), exactly symmetrised.  Zero entries of ``H``
+    semi-definite for any gain), exactly symmetrised; with ``joseph`` 0 the
+    standard form ``P = (I - K H) P`` instead, neither ``S`` nor ``P``
+    symmetrised (the seed's update, section 4.1.3).  Zero entries of ``H``
     are skipped (most measurements touch a few states).
 
     Parameters
@@ -61,6 +67,7 @@ def ekf_update(x, P, n, z, H, R, m, gate_chi2, work):
     R : buffer (m*m), measurement covariance (symmetric positive definite).
     m : int, ``1 <= m <= n``.
     gate_chi2 : float, NIS threshold; <= 0 disables the gate.
+    joseph : int, 1 for the Joseph form (exactly symmetric ``P``), 0 for the standard form.
     work : buffer of at least ``update_work_size(n, m)``.
 
     Returns
@@ -106,7 +113,8 @@ def ekf_update(x, P, n, z, H, R, m, gate_chi2, work):
                 if h != 0.0:
                     s += work[w_hp + a * n + k] * h
             work[w_s + a * m + b] = s
-    symmetrize_inplace(work, w_s, m)
+    if joseph == 1:
+        symmetrize_inplace(work, w_s, m)
     if cholesky_inplace(work, w_s, m) != LINALG_OK:
         return STATUS_NOT_POSITIVE_DEFINITE, -1.0
     # NIS = |L^-1 nu|^2 (forward substitution only)
@@ -134,29 +142,34 @@ def ekf_update(x, P, n, z, H, R, m, gate_chi2, work):
             for a in range(m):
                 s -= work[w_kt + a * n + i] * work[w_hp + a * n + j]
             work[w_a + i * n + j] = s
-    # B = A (I - K H)^T + K R K^T = A - (A H^T) K^T + K R K^T
-    for i in range(n):
-        for j in range(n):
-            work[w_b + i * n + j] = work[w_a + i * n + j]
-    for a in range(m):
+    if joseph == 1:
+        # B = A (I - K H)^T + K R K^T = A - (A H^T) K^T + K R K^T
         for i in range(n):
-            ah = 0.0
-            for k in range(n):
-                h = H[a * n + k]
-                if h != 0.0:
-                    ah += work[w_a + i * n + k] * h
-            if ah != 0.0:
-                for j in range(n):
-                    work[w_b + i * n + j] -= ah * work[w_kt + a * n + j]
-    for a in range(m):
-        for b in range(m):
-            r = R[a * m + b]
-            if r != 0.0:
-                for i in range(n):
-                    kr = work[w_kt + a * n + i] * r
+            for j in range(n):
+                work[w_b + i * n + j] = work[w_a + i * n + j]
+        for a in range(m):
+            for i in range(n):
+                ah = 0.0
+                for k in range(n):
+                    h = H[a * n + k]
+                    if h != 0.0:
+                        ah += work[w_a + i * n + k] * h
+                if ah != 0.0:
                     for j in range(n):
-                        work[w_b + i * n + j] += kr * work[w_kt + b * n + j]
-    symmetrize_inplace(work, w_b, n)
+                        work[w_b + i * n + j] -= ah * work[w_kt + a * n + j]
+        for a in range(m):
+            for b in range(m):
+                r = R[a * m + b]
+                if r != 0.0:
+                    for i in range(n):
+                        kr = work[w_kt + a * n + i] * r
+                        for j in range(n):
+                            work[w_b + i * n + j] += kr * work[w_kt + b * n + j]
+        symmetrize_inplace(work, w_b, n)
+    else:
+        # standard form: B = A
+        for k in range(n * n):
+            work[w_b + k] = work[w_a + k]
     if not all_finite(work, w_x, n) or not all_finite(work, w_b, n * n):
         return STATUS_NONFINITE_RESULT, nis
     for i in range(n):

@@ -73,6 +73,13 @@ from hybridnav.core.earth import earth_rate_n, normal_gravity, radii_of_curvatur
 from hybridnav.core.frames import curvilinear_offset_rate, geodetic_from_curvilinear_offset
 from hybridnav.core.linalg import all_finite
 from hybridnav.core.rotation import dcm_from_quat, quat_multiply, quat_normalize
+from hybridnav.core.status import (
+    STATUS_BAD_DT,
+    STATUS_BAD_SIZE,
+    STATUS_NONFINITE_INPUT,
+    STATUS_NONFINITE_RESULT,
+    STATUS_OK,
+)
 
 # ---------------------------------------------------------------------------
 # Error-state layout (declared once; nothing else uses bare indices)
@@ -119,14 +126,7 @@ PRM_SG_RW = 6
 PRM_SA_RW = 7
 PRM_SIZE = 8
 
-# ---------------------------------------------------------------------------
-# Status codes (same numbering as hybridnav.core.ahrs9 where they overlap)
-# ---------------------------------------------------------------------------
-STATUS_OK = 0
-STATUS_NONFINITE_INPUT = 1
-STATUS_NONFINITE_RESULT = 3
-STATUS_BAD_DT = 4
-STATUS_BAD_STATE_SIZE = 9
+# Status codes: the one table of hybridnav.core.status
 
 
 @jit
@@ -423,7 +423,7 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     int status.
     """
     if n != N_STATE_BASE and n != N_STATE_SF:
-        return STATUS_BAD_STATE_SIZE
+        return STATUS_BAD_SIZE
     if not (math.isfinite(dtheta_x) and math.isfinite(dtheta_y) and math.isfinite(dtheta_z)
             and math.isfinite(dv_x) and math.isfinite(dv_y) and math.isfinite(dv_z)):
         return STATUS_NONFINITE_INPUT

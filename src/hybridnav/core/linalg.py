@@ -16,9 +16,11 @@ algorithm 4.2.1 (Cholesky, gaxpy form) and section 3.1 (triangular solves).
 import math
 
 from hybridnav.core._jit import jit
+from hybridnav.core.status import STATUS_NOT_POSITIVE_DEFINITE, STATUS_OK
 
-LINALG_OK = 0
-LINALG_NOT_POSITIVE_DEFINITE = 2
+# the status codes of this module: those of the one table (hybridnav.core.status)
+LINALG_OK = STATUS_OK
+LINALG_NOT_POSITIVE_DEFINITE = STATUS_NOT_POSITIVE_DEFINITE
 
 
 @jit

@@ -23,9 +23,7 @@ Portable (``math`` and ``hybridnav.core.*`` only), numba-compatible, no allocati
 from hybridnav.core._jit import jit
 from hybridnav.core.linalg import LINALG_OK, all_finite, cholesky_inplace, cholesky_solve_inplace, symmetrize_inplace
 
-STATUS_OK = 0
-STATUS_NOT_POSITIVE_DEFINITE = 2
-STATUS_NONFINITE_RESULT = 3
+from hybridnav.core.status import STATUS_NONFINITE_RESULT, STATUS_NOT_POSITIVE_DEFINITE, STATUS_OK
 
 
 @jit

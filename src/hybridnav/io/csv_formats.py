@@ -20,6 +20,12 @@ Empty fields in optional columns read as NaN (the missing value).  Lines end at 
 mark and blank lines before the header are skipped; a byte that is not UTF-8 raises
 :class:`FormatError` naming its line.
 
+The generic IMU CSV in the user's units: :func:`iter_imu_csv` (and :func:`read_imu_csv`, the
+whole file) also takes each quantity in another unit, named by the column's suffix (``t_ms``,
+``acc_x_g``, ``gyro_x_degps``, ``mag_x_gauss``, ``roll_deg``, ``speed_kmph``: :data:`IMU_UNITS`)
+or by a caller's mapping of header names and units (a scenario's), and yields the canonical SI
+columns, converted at the edge with the named converters of :mod:`hybridnav.core.constants`.
+
 Reading in chunks: :func:`iter_csv` reads a file block by block (``chunk_rows`` lines at a time,
 incrementally from disk) and yields a :class:`CsvTable` per block; the time rule carries across
 blocks, so the chunks are :func:`read_csv`'s table bit for bit, and :func:`read_csv` is that
@@ -42,7 +48,10 @@ running: load average 1.9-5.4), best of 9 (``benchmarks/csv_write.py``): the car
 53,720-row, 16-column solution (9.9 MB) writes in 0.040-0.096 s, against 0.48-0.97 s for the
 per-row ``%`` writer it replaced in the same runs (8.6-12.3x); a synthetic 54,860-row solution,
 7.8-10.5x.  240,000 IMU rows (22 MB) write in 0.12 s and read in 0.57 s.  The formatter
-compiles once, 9.8-13.3 s, then loads from numba's cache in about 0.4 s.
+compiles once, 9.8-13.3 s, then loads from numba's cache in about 0.4 s.  It is compiled under
+:mod:`hybridnav.core._jit`'s switch: with ``HYBRIDNAV_NO_JIT=1`` (or without numba) the same
+functions run as plain Python and numba is not imported: the same bytes, at about 140 us a
+7-column row (30x slower than Python's ``%``).
 """
 
 import io
@@ -51,8 +60,19 @@ import os
 import tempfile
 from pathlib import Path
 
-import numba
 import numpy as np
+
+from hybridnav.core._jit import ENABLED as JIT_ENABLED
+from hybridnav.core.constants import (
+    deg_to_rad,
+    degps_to_radps,
+    g_to_mps2,
+    gauss_to_ut,
+    kmph_to_mps,
+    ms_to_s,
+    nt_to_ut,
+    us_to_s,
+)
 
 #: Suffixes an extra (unknown) column must end with, so its unit is never a guess.
 UNIT_SUFFIXES = (
@@ -120,8 +140,11 @@ class ReadReport:
         self.rejected = sorted(rejected, key=lambda r: r.line)
         self.n_accepted = n_rows - len(self.rejected)
 
-    def _add(self, n_rows, rejected):
-        """Count the rows of the next block of the file (``rejected``: its rejections, in line order)."""
+    def add_block(self, n_rows, rejected):
+        """Count the rows of the next block of the file (``rejected``: its rejections, in line order).
+
+        The readers call it as they go (:class:`CsvChunks`); the report is then the file's so far.
+        """
         self.n_rows += n_rows
         self.rejected.extend(rejected)
         self.n_accepted = self.n_rows - len(self.rejected)
@@ -185,11 +208,13 @@ class CsvFormat:
 
 
 #: Generic IMU log.  Body axes forward-right-down, specific force (about -9.81 m/s^2 on z level
-#: and still); roll/pitch/yaw are the device's AHRS output in the convention the scenario states.
+#: and still); roll/pitch/yaw are the device's AHRS output in the convention the scenario states;
+#: ``speed_mps`` an odometer's (wheel) forward speed.  These are the canonical (SI) names; other
+#: units are read by :func:`iter_imu_csv` (:data:`IMU_UNITS`).
 IMU_CSV = CsvFormat(
     "IMU CSV",
     required=("t_s", "acc_x_mps2", "acc_y_mps2", "acc_z_mps2", "gyro_x_radps", "gyro_y_radps", "gyro_z_radps"),
-    optional=("mag_x_ut", "mag_y_ut", "mag_z_ut", "roll_rad", "pitch_rad", "yaw_rad"),
+    optional=("mag_x_ut", "mag_y_ut", "mag_z_ut", "roll_rad", "pitch_rad", "yaw_rad", "speed_mps"),
     key=("t_s", "acc_x_mps2", "acc_y_mps2", "acc_z_mps2", "gyro_x_radps", "gyro_y_radps", "gyro_z_radps"),
 )
 
@@ -198,7 +223,8 @@ GNSS_CSV = CsvFormat(
     "GNSS CSV",
     required=("t_s", "lat_deg", "lon_deg", "alt_hae_m"),
     optional=("vel_north_mps", "vel_east_mps", "vel_down_mps", "sigma_north_m", "sigma_east_m",
-              "sigma_down_m", "fix_quality"),
+              "sigma_down_m", "fix_quality", "num_sats", "hdop",
+              "sigma_vel_north_mps", "sigma_vel_east_mps", "sigma_vel_down_mps"),
     key=("t_s", "lat_deg", "lon_deg"),
 )
 
@@ -220,6 +246,43 @@ SOLUTION_CSV = CsvFormat(
 )
 
 FORMATS = {"imu": IMU_CSV, "gnss": GNSS_CSV, "reference": REFERENCE_CSV, "solution": SOLUTION_CSV}
+
+#: The quantities of a generic IMU CSV and the units :func:`iter_imu_csv` reads each in (the
+#: first is SI, the unit of the canonical names of :data:`IMU_CSV`): a column is named
+#: ``<stem>_<unit>`` (``acc_x_g``), or mapped by the caller with the unit given per quantity.
+IMU_UNITS = {
+    "time": ("s", "ms", "us"),
+    "acc": ("mps2", "g"),
+    "gyro": ("radps", "degps"),
+    "mag": ("ut", "gauss", "nt"),
+    "angles": ("rad", "deg"),
+    "speed": ("mps", "kmph"),
+}
+#: Per quantity, the stems of its columns (one per axis).
+_IMU_STEMS = {
+    "time": ("t",),
+    "acc": ("acc_x", "acc_y", "acc_z"),
+    "gyro": ("gyro_x", "gyro_y", "gyro_z"),
+    "mag": ("mag_x", "mag_y", "mag_z"),
+    "angles": ("roll", "pitch", "yaw"),
+    "speed": ("speed",),
+}
+#: Per (quantity, unit), the named converter to SI (an SI unit has none: its values are kept as read).
+_IMU_TO_SI = {
+    ("time", "ms"): ms_to_s, ("time", "us"): us_to_s,
+    ("acc", "g"): g_to_mps2,
+    ("gyro", "degps"): degps_to_radps,
+    ("mag", "gauss"): gauss_to_ut, ("mag", "nt"): nt_to_ut,
+    ("angles", "deg"): deg_to_rad,
+    ("speed", "kmph"): kmph_to_mps,
+}
+#: Quantities every generic IMU CSV has (all their axes), whose values must be finite.
+_IMU_KEY_QUANTITIES = ("time", "acc", "gyro")
+#: Canonical column -> quantity (None: ``counter``, unit-less), and column name -> (quantity, unit, canonical).
+_IMU_CANONICAL = {stem + "_" + IMU_UNITS[q][0]: q for q, stems in _IMU_STEMS.items() for stem in stems}
+_IMU_CANONICAL["counter"] = None
+_IMU_BY_NAME = {stem + "_" + unit: (q, unit, stem + "_" + IMU_UNITS[q][0])
+                for q, stems in _IMU_STEMS.items() for stem in stems for unit in IMU_UNITS[q]}
 
 
 class CsvTable:
@@ -252,18 +315,29 @@ class CsvTable:
         return self.columns.get(name, default)
 
 
+def _check_name(fmt, name, seen, path, line):
+    """One header name: not empty, not seen before (``seen`` is updated)."""
+    if not name:
+        raise FormatError("empty column name in the header of a %s" % fmt.name, path, line)
+    if name in seen:
+        raise FormatError("column appears twice in the header", path, line, name)
+    seen.add(name)
+
+
+def _check_extra(fmt, name, path, line):
+    """An unknown column must carry a unit suffix or be a known unit-less name."""
+    if name not in UNITLESS_NAMES and not name.endswith(UNIT_SUFFIXES):
+        raise FormatError(
+            "unknown column without a unit suffix (a %s has %s; extra columns must end in one of %s)"
+            % (fmt.name, ", ".join(fmt.known), ", ".join(UNIT_SUFFIXES)), path, line, name)
+
+
 def _check_header(fmt, names, path, line):
     seen = set()
     for name in names:
-        if not name:
-            raise FormatError("empty column name in the header of a %s" % fmt.name, path, line)
-        if name in seen:
-            raise FormatError("column appears twice in the header", path, line, name)
-        seen.add(name)
-        if name not in fmt.known and name not in UNITLESS_NAMES and not name.endswith(UNIT_SUFFIXES):
-            raise FormatError(
-                "unknown column without a unit suffix (a %s has %s; extra columns must end in one of %s)"
-                % (fmt.name, ", ".join(fmt.known), ", ".join(UNIT_SUFFIXES)), path, line, name)
+        _check_name(fmt, name, seen, path, line)
+        if name not in fmt.known:
+            _check_extra(fmt, name, path, line)
     for name in fmt.required:
         if name not in seen:
             raise FormatError("missing required column %r (a %s starts with %s)"
@@ -398,8 +472,11 @@ def _open_for_reading(path, fmt):
         raise FormatError("cannot read (%s; expected a %s)" % (exc.strerror or exc, fmt.name), path) from None
 
 
-def _read_header(f, path, fmt, chunk_rows):
-    """Find and check the header line: ``(names, header_line, rest, body_offset, blocks)``.
+def _read_header(f, path, fmt, chunk_rows, layout_of=None):
+    """Find and check the header line: ``(layout, header_line, rest, body_offset, blocks)``.
+
+    ``layout`` is ``layout_of(names, header_line)`` (it checks the header's names and says how
+    they map onto the columns read; default :class:`_HeaderLayout`, the format's own rules).
 
     ``blocks`` is the file's generator of ``(bytes, first line number)`` blocks of
     ``chunk_rows`` lines, positioned after the block holding the header; ``rest`` is that
@@ -408,7 +485,7 @@ def _read_header(f, path, fmt, chunk_rows):
     the header are skipped; a UTF-8 byte order mark at the start of the file is dropped.
     """
     # Deferred import: the block splitter is the raw IMU reader's (one implementation).
-    from hybridnav.sensors.imu_log import _line_blocks
+    from hybridnav.sensors.imu_log import line_blocks as _line_blocks
 
     blocks = _line_blocks(f, chunk_rows, max(1 << 16, _READ_BYTES_PER_LINE * chunk_rows))
     offset = 0  # bytes of the file before the current block
@@ -422,11 +499,168 @@ def _read_header(f, path, fmt, chunk_rows):
             pos = end
             if text and text[0].strip():
                 names = [name.strip() for name in text[0].lstrip("\ufeff").split(",")]
-                _check_header(fmt, names, path, line_no)
-                return names, line_no, (raw[pos:], line_no + 1), offset + pos, blocks
+                if layout_of is None:
+                    layout = _HeaderLayout(fmt, names, path, line_no)
+                else:
+                    layout = layout_of(names, line_no)
+                return layout, line_no, (raw[pos:], line_no + 1), offset + pos, blocks
             line_no += 1
         offset += len(raw)
     raise FormatError("empty file (expected a %s header: %s)" % (fmt.name, ", ".join(fmt.required)), path, 1)
+
+
+class _HeaderLayout:
+    """A file's columns as its header names them, unconverted: the format's own header rules.
+
+    Every layout has ``header`` (the file's column names, in order: the per-row rules' columns),
+    ``row_format`` (a :class:`CsvFormat` whose ``key`` names the header columns that must be
+    finite), ``names`` (the columns of the tables read, in order) and :meth:`convert`.
+    """
+
+    def __init__(self, fmt, header, path, line):
+        _check_header(fmt, header, path, line)
+        self.header = header
+        self.row_format = fmt
+        self.names = header
+
+    def convert(self, data, lines, rejected):
+        """``(columns, lines)`` of the checked rows ``data`` (``rejected`` gets any row dropped here)."""
+        return {name: data[:, j] for j, name in enumerate(self.header)}, lines
+
+
+class _ImuMapping:
+    """A caller's mapping for :func:`iter_imu_csv`, checked before the file is opened.
+
+    ``columns``: canonical name -> the file's header name; ``units``: quantity -> unit word
+    (:data:`IMU_UNITS`); ``time_offset_s`` added to every ``t_s``.
+    """
+
+    def __init__(self, columns, units, time_offset_s, path):
+        self.units = dict(units or {})
+        for quantity, unit in self.units.items():
+            if quantity not in IMU_UNITS:
+                raise FormatError("units: unknown quantity %r (the quantities are %s)"
+                                  % (quantity, ", ".join(IMU_UNITS)), path)
+            if not isinstance(unit, str) or unit not in IMU_UNITS[quantity]:
+                raise FormatError("units[%r] is %r: not a unit of %s (allowed: %s)"
+                                  % (quantity, unit, quantity, ", ".join(IMU_UNITS[quantity])), path)
+        self.columns = {}
+        given = {}  # header name -> canonical name
+        for canonical, name in dict(columns or {}).items():
+            if canonical not in _IMU_CANONICAL:
+                raise FormatError("columns: %r is not a canonical IMU column (the keys are %s; a mapped "
+                                  "column's unit goes in units)" % (canonical, ", ".join(_IMU_CANONICAL)), path)
+            if not isinstance(name, str) or not name.strip():
+                raise FormatError("columns[%r] is %r: expected a column name of the file's header"
+                                  % (canonical, name), path)
+            name = name.strip()  # as the reader strips the header's names
+            if name in given:
+                raise FormatError("columns: header column %r is given for both %s and %s"
+                                  % (name, given[name], canonical), path, None, name)
+            given[name] = canonical
+            self.columns[canonical] = name
+        self.time_offset_s = float(time_offset_s)
+        if not math.isfinite(self.time_offset_s):
+            raise ValueError("time_offset_s must be finite, not %r" % (time_offset_s,))
+
+
+class _ImuLayout:
+    """A generic IMU CSV's header resolved onto the canonical SI columns (see :func:`iter_imu_csv`).
+
+    Each header column is, in this order of precedence: mapped by the caller (its unit is the
+    quantity's in ``units``, SI when not given), named ``<stem>_<unit>`` (:data:`IMU_UNITS`), or
+    an extra (a unit suffix or a known unit-less name, kept as it is).  Each quantity has one
+    unit, each canonical column one source; time, acceleration and angular rate are complete.
+    """
+
+    def __init__(self, header, mapping, path, line):
+        fmt = IMU_CSV
+        seen = set()
+        for name in header:
+            _check_name(fmt, name, seen, path, line)
+        mapped = {}  # header name -> canonical name
+        for canonical, name in mapping.columns.items():
+            if name not in seen:
+                raise FormatError("columns[%r] is %r: no such column in the header (it has %s)"
+                                  % (canonical, name, ", ".join(header)), path, line, name)
+            mapped[name] = canonical
+        sources = []  # (output name, quantity or None, unit or None, header index)
+        for j, name in enumerate(header):
+            if name in mapped:
+                quantity = _IMU_CANONICAL[mapped[name]]
+                unit = None if quantity is None else mapping.units.get(quantity, IMU_UNITS[quantity][0])
+                sources.append((mapped[name], quantity, unit, j))
+            elif name in _IMU_BY_NAME:
+                quantity, unit, canonical = _IMU_BY_NAME[name]
+                sources.append((canonical, quantity, unit, j))
+            else:
+                _check_extra(fmt, name, path, line)
+                sources.append((name, None, None, j))
+
+        def described(j):
+            name = header[j]
+            return "column %r" % name + (" (columns[%r])" % mapped[name] if name in mapped else "")
+
+        unit_of = {q: (unit, "units[%r] is %r" % (q, unit)) for q, unit in mapping.units.items()}
+        for _, quantity, unit, j in sources:
+            if quantity is None:
+                continue
+            first_unit, first = unit_of.setdefault(quantity, (unit, "%s is in %s" % (described(j), unit)))
+            if unit != first_unit:
+                raise FormatError("%s but %s is in %s: one unit per quantity (%s)"
+                                  % (first, described(j), unit, quantity), path, line, header[j])
+        source_of = {}  # output name -> header index
+        for out, _, _, j in sources:
+            if out in source_of:
+                raise FormatError("%s and %s both give %s" % (described(source_of[out]), described(j), out),
+                                  path, line, header[j])
+            source_of[out] = j
+        for quantity in _IMU_KEY_QUANTITIES:
+            unit = unit_of.get(quantity, (IMU_UNITS[quantity][0],))[0]
+            for stem in _IMU_STEMS[quantity]:
+                if stem + "_" + IMU_UNITS[quantity][0] not in source_of:
+                    raise FormatError(
+                        "missing required column %r (an IMU CSV has t, acc_x/y/z and gyro_x/y/z, each "
+                        "quantity in one unit named by the suffix: %s; or mapped by the caller)"
+                        % (stem + "_" + unit, "; ".join("%s %s" % (q, "/".join(IMU_UNITS[q]))
+                                                        for q in _IMU_KEY_QUANTITIES)),
+                        path, line, stem + "_" + unit)
+        self.header = header
+        self.names = [out for out, _, _, _ in sources]
+        # The key columns in the format's order (the rejection details name them in that order).
+        key = [(IMU_CSV.key.index(out), header[j]) for out, q, _, j in sources if q in _IMU_KEY_QUANTITIES]
+        self.row_format = CsvFormat(fmt.name, required=(), key=tuple(name for _, name in sorted(key)))
+        self.time_offset_s = mapping.time_offset_s
+        self._sources = [(out, j, _IMU_TO_SI.get((q, unit))) for out, q, unit, j in sources]
+        # Key columns a conversion could push beyond float64 (g, an offset): checked again once converted.
+        self._checked = [(out, header[j]) for out, q, unit, j in sources if q in _IMU_KEY_QUANTITIES
+                         and ((q, unit) in _IMU_TO_SI or (out == "t_s" and self.time_offset_s))]
+
+    def convert(self, data, lines, rejected):
+        """``(columns, lines)``: the canonical SI columns of the checked rows ``data``, in header order.
+
+        A row whose key value is no longer finite once converted is dropped and counted in
+        ``rejected`` as non-finite.
+        """
+        columns = {}
+        with np.errstate(over="ignore"):  # a value beyond float64 in SI is rejected below, not warned about
+            for out, j, to_si in self._sources:
+                values = data[:, j]
+                columns[out] = values if to_si is None else to_si(values)
+            if self.time_offset_s:
+                columns["t_s"] = columns["t_s"] + self.time_offset_s
+        if self._checked and len(lines):
+            finite = np.ones(len(lines), dtype=bool)
+            for out, _ in self._checked:
+                finite &= np.isfinite(columns[out])
+            if not finite.all():
+                for i in np.flatnonzero(~finite):
+                    bad = [name for out, name in self._checked if not np.isfinite(columns[out][i])]
+                    rejected.append(RejectedRow(int(lines[i]), "non_finite",
+                                                "column(s) %s beyond float64 once in SI units" % ", ".join(bad)))
+                columns = {out: values[finite] for out, values in columns.items()}
+                lines = lines[finite]
+        return columns, lines
 
 
 class _RowChecker:
@@ -464,7 +698,10 @@ class CsvChunks:
     path : Path
     fmt : CsvFormat
     names : list of str
-        The header's columns, in order (every chunk has these columns).
+        The columns of every chunk, in order: the header's (for :func:`iter_imu_csv`, the
+        header's columns under their canonical SI names).
+    header : list of str
+        The header's column names, as in the file.
     header_line : int
         1-based line of the header.
     report : ReadReport
@@ -482,11 +719,18 @@ class CsvChunks:
         self.report = ReadReport(path, 0, [])
         self._file = _open_for_reading(path, fmt)
         try:
-            self.names, self.header_line, rest, _, blocks = _read_header(self._file, path, fmt, chunk_rows)
+            self._layout, self.header_line, rest, _, blocks = _read_header(
+                self._file, path, fmt, chunk_rows, self._layout_of)
         except BaseException:
             self._file.close()
             raise
+        self.header = self._layout.header
+        self.names = self._layout.names
         self._chunks = self._generate(rest, blocks)
+
+    def _layout_of(self, header, line):
+        """Check the header and say how it maps onto the chunks' columns (:class:`_HeaderLayout`)."""
+        return _HeaderLayout(self.fmt, header, self.path, line)
 
     def __iter__(self):
         return self
@@ -514,15 +758,14 @@ class CsvChunks:
 
     def _generate(self, block, blocks):
         try:
-            checker = _RowChecker(self.names, self.fmt)
-            t_index = self.names.index("t_s")
+            checker = _RowChecker(self.header, self._layout.row_format)
             max_t_s = -math.inf  # the largest t_s accepted so far (the time rule crosses chunks)
             while block is not None:
                 raw, first_line = block
                 body, has_empty = _block_lines(raw, self.path, first_line, self.fmt)
                 raw = block = None  # keep only the lines while parsing
                 if body:
-                    table, max_t_s = self._chunk(checker, t_index, body, first_line, max_t_s, has_empty)
+                    table, max_t_s = self._chunk(checker, body, first_line, max_t_s, has_empty)
                     body = None
                     if len(table):
                         yield table
@@ -531,13 +774,14 @@ class CsvChunks:
         finally:
             self._file.close()
 
-    def _chunk(self, checker, t_index, body, first_line, max_t_s, has_empty):
+    def _chunk(self, checker, body, first_line, max_t_s, has_empty):
         rejected = []
         data, lines, n_rows = checker.rows(body, first_line, rejected, has_empty)
-        # Time must increase: accept a row only if t_s exceeds every earlier accepted t_s (of
-        # this chunk and the ones before).  A rejected row's time never exceeds that maximum,
-        # so the running maximum over all rows is the same as over the accepted ones.
-        t = data[:, t_index]
+        columns, lines = self._layout.convert(data, lines, rejected)
+        # Time must increase: accept a row only if t_s (as read, converted) exceeds every earlier
+        # accepted t_s (of this chunk and the ones before).  A rejected row's time never exceeds
+        # that maximum, so the running maximum over all rows is the same as over the accepted ones.
+        t = columns["t_s"]
         if len(t):
             running = np.maximum.accumulate(np.concatenate(([max_t_s], t)))
             prev_max = running[:-1]
@@ -546,16 +790,16 @@ class CsvChunks:
                 for i in np.flatnonzero(~order_ok):
                     reason = "time_duplicate" if t[i] == prev_max[i] else "time_backwards"
                     rejected.append(RejectedRow(int(lines[i]), reason, "t_s %.6f after %.6f" % (t[i], prev_max[i])))
-                data = data[order_ok]
+                columns = {name: values[order_ok] for name, values in columns.items()}
                 lines = lines[order_ok]
             max_t_s = float(running[-1])
         rejected.sort(key=lambda r: r.line)
-        self.report._add(n_rows, rejected)
+        self.report.add_block(n_rows, rejected)
         if self.strict and rejected:
             first = rejected[0]
             raise FormatError("row rejected (%s: %s)" % (first.reason.replace("_", " "), first.detail),
                               self.path, first.line)
-        columns = {name: np.ascontiguousarray(data[:, j]) for j, name in enumerate(self.names)}
+        columns = {name: np.ascontiguousarray(values) for name, values in columns.items()}
         return CsvTable(columns, lines, self.report), max_t_s
 
 
@@ -627,7 +871,11 @@ def read_csv(path, fmt, strict=False):
         The file is missing, has no header, lacks a required column, has a duplicated or
         unit-less unknown column, is not UTF-8 text; or (strict) a row is bad.
     """
-    chunks = CsvChunks(path, fmt, strict=strict)
+    return _read_all(CsvChunks(path, fmt, strict=strict))
+
+
+def _read_all(chunks):
+    """One :class:`CsvTable` of every chunk of ``chunks`` (:class:`CsvChunks`), concatenated."""
     parts = {name: [] for name in chunks.names}
     lines = []
     for table in chunks:
@@ -666,11 +914,14 @@ def last_row_t_s(path, fmt):
     FormatError
         As :func:`iter_csv` when made (missing file, bad header).
     """
-    path = Path(path)
+    return _last_row_t_s(Path(path), fmt, None)
+
+
+def _last_row_t_s(path, fmt, layout_of):
+    """:func:`last_row_t_s` with a header layout (``layout_of`` as in :func:`_read_header`)."""
     with _open_for_reading(path, fmt) as f:
-        names, _, _, body_offset, _ = _read_header(f, path, fmt, 64)
-        checker = _RowChecker(names, fmt)
-        t_index = names.index("t_s")
+        layout, _, _, body_offset, _ = _read_header(f, path, fmt, 64, layout_of)
+        checker = _RowChecker(layout.header, layout.row_format)
         end = os.fstat(f.fileno()).st_size
         carry = b""  # the start of the line that continues into the block read last
         while end > body_offset:
@@ -685,15 +936,118 @@ def last_row_t_s(path, fmt):
                     continue
                 carry, data = data[:k], data[k + 1:]
             body = _split_text(data.decode("utf-8", errors="replace"))[0]
-            values = checker.rows(body, 0, [])[0]
-            if len(values):
-                return float(values[-1, t_index])
+            values, lines, _ = checker.rows(body, 0, [])
+            t_s = layout.convert(values, lines, [])[0]["t_s"]
+            if len(t_s):
+                return float(t_s[-1])
     return None
 
 
-def read_imu_csv(path, strict=False):
-    """Read a generic IMU CSV (:data:`IMU_CSV`); see :func:`read_csv`."""
-    return read_csv(path, IMU_CSV, strict)
+class ImuCsvChunks(CsvChunks):
+    """Iterator over a generic IMU CSV in the user's units, as canonical SI columns (see :func:`iter_imu_csv`).
+
+    Attributes are :class:`CsvChunks`' (``names``: the chunks' canonical columns; ``header``:
+    the file's names), plus ``time_offset_s``.
+    """
+
+    def __init__(self, path, chunk_rows=65536, strict=False, columns=None, units=None, time_offset_s=0.0):
+        self._mapping = _ImuMapping(columns, units, time_offset_s, Path(path))
+        self.time_offset_s = self._mapping.time_offset_s
+        super().__init__(path, IMU_CSV, chunk_rows, strict)
+
+    def _layout_of(self, header, line):
+        return _ImuLayout(header, self._mapping, self.path, line)
+
+
+def iter_imu_csv(path, chunk_rows=65536, columns=None, units=None, time_offset_s=0.0, strict=False):
+    """Read a generic IMU CSV chunk by chunk, in the file's units, as canonical SI columns.
+
+    Each quantity may be in one of its units (:data:`IMU_UNITS`), named by the column's suffix
+    (``t_ms``, ``acc_x_g``, ``gyro_x_degps``, ``mag_x_gauss``, ``mag_x_nt``, ``roll_deg``,
+    ``speed_kmph`` ...) or given by the caller: ``columns`` maps a canonical name to the file's
+    header name, and such a mapped column is in its quantity's unit from ``units`` (SI when not
+    given).  Every chunk's columns are the canonical SI names of :data:`IMU_CSV` (``t_s``,
+    ``acc_*_mps2``, ``gyro_*_radps``, the optional ``mag_*_ut``, ``roll_rad``/``pitch_rad``/
+    ``yaw_rad`` and ``speed_mps`` when the file has them, ``counter``), in header order, then
+    the extra columns as named; values converted with the named converters of
+    :mod:`hybridnav.core.constants` (``g_to_mps2`` with standard gravity, ``degps_to_radps``,
+    ``ms_to_s`` ...) and ``time_offset_s`` added to ``t_s``.  A column in SI units keeps the
+    values as read (bit for bit :func:`iter_csv`'s).  Optional columns absent from the file are
+    absent from the chunks (an empty field is NaN).
+
+    The rows follow :func:`iter_csv`'s rules, in the same report (line numbers, reasons), with
+    the time rule on the converted ``t_s`` (offset included): the yielded times are strictly
+    increasing.  A key value (time, acceleration, angular rate) finite in the file but beyond
+    float64 once converted rejects its row as non-finite.  Concatenated, the chunks are
+    :func:`read_imu_csv`'s table bit for bit, whatever ``chunk_rows``.
+
+    Parameters
+    ----------
+    path : str or Path
+    chunk_rows : int
+        Lines per chunk (positive).
+    columns : dict of str to str, optional
+        Canonical name (``"t_s"``, ``"acc_x_mps2"``, ..., ``"speed_mps"``, ``"counter"``) -> the
+        file's header name (``{"t_s": "time", "acc_x_mps2": "ax"}``).  A mapped header column is
+        read only as its canonical column; the other columns are recognised by name.
+    units : dict of str to str, optional
+        Quantity -> unit word: ``time`` s/ms/us, ``acc`` mps2/g, ``gyro`` radps/degps, ``mag``
+        ut/gauss/nt, ``angles`` rad/deg, ``speed`` mps/kmph.  It gives the unit of the mapped
+        columns; a column named with another unit of the same quantity is an error.
+    time_offset_s : float
+        Added to every ``t_s`` (the IMU clock's offset from the GNSS clock).
+    strict : bool
+        Raise on the first rejected row instead of counting it.
+
+    Returns
+    -------
+    ImuCsvChunks
+        An iterator of :class:`CsvTable`; ``report`` (shared by every chunk) holds the totals
+        once the iteration has ended; ``names`` are the chunks' columns, ``header`` the file's.
+
+    Raises
+    ------
+    FormatError
+        Before the file is opened: a key of ``units`` that is not a quantity, or a unit word
+        that is not one of its quantity's (the message lists the allowed ones); a key of
+        ``columns`` that is not a canonical name, a header name given twice.  When made: as
+        :func:`iter_csv` (missing file, no header, an empty, duplicated or unit-less unknown
+        column), a mapped header name not in the header (the message lists the header's
+        columns), two units of one quantity or two columns for one canonical name (both
+        columns named), a time, acceleration or angular-rate column missing.  While iterating:
+        as :func:`iter_csv`.
+    ValueError
+        ``chunk_rows`` is not a positive integer, or ``time_offset_s`` is not finite.
+    """
+    return ImuCsvChunks(path, chunk_rows, strict, columns, units, time_offset_s)
+
+
+def read_imu_csv(path, strict=False, columns=None, units=None, time_offset_s=0.0):
+    """Read a whole generic IMU CSV as canonical SI columns: :func:`iter_imu_csv`'s chunks concatenated.
+
+    A file in SI units reads as :func:`read_csv` with :data:`IMU_CSV` reads it.  Parameters,
+    rules and errors: :func:`iter_imu_csv`.
+
+    Returns
+    -------
+    CsvTable
+    """
+    chunks = ImuCsvChunks(path, strict=strict, columns=columns, units=units, time_offset_s=time_offset_s)
+    return _read_all(chunks)
+
+
+def last_imu_row_t_s(path, columns=None, units=None, time_offset_s=0.0):
+    """:func:`last_row_t_s` of a generic IMU CSV in the user's units: the converted ``t_s`` (offset added).
+
+    Parameters and errors (when the header is read): :func:`iter_imu_csv`.
+
+    Returns
+    -------
+    float or None
+    """
+    path = Path(path)
+    mapping = _ImuMapping(columns, units, time_offset_s, path)
+    return _last_row_t_s(path, IMU_CSV, lambda header, line: _ImuLayout(header, mapping, path, line))
 
 
 def read_gnss_csv(path, strict=False):
@@ -720,6 +1074,25 @@ def read_solution_csv(path, strict=False):
 # fifth of the time).
 # ---------------------------------------------------------------------------------------------
 
+
+def _compiled(**options):
+    """``numba.njit(cache=True, **options)`` under :mod:`hybridnav.core._jit`'s switch, else ``fn`` itself.
+
+    The same switch as :func:`hybridnav.core._jit.jit` (``HYBRIDNAV_NO_JIT`` set, or numba
+    missing: plain Python, and numba is not imported), with njit's options: the helpers are
+    inlined into the row loop.  Numerics: njit's defaults (no fastmath, no parallel), IEEE
+    float64 as in the interpreter, so both give the same bytes.
+    """
+    def decorate(fn):
+        if not JIT_ENABLED:
+            return fn
+        import numba  # already imported by hybridnav.core._jit when enabled
+
+        return numba.njit(cache=True, **options)(fn)
+
+    return decorate
+
+
 #: Column kinds of the compiled formatter: "%.Nf" and "%.Ng".
 _KIND_FIXED = 0
 _KIND_GENERAL = 1
@@ -745,7 +1118,7 @@ _TWO53 = 9007199254740992.0
 _SPLITTER = 134217729.0
 
 
-@numba.njit(cache=True, inline="always")
+@_compiled(inline="always")
 def _product_error(a, b, hi):
     """The rounding error of ``hi = a * b``: a*b == hi + error exactly.
 
@@ -763,7 +1136,7 @@ def _product_error(a, b, hi):
     return ((a_hi * b_hi - hi) + a_hi * b_lo + a_lo * b_hi) + a_lo * b_lo
 
 
-@numba.njit(cache=True, inline="always")
+@_compiled(inline="always")
 def _round_scaled(hi, lo):
     """The integer nearest to the exact sum ``hi + lo``, ties to even.
 
@@ -781,7 +1154,7 @@ def _round_scaled(hi, lo):
     return q + np.int64((s > 0.0) | ((s == 0.0) & ((q & 1) == 1)))
 
 
-@numba.njit(cache=True, inline="always")
+@_compiled(inline="always")
 def _put_digits(buf, pos, value, width):
     """Write ``value`` (0 <= value < 10**19) in decimal, zero-padded to ``width`` (>= 1) digits; return the end.
 
@@ -813,7 +1186,7 @@ def _put_digits(buf, pos, value, width):
     return end
 
 
-@numba.njit(cache=True, inline="always")
+@_compiled(inline="always")
 def _put_fixed(buf, pos, x, prec):
     """Write ``"%.{prec}f" % x`` for finite x; return the new end, or -1 if it cannot be vouched for.
 
@@ -843,7 +1216,7 @@ def _put_fixed(buf, pos, x, prec):
     return _put_digits(buf, pos + 1, frac - carry * unit, prec)
 
 
-@numba.njit(cache=True, inline="always")
+@_compiled(inline="always")
 def _significand(a, prec, e2):
     """(q, exponent): finite a > 0 rounded to ``prec`` significant digits, ``q * 10**(exponent - prec + 1)``.
 
@@ -894,7 +1267,7 @@ def _significand(a, prec, e2):
     return np.int64(-1), np.int64(0)
 
 
-@numba.njit(cache=True, inline="always")
+@_compiled(inline="always")
 def _put_general(buf, pos, x, prec, e2):
     """Write ``"%.{prec}g" % x`` for finite x; return the new end, or -1 if it cannot be vouched for.
 
@@ -951,7 +1324,7 @@ def _put_general(buf, pos, x, prec, e2):
     return _put_digits(buf, pos + 2, abs(exponent), 2)
 
 
-@numba.njit(cache=True)
+@_compiled()
 def _format_block(data, bits, kinds, precs, buf, row_end, fallback):
     """Format the rows of ``data`` (float64, rows x columns) as CSV lines into ``buf``.
 

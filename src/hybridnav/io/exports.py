@@ -43,10 +43,11 @@ FORMATS = ("gpx", "kml", "geojson", "tsv")
 #: angles, IMU time stamp, prediction/update flag.
 NAV_TSV_COLUMNS = ("lat_deg", "lon_deg", "alt_hae_m", "vel_north_mps", "vel_east_mps", "vel_down_mps",
                    "roll_deg", "pitch_deg", "yaw_deg", "t_s", "update")
-#: The GPS record of the seed: time, date, lat, lon, alt, speed, track, fix, satellites; the
-#: last IMU time stamps used follow, one ``last_imu_t_s_<imu>`` column per IMU.
+#: The GPS record of the seed: time, date, lat, lon, alt, speed, track, fix, satellites, then
+#: the HDOP (added after the seed's columns); the last IMU time stamps used follow, one
+#: ``last_imu_t_s_<imu>`` column per IMU.
 GPS_TSV_COLUMNS = ("t_s", "date_yyyymmdd", "tod_s", "lat_deg", "lon_deg", "alt_hae_m", "speed_mps",
-                   "track_deg", "fix_quality", "num_sats")
+                   "track_deg", "fix_quality", "num_sats", "hdop")
 #: The IMU record of the seed: accelerations, angular rates, magnetic field, Euler angles,
 #: source device (its 1-based index in the scenario), sample counter, time stamp.
 IMU_TSV_COLUMNS = ("acc_x_mps2", "acc_y_mps2", "acc_z_mps2", "gyro_x_radps", "gyro_y_radps", "gyro_z_radps",
@@ -331,7 +332,8 @@ def gps_tsv_columns(gnss_columns, imu_times=None):
     Parameters
     ----------
     gnss_columns : dict of str to array_like
-        A generic GNSS CSV's columns (``num_sats`` may be an extra column).
+        A generic GNSS CSV's columns; ``fix_quality``, ``num_sats``, ``hdop`` and the velocity
+        are optional (NaN when absent).
     imu_times : dict of str to array_like, optional
         Per IMU name, its sample times (increasing): each fix gets ``last_imu_t_s_<imu>``, the
         time of that IMU's last sample at or before the fix (NaN when none), the seed's "last
@@ -345,7 +347,7 @@ def gps_tsv_columns(gnss_columns, imu_times=None):
     t = np.asarray(gnss_columns["t_s"], dtype=float)
     n = len(t)
     out = {name: _column_or_nan(gnss_columns, name, n) for name in ("t_s", "lat_deg", "lon_deg", "alt_hae_m",
-                                                                     "fix_quality", "num_sats")}
+                                                                     "fix_quality", "num_sats", "hdop")}
     vn = _column_or_nan(gnss_columns, "vel_north_mps", n)
     ve = _column_or_nan(gnss_columns, "vel_east_mps", n)
     out["speed_mps"] = np.hypot(vn, ve)

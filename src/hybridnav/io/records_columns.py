@@ -5,6 +5,9 @@ attitude; columns use NaN and, in the solution and reference files, degrees (con
 the edge, with :mod:`hybridnav.core.constants`).  Builders of columns from records loop over
 records once per column (records are Python objects anyway); readers of columns into records are
 for modest sizes (tests, GNSS fixes); the pipeline works on columns directly where speed matters.
+A column the record class has no field for is left out of the record, and a field a record
+lacks is a missing value of the column (``getattr(record, name, None)``), so the columns and the
+records may gain fields one at a time.
 """
 
 import math
@@ -23,10 +26,10 @@ def _value(x):
 
 
 def _column(records, field, scale=None):
-    """One float64 column from a record field (None -> NaN), optionally converted."""
+    """One float64 column from a record field (None or no such field -> NaN), optionally converted."""
     out = np.full(len(records), np.nan)
     for i, rec in enumerate(records):
-        v = getattr(rec, field)
+        v = getattr(rec, field, None)
         if v is not None:
             out[i] = float(v) if scale is None else scale(float(v))
     return out
@@ -35,9 +38,10 @@ def _column(records, field, scale=None):
 def imu_samples_from_columns(columns, device=None):
     """IMU CSV columns -> list of :class:`ImuSample` (optional columns absent or NaN -> None).
 
-    An extra ``counter`` column (the device's sample counter) becomes ``ImuSample.counter``.
+    An extra ``counter`` column (the device's sample counter) becomes ``ImuSample.counter``;
+    ``speed_mps`` becomes ``ImuSample.speed_mps`` (left out if the record has no such field).
     """
-    names = [n for n in IMU_CSV.known if n in columns]
+    names = [n for n in IMU_CSV.known if n in columns and n in ImuSample.FIELDS]
     n = len(columns["t_s"])
     out = []
     for i in range(n):
@@ -64,15 +68,19 @@ def gnss_fixes_from_columns(columns):
     """GNSS CSV columns -> list of :class:`GnssFix`.
 
     ``valid`` is ``fix_quality > 0`` when the file gives a quality, else True (a row with a
-    position is a fix).  ``alt_msl_m``, ``tod_s`` and the other NMEA-only fields are None.
+    position is a fix).  ``fix_quality`` and ``num_sats`` are integers; ``hdop`` and the
+    velocity sigmas ``sigma_vel_*_mps`` are read as they are.  ``alt_msl_m``, ``tod_s`` and the
+    other NMEA-only fields are None.
     """
-    names = [n for n in GNSS_CSV.known if n in columns]
+    names = [n for n in GNSS_CSV.known if n in columns and n in GnssFix.FIELDS]
     out = []
     for i in range(len(columns["t_s"])):
         values = {name: _value(columns[name][i]) for name in names}
         quality = values.get("fix_quality")
         if quality is not None:
             values["fix_quality"] = int(quality)
+        if values.get("num_sats") is not None:
+            values["num_sats"] = int(values["num_sats"])
         values["valid"] = True if quality is None else quality > 0
         out.append(GnssFix(**values))
     return out
@@ -82,7 +90,8 @@ def gnss_columns_from_fixes(fixes):
     """List of :class:`GnssFix` -> (GNSS CSV columns, number of fixes skipped).
 
     A fix without ``t_s``, ``lat_deg`` or ``lon_deg`` (no date, no position) cannot be a row of
-    the file and is skipped; the count is returned so the caller can report it.
+    the file and is skipped; the count is returned so the caller can report it.  An optional
+    column is written when some fix has it (``num_sats``, ``hdop``, ``sigma_vel_*_mps`` ...).
     """
     kept = [f for f in fixes if f.t_s is not None and f.lat_deg is not None and f.lon_deg is not None]
     columns = {name: _column(kept, name) for name in GNSS_CSV.required}
@@ -99,7 +108,10 @@ def gnss_columns_from_pos(pos):
     The same columns as ``gnss_columns_from_fixes(pos_to_fixes(pos))`` (the record path, kept
     for the other GNSS sources), built from the arrays without a record per epoch: the
     ``hybridnav run`` path for ``.pos`` files.  ``vel_down_mps = -vu``, ``sigma_down_m = sdu``,
-    ``fix_quality`` by :data:`hybridnav.sensors.rtklib.RTKLIB_Q_TO_GGA`.
+    ``fix_quality`` by :data:`hybridnav.sensors.rtklib.RTKLIB_Q_TO_GGA`, ``num_sats = ns``, the
+    velocity sigmas from ``sdvn``, ``sdve``, ``sdvu`` (``sigma_vel_down_mps = sdvu``; the record
+    path has them once :func:`~hybridnav.sensors.rtklib.pos_to_fixes` fills them); no ``hdop``
+    (a ``.pos`` has none).
     """
     from hybridnav.sensors.rtklib import RTKLIB_Q_TO_GGA
 
@@ -119,6 +131,9 @@ def gnss_columns_from_pos(pos):
         "sigma_north_m": get("sigma_north_m"), "sigma_east_m": get("sigma_east_m"),
         "sigma_down_m": get("sigma_up_m"),
         "fix_quality": lut[np.asarray(c["q"], dtype=np.int64)],
+        "num_sats": get("num_sats"), "hdop": np.full(n, np.nan),
+        "sigma_vel_north_mps": get("sigma_vel_north_mps"), "sigma_vel_east_mps": get("sigma_vel_east_mps"),
+        "sigma_vel_down_mps": get("sigma_vel_up_mps"),
     }
     columns = {name: all_columns[name] for name in GNSS_CSV.required}
     for name in GNSS_CSV.optional:

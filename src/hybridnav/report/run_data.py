@@ -126,10 +126,12 @@ class RunData:
         """The run end: ``run.json`` ``t_end_s``, else the last time in any file of the run."""
         if self.run_info is not None and "t_end_s" in self.run_info:
             return float(self.run_info["t_end_s"])
-        ends = [table["t_s"][-1] for table in self._tables() if len(table)]
+        ends = [table["t_s"][-1] for table in self.tables() if len(table)]
         return max(ends) if ends else self.t0_s
 
-    def _tables(self):
+    def tables(self):
+        """Every time-stamped table of the run but the IMU logs: the solutions, then the GNSS
+        fixes and the reference when present (a list of tables with a ``t_s`` column)."""
         tables = list(self.solutions.values())
         tables += [t for t in (self.gnss, self.reference) if t is not None]
         return tables
@@ -270,7 +272,7 @@ def load_run(run_dir):
     elif run.scenario is not None and run.scenario.simulated:
         run.t0_s, run.t0_source = run.scenario.run.t0_posix_s, "scenario run.t0_utc (simulated run)"
     else:
-        starts = [table["t_s"][0] for table in run._tables() if len(table)]
+        starts = [table["t_s"][0] for table in run.tables() if len(table)]
         starts += [table["t_s"][0] for table in run.imu_logs.values() if len(table)]
         run.t0_s, run.t0_source = float(min(starts)), "earliest sample in the run folder (estimate)"
         run.notes.append("run start estimated from the earliest sample (no run.json t0_s): outage "

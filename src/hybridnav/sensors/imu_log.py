@@ -423,11 +423,28 @@ def read_raw_imu_csv(path):
     return values, line, bad, n_lines
 
 
-def _line_blocks(f, chunk_rows, read_size):
+def line_blocks(f, chunk_rows, read_size):
     """Consecutive blocks of ``chunk_rows`` whole lines from a binary file: ``(bytes, first_line)``.
 
-    The last block holds the remaining lines (its last line may lack the newline).  Memory:
-    one block plus one read (a line longer than that is held whole); newlines are counted once.
+    The one block splitter of the chunked log readers (this module's raw IMU reader and
+    :mod:`hybridnav.io.csv_formats`).  The last block holds the remaining lines (its last line
+    may lack the newline).  Memory: one block plus one read (a line longer than that is held
+    whole); newlines are counted once.
+
+    Parameters
+    ----------
+    f : binary file object
+        Read from its current position with ``f.read(read_size)``.
+    chunk_rows : int
+        Lines per block (the last block may hold fewer).
+    read_size : int
+        Bytes per read [bytes].
+
+    Yields
+    ------
+    (bytes, int)
+        A block of whole lines and the 1-based line number of its first line, counted from the
+        position ``f`` had at the call.
     """
     parts = []  # the bytes read since the last cut, and their newline count
     n_newlines = 0
@@ -731,7 +748,7 @@ class ImuLogChunks:
     def _parsed(self, f, max_ms):
         rep = self.report
         read_size = max(1 << 16, 64 * self.chunk_rows)
-        for raw, first_line in _line_blocks(f, self.chunk_rows, read_size):
+        for raw, first_line in line_blocks(f, self.chunk_rows, read_size):
             values, line, bad, n_lines, max_ms = _parse_chunk(raw, first_line, max_ms)
             rep.lines += n_lines
             rep.rows += len(values)

@@ -51,7 +51,10 @@ reason.  *Ignored* (valid or harmless, just not decoded):
                         range (``bad_field:RMC.speed``, ``bad_field:GGA.lat``)
 
 *Warnings* (counted, the sentence is still decoded): ``too_long`` (longer than
-NMEA's 82 characters including ``$`` and CR LF, common in real receivers).
+NMEA's 82 characters including ``$`` and CR LF, common in real receivers);
+``gps_week_rollover`` (an RMC or ZDA date moved forward by 1024 weeks, see Dates
+below); ``void_rmc_date`` (counted by :class:`FixAssembler` when given the stats:
+the date of an RMC with status V set aside for the trusted date carried forward).
 
 gpsd test logs may declare ``# Delay-Cookie: <c> <seconds>``: the character ``c``
 marks write boundaries in the following lines and is removed before decoding (only
@@ -97,6 +100,37 @@ Dates: RMC and ZDA carry the date; a cycle without one inherits the last date
 seen, advanced by one day when its time of day went back by more than 12 h
 (midnight rollover).  A cycle seen before any date has ``t_s`` None.  Two-digit
 RMC years are read as 1980-2079.
+
+A date from an RMC with status V (navigation warning) is *untrusted*: it is used
+only while no trusted date (RMC with status A or empty, or ZDA) is known; after
+one, such a cycle inherits the trusted date (counted as ``void_rmc_date`` when it
+differs).  Receivers send garbage dates with V after a restart: the GP-320FW in
+gpsd's ``gp-320fw-2019-04-07-coldboot.log`` sends 2006-12-16 and 2010-09-25..30
+for about half a minute after its reboot; gpsd does the same (``processRMC`` in gpsd's
+``drivers/driver_nmea0183.c`` takes time and date only from status A RMCs, "the
+MTK3301, Royaltek RGM-3800 ... deliver bogus time values when the navigation
+warning bit is set"), and its ``.chk`` keeps the last good date over them.
+
+GPS week-number rollover.  GPS broadcasts its week number in 10 bits, so it wraps
+every 1024 weeks (7168 days, 19.6 years): on 1999-08-22 and again on 2019-04-07
+(GPS week 2048).  A receiver that does not resolve the wrap reports dates one
+1024-week era too early after it, i.e. from 1999-08-22 (GPS week 1024) on; the
+GP-320FW above reports ``220899`` on the true 2019-04-07.  Rule: a decoded RMC or
+ZDA date ``D`` with ``1999-08-22 <= D < pivot`` is moved to ``D + 7168 days`` and
+counted as the warning ``gps_week_rollover``.  The pivot is the earliest date
+the receiver can truly report (its firmware's build date, or the start of the
+recording era), ``NmeaReader(rollover_pivot_ymd=...)``; default
+:data:`DEFAULT_ROLLOVER_PIVOT_YMD` = 2000-01-01, which corrects a receiver for the
+true dates 2019-04-07 to 2019-08-17 and changes no genuine date of the gpsd
+corpus (its earliest is 2001-06-06, ``garmin48.log``) nor the classic
+NMEA example dated 1994-03-23; pass ``(2017, 1, 1)``, gpsd's choice, for a receiver
+known to be recent, or None to report dates as sent.  Dates before 1999-08-22 are
+never moved (not a single wrap: 1980-01-05/06 is the no-date placeholder of MTK
+receivers).  The idea is gpsd's (``gpsd_utc_resolve`` in ``gpsd/timebase.c``,
+gpsd 3.27: a UTC time before 2017-01-01 from a receiver whose leap-second count is
+above 17 is fast-forwarded 1024 weeks, the "WKRO bug"); gpsd skips that check when
+it replays a regression log, which is why its ``gp-320fw-2019-04-07-coldboot.log.chk``
+still reports ``1999-08-22T00:04:29Z`` where this reader gives 2019-04-07.
 """
 
 import math
@@ -106,6 +140,9 @@ from hybridnav.sensors.records import GnssFix
 
 MAX_SENTENCE_CHARS = 82  # NMEA 0183: including '$' and CR LF
 MAX_UNTERMINATED_BYTES = 4096  # longest run without LF the reader buffers
+GPS_ROLLOVER_DAYS = 7168  # 1024 weeks: the period of GPS's 10-bit week number
+GPS_WEEK_1024_YMD = (1999, 8, 22)  # where an unresolved 10-bit week falls back to
+DEFAULT_ROLLOVER_PIVOT_YMD = (2000, 1, 1)  # module docstring, "GPS week-number rollover"
 
 _HEX = "0123456789ABCDEF"
 
@@ -656,6 +693,10 @@ class NmeaReader:
     raw : bool
         Also return the valid sentences that have no decoder (GSV, TXT, proprietary,
         ``!AIVDM`` ...) as :class:`RawSentence` (still counted as ignored).
+    rollover_pivot_ymd : tuple of int or None
+        ``(year, month, day)``: RMC and ZDA dates from 1999-08-22 up to this one are
+        moved 1024 weeks forward (GPS week rollover, see the module docstring and
+        :func:`undo_week_rollover`); None reports dates as sent.
 
     Notes
     -----
@@ -664,9 +705,11 @@ class NmeaReader:
     lone CR are accepted too).
     """
 
-    def __init__(self, strict=False, stats=None, raw=False):
+    def __init__(self, strict=False, stats=None, raw=False,
+                 rollover_pivot_ymd=DEFAULT_ROLLOVER_PIVOT_YMD):
         self.strict = strict
         self.raw = raw
+        self.rollover_pivot_ymd = check_rollover_pivot(rollover_pivot_ymd)
         self.stats = stats if stats is not None else NmeaStats()
         self._tail = b""
         self._line_no = 0
@@ -894,7 +937,18 @@ class NmeaReader:
             self._reject("bad_field:%s.%s" % (kind, e.field), s)
             return
         _bump(st.decoded, kind)
+        if kind == "RMC" or kind == "ZDA":
+            self._undo_rollover(msg)
         out.append(msg)
+
+    def _undo_rollover(self, msg):
+        ymd = msg.date_ymd
+        if ymd is None or self.rollover_pivot_ymd is None:
+            return
+        fixed = undo_week_rollover(ymd, self.rollover_pivot_ymd)
+        if fixed != ymd:
+            msg.date_ymd = fixed
+            _bump(self.stats.warnings, "gps_week_rollover")
 
 
 # ---------------------------------------------------------------------------
@@ -922,6 +976,54 @@ def civil_from_days(z):
     d = doy - (153 * mp + 2) // 5 + 1
     m = mp + (3 if mp < 10 else -9)
     return (y + (m <= 2), m, d)
+
+
+_WEEK_1024_DAYS = days_from_civil(GPS_WEEK_1024_YMD[0], GPS_WEEK_1024_YMD[1], GPS_WEEK_1024_YMD[2])
+
+
+def check_rollover_pivot(pivot_ymd):
+    """Validate a rollover pivot ``(year, month, day)`` (or None); returns it.
+
+    Raises ``ValueError`` unless ``1999-08-22 < pivot <= 2019-04-07``: the corrected
+    window starts at GPS week 1024 and spans at most one 1024-week era.
+    """
+    if pivot_ymd is None:
+        return None
+    try:
+        y, m, d = pivot_ymd
+        y, m, d = int(y), int(m), int(d)
+    except (TypeError, ValueError):
+        y = m = d = 0
+    if not (1 <= m <= 12 and 1 <= d <= 31):
+        raise ValueError("rollover_pivot_ymd must be (year, month, day) or None, got %r" % (pivot_ymd,))
+    days = days_from_civil(y, m, d)
+    if not (_WEEK_1024_DAYS < days <= _WEEK_1024_DAYS + GPS_ROLLOVER_DAYS):
+        raise ValueError("rollover_pivot_ymd must lie after 1999-08-22 and not after 2019-04-07, got %r"
+                         % (pivot_ymd,))
+    return (y, m, d)
+
+
+def undo_week_rollover(date_ymd, pivot_ymd=DEFAULT_ROLLOVER_PIVOT_YMD):
+    """Undo a GPS week-number rollover in a receiver's date (module docstring).
+
+    Parameters
+    ----------
+    date_ymd : tuple of int
+        ``(year, month, day)`` as decoded from RMC or ZDA.
+    pivot_ymd : tuple of int
+        The earliest date the receiver can truly report (1999-08-22 < pivot <=
+        2019-04-07, see :func:`check_rollover_pivot`).
+
+    Returns
+    -------
+    tuple of int
+        ``date_ymd + 7168 days`` (1024 weeks) when ``1999-08-22 <= date_ymd < pivot``,
+        else ``date_ymd`` itself.
+    """
+    days = days_from_civil(date_ymd[0], date_ymd[1], date_ymd[2])
+    if _WEEK_1024_DAYS <= days < days_from_civil(pivot_ymd[0], pivot_ymd[1], pivot_ymd[2]):
+        return civil_from_days(days + GPS_ROLLOVER_DAYS)
+    return date_ymd
 
 
 # ---------------------------------------------------------------------------
@@ -974,14 +1076,18 @@ class FixAssembler:
     pairing : {"time", "thesis"}
         "time" (default) groups by the UTC time field; "thesis" is the seed's
         RMC-then-GGA two-state machine (THESIS.md section 3).  See the module docstring.
+    stats : NmeaStats or None
+        When given, the ``void_rmc_date`` warnings are counted in it (pass the reader's).
     """
 
-    def __init__(self, pairing="time"):
+    def __init__(self, pairing="time", stats=None):
         if pairing not in ("time", "thesis"):
             raise ValueError("pairing must be 'time' or 'thesis', got %r" % (pairing,))
         self.pairing = pairing
+        self.stats = stats
         self._cycle = None
         self._date = None  # (date_ymd, tod_s) of the last dated cycle
+        self._date_trusted = False  # whether self._date came from a trusted source
         self._rmc = None  # thesis state 1 when not None
 
     def push(self, msg):
@@ -1060,15 +1166,31 @@ class FixAssembler:
             zda = cyc.msgs.get("ZDA")
             if zda is not None and zda.date_ymd is not None and zda.tod_s is not None:
                 self._date = (zda.date_ymd, zda.tod_s)
+                self._date_trusted = True
             return []
         return [self._build(cyc, False)]
 
-    def _date_for(self, tod, date_ymd):
-        """Date of a cycle: its own, else the last one carried forward over midnight."""
+    def _date_for(self, tod, date_ymd, trusted=True):
+        """Date of a cycle: its own, else the last one carried forward over midnight.
+
+        An untrusted date (RMC status V) gives way to a trusted one carried forward
+        (module docstring, "Dates").
+        """
+        if date_ymd is not None and not trusted and self._date_trusted:
+            carried = self._carry(tod)
+            if carried is not None:
+                if carried != date_ymd and self.stats is not None:
+                    _bump(self.stats.warnings, "void_rmc_date")
+                return carried
         if date_ymd is not None:
             if tod is not None:
                 self._date = (date_ymd, tod)
+                self._date_trusted = trusted
             return date_ymd
+        return self._carry(tod)
+
+    def _carry(self, tod):
+        """The last date seen, moved over midnight when ``tod`` went round (updates it)."""
         last = self._date
         if last is None or tod is None:
             return None
@@ -1164,12 +1286,15 @@ class FixAssembler:
             fix.sigma_north_m = gst.sigma_lat_m
             fix.sigma_east_m = gst.sigma_lon_m
             fix.sigma_down_m = gst.sigma_alt_m
-        date = None
-        if rmc is not None and rmc.date_ymd is not None:
+        # the date: RMC status A (or empty), else ZDA, else RMC status V (untrusted)
+        date, trusted = None, True
+        if rmc is not None and rmc.date_ymd is not None and rmc.status_valid is not False:
             date = rmc.date_ymd
         elif zda is not None and zda.date_ymd is not None:
             date = zda.date_ymd
-        date = self._date_for(tod, date)
+        elif rmc is not None and rmc.date_ymd is not None:
+            date, trusted = rmc.date_ymd, False
+        date = self._date_for(tod, date, trusted)
         fix.date_ymd = date
         if date is not None and tod is not None:
             fix.t_s = days_from_civil(date[0], date[1], date[2]) * 86400.0 + tod
@@ -1180,7 +1305,8 @@ class FixAssembler:
 # ---------------------------------------------------------------------------
 # Convenience
 
-def iter_fixes(chunks, pairing="time", strict=False, stats=None):
+def iter_fixes(chunks, pairing="time", strict=False, stats=None,
+               rollover_pivot_ymd=DEFAULT_ROLLOVER_PIVOT_YMD):
     """Yield :class:`GnssFix` from an iterable of bytes chunks (reader + assembler).
 
     Parameters
@@ -1191,9 +1317,11 @@ def iter_fixes(chunks, pairing="time", strict=False, stats=None):
         Raise :class:`NmeaError` on the first rejected line.
     stats : NmeaStats or None
         Filled in as the stream is read.
+    rollover_pivot_ymd : tuple of int or None
+        GPS week rollover pivot, as in :class:`NmeaReader`.
     """
-    reader = NmeaReader(strict=strict, stats=stats)
-    asm = FixAssembler(pairing=pairing)
+    reader = NmeaReader(strict=strict, stats=stats, rollover_pivot_ymd=rollover_pivot_ymd)
+    asm = FixAssembler(pairing=pairing, stats=reader.stats)
     push = asm.push
     for chunk in chunks:
         try:
@@ -1215,10 +1343,12 @@ def iter_fixes(chunks, pairing="time", strict=False, stats=None):
         yield fix
 
 
-def decode_bytes(data, pairing="time", strict=False):
-    """Decode a whole byte string: returns ``(list_of_fixes, stats)``."""
+def decode_bytes(data, pairing="time", strict=False, rollover_pivot_ymd=DEFAULT_ROLLOVER_PIVOT_YMD):
+    """Decode a whole byte string: returns ``(list_of_fixes, stats)`` (arguments as in
+    :func:`iter_fixes`)."""
     stats = NmeaStats()
-    fixes = list(iter_fixes([data], pairing=pairing, strict=strict, stats=stats))
+    fixes = list(iter_fixes([data], pairing=pairing, strict=strict, stats=stats,
+                            rollover_pivot_ymd=rollover_pivot_ymd))
     return fixes, stats
 
 

@@ -36,7 +36,10 @@ class ImuSample(_Record):
     -9.81 m/s^2 on z when level and still).  ``roll_rad``/``pitch_rad``/
     ``yaw_rad`` are the device's own AHRS output in the device's stated
     convention (converted to NED ZYX by the pipeline, not here).
-    ``counter`` is the device's sample counter (the seed's timestamp).
+    ``counter`` is the device's sample counter (the seed's timestamp).  ``speed_mps`` is an
+    odometer / wheel speed forward [m/s] where the vehicle gives one; ``stale`` True marks a
+    repeated reading (a logger that wrote the last values again under a new time: no new
+    measurement, the time is kept).
     """
 
     FIELDS = (
@@ -45,7 +48,7 @@ class ImuSample(_Record):
         "gyro_x_radps", "gyro_y_radps", "gyro_z_radps",
         "mag_x_ut", "mag_y_ut", "mag_z_ut",
         "roll_rad", "pitch_rad", "yaw_rad",
-        "device", "counter", "t_rx_s",
+        "device", "counter", "t_rx_s", "speed_mps", "stale",
     )
 
 
@@ -58,7 +61,8 @@ class GnssFix(_Record):
     geoid_sep_m`` when both are known.  ``fix_quality`` follows GGA: 0 invalid,
     1 GPS, 2 DGPS, 3 PPS, 4 RTK fixed, 5 RTK float, 6 dead reckoning,
     7 manual, 8 simulation.  ``valid`` is False for RMC status V, quality 0 or
-    a GSA/GNS "no fix".  ``sigma_*_m`` are 1-sigma position errors (from GST).
+    a GSA/GNS "no fix".  ``sigma_*_m`` are 1-sigma position errors (from GST, RTKLIB);
+    ``sigma_vel_*_mps`` 1-sigma velocity errors where the receiver gives them.
     ``sentences`` names what the fix was built from (e.g. ``"RMC+GGA"``).
     """
 
@@ -69,6 +73,7 @@ class GnssFix(_Record):
         "fix_quality", "valid", "num_sats", "hdop", "vdop", "pdop",
         "sigma_north_m", "sigma_east_m", "sigma_down_m",
         "mag_var_deg", "talker", "sentences", "t_rx_s",
+        "sigma_vel_north_mps", "sigma_vel_east_mps", "sigma_vel_down_mps",
     )
 
 

@@ -829,7 +829,8 @@ def pos_to_fixes(pos):
     """Convert a :class:`PosSolution` to :class:`~hybridnav.sensors.records.GnssFix` records.
 
     ``fix_quality`` from :func:`gga_quality_from_rtklib_q`, ``valid = Q != 0``;
-    ``sigma_down_m = sdu`` (a standard deviation has no sign), ``vel_down_mps = -vu``;
+    ``sigma_down_m = sdu`` (a standard deviation has no sign), ``vel_down_mps = -vu``, the velocity
+    sigmas ``sdvn``, ``sdve``, ``sdvu`` where the file has them;
     ``speed_mps`` and ``track_deg`` (clockwise from north, in [0, 360)) from vn/ve when the
     file has velocities (the track is noise when the speed is near zero); ``alt_msl_m`` and
     ``geoid_sep_m`` are None (a ``.pos`` height is ellipsoidal unless the header says
@@ -873,6 +874,8 @@ def pos_to_fixes(pos):
         "num_sats": c["num_sats"].tolist(),
         "sigma_north_m": col("sigma_north_m"), "sigma_east_m": col("sigma_east_m"),
         "sigma_down_m": col("sigma_up_m"),
+        "sigma_vel_north_mps": col("sigma_vel_north_mps"), "sigma_vel_east_mps": col("sigma_vel_east_mps"),
+        "sigma_vel_down_mps": col("sigma_vel_up_mps"),
         "sentences": ["RTKLIB-POS"] * n,
     }
     names = GnssFix.FIELDS

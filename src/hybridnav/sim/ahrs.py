@@ -15,22 +15,17 @@ and the magnetic north direction (the measured field's horizontal part, so the
 filter only aligns heading to magnetic north).  Integrated with the exact
 quaternion increment of a constant rate over each step.  The frame is the
 magnetic NED frame: its yaw is the magnetic yaw (true yaw = magnetic yaw +
-declination, :func:`hybridnav.core.rotation.dcm_about_down`).
+declination, :func:`hybridnav.core.rotation.dcm_about_down`).  The filter itself
+is the portable streaming kernel :mod:`hybridnav.core.mahony` (the one the
+pipeline runs over raw IMUs); :func:`mahony_ahrs` runs it over a uniform log.
 """
 
 import math
 
 import numpy as np
 
-from hybridnav.core.rotation import (
-    dcm_from_euler,
-    dcm_from_quat,
-    euler_from_quat,
-    euler_nwu_to_ned,
-    quat_from_euler,
-    quat_multiply,
-    quat_normalize,
-)
+from hybridnav.core.mahony import STATE_SIZE, mahony_run
+from hybridnav.core.rotation import dcm_from_euler, euler_nwu_to_ned
 
 
 class AhrsError(ValueError):
@@ -71,22 +66,17 @@ def simulate_mag_b(roll_rad, pitch_rad, yaw_rad, field_n_ut, noise_ut, rng):
     return out + rng.normal(0.0, noise_ut, out.shape)
 
 
-def _initial_quat(acc, mag):
-    """Attitude from one accelerometer and magnetometer sample (levelling + compass)."""
-    roll = math.atan2(-acc[1], -acc[2])
-    pitch = math.atan2(acc[0], math.hypot(acc[1], acc[2]))
-    c = dcm_from_euler(roll, pitch, 0.0)
-    m_n = (c[0] * mag[0] + c[1] * mag[1] + c[2] * mag[2], c[3] * mag[0] + c[4] * mag[1] + c[5] * mag[2])
-    return quat_from_euler(roll, pitch, math.atan2(-m_n[1], m_n[0]))
-
-
 def mahony_ahrs(gyro_b, acc_b, mag_b, rate_hz, kp_radps, ki_radps2=0.0):
-    """Run the filter over samples; returns ZYX (roll, pitch, magnetic yaw) [rad] in NED.
+    """Run the filter over uniformly spaced samples; returns ZYX (roll, pitch, magnetic yaw) [rad] in NED.
+
+    The filter is :func:`hybridnav.core.mahony.mahony_run` (one implementation, compiled)
+    over sample numbers with ``tick_s = 1 / rate_hz``, so every step is exactly ``1 / rate_hz``.
 
     Parameters
     ----------
     gyro_b, acc_b, mag_b : (N, 3) arrays
-        Raw angular rate [rad/s], specific force [m/s^2], magnetic field (any unit).
+        Raw angular rate [rad/s], specific force [m/s^2], magnetic field (any unit; zero or
+        NaN rows: no magnetometer, the heading integrates the gyro).
     rate_hz : float
     kp_radps, ki_radps2 : float
         Proportional and integral gains of the error (unit vectors' cross product).
@@ -94,58 +84,21 @@ def mahony_ahrs(gyro_b, acc_b, mag_b, rate_hz, kp_radps, ki_radps2=0.0):
     Returns
     -------
     (roll_rad, pitch_rad, yaw_rad) : three (N,) arrays, the output after each sample
-    (the first is the accelerometer/compass initialisation).
+    (the first is the accelerometer/compass initialisation; NaN for a sample the kernel
+    skips: a non-finite gyro or accelerometer value).
     """
-    gyro = np.asarray(gyro_b, dtype=float).tolist()
-    acc = np.asarray(acc_b, dtype=float).tolist()
-    mag = np.asarray(mag_b, dtype=float).tolist()
-    n = len(gyro)
-    if not (len(acc) == n and len(mag) == n and n > 0):
-        raise AhrsError("gyro, accelerometer and magnetometer need the same number (> 0) of samples")
-    dt = 1.0 / rate_hz
-    q = _initial_quat(acc[0], mag[0])
-    ix = iy = iz = 0.0
+    gyro = np.ascontiguousarray(gyro_b, dtype=np.float64)
+    acc = np.ascontiguousarray(acc_b, dtype=np.float64)
+    mag = np.ascontiguousarray(mag_b, dtype=np.float64)
+    n = gyro.shape[0] if gyro.ndim == 2 else 0
+    if not (n > 0 and gyro.shape == (n, 3) and acc.shape == (n, 3) and mag.shape == (n, 3)):
+        raise AhrsError("gyro, accelerometer and magnetometer need the same shape (N > 0, 3), got %s, %s, %s"
+                        % (gyro.shape, acc.shape, mag.shape))
+    if not (rate_hz > 0.0 and math.isfinite(rate_hz)):
+        raise AhrsError("rate_hz: expected a positive finite rate, got %r" % (rate_hz,))
     out = np.empty((n, 3))
-    out[0] = euler_from_quat(q)
-    for k in range(1, n):
-        a = acc[k]
-        m = mag[k]
-        c = dcm_from_quat(q)
-        ex = ey = ez = 0.0
-        na = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-        if na > 0.0:
-            # measured up = f / |f| (f = -g at rest); estimated up = C_bn (0, 0, -1)
-            ux, uy, uz = a[0] / na, a[1] / na, a[2] / na
-            vx, vy, vz = -c[6], -c[7], -c[8]
-            ex += uy * vz - uz * vy
-            ey += uz * vx - ux * vz
-            ez += ux * vy - uy * vx
-        nm = math.sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2])
-        if nm > 0.0:
-            mx, my, mz = m[0] / nm, m[1] / nm, m[2] / nm
-            # reference: the measured field in n with its east part removed (magnetic north)
-            hn = c[0] * mx + c[1] * my + c[2] * mz
-            he = c[3] * mx + c[4] * my + c[5] * mz
-            hd = c[6] * mx + c[7] * my + c[8] * mz
-            bn = math.sqrt(hn * hn + he * he)
-            wx = c[0] * bn + c[6] * hd  # C_bn (bn, 0, hd)
-            wy = c[1] * bn + c[7] * hd
-            wz = c[2] * bn + c[8] * hd
-            ex += my * wz - mz * wy
-            ey += mz * wx - mx * wz
-            ez += mx * wy - my * wx
-        ix += ki_radps2 * ex * dt
-        iy += ki_radps2 * ey * dt
-        iz += ki_radps2 * ez * dt
-        g = gyro[k]
-        wx = g[0] + kp_radps * ex + ix
-        wy = g[1] + kp_radps * ey + iy
-        wz = g[2] + kp_radps * ez + iz
-        angle = math.sqrt(wx * wx + wy * wy + wz * wz) * dt
-        if angle > 0.0:
-            s = math.sin(0.5 * angle) / (angle / dt)
-            q = quat_normalize(quat_multiply(q, (math.cos(0.5 * angle), wx * s, wy * s, wz * s)))
-        out[k] = euler_from_quat(q)
+    mahony_run(np.zeros(STATE_SIZE), np.arange(n, dtype=np.float64), gyro, acc, mag, 0, n,
+               float(kp_radps), float(ki_radps2), 1.0 / float(rate_hz), out)
     return out[:, 0], out[:, 1], out[:, 2]
 
 

@@ -19,7 +19,7 @@ from hybridnav.sim.trajectory import DEFAULT_RATE_HZ, build_trajectory, sample
 
 IMU_COLUMNS = (
     "t_s", "acc_x_mps2", "acc_y_mps2", "acc_z_mps2", "gyro_x_radps", "gyro_y_radps", "gyro_z_radps",
-    "mag_x_ut", "mag_y_ut", "mag_z_ut", "roll_rad", "pitch_rad", "yaw_rad", "counter",
+    "mag_x_ut", "mag_y_ut", "mag_z_ut", "roll_rad", "pitch_rad", "yaw_rad", "counter", "speed_mps",
 )
 
 
@@ -45,14 +45,17 @@ class SimResult:
         self.seed = seed
 
 
-def simulate_imu(traj, rate_hz, model, rng, device_name, mag_field_n_ut):
+def simulate_imu(traj, rate_hz, model, rng, device_name, mag_field_n_ut, odometer=(0.05, 0.002)):
     """One IMU's log at ``rate_hz`` (a divisor of the trajectory rate) as columns.
 
     Raw accelerometer and gyro from :func:`~hybridnav.sim.imu_errors.apply_errors`,
     magnetometer ``C_bn m_n`` plus noise, and the device's AHRS output
     (:func:`~hybridnav.sim.ahrs.mahony_ahrs`) in its Euler convention.  The raw
     triads stay in the records' forward-right-down body axes whatever the
-    device's Euler convention (as the generic IMU CSV, docs/formats.md).
+    device's Euler convention (as the generic IMU CSV, docs/formats.md).  The vehicle's
+    odometer (a wheel speed) rides with the IMU: ``speed_mps`` is the along-track speed times
+    ``1 + scale_error`` plus white noise, ``odometer = (noise_mps, scale_error)`` (drawn after
+    every other error, so the IMU's own errors do not depend on it).
     """
     model = get_model(model)
     sub = sample(traj, rate_hz)
@@ -60,6 +63,8 @@ def simulate_imu(traj, rate_hz, model, rng, device_name, mag_field_n_ut):
     mag = simulate_mag_b(sub.roll_rad, sub.pitch_rad, sub.yaw_rad, mag_field_n_ut, model.mag_noise_ut, rng)
     roll, pitch, yaw = mahony_ahrs(gyro, acc, mag, rate_hz, model.ahrs_kp_radps, model.ahrs_ki_radps2)
     roll, pitch, yaw = to_device_convention(roll, pitch, yaw, model.euler_convention)
+    noise_mps, scale_error = odometer
+    speed = sub.speed_mps * (1.0 + scale_error) + rng.normal(0.0, noise_mps, len(sub.t_s))
     cols = {
         "t_s": traj.t0_s + sub.t_s,
         "acc_x_mps2": acc[:, 0], "acc_y_mps2": acc[:, 1], "acc_z_mps2": acc[:, 2],
@@ -67,6 +72,7 @@ def simulate_imu(traj, rate_hz, model, rng, device_name, mag_field_n_ut):
         "mag_x_ut": mag[:, 0], "mag_y_ut": mag[:, 1], "mag_z_ut": mag[:, 2],
         "roll_rad": np.asarray(roll), "pitch_rad": np.asarray(pitch), "yaw_rad": np.asarray(yaw),
         "counter": np.arange(len(sub.t_s)),
+        "speed_mps": speed,
     }
     cols["device"] = device_name
     cols["euler_convention"] = model.euler_convention
@@ -89,7 +95,7 @@ def _decimal_year(t_s):
 
 
 def simulate(start, segments, imus, gnss_model=None, seed=0, t0_s=0.0, rate_hz=DEFAULT_RATE_HZ,
-             mag_field_n_ut=None):
+             mag_field_n_ut=None, odometers=None):
     """Simulate a drive: truth, IMUs and GNSS.
 
     Parameters
@@ -104,6 +110,8 @@ def simulate(start, segments, imus, gnss_model=None, seed=0, t0_s=0.0, rate_hz=D
         Truth rate; every IMU rate must divide it.
     mag_field_n_ut : (3,) or None
         NED field [uT]; None takes the World Magnetic Model at the start point and date.
+    odometers : dict name -> (noise_mps, scale_error), optional
+        Each IMU's odometer errors (:func:`simulate_imu`; default 0.05 m/s and 0.2 %).
 
     Returns
     -------
@@ -120,5 +128,6 @@ def simulate(start, segments, imus, gnss_model=None, seed=0, t0_s=0.0, rate_hz=D
     fixes = simulate_gnss(traj, gnss_model, np.random.default_rng(streams[0]))
     imu = {}
     for (name, (model, imu_rate_hz)), stream in zip(imus.items(), streams[1:]):
-        imu[name] = simulate_imu(traj, imu_rate_hz, model, np.random.default_rng(stream), name, mag_field_n_ut)
+        odo = (odometers or {}).get(name, (0.05, 0.002))
+        imu[name] = simulate_imu(traj, imu_rate_hz, model, np.random.default_rng(stream), name, mag_field_n_ut, odo)
     return SimResult(traj, imu, fixes, nmea_text(fixes), mag_field_n_ut, seed)

@@ -1,0 +1,596 @@
+"""The strapdown INS/GNSS runtime as one compiled event loop: raw IMU samples and GNSS fixes in, solution rows out.
+
+:func:`ins15_run` takes a block of IMU sample rows and the fix table of one filter
+(:mod:`hybridnav.core.stream`) and does, sample by sample, everything between the sensors and
+the filter steps of :mod:`hybridnav.core.ins15_filter`; the host
+(:class:`hybridnav.fusion.runners.Ins15Runner`) calls it for a whole log or for one sample at
+a time (a live source), with the same arithmetic.
+
+Per IMU sample, in this order:
+
+1. **Checks**: a sample with a non-finite time, rate or specific force, a stale one (a repeated
+   reading, ``IM_STALE``) or one whose time does not increase is counted and not used; time
+   stays continuous (the next kept sample is integrated over the whole interval, the
+   trapezoidal rule interpolating the rates across the gap).  A step longer than
+   ``jump_factor`` nominal periods (times the rows it spans) is counted as a time jump.
+2. **Stationary detector** (Groves section 16.2.2, moving variance): static when, over the last
+   ``window`` kept samples, the standard deviation of ``|f|`` is below ``static_acc_std``, its
+   mean within ``static_acc_tol`` of gravity, and the standard deviation of ``|omega|`` below
+   ``static_gyro_std`` and its mean below ``static_gyro_mean_max``; held after ``hold``
+   consecutive static samples.  While held, the static run's mean specific force and rate (from
+   the window of its first sample on) are kept for the alignment.
+3. **Initialisation** at the first kept sample at or after the first fix allowed to start the
+   filter (fixes measured before the first sample are not used): the fix's position, its
+   velocity (or zero), roll and pitch levelled from the window-mean specific force, the heading
+   unknown.
+4. **Propagation** (and its row), then, at an *event* sample (a fix due, the constraint grid,
+   the AHRS-aiding grid): re-anchoring when due and the smoother's epoch; each fix due, its
+   position carried over the lag from its measurement time to the sample with its own velocity
+   (or the filter's, Groves eq. 2.111, first order) and applied through the chi-square gate,
+   then its velocity (before the heading is known they reset position and velocity, and a
+   velocity faster than the heading speed gives the heading; gate-rejected fixes go to the
+   re-acquisition); on the constraint grid (every ``constraint_interval_s``) ZUPT and ZARU when
+   the detector holds static and the filter's own horizontal speed is below
+   ``static_max_speed`` (static alignment while the heading is unknown), else the non-holonomic
+   constraint and the odometer; on the AHRS grid the device's attitude (or yaw) as a
+   measurement (it gives the heading when none is known); then the row again.
+
+The loop returns to the host only for a declination it needs (``EVENT_DECLINATION``, the WMM
+at the initialising fix, when AHRS aiding is on) and for a full smoother history
+(``EVENT_HISTORY_FULL``); both happen before anything of the sample is changed, so the host
+resumes at that sample.  Portable (``math`` and ``hybridnav.core.*``), numba-compatible.
+"""
+
+import math
+
+from hybridnav.core import ins15 as k
+from hybridnav.core import ins15_filter as f
+from hybridnav.core import measurements as meas
+from hybridnav.core._jit import jit
+from hybridnav.core.constants import DEG_RAD, RAD_DEG
+from hybridnav.core.earth import radii_of_curvature
+from hybridnav.core.rotation import euler_nwu_to_ned
+from hybridnav.core.status import STATUS_GATE_REJECTED, STATUS_OK
+from hybridnav.core.stream import (
+    EVENT_DECLINATION,
+    EVENT_DONE,
+    EVENT_HISTORY_FULL,
+    FX_ALT,
+    FX_DECL,
+    FX_LAT,
+    FX_LON,
+    FX_SIG,
+    FX_SIGV,
+    FX_SIZE,
+    FX_T,
+    FX_USE,
+    FX_VEL,
+    IM_ACC,
+    IM_EULER,
+    IM_GYRO,
+    IM_SIZE,
+    IM_SPEED,
+    IM_STALE,
+    IM_T,
+    USE_INIT,
+    USE_UPDATE,
+)
+
+# integer settings (icfg)
+IC_NHC = 0
+IC_ZUPT = 1
+IC_ZARU = 2
+IC_ODOMETER = 3
+IC_USE_VEL = 4  # apply GNSS velocities
+IC_AHRS = 5  # AHRS_OFF, AHRS_YAW, AHRS_ATTITUDE
+IC_NWU = 6  # the device reports its AHRS angles in NWU
+IC_DECL_FROM_FIX = 7  # 1: the declination of the initialising fix (WMM); 0: CF_DECL
+IC_WINDOW = 8  # stationary-detector window [kept samples] (<= RING_MAX)
+IC_HOLD = 9  # consecutive static samples before the detector holds
+IC_SIZE = 10
+AHRS_OFF = 0
+AHRS_YAW = 1
+AHRS_ATTITUDE = 2
+
+# float settings (cfg)
+CF_CONSTRAINT_S = 0  # constraint grid interval [s]
+CF_AHRS_S = 1  # AHRS-aiding grid interval [s]
+CF_STEP_LIMIT_S = 2  # jump_factor / rate: a longer step (per row spanned) is a time jump
+CF_STATIC_ACC_STD = 3
+CF_STATIC_ACC_TOL = 4
+CF_GRAVITY = 5  # the detector's gravity [m/s^2]
+CF_STATIC_GYRO_STD = 6
+CF_STATIC_GYRO_MEAN_MAX = 7
+CF_STATIC_MAX_SPEED = 8
+CF_NHC_LATERAL = 9  # [m/s]
+CF_NHC_VERTICAL = 10
+CF_ZUPT = 11  # [m/s]
+CF_ZARU = 12  # [rad/s]
+CF_ODOMETER = 13  # [m/s]
+CF_AHRS_TILT = 14  # [rad]
+CF_AHRS_YAW = 15  # [rad]
+CF_DECL = 16  # fixed declination [rad]
+CF_SIG_H_DEFAULT = 17  # GNSS horizontal sigma when the fix gives none [m]
+CF_SIG_D_DEFAULT = 18  # ... vertical [m]
+CF_SIG_FLOOR = 19  # lower bound of every position sigma [m]
+CF_SIGV_DEFAULT = 20  # GNSS velocity sigma when the fix gives none [m/s]
+CF_SIGV_FLOOR = 21
+CF_INIT_SIG_POS_MIN = 22  # the initial position sigma is the fix's, at least this [m]
+CF_INIT_SIG_VEL = 23  # [m/s]
+CF_INIT_SIG_TILT = 24  # [rad]
+CF_INIT_SIG_YAW = 25  # [rad]
+CF_BG_SIGMA0 = 26  # turn-on bias and scale-factor sigmas
+CF_BA_SIGMA0 = 27
+CF_SG_SIGMA0 = 28
+CF_SA_SIGMA0 = 29
+CF_LEVER = 30  # 3: IMU -> antenna in body axes [m]
+CF_RATE_HZ = 33  # nominal IMU rate (the static gyro-bias sigma)
+CF_SIZE = 34
+
+# runtime floats (st)
+ES_T_KEPT = 0  # time of the last kept sample
+ES_MAX_STEP = 1
+ES_T_FIRST = 2  # first kept sample
+ES_T_INIT = 3
+ES_T_HEADING = 4  # when the heading became known (NaN: not yet)
+ES_T_NEXT_GRID = 5
+ES_T_NEXT_AHRS = 6
+ES_RUN_SUM = 7  # 6: static run sums of gyro (3) and specific force (3)
+ES_SIZE = 13
+
+# runtime ints (ist)
+EI_RAW = 0  # rows seen
+EI_LAST_RAW = 1  # row of the last kept sample
+EI_KEPT = 2
+EI_STATIC_RUN = 3
+EI_HELD = 4  # the last kept sample was held static
+EI_RUN_N = 5  # samples in the static run sums
+EI_NONFINITE = 6
+EI_STALE = 7
+EI_BACKWARDS = 8
+EI_JUMPS = 9
+EI_NEXT_FIX = 10
+EI_EVENT_FIX = 11
+EI_FIXES_BEFORE_START = 12  # measured before the first sample
+EI_FIXES_BEFORE_INIT = 13  # due before the filter could start (not allowed to start it)
+EI_POS_UPDATES = 14
+EI_VEL_UPDATES = 15
+EI_GATE_REJECTIONS = 16  # GNSS fixes the gate refused (and re-acquisition did not take)
+EI_RESETS = 17
+EI_NHC = 18
+EI_ZUPT = 19
+EI_ZARU = 20
+EI_ODOMETER = 21
+EI_ATTITUDE = 22
+EI_CONSTRAINT_REJECTIONS = 23
+EI_STATIC_ALIGNMENTS = 24
+EI_NO_ROOM = 25  # smoother history full events
+EI_FAIL = 26  # + status (9): updates that failed for another reason than the gate
+EI_PROPAGATE_FAIL = 35  # + status (9): samples whose propagation failed (not used)
+EI_SIZE = 44
+
+RING_MAX = 1024
+RING_COLS = 8  # gyro (3), specific force (3), |f|, |omega| of the last `window` kept samples
+SMOOTHER_MARGIN = 4  # epochs one sample may open (at most two: an interval, an update time)
+
+
+@jit
+def _window_stats(ring, w, count):
+    """Means and population standard deviations of ``|f|`` and ``|omega|`` over the ring (two passes)."""
+    sa = 0.0
+    sg = 0.0
+    for r in range(w):
+        sa += ring[r * RING_COLS + 6]
+        sg += ring[r * RING_COLS + 7]
+    a_mean = sa / w
+    g_mean = sg / w
+    va = 0.0
+    vg = 0.0
+    for r in range(w):
+        da = ring[r * RING_COLS + 6] - a_mean
+        dg = ring[r * RING_COLS + 7] - g_mean
+        va += da * da
+        vg += dg * dg
+    return a_mean, math.sqrt(va / w), g_mean, math.sqrt(vg / w)
+
+
+@jit
+def _ring_mean(ring, w, kept, col):
+    """Mean of ring column ``col`` (3 columns from it) over the last ``min(kept, w)`` kept samples,
+    summed oldest first."""
+    nn = kept if kept < w else w
+    first = (kept - nn) % w
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    for q in range(nn):
+        r = (first + q) % w
+        s0 += ring[r * RING_COLS + col]
+        s1 += ring[r * RING_COLS + col + 1]
+        s2 += ring[r * RING_COLS + col + 2]
+    c = float(nn)
+    return s0 / c, s1 / c, s2 / c
+
+
+@jit
+def _detect(cfg, icfg, st, ist, ring, gx, gy, gz, ax, ay, az):
+    """Step 2 for a kept sample: the ring, the window test, the hold and the static-run sums.
+    Returns True when the detector holds static."""
+    w = icfg[IC_WINDOW]
+    c = ist[EI_KEPT]
+    r = c % w
+    o = r * RING_COLS
+    ring[o] = gx
+    ring[o + 1] = gy
+    ring[o + 2] = gz
+    ring[o + 3] = ax
+    ring[o + 4] = ay
+    ring[o + 5] = az
+    ring[o + 6] = math.sqrt(ax * ax + ay * ay + az * az)
+    ring[o + 7] = math.sqrt(gx * gx + gy * gy + gz * gz)
+    ist[EI_KEPT] = c + 1
+    still = False
+    if c + 1 >= w:
+        a_mean, a_std, g_mean, g_std = _window_stats(ring, w, c + 1)
+        still = (a_std < cfg[CF_STATIC_ACC_STD] and abs(a_mean - cfg[CF_GRAVITY]) < cfg[CF_STATIC_ACC_TOL]
+                 and g_std < cfg[CF_STATIC_GYRO_STD] and g_mean < cfg[CF_STATIC_GYRO_MEAN_MAX])
+    if still:
+        ist[EI_STATIC_RUN] += 1
+    else:
+        ist[EI_STATIC_RUN] = 0
+    held = ist[EI_STATIC_RUN] >= icfg[IC_HOLD]
+    if held:
+        if ist[EI_HELD] == 0:
+            # a static run starts: its sums start with the window of its first held sample
+            for a in range(6):
+                s = 0.0
+                for q in range(w):
+                    s += ring[((r + 1 + q) % w) * RING_COLS + a]
+                st[ES_RUN_SUM + a] = s
+            ist[EI_RUN_N] = w
+        else:
+            for a in range(6):
+                st[ES_RUN_SUM + a] += ring[o + a]
+            ist[EI_RUN_N] += 1
+    ist[EI_HELD] = 1 if held else 0
+    return held
+
+
+@jit
+def _shift_geodetic_deg(lat_deg, lon_deg, alt_hae_m, vn, ve, vd, dt_s):
+    """The point reached from ``(lat, lon, h)`` moving at the NED velocity for ``dt_s`` (Groves eq.
+    2.111, first order): a fix carried from its measurement time to the sample it is applied at."""
+    if dt_s == 0.0:
+        return lat_deg, lon_deg, alt_hae_m
+    lat = lat_deg * DEG_RAD
+    r_n, r_e = radii_of_curvature(lat)
+    d_lat = vn * dt_s / (r_n + alt_hae_m)
+    d_lon = ve * dt_s / ((r_e + alt_hae_m) * math.cos(lat))
+    return lat_deg + d_lat * RAD_DEG, lon_deg + d_lon * RAD_DEG, alt_hae_m - vd * dt_s
+
+
+@jit
+def _count_gnss(ist, out, counter):
+    """Count one GNSS outcome (``ins15_filter.OUT_*``) under ``counter`` (position or velocity)."""
+    if out == f.OUT_REJECTED:
+        ist[EI_GATE_REJECTIONS] += 1
+    elif out >= f.OUT_FAILED:
+        ist[EI_FAIL + out - f.OUT_FAILED] += 1
+    else:
+        ist[counter] += 1
+        if out == f.OUT_RESET:
+            ist[EI_RESETS] += 1
+
+
+@jit
+def _apply_fixes(cfg, icfg, st, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hist, fix, j_end, t, gx, gy, gz):
+    """The fixes due at sample time ``t`` (from ``EI_NEXT_FIX`` to ``j_end``): position, then
+    velocity (module docstring, step 4).  Returns True when any changed the state."""
+    changed = False
+    la0 = cfg[CF_LEVER]
+    la1 = cfg[CF_LEVER + 1]
+    la2 = cfg[CF_LEVER + 2]
+    j = ist[EI_NEXT_FIX]
+    while j < j_end:
+        o = j * FX_SIZE
+        j += 1
+        if (int(fix[o + FX_USE]) & USE_UPDATE) == 0:
+            continue
+        vn = fix[o + FX_VEL]
+        ve = fix[o + FX_VEL + 1]
+        vd = fix[o + FX_VEL + 2]
+        # a velocity needs its north and east components (RMC speed and course have no down one)
+        vel_ok = math.isfinite(vn) and math.isfinite(ve)
+        sn = fix[o + FX_SIG]
+        se = fix[o + FX_SIG + 1]
+        sd = fix[o + FX_SIG + 2]
+        if not (math.isfinite(sn) and math.isfinite(se)):
+            sn = cfg[CF_SIG_H_DEFAULT]
+            se = cfg[CF_SIG_H_DEFAULT]
+        if not math.isfinite(sd):
+            sd = cfg[CF_SIG_D_DEFAULT]
+        floor = cfg[CF_SIG_FLOOR]
+        # the position carried from its measurement time to this sample
+        if vel_ok:
+            cvn = vn
+            cve = ve
+            cvd = vd if math.isfinite(vd) else nom[k.NOM_VEL + 2]
+        else:
+            cvn = nom[k.NOM_VEL]
+            cve = nom[k.NOM_VEL + 1]
+            cvd = nom[k.NOM_VEL + 2]
+        lat, lon, alt = _shift_geodetic_deg(fix[o + FX_LAT], fix[o + FX_LON], fix[o + FX_ALT], cvn, cve, cvd,
+                                            t - fix[o + FX_T])
+        out = f.update_gnss_position(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, lat * DEG_RAD, lon * DEG_RAD, alt,
+                                     max(sn, floor), max(se, floor), max(sd, floor), la0, la1, la2, hist)
+        _count_gnss(ist, out, EI_POS_UPDATES)
+        changed = True
+        if icfg[IC_USE_VEL] == 0 or not vel_ok:
+            continue
+        svn = fix[o + FX_SIGV]
+        sve = fix[o + FX_SIGV + 1]
+        svd = fix[o + FX_SIGV + 2]
+        vfloor = cfg[CF_SIGV_FLOOR]
+        svn = max(cfg[CF_SIGV_DEFAULT] if math.isnan(svn) else svn, vfloor)
+        sve = max(cfg[CF_SIGV_DEFAULT] if math.isnan(sve) else sve, vfloor)
+        svd = max(cfg[CF_SIGV_DEFAULT] if math.isnan(svd) else svd, vfloor)
+        out = f.update_gnss_velocity(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, vn, ve, vd, svn, sve, svd,
+                                     la0, la1, la2, gx, gy, gz, hist)
+        _count_gnss(ist, out, EI_VEL_UPDATES)
+        if out == f.OUT_HEADING_INIT and not math.isfinite(st[ES_T_HEADING]):
+            st[ES_T_HEADING] = t
+    ist[EI_NEXT_FIX] = j_end
+    return changed
+
+
+@jit
+def _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, kind, counter, hist, t):
+    """One constraint update through the gate, counted under ``counter``."""
+    stc = f.update_constraint(fcfg, fs, nom, P, n, phi, scr, m, gate[m], rq, kind, t, hist)
+    if stc == STATUS_OK:
+        ist[counter] += 1
+    elif stc == STATUS_GATE_REJECTED:
+        ist[EI_CONSTRAINT_REJECTIONS] += 1
+    else:
+        ist[EI_FAIL + stc] += 1
+
+
+@jit
+def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, gate, rq, c_vb, hist, t, held,
+                      speed_mps):
+    """The constraint of a grid sample (module docstring, step 4)."""
+    z = scr[1]
+    H = scr[2]
+    R = scr[3]
+    vn = nom[k.NOM_VEL]
+    ve = nom[k.NOM_VEL + 1]
+    aligned = fs[f.FS_HEADING] == 1.0
+    if held and math.sqrt(vn * vn + ve * ve) < cfg[CF_STATIC_MAX_SPEED]:
+        if not aligned:
+            rn = float(ist[EI_RUN_N])
+            f.align_static(fcfg, fs, nom, P, n, st[ES_RUN_SUM + 3] / rn, st[ES_RUN_SUM + 4] / rn,
+                           st[ES_RUN_SUM + 5] / rn, st[ES_RUN_SUM] / rn, st[ES_RUN_SUM + 1] / rn,
+                           st[ES_RUN_SUM + 2] / rn, rn, cfg[CF_RATE_HZ])
+            ist[EI_STATIC_ALIGNMENTS] += 1
+        if icfg[IC_ZUPT] == 1:
+            m = meas.zero_velocity(nom, n, cfg[CF_ZUPT], z, H, R)
+            _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ZUPT, EI_ZUPT, hist, t)
+        if icfg[IC_ZARU] == 1 and aligned:
+            g0, g1, g2 = _ring_mean(ring, icfg[IC_WINDOW], ist[EI_KEPT], 0)
+            m = meas.zero_angular_rate(nom, n, g0, g1, g2, cfg[CF_ZARU], z, H, R)
+            _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ZARU, EI_ZARU, hist, t)
+        return True
+    if not aligned:
+        return False
+    changed = False
+    if icfg[IC_NHC] == 1:
+        m = meas.non_holonomic(nom, n, c_vb, cfg[CF_NHC_LATERAL], cfg[CF_NHC_VERTICAL], z, H, R)
+        _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_NHC, EI_NHC, hist, t)
+        changed = True
+    if icfg[IC_ODOMETER] == 1 and math.isfinite(speed_mps):
+        m = meas.odometer_speed(nom, n, c_vb, speed_mps, cfg[CF_ODOMETER], z, H, R)
+        _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ODOMETER, EI_ODOMETER, hist, t)
+        changed = True
+    return changed
+
+
+@jit
+def _ahrs_aiding(cfg, icfg, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hist, t, roll, pitch, yaw):
+    """The device's AHRS attitude (``AHRS_ATTITUDE``) or yaw (``AHRS_YAW``) as a measurement (module
+    docstring); its yaw is magnetic: the declination turns it to true north.  Before the heading
+    is known the yaw sets it.  Returns True when the state changed."""
+    if not (math.isfinite(roll) and math.isfinite(pitch) and math.isfinite(yaw)):
+        return False
+    if icfg[IC_NWU] == 1:
+        roll, pitch, yaw = euler_nwu_to_ned(roll, pitch, yaw)
+    yaw = yaw + fs[f.FS_DECL]
+    if fs[f.FS_HEADING] != 1.0:
+        f.set_heading(fs, nom, P, n, yaw, cfg[CF_AHRS_YAW])
+        return True
+    use_tilt = 1 if icfg[IC_AHRS] == AHRS_ATTITUDE else 0
+    m = meas.attitude_euler(nom, n, roll, pitch, yaw, cfg[CF_AHRS_TILT], cfg[CF_AHRS_TILT], cfg[CF_AHRS_YAW],
+                            use_tilt, use_tilt, 1, scr[1], scr[2], scr[3])
+    _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ATTITUDE, EI_ATTITUDE, hist, t)
+    return True
+
+
+@jit
+def _initialise(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, prm, phi, hist,
+                fix, j, t, decl):
+    """Step 3 at sample time ``t`` from fix ``j``: position, velocity (or zero), levelled roll and
+    pitch from the window-mean specific force, heading unknown."""
+    o = j * FX_SIZE
+    a0, a1, a2 = _ring_mean(ring, icfg[IC_WINDOW], ist[EI_KEPT], 3)
+    roll, pitch = k.level_from_accel(a0, a1, a2)
+    vn = fix[o + FX_VEL]
+    ve = fix[o + FX_VEL + 1]
+    vd = fix[o + FX_VEL + 2]
+    if not (math.isfinite(vn) and math.isfinite(ve)):
+        vn = 0.0
+        ve = 0.0
+    if not math.isfinite(vd):
+        vd = 0.0
+    s = cfg[CF_INIT_SIG_POS_MIN]
+    for i in range(3):
+        sig = fix[o + FX_SIG + i]
+        if not math.isfinite(sig):
+            sig = cfg[CF_SIG_H_DEFAULT] if i < 2 else cfg[CF_SIG_D_DEFAULT]
+        sig = max(sig, cfg[CF_SIG_FLOOR])
+        if sig > s:
+            s = sig
+    f.filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t, fix[o + FX_LAT],
+                        fix[o + FX_LON], fix[o + FX_ALT], vn, ve, vd, roll, pitch, math.nan, s,
+                        cfg[CF_INIT_SIG_VEL], cfg[CF_INIT_SIG_TILT], cfg[CF_INIT_SIG_YAW], cfg[CF_BG_SIGMA0],
+                        cfg[CF_BA_SIGMA0], cfg[CF_SG_SIGMA0], cfg[CF_SA_SIGMA0])
+    fs[f.FS_DECL] = decl
+    st[ES_T_INIT] = t
+    st[ES_T_NEXT_GRID] = t + cfg[CF_CONSTRAINT_S]
+    st[ES_T_NEXT_AHRS] = t
+
+
+@jit
+def _init_candidate(fix, nfix, j, t, first):
+    """The fix that would start the filter at a sample at ``t`` (-1: none): the first allowed to
+    (``USE_INIT``) among those due, not before ``t`` for the first sample."""
+    while j < nfix and fix[j * FX_SIZE + FX_T] <= t:
+        o = j * FX_SIZE
+        if not (first and fix[o + FX_T] < t) and (int(fix[o + FX_USE]) & USE_INIT) != 0:
+            return j
+        j += 1
+    return -1
+
+
+@jit
+def _next_grid(t_next, interval, t):
+    """The first grid time after ``t`` (multiples of ``interval`` from the previous one)."""
+    while t_next <= t:
+        t_next += interval
+    return t_next
+
+
+@jit
+def ins15_run(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, prm, work, phi, scr, gate, rq, c_vb, hist, imu, k0, k1,
+              fix, nfix, rows):
+    """Samples ``k0 <= k < k1`` of ``imu`` through the strapdown runtime and filter (module docstring).
+
+    Parameters
+    ----------
+    cfg, icfg : settings (``CF_*``, ``IC_*``); st, ist : runtime state (``ES_*``, ``EI_*``);
+    ring (``RING_MAX * RING_COLS``) : the detector window.
+    fcfg, fs, nom, P, n, prm, work, phi, rq : the filter (:mod:`hybridnav.core.ins15_filter`);
+        scr : its scratch ``(dx, z, H, R, uwork)``; gate (7) : NIS thresholds by measurement size;
+        c_vb (9) : body-to-vehicle rotation of the vehicle constraints (identity: the sources
+        turn the IMU into vehicle axes); hist : the smoother history ``(h_t, h_nom, h_pp, h_pf,
+        h_phi, h_u)``.
+    imu : IMU sample rows; fix : GNSS fix rows (``nfix`` valid, sorted by time).
+    rows : solution rows out, room for ``2 (k1 - k0)``... one per kept sample: ``k1 - k0``.
+
+    Returns
+    -------
+    (event, k, n_rows) : ``EVENT_DONE`` (``k = k1``), or ``EVENT_DECLINATION`` /
+        ``EVENT_HISTORY_FULL`` with the sample ``k`` to resume at (nothing of it done).
+    """
+    nr = 0
+    smooth = fcfg[f.FC_SMOOTH] == 1.0
+    for kk in range(k0, k1):
+        o = kk * IM_SIZE
+        t = imu[o + IM_T]
+        # events the host must serve first: nothing of this sample is changed before them
+        if smooth and fs[f.FS_HIST_COUNT] + SMOOTHER_MARGIN > fs[f.FS_HIST_CAP]:
+            ist[EI_NO_ROOM] += 1
+            return EVENT_HISTORY_FULL, kk, nr
+        if fs[f.FS_INIT] != 1.0 and icfg[IC_DECL_FROM_FIX] == 1:
+            jd = _init_candidate(fix, nfix, ist[EI_NEXT_FIX], t, ist[EI_KEPT] == 0)
+            if jd >= 0 and math.isnan(fix[jd * FX_SIZE + FX_DECL]):
+                ist[EI_EVENT_FIX] = jd
+                return EVENT_DECLINATION, kk, nr
+        raw = ist[EI_RAW]
+        ist[EI_RAW] = raw + 1
+        gx = imu[o + IM_GYRO]
+        gy = imu[o + IM_GYRO + 1]
+        gz = imu[o + IM_GYRO + 2]
+        ax = imu[o + IM_ACC]
+        ay = imu[o + IM_ACC + 1]
+        az = imu[o + IM_ACC + 2]
+        # 1. checks
+        if not (math.isfinite(t) and math.isfinite(gx) and math.isfinite(gy) and math.isfinite(gz)
+                and math.isfinite(ax) and math.isfinite(ay) and math.isfinite(az)):
+            ist[EI_NONFINITE] += 1
+            continue
+        if imu[o + IM_STALE] == 1.0:
+            ist[EI_STALE] += 1
+            continue
+        first = ist[EI_KEPT] == 0
+        if not first:
+            if t <= st[ES_T_KEPT]:
+                ist[EI_BACKWARDS] += 1
+                continue
+            dt = t - st[ES_T_KEPT]
+            if dt > st[ES_MAX_STEP]:
+                st[ES_MAX_STEP] = dt
+            # a step over stale rows spans them: a jump only beyond what the rows allow
+            if dt > cfg[CF_STEP_LIMIT_S] * (raw - ist[EI_LAST_RAW]):
+                ist[EI_JUMPS] += 1
+        st[ES_T_KEPT] = t
+        ist[EI_LAST_RAW] = raw
+        # 2. the stationary detector
+        held = _detect(cfg, icfg, st, ist, ring, gx, gy, gz, ax, ay, az)
+        if first:
+            st[ES_T_FIRST] = t
+            # fixes measured before the first sample are not used
+            j = ist[EI_NEXT_FIX]
+            while j < nfix and fix[j * FX_SIZE + FX_T] < t:
+                j += 1
+            ist[EI_FIXES_BEFORE_START] += j - ist[EI_NEXT_FIX]
+            ist[EI_NEXT_FIX] = j
+        # the fixes due at this sample
+        j_end = ist[EI_NEXT_FIX]
+        while j_end < nfix and fix[j_end * FX_SIZE + FX_T] <= t:
+            j_end += 1
+        # 3. initialisation
+        if fs[f.FS_INIT] != 1.0:
+            j = ist[EI_NEXT_FIX]
+            while j < j_end and (int(fix[j * FX_SIZE + FX_USE]) & USE_INIT) == 0:
+                j += 1
+            ist[EI_FIXES_BEFORE_INIT] += j - ist[EI_NEXT_FIX]
+            ist[EI_NEXT_FIX] = j
+            if j == j_end:
+                continue
+            decl = fix[j * FX_SIZE + FX_DECL] if icfg[IC_DECL_FROM_FIX] == 1 else cfg[CF_DECL]
+            _initialise(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, prm, phi, hist, fix, j, t, decl)
+            fs[f.FS_LAST_GYRO] = gx
+            fs[f.FS_LAST_GYRO + 1] = gy
+            fs[f.FS_LAST_GYRO + 2] = gz
+            grid = False
+        else:
+            # 4. propagation and its row
+            stp = f.filter_propagate(fcfg, fs, nom, P, n, prm, phi, work, hist, t, gx, gy, gz, ax, ay, az)
+            if stp != STATUS_OK:
+                ist[EI_PROPAGATE_FAIL + stp] += 1
+                continue
+            grid = t >= st[ES_T_NEXT_GRID]
+            due = j_end > ist[EI_NEXT_FIX]
+            ahrs = icfg[IC_AHRS] != AHRS_OFF and t >= st[ES_T_NEXT_AHRS]
+            if not (grid or due or ahrs):
+                f.filter_row(fs, nom, P, n, rows, nr, t)
+                nr += 1
+                continue
+            # an event sample: re-anchoring and the smoother's epoch first
+            f.reanchor_if_due(fcfg, fs, nom)
+            if smooth and t - fs[f.FS_T_EPOCH] >= fcfg[f.FC_SMOOTHER_INTERVAL_S] - 1e-9:
+                f.history_open(fcfg, fs, P, n, nom, phi, hist)
+        # the fixes due, then the grid constraints and the AHRS
+        _apply_fixes(cfg, icfg, st, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hist, fix, j_end, t, gx, gy, gz)
+        if grid:
+            st[ES_T_NEXT_GRID] = _next_grid(st[ES_T_NEXT_GRID], cfg[CF_CONSTRAINT_S], t)
+            _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, gate, rq, c_vb, hist, t, held,
+                              imu[o + IM_SPEED])
+        if icfg[IC_AHRS] != AHRS_OFF and t >= st[ES_T_NEXT_AHRS]:
+            st[ES_T_NEXT_AHRS] = _next_grid(st[ES_T_NEXT_AHRS], cfg[CF_AHRS_S], t)
+            if _ahrs_aiding(cfg, icfg, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hist, t, imu[o + IM_EULER],
+                            imu[o + IM_EULER + 1], imu[o + IM_EULER + 2]):
+                if not math.isfinite(st[ES_T_HEADING]) and fs[f.FS_HEADING] == 1.0:
+                    st[ES_T_HEADING] = t
+        f.filter_row(fs, nom, P, n, rows, nr, t)
+        nr += 1
+    return EVENT_DONE, k1, nr

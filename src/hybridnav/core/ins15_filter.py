@@ -1,0 +1,565 @@
+"""The error-state INS as a filter: initialise, propagate, update, reset, align, smoother history.
+
+The filter-level steps of the strapdown INS/GNSS filter over the kernels of
+:mod:`hybridnav.core.ins15` (mechanisation, covariance), :mod:`hybridnav.core.measurements`
+(``(z, H, R)``) and :mod:`hybridnav.core.ekf` (the one update), on flat buffers.  Both the host
+filter (:class:`hybridnav.fusion.ins.Ins15Filter`) and the pipeline's compiled loop
+(:mod:`hybridnav.core.engine_ins15`) call these functions: one implementation.
+
+Buffers (allocated by the host, sizes below):
+
+* ``nom`` (``ins15.NOM_SIZE``), ``P`` (n*n), ``prm`` (``ins15.PRM_SIZE``): nominal state,
+  error covariance, process noise (layouts in :mod:`hybridnav.core.ins15`);
+* ``fs`` (``FS_SIZE``): the filter's scalars (time, flags, last gyro sample, counts, the last
+  accepted time of each measurement kind, the smoother-epoch bookkeeping);
+* ``fcfg`` (``FC_SIZE``): settings the steps read (re-anchoring distance, heading speed and
+  offset, re-acquisition, noise figures for the alignment);
+* ``rq`` (``RQ_SIZE``): gate-rejected GNSS position and velocity fixes kept for re-acquisition;
+* scratch: ``dx`` (n), ``z`` (6), ``H`` (6n), ``R`` (36), ``uwork`` (``ekf.update_work_size(n, 6)``),
+  ``work`` (``ins15.work_size(n)``), ``phi`` (n*n, the transition accumulated between smoother
+  epochs);
+* smoother history (``smooth`` 1): ``h_t`` (cap), ``h_nom`` (cap * NOM_SIZE), ``h_pp``, ``h_pf``,
+  ``h_phi`` (cap * n * n each) and ``h_u`` (cap * n), ``fs[FS_HIST_CAP]`` rows, passed as the
+  tuple ``hist``; the RTS pass over it is host work (:meth:`hybridnav.fusion.ins.Ins15Filter.smooth`).
+  The scratch buffers go as the tuple ``scr = (dx, z, H, R, uwork)``.  (Grouped, so that no step
+  takes 30 arguments or more: Python then passes them as ``*args``, which numba cannot inline.)
+
+Smoother epochs (the RTS model): an epoch opens at the initialisation, at an update at a new
+time (updates at one time share an epoch) and, at an event sample, when ``smoother_interval_s``
+has passed since the last one; the next propagation closes it (filtered covariance and nominal
+state stored).  Epoch ``r`` holds the predicted covariance, the transition from epoch ``r-1``,
+the filtered covariance and nominal state, and ``u``, the sum of the injected corrections.
+
+Re-acquisition after an outage: GNSS position and velocity fixes rejected by the chi-square
+gate are remembered; when ``reacquire_after`` consecutive rejected fixes agree with one another
+(their innovations differ by less than ``reacquire_tol_sigma`` combined measurement sigmas,
+plus the drift the velocity uncertainty allows between them), the filter trusts them over its
+drifted state: the position (or velocity) is reset to the fix, its covariance set to the fix's,
+its cross-covariances cleared, and for a position the velocity covariance raised to the drift
+rate the reset revealed.
+
+References: Groves (2013) sections 14.1.1 (closed-loop error-state filter), 5.6.1 (levelling,
+gyro bias from a static mean), 14.2.x (covariance), 16.2 (constraints); Rauch, Tung and
+Striebel (1965).  Portable (``math`` and ``hybridnav.core.*``), numba-compatible.
+"""
+
+import math
+
+from hybridnav.core import ins15 as k
+from hybridnav.core import measurements as meas
+from hybridnav.core._jit import jit
+from hybridnav.core.constants import RAD_DEG, STANDARD_GRAVITY_MPS2, WGS84_OMEGA_IE_RADPS
+from hybridnav.core.earth import earth_rate_n
+from hybridnav.core.ekf import ekf_update
+from hybridnav.core.rotation import dcm_from_quat, euler_from_quat, quat_from_euler
+from hybridnav.core.status import STATUS_GATE_REJECTED, STATUS_OK
+from hybridnav.core.stream import ROW_ACC, ROW_ALT, ROW_ATT, ROW_LAT, ROW_LON, ROW_SIG, ROW_SIZE, ROW_T, ROW_UPDATE, ROW_VEL
+
+# measurement kinds (last accepted time per kind in fs)
+KIND_POS = 0
+KIND_VEL = 1
+KIND_NHC = 2
+KIND_ZUPT = 3
+KIND_ZARU = 4
+KIND_ODOMETER = 5
+KIND_ATTITUDE = 6
+KIND_COUNT = 7
+
+# filter scalars (fs)
+FS_T = 0  # time of the state [s] (NaN: none)
+FS_INIT = 1  # 1.0 once initialised
+FS_HEADING = 2  # 1.0 once the heading is known
+FS_UPDATED = 3  # 1.0 after a GNSS position update since the last row
+FS_LAST_GYRO = 4  # 3: the last raw gyro sample [rad/s] (the GNSS velocity lever arm)
+FS_REANCHORS = 7
+FS_RESETS = 8  # re-acquisitions
+FS_T_ACCEPT = 9  # KIND_COUNT: last accepted time per kind (NaN: none)
+FS_EPOCH_OPEN = FS_T_ACCEPT + KIND_COUNT  # 1.0 while a smoother epoch is open
+FS_T_EPOCH = FS_EPOCH_OPEN + 1  # time of the last epoch opened
+FS_HIST_COUNT = FS_EPOCH_OPEN + 2  # epochs stored
+FS_HIST_CAP = FS_EPOCH_OPEN + 3  # epochs the history buffers hold
+FS_DECL = FS_EPOCH_OPEN + 4  # magnetic declination for the AHRS yaw [rad], east positive
+FS_SIZE = FS_EPOCH_OPEN + 5
+
+# filter settings (fcfg)
+FC_REANCHOR_M = 0  # re-anchor the offset origin beyond this [m]
+FC_HEADING_SPEED_MPS = 1  # a GNSS velocity this fast gives the first heading
+FC_HEADING_OFFSET_RAD = 2  # yaw of the IMU x axis from the direction of travel
+FC_REACQUIRE_AFTER = 3  # consistent gate-rejected fixes before a reset (0: never)
+FC_REACQUIRE_TOL_SIGMA = 4
+FC_SMOOTHER_INTERVAL_S = 5  # longest time between smoother epochs
+FC_ARW = 6  # gyro white-noise density [rad/s/sqrt(Hz)] (the static gyro-bias sigma)
+FC_BG_INSTABILITY = 7  # [rad/s]
+FC_BA_SIGMA0 = 8  # turn-on accelerometer bias sigma [m/s^2] (the levelled tilt sigma)
+FC_SMOOTH = 9  # 1.0: keep the smoother history
+FC_SIZE = 10
+
+# re-acquisition buffer (rq): per kind (position, velocity) a count and up to RQ_MAX fixes
+RQ_MAX = 16
+RQ_ITEM = 7  # t, innovation (3), measurement variances (3)
+RQ_STRIDE = 1 + RQ_MAX * RQ_ITEM
+RQ_SIZE = 2 * RQ_STRIDE
+
+SIGMA_FLOOR_1E9 = 1e-9
+
+# what a GNSS update did (update_gnss_position, update_gnss_velocity)
+OUT_OK = 0
+OUT_REJECTED = 1  # refused by the gate (and kept for re-acquisition)
+OUT_RESET = 2  # the re-acquisition reset the state to the fixes
+OUT_RESET_UNALIGNED = 3  # before the heading is known: the block reset to the fix
+OUT_HEADING_INIT = 4  # ... and the velocity gave the heading
+OUT_FAILED = 10  # + the kernel status of another failure
+
+
+@jit
+def _history_row(fs, P, n, nom, phi, hist):
+    """Open smoother epoch ``count``: predicted = filtered covariance = ``P`` now, the transition
+    accumulated since the previous epoch, ``u = 0``; the transition restarts at identity."""
+    h_t, h_nom, h_pp, h_pf, h_phi, h_u = hist
+    r = int(fs[FS_HIST_COUNT])
+    nn = n * n
+    t = fs[FS_T]
+    h_t[r] = t if math.isfinite(t) else -math.inf
+    for i in range(nn):
+        h_pp[r * nn + i] = P[i]
+        h_pf[r * nn + i] = P[i]
+        h_phi[r * nn + i] = phi[i]
+        phi[i] = 0.0
+    for i in range(n):
+        phi[i * n + i] = 1.0
+        h_u[r * n + i] = 0.0
+    for i in range(k.NOM_SIZE):
+        h_nom[r * k.NOM_SIZE + i] = nom[i]
+    fs[FS_HIST_COUNT] = r + 1
+    fs[FS_EPOCH_OPEN] = 1.0
+    fs[FS_T_EPOCH] = t
+
+
+@jit
+def history_close(fs, P, n, nom, hist):
+    """Close the open epoch: its filtered covariance and nominal state are those of now."""
+    if fs[FS_EPOCH_OPEN] != 1.0:
+        return
+    h_nom = hist[1]
+    h_pf = hist[3]
+    r = int(fs[FS_HIST_COUNT]) - 1
+    nn = n * n
+    for i in range(nn):
+        h_pf[r * nn + i] = P[i]
+    for i in range(k.NOM_SIZE):
+        h_nom[r * k.NOM_SIZE + i] = nom[i]
+    fs[FS_EPOCH_OPEN] = 0.0
+
+
+@jit
+def history_open(fcfg, fs, P, n, nom, phi, hist):
+    """Open a new epoch (closing the open one); nothing without the smoother.  The caller made sure
+    there is room (``FS_HIST_COUNT < FS_HIST_CAP``)."""
+    if fcfg[FC_SMOOTH] != 1.0:
+        return
+    history_close(fs, P, n, nom, hist)
+    _history_row(fs, P, n, nom, phi, hist)
+
+
+@jit
+def history_open_for_update(fcfg, fs, P, n, nom, phi, hist):
+    """Updates at one time share an epoch; an update at a new time opens one."""
+    if fcfg[FC_SMOOTH] != 1.0:
+        return
+    r = int(fs[FS_HIST_COUNT]) - 1
+    t = fs[FS_T]
+    tt = t if math.isfinite(t) else -math.inf
+    if fs[FS_EPOCH_OPEN] == 1.0 and r >= 0 and hist[0][r] == tt:
+        return
+    history_open(fcfg, fs, P, n, nom, phi, hist)
+
+
+@jit
+def filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t_s, lat_deg, lon_deg,
+                      alt_hae_m, vn, ve, vd, roll, pitch, yaw, sigma_pos_m, sigma_vel_mps, sigma_tilt_rad,
+                      sigma_yaw_rad, bg_sigma0, ba_sigma0, sg_sigma0, sa_sigma0):
+    """Start at a position (degrees, ellipsoidal height) with a velocity and attitude.
+
+    A NaN ``yaw`` leaves the heading unknown (yaw 0 with ``sigma_yaw_rad``) until
+    :func:`set_heading` or a GNSS velocity above the heading speed.  Biases start at zero with
+    the turn-on sigmas (floored at 1e-9); the smoother history restarts with its first epoch.
+    """
+    for i in range(k.NOM_SIZE):
+        nom[i] = 0.0
+    nom[k.NOM_ORIGIN] = lat_deg / RAD_DEG
+    nom[k.NOM_ORIGIN + 1] = lon_deg / RAD_DEG
+    nom[k.NOM_ORIGIN + 2] = alt_hae_m
+    nom[k.NOM_VEL] = vn
+    nom[k.NOM_VEL + 1] = ve
+    nom[k.NOM_VEL + 2] = vd
+    aligned = math.isfinite(yaw)
+    q = quat_from_euler(roll, pitch, yaw if aligned else 0.0)
+    nom[k.NOM_Q] = q[0]
+    nom[k.NOM_Q + 1] = q[1]
+    nom[k.NOM_Q + 2] = q[2]
+    nom[k.NOM_Q + 3] = q[3]
+    nn = n * n
+    for i in range(nn):
+        P[i] = 0.0
+        phi[i] = 0.0
+    for i in range(n):
+        phi[i * n + i] = 1.0
+    for i in range(3):
+        P[(k.POS + i) * n + k.POS + i] = sigma_pos_m * sigma_pos_m
+        P[(k.VEL + i) * n + k.VEL + i] = sigma_vel_mps * sigma_vel_mps
+        P[(k.BG + i) * n + k.BG + i] = max(bg_sigma0, SIGMA_FLOOR_1E9) ** 2
+        P[(k.BA + i) * n + k.BA + i] = max(ba_sigma0, SIGMA_FLOOR_1E9) ** 2
+        if n == k.N_STATE_SF:
+            P[(k.SG + i) * n + k.SG + i] = max(sg_sigma0, SIGMA_FLOOR_1E9) ** 2
+            P[(k.SA + i) * n + k.SA + i] = max(sa_sigma0, SIGMA_FLOOR_1E9) ** 2
+    P[k.ATT * n + k.ATT] = sigma_tilt_rad * sigma_tilt_rad
+    P[(k.ATT + 1) * n + k.ATT + 1] = sigma_tilt_rad * sigma_tilt_rad
+    P[(k.ATT + 2) * n + k.ATT + 2] = sigma_yaw_rad * sigma_yaw_rad
+    fs[FS_T] = t_s
+    fs[FS_INIT] = 1.0
+    fs[FS_HEADING] = 1.0 if aligned else 0.0
+    fs[FS_UPDATED] = 0.0
+    for i in range(3):
+        fs[FS_LAST_GYRO + i] = 0.0
+    for i in range(KIND_COUNT):
+        fs[FS_T_ACCEPT + i] = math.nan
+    fs[FS_HIST_COUNT] = 0.0
+    fs[FS_EPOCH_OPEN] = 0.0
+    fs[FS_T_EPOCH] = math.nan
+    history_open(fcfg, fs, P, n, nom, phi, hist)
+
+
+@jit
+def filter_propagate(fcfg, fs, nom, P, n, prm, phi, work, hist, t_s, gx, gy, gz, ax, ay, az):
+    """Propagate to ``t_s`` with the raw gyro [rad/s] and accelerometer [m/s^2] sample there
+    (:func:`hybridnav.core.ins15.propagate_rates`: trapezoidal increments with the previous sample);
+    the open smoother epoch is closed first and the transition accumulated with the smoother.
+    Returns the kernel status (nothing changed unless ``STATUS_OK``)."""
+    history_close(fs, P, n, nom, hist)
+    acc_phi = 1 if fcfg[FC_SMOOTH] == 1.0 else 0
+    st = k.propagate_rates(nom, P, n, gx, gy, gz, ax, ay, az, t_s - fs[FS_T], prm, phi, acc_phi, work)
+    if st == STATUS_OK:
+        fs[FS_T] = t_s
+        fs[FS_LAST_GYRO] = gx
+        fs[FS_LAST_GYRO + 1] = gy
+        fs[FS_LAST_GYRO + 2] = gz
+    return st
+
+
+@jit
+def reanchor_if_due(fcfg, fs, nom):
+    """Move the offset origin to the current position when the offset passes ``FC_REANCHOR_M``
+    (horizontally or vertically); ``P`` is kept (metres along the same local axes)."""
+    pn = nom[k.NOM_POS]
+    pe = nom[k.NOM_POS + 1]
+    lim = fcfg[FC_REANCHOR_M]
+    if math.sqrt(pn * pn + pe * pe) > lim or abs(nom[k.NOM_POS + 2]) > lim:
+        lat, lon, h = k.nominal_geodetic(nom)
+        nom[k.NOM_ORIGIN] = lat
+        nom[k.NOM_ORIGIN + 1] = lon
+        nom[k.NOM_ORIGIN + 2] = h
+        for i in range(3):
+            nom[k.NOM_POS + i] = 0.0
+        fs[FS_REANCHORS] += 1.0
+
+
+@jit
+def _inject(fcfg, fs, nom, n, dx, hist):
+    """Closed-loop feedback of ``dx`` (and into the open epoch's ``u``); ``dx`` back to zero."""
+    k.inject_error(nom, dx, n)
+    if fcfg[FC_SMOOTH] == 1.0:
+        h_u = hist[5]
+        r = int(fs[FS_HIST_COUNT]) - 1
+        for i in range(n):
+            h_u[r * n + i] += dx[i]
+    for i in range(n):
+        dx[i] = 0.0
+
+
+@jit
+def filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist):
+    """The update of a filled ``(z, H, R)`` (``m`` rows) on the zero error state, gated
+    (``gate_chi2 <= 0``: no gate), injected when accepted.  Returns ``(status, nis)``."""
+    dx, z, H, R, uwork = scr
+    for i in range(n):
+        dx[i] = 0.0
+    history_open_for_update(fcfg, fs, P, n, nom, phi, hist)
+    st, nis = ekf_update(dx, P, n, z, H, R, m, gate_chi2, 1, uwork)
+    if st == STATUS_OK:
+        _inject(fcfg, fs, nom, n, dx, hist)
+    return st, nis
+
+
+@jit
+def reset_block(fcfg, fs, nom, P, n, dx, off, z0, z1, z2, r0, r1, r2, hist):
+    """Add ``(z0, z1, z2)`` to the nominal block at error-state offset ``off`` (through the
+    injection) and set its covariance to ``diag(r0, r1, r2)``, cross-covariances cleared."""
+    for i in range(n):
+        dx[i] = 0.0
+    dx[off] = z0
+    dx[off + 1] = z1
+    dx[off + 2] = z2
+    _inject(fcfg, fs, nom, n, dx, hist)
+    for i in range(3):
+        a = off + i
+        for j in range(n):
+            P[a * n + j] = 0.0
+            P[j * n + a] = 0.0
+    P[off * n + off] = r0
+    P[(off + 1) * n + off + 1] = r1
+    P[(off + 2) * n + off + 2] = r2
+
+
+@jit
+def set_heading(fs, nom, P, n, yaw_rad, sigma_rad):
+    """Set the yaw (true north, ZYX) keeping roll and pitch; its covariance row becomes ``sigma^2``
+    only.  For a magnetometer heading, the IMU's AHRS yaw, or the GNSS course."""
+    roll, pitch, _y = euler_from_quat((nom[k.NOM_Q], nom[k.NOM_Q + 1], nom[k.NOM_Q + 2], nom[k.NOM_Q + 3]))
+    q = quat_from_euler(roll, pitch, yaw_rad)
+    nom[k.NOM_Q] = q[0]
+    nom[k.NOM_Q + 1] = q[1]
+    nom[k.NOM_Q + 2] = q[2]
+    nom[k.NOM_Q + 3] = q[3]
+    a = k.ATT + 2
+    for j in range(n):
+        P[a * n + j] = 0.0
+        P[j * n + a] = 0.0
+    P[a * n + a] = sigma_rad * sigma_rad
+    fs[FS_HEADING] = 1.0
+
+
+@jit
+def align_static(fcfg, fs, nom, P, n, fx, fy, fz, wx, wy, wz, n_samples, rate_hz):
+    """Static alignment (Groves 5.6.1): roll and pitch by levelling the mean specific force, the gyro
+    bias from the mean rate minus the Earth rate resolved in the levelled body frame with the
+    current yaw (exact when the heading is known; otherwise the horizontal Earth rate, at most
+    7.3e-5 rad/s, is left in the bias uncertainty).  The tilt sigma becomes the accelerometer-bias
+    sigma over g, the gyro-bias sigma that of the mean of ``n_samples`` of white noise,
+    ``ARW sqrt(rate / n)`` (plus the unknown-heading Earth-rate term)."""
+    roll, pitch = k.level_from_accel(fx - nom[k.NOM_BA], fy - nom[k.NOM_BA + 1], fz - nom[k.NOM_BA + 2])
+    _r, _p, yaw = euler_from_quat((nom[k.NOM_Q], nom[k.NOM_Q + 1], nom[k.NOM_Q + 2], nom[k.NOM_Q + 3]))
+    q = quat_from_euler(roll, pitch, yaw)
+    nom[k.NOM_Q] = q[0]
+    nom[k.NOM_Q + 1] = q[1]
+    nom[k.NOM_Q + 2] = q[2]
+    nom[k.NOM_Q + 3] = q[3]
+    lat, _lon, _h = k.nominal_geodetic(nom)
+    c = dcm_from_quat(q)
+    w = earth_rate_n(lat)
+    # w_ie_b = C_nb^T w_ie_n
+    nom[k.NOM_BG] = wx - (c[0] * w[0] + c[3] * w[1] + c[6] * w[2])
+    nom[k.NOM_BG + 1] = wy - (c[1] * w[0] + c[4] * w[1] + c[7] * w[2])
+    nom[k.NOM_BG + 2] = wz - (c[2] * w[0] + c[5] * w[1] + c[8] * w[2])
+    g = STANDARD_GRAVITY_MPS2
+    tilt_var = (max(fcfg[FC_BA_SIGMA0], SIGMA_FLOOR_1E9) / g) ** 2
+    bg_var = fcfg[FC_ARW] * fcfg[FC_ARW] * rate_hz / n_samples
+    if fs[FS_HEADING] != 1.0:
+        e = WGS84_OMEGA_IE_RADPS * math.cos(lat)
+        bg_var += e * e
+    for i in range(2):
+        a = k.ATT + i
+        for j in range(n):
+            P[a * n + j] = 0.0
+            P[j * n + a] = 0.0
+        P[a * n + a] = tilt_var
+    for i in range(3):
+        b = k.BG + i
+        for j in range(n):
+            P[b * n + j] = 0.0
+            P[j * n + b] = 0.0
+        P[b * n + b] = max(bg_var, 1e-14)
+    # the tilt error is the accelerometer bias seen through gravity; they are left uncorrelated
+    # (conservative), the tilt variance being the bias variance over g^2
+
+
+@jit
+def reacquire(fcfg, fs, nom, P, n, dx, rq, kind, t, z0, z1, z2, r0, r1, r2, hist):
+    """Keep a gate-rejected GNSS position (``kind`` KIND_POS) or velocity (KIND_VEL) fix; reset to
+    it after ``FC_REACQUIRE_AFTER`` consistent ones (module docstring).  Returns True on a reset."""
+    need = int(fcfg[FC_REACQUIRE_AFTER])
+    base = kind * RQ_STRIDE
+    cnt = int(rq[base])
+    if cnt == RQ_MAX or cnt >= need:
+        # keep the newest need - 1, in order
+        drop = cnt - (need - 1)
+        for i in range(need - 1):
+            src = base + 1 + (drop + i) * RQ_ITEM
+            dst = base + 1 + i * RQ_ITEM
+            for c in range(RQ_ITEM):
+                rq[dst + c] = rq[src + c]
+        cnt = need - 1
+    o = base + 1 + cnt * RQ_ITEM
+    rq[o] = t
+    rq[o + 1] = z0
+    rq[o + 2] = z1
+    rq[o + 3] = z2
+    rq[o + 4] = r0
+    rq[o + 5] = r1
+    rq[o + 6] = r2
+    cnt += 1
+    rq[base] = cnt
+    if cnt < need:
+        return False
+    last = base + 1 + (cnt - 1) * RQ_ITEM
+    vs0 = math.sqrt(max(P[k.VEL * n + k.VEL], 0.0))
+    vs1 = math.sqrt(max(P[(k.VEL + 1) * n + k.VEL + 1], 0.0))
+    vs2 = math.sqrt(max(P[(k.VEL + 2) * n + k.VEL + 2], 0.0))
+    tol_sigma = fcfg[FC_REACQUIRE_TOL_SIGMA]
+    for i in range(cnt - 1):
+        e = base + 1 + i * RQ_ITEM
+        for c in range(3):
+            tol = tol_sigma * math.sqrt(rq[e + 4 + c] + rq[last + 4 + c])
+            if kind == KIND_POS:
+                vs = vs0 if c == 0 else (vs1 if c == 1 else vs2)
+                tol += 3.0 * vs * abs(rq[last] - rq[e])
+            if abs(rq[e + 1 + c] - rq[last + 1 + c]) > tol:
+                # start over from the newest
+                for q in range(RQ_ITEM):
+                    rq[base + 1 + q] = rq[last + q]
+                rq[base] = 1
+                return False
+    off = k.POS if kind == KIND_POS else k.VEL
+    reset_block(fcfg, fs, nom, P, n, dx, off, rq[last + 1], rq[last + 2], rq[last + 3], rq[last + 4],
+                rq[last + 5], rq[last + 6], hist)
+    if kind == KIND_POS:
+        t_acc = fs[FS_T_ACCEPT + KIND_POS]
+        span = max(t - t_acc, 1.0) if math.isfinite(t_acc) else 10.0
+        dn = rq[last + 1]
+        de = rq[last + 2]
+        dd = rq[last + 3]
+        drift = math.sqrt(dn * dn + de * de + dd * dd) / span
+        for i in range(3):
+            a = k.VEL + i
+            if P[a * n + a] < drift * drift:
+                P[a * n + a] = drift * drift
+    rq[base] = 0
+    fs[FS_T_ACCEPT + kind] = t
+    fs[FS_RESETS] += 1.0
+    return True
+
+
+@jit
+def accepted(fs, rq, kind, t):
+    """Book an accepted update of ``kind`` at ``t`` (a GNSS kind clears its re-acquisition list)."""
+    fs[FS_T_ACCEPT + kind] = t
+    if kind == KIND_POS or kind == KIND_VEL:
+        rq[kind * RQ_STRIDE] = 0
+
+
+@jit
+def filter_row(fs, nom, P, n, rows, r, t_s):
+    """Solution row ``r`` (``ROW_*`` of :mod:`hybridnav.core.stream`): position of the IMU, NED
+    velocity, ZYX attitude, the position-update flag since the previous row (then cleared), the
+    position sigmas (square roots of the covariance diagonal, 0 where not positive); no
+    navigation-frame acceleration (NaN)."""
+    lat, lon, h = k.nominal_geodetic(nom)
+    o = r * ROW_SIZE
+    rows[o + ROW_T] = t_s
+    rows[o + ROW_LAT] = lat * RAD_DEG
+    rows[o + ROW_LON] = lon * RAD_DEG
+    rows[o + ROW_ALT] = h
+    ro, pi, ya = euler_from_quat((nom[k.NOM_Q], nom[k.NOM_Q + 1], nom[k.NOM_Q + 2], nom[k.NOM_Q + 3]))
+    rows[o + ROW_ATT] = ro
+    rows[o + ROW_ATT + 1] = pi
+    rows[o + ROW_ATT + 2] = ya
+    for i in range(3):
+        rows[o + ROW_VEL + i] = nom[k.NOM_VEL + i]
+        v = P[(k.POS + i) * n + k.POS + i]
+        rows[o + ROW_SIG + i] = math.sqrt(v) if v > 0.0 else 0.0
+    rows[o + ROW_UPDATE] = fs[FS_UPDATED]
+    fs[FS_UPDATED] = 0.0
+    rows[o + ROW_ACC] = math.nan
+    rows[o + ROW_ACC + 1] = math.nan
+
+
+@jit
+def _gnss_update(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, rq, kind, t, hist):
+    """A filled GNSS position or velocity measurement once the heading is known: the gated
+    update, or on a gate rejection the re-acquisition (module docstring).  Returns ``OUT_*``."""
+    dx, z, H, R, uwork = scr
+    st, _nis = filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist)
+    if st == STATUS_OK:
+        accepted(fs, rq, kind, t)
+        return OUT_OK
+    if st == STATUS_GATE_REJECTED:
+        if fcfg[FC_REACQUIRE_AFTER] > 0.0 and reacquire(fcfg, fs, nom, P, n, dx, rq, kind, t, z[0], z[1], z[2],
+                                                       R[0], R[4], R[8], hist):
+            return OUT_RESET
+        return OUT_REJECTED
+    return OUT_FAILED + st
+
+
+@jit
+def update_gnss_position(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, lat_rad, lon_rad, alt_hae_m, sigma_n,
+                         sigma_e, sigma_d, lever_x, lever_y, lever_z, hist):
+    """A GNSS antenna position at the filter's time (Groves eq. 14.110): before the heading is known
+    it resets the position block to the fix; then through the gate (and the re-acquisition).
+    Returns ``OUT_*``; a position update accepted sets the row's update flag."""
+    dx, z, H, R, uwork = scr
+    m = meas.gnss_position(nom, n, lat_rad, lon_rad, alt_hae_m, sigma_n, sigma_e, sigma_d, lever_x, lever_y,
+                           lever_z, z, H, R)
+    if fs[FS_HEADING] != 1.0:
+        history_open_for_update(fcfg, fs, P, n, nom, phi, hist)
+        reset_block(fcfg, fs, nom, P, n, dx, k.POS, z[0], z[1], z[2], R[0], R[4], R[8], hist)
+        fs[FS_UPDATED] = 1.0
+        return OUT_RESET_UNALIGNED
+    out = _gnss_update(fcfg, fs, nom, P, n, phi, scr, m, gate[m], rq, KIND_POS, t, hist)
+    if out == OUT_OK or out == OUT_RESET:
+        fs[FS_UPDATED] = 1.0
+    return out
+
+
+@jit
+def drop_last_row(z, H, R, m, n):
+    """Remove the last row of a filled ``(z, H, R)`` of ``m`` rows (``R`` diagonal): ``m - 1`` rows."""
+    mm = m - 1
+    for a in range(mm):
+        d = R[a * m + a]
+        for b in range(m):
+            R[a * m + b] = 0.0
+        R[a * mm + a] = d
+    for i in range(mm * mm, m * m):
+        R[i] = 0.0
+    for j in range(n):
+        H[mm * n + j] = 0.0
+    z[mm] = 0.0
+    return mm
+
+
+@jit
+def update_gnss_velocity(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, vn, ve, vd, sigma_n, sigma_e, sigma_d,
+                         lever_x, lever_y, lever_z, gx, gy, gz, hist):
+    """A GNSS antenna velocity (Groves eq. 14.111, raw gyro ``g*`` for the lever arm); a NaN down
+    component (RMC speed and course: no vertical velocity) is not measured.  Before the heading is
+    known it resets the velocity block (the down component to 0 with ``sigma_d`` when unknown),
+    and a speed above ``FC_HEADING_SPEED_MPS`` gives the heading (the course minus the mounting
+    yaw, with the course's own uncertainty plus a 2 deg sideslip allowance); then through the gate
+    ``gate[m]`` (and the re-acquisition).  Returns ``OUT_*``."""
+    dx, z, H, R, uwork = scr
+    horizontal_only = not math.isfinite(vd)
+    m = meas.gnss_velocity(nom, n, vn, ve, 0.0 if horizontal_only else vd, sigma_n, sigma_e, sigma_d, lever_x,
+                           lever_y, lever_z, gx, gy, gz, z, H, R)
+    if fs[FS_HEADING] != 1.0:
+        history_open_for_update(fcfg, fs, P, n, nom, phi, hist)
+        reset_block(fcfg, fs, nom, P, n, dx, k.VEL, z[0], z[1], z[2], R[0], R[4], R[8], hist)
+        speed = math.sqrt(vn * vn + ve * ve)
+        if speed >= fcfg[FC_HEADING_SPEED_MPS]:
+            sig_v = math.sqrt(sigma_n * sigma_n + sigma_e * sigma_e)
+            a = math.atan2(sig_v, speed)
+            b = 2.0 / RAD_DEG
+            set_heading(fs, nom, P, n, math.atan2(ve, vn) - fcfg[FC_HEADING_OFFSET_RAD], math.sqrt(a * a + b * b))
+            return OUT_HEADING_INIT
+        return OUT_RESET_UNALIGNED
+    if horizontal_only:
+        m = drop_last_row(z, H, R, m, n)
+    return _gnss_update(fcfg, fs, nom, P, n, phi, scr, m, gate[m], rq, KIND_VEL, t, hist)
+
+
+@jit
+def update_constraint(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, rq, kind, t, hist):
+    """A filled constraint or aiding measurement (NHC, ZUPT, ZARU, odometer, attitude) through the
+    gate; returns its kernel status (``STATUS_OK``: applied and booked)."""
+    st, _nis = filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist)
+    if st == STATUS_OK:
+        accepted(fs, rq, kind, t)
+    return st

@@ -1,0 +1,180 @@
+"""What the one pipeline runs: per IMU its filters and their settings, the GNSS latency, the schedule.
+
+Plain records with every field given: they have no defaults of their own.  The one table of
+defaults, and the validation of every value, is the scenario schema
+(:mod:`hybridnav.scenario`), whose translator builds these (``Scenario.pipeline_config``);
+library users build them the same way (``hybridnav.scenario.pipeline_config_from_dict`` takes a
+scenario document of any size).  Units are in the names; conventions in :mod:`hybridnav`.
+"""
+
+from dataclasses import dataclass, field
+
+AHRS9_MODELS = ("faithful", "corrected")
+FILTER_MODELS = AHRS9_MODELS + ("ins15",)
+LEVELLING_MODES = ("off", "roll_pitch", "roll")
+UPDATE_QUALITIES = ("any_valid", "thesis")
+EULER_CONVENTIONS = ("ned", "nwu")
+AHRS_AIDING = ("off", "yaw", "attitude")
+CONTROL_ACTIONS = ("updates_off", "updates_on", "force_fix_on", "force_fix_off")
+
+
+class ConfigError(ValueError):
+    """A pipeline setting that cannot be used (the message names the field)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Ahrs9Config:
+    """The seed's 9-state filter on the device's AHRS angles (THESIS.md section 4), one model.
+
+    ``declination_deg`` None: from the World Magnetic Model at the initialising fix.
+    ``p0_diag`` None: the seed's identity.
+    """
+
+    model: str
+    convergence_s: float
+    levelling: str
+    levelling_s: float
+    update_qualities: str
+    pcov_rad2: float
+    vcov_m2ps2: float
+    vd_var_m2ps2: float
+    hcov_m2: float
+    q_vel_var: float
+    q_bias_var: float
+    declination_deg: object
+    vd_pseudo_measurement: bool
+    reanchor_m: float
+    p0_diag: object = None
+
+    kind = "ahrs9"
+
+    def __post_init__(self):
+        if self.model not in AHRS9_MODELS:
+            raise ConfigError("ahrs9 model must be one of %r, got %r" % (AHRS9_MODELS, self.model))
+        if self.levelling not in LEVELLING_MODES:
+            raise ConfigError("levelling must be one of %r, got %r" % (LEVELLING_MODES, self.levelling))
+        if self.update_qualities not in UPDATE_QUALITIES:
+            raise ConfigError("update_qualities must be one of %r, got %r" % (UPDATE_QUALITIES, self.update_qualities))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Ins15Config:
+    """The strapdown INS/GNSS filter on raw rates (:mod:`hybridnav.core.engine_ins15` says what each does).
+
+    ``noise`` is a :class:`hybridnav.fusion.ins.ImuNoise`; ``lever_arm_b_m`` the antenna
+    position relative to the IMU in body (vehicle) axes; ``zaru_sigma_radps`` None: the white
+    noise mean of one constraint interval; ``declination_deg`` None: WMM at the initialising
+    fix (used by the AHRS aiding only); ``gate_chi2_prob`` None: no gate.
+    """
+
+    noise: object
+    scale_factors: bool
+    update_qualities: str
+    nhc: bool
+    zupt: bool
+    zaru: bool
+    odometer: bool
+    smooth: bool
+    use_gnss_velocity: bool
+    ahrs_aiding: str
+    lever_arm_b_m: tuple
+    fix_sigma_floor_m: float
+    vel_sigma_floor_mps: float
+    vel_sigma_default_mps: float
+    sigma_horizontal_default_m: float
+    sigma_down_default_m: float
+    heading_speed_mps: float
+    heading_offset_deg: float
+    constraint_interval_s: float
+    nhc_sigma_mps: tuple
+    zupt_sigma_mps: float
+    zaru_sigma_radps: object
+    odometer_sigma_mps: float
+    ahrs_interval_s: float
+    ahrs_tilt_sigma_deg: float
+    ahrs_yaw_sigma_deg: float
+    declination_deg: object
+    gate_chi2_prob: object
+    reacquire_after: int
+    reacquire_tol_sigma: float
+    static_window: int
+    static_acc_std_mps2: float
+    static_acc_tol_mps2: float
+    static_gyro_std_radps: float
+    static_gyro_mean_max_radps: float
+    static_hold_s: float
+    static_max_speed_mps: float
+    jump_factor: float
+    smoother_interval_s: float
+    reanchor_m: float
+    init_sigma_pos_min_m: float
+    init_sigma_vel_mps: float
+    init_sigma_tilt_deg: float
+    init_sigma_yaw_deg: float
+
+    kind = "ins15"
+    model = "ins15"
+
+    def __post_init__(self):
+        if self.ahrs_aiding not in AHRS_AIDING:
+            raise ConfigError("ahrs_aiding must be one of %r, got %r" % (AHRS_AIDING, self.ahrs_aiding))
+        if self.update_qualities not in UPDATE_QUALITIES:
+            raise ConfigError("update_qualities must be one of %r, got %r" % (UPDATE_QUALITIES, self.update_qualities))
+
+
+@dataclass(frozen=True, kw_only=True)
+class ImuConfig:
+    """One IMU: its name (the solution prefix), the convention of its AHRS angles, its nominal rate,
+    the accelerometer calibration applied to its samples (a
+    :class:`hybridnav.sensors.calibration.Calibration` or None), and its filters."""
+
+    name: str
+    euler_convention: str
+    rate_hz: float
+    calibration: object
+    filters: tuple
+
+    def __post_init__(self):
+        if self.euler_convention not in EULER_CONVENTIONS:
+            raise ConfigError("imu %s: euler_convention must be one of %r, got %r"
+                              % (self.name, EULER_CONVENTIONS, self.euler_convention))
+        if not self.filters:
+            raise ConfigError("imu %s: no filter to run" % self.name)
+        models = [cfg.model for cfg in self.filters]
+        if len(set(models)) != len(models):
+            raise ConfigError("imu %s: a filter model twice: %r" % (self.name, models))
+
+
+@dataclass(frozen=True, kw_only=True)
+class ControlEvent:
+    """A scheduled switch at ``t_s`` seconds after the run start; ``imu`` None: every IMU."""
+
+    t_s: float
+    action: str
+    imu: object = None
+
+    def __post_init__(self):
+        if self.action not in CONTROL_ACTIONS:
+            raise ConfigError("control action must be one of %r, got %r" % (CONTROL_ACTIONS, self.action))
+
+
+@dataclass(frozen=True, kw_only=True)
+class PipelineConfig:
+    """Everything of a run: the IMUs, the GNSS stamps' lag behind the measurement [s], the
+    scheduled switches and outage windows (seconds from the run start), how long a filter keeps
+    its history for fixes that arrive after their measurement time (``history_s``), and the run
+    start ``t0_s`` (POSIX; None: the first IMU sample pushed)."""
+
+    imus: tuple
+    gnss_delay_s: float
+    events: tuple = field(default_factory=tuple)
+    outages: tuple = field(default_factory=tuple)
+    history_s: float
+    t0_s: object = None
+
+    def __post_init__(self):
+        names = [imu.name for imu in self.imus]
+        if not names:
+            raise ConfigError("at least one IMU is needed")
+        if len(set(n.lower() for n in names)) != len(names):
+            raise ConfigError("IMU names must be unique (case-insensitive), got %r" % (names,))

@@ -1,0 +1,426 @@
+"""One filter of one IMU in the pipeline: its fix table, its compiled loop, its rewind history.
+
+A runner (:class:`Ahrs9Runner`, :class:`Ins15Runner`) owns a filter (:mod:`hybridnav.fusion.filters`,
+:mod:`hybridnav.fusion.ins`), the runtime state of the compiled loop
+(:mod:`hybridnav.core.engine_ahrs9`, :mod:`hybridnav.core.engine_ins15`) and the table of the
+fixes that filter may use (rows of :mod:`hybridnav.core.stream`).  :meth:`Runner.run` takes IMU
+sample rows (a whole chunk of a log, or one live sample) and returns the solution rows; the
+loop comes back to Python only for the World Magnetic Model declination of the initialising
+fix and to grow a full smoother history.
+
+Late fixes (:meth:`Runner.add_fix`): a fix whose measurement time the filter has already passed
+is applied at its measurement time by rewinding: with ``history_s`` > 0 the runner keeps, for
+every sample row of the last ``history_s`` seconds, a snapshot of the whole state before it;
+it restores the snapshot of the first row at or after the fix's time, puts the fix in the
+table and runs the rows again.  The state is then exactly the one the run with the fix known
+from the start has (the same loop over the same rows and table); rows already emitted are not
+revised, and the next row emitted carries the update flag of any update the replay applied.
+A fix older than the history is counted ``too_late``.
+"""
+
+import math
+from collections import deque
+
+import numpy as np
+
+from hybridnav.core import engine_ahrs9 as ea
+from hybridnav.core import engine_ins15 as ei
+from hybridnav.core import ins15_filter as f
+from hybridnav.core.constants import deg_to_rad
+from hybridnav.core.status import STATUS_NAMES
+from hybridnav.core.stream import (
+    EVENT_DECLINATION,
+    EVENT_DONE,
+    EVENT_HISTORY_FULL,
+    FX_ALT,
+    FX_DECL,
+    FX_LAT,
+    FX_LON,
+    FX_SIZE,
+    FX_T,
+    IM_SIZE,
+    IM_T,
+    ROW_SIZE,
+    ROW_UPDATE,
+)
+from hybridnav.fusion.declination import DeclinationError, declination_at_deg
+from hybridnav.fusion.filters import Ahrs9Filter
+from hybridnav.fusion.ins import Ins15Filter
+
+_NO_ROWS = np.zeros((0, ROW_SIZE))
+
+
+class RunnerError(ValueError):
+    """A filter cannot go on (the message names the solution and why)."""
+
+
+class Runner:
+    """What both runners share: the fix table, the rewind history, the event loop around the engine."""
+
+    kind = None
+
+    def __init__(self, name, imu_name, history_s):
+        self.name = name
+        self.imu_name = imu_name
+        self.history_s = float(history_s)
+        self.fix = np.zeros(64 * FX_SIZE)
+        self.nfix = 0
+        self.counts = {}  # fixes not used, by reason (judged by the pipeline), and too_late / late_rewound
+        self._history = deque()  # [snapshot before the row, the row (IM_SIZE), its time or NaN]
+        self._t_evicted = -math.inf
+        self._t_last = -math.inf  # the last finite sample time run
+        self._pending_update = False
+
+    # ------------------------------------------------------------------ the fix table
+    def count(self, reason, n=1):
+        self.counts[reason] = self.counts.get(reason, 0) + n
+
+    def _grow_fix(self, need):
+        if need * FX_SIZE > len(self.fix):
+            cap = max(2 * len(self.fix), need * FX_SIZE)
+            new = np.zeros(cap)
+            new[:self.nfix * FX_SIZE] = self.fix[:self.nfix * FX_SIZE]
+            self.fix = new
+
+    def next_fix(self):
+        """Index of the first fix the loop has not consumed yet."""
+        raise NotImplementedError
+
+    def add_fix(self, row):
+        """Put one fix row (``FX_SIZE`` floats) in the table at its time; rewind when the filter is past it."""
+        t = row[FX_T]
+        if t > self._t_last:
+            self._insert(row)
+            return
+        if t <= self._t_evicted or not self._history:
+            self.count("too_late")
+            return
+        i = 0
+        for i, entry in enumerate(self._history):
+            if entry[2] >= t:
+                break
+        else:
+            self._insert(row)
+            return
+        entries = list(self._history)[i:]
+        self.restore(entries[0][0])
+        self._insert(row)
+        self.count("late_rewound")
+        updated = False
+        for entry in entries:
+            entry[0] = self.snapshot()
+            out = self._run(entry[1].reshape(1, IM_SIZE))
+            if len(out) and out[-1, ROW_UPDATE] == 1.0:
+                updated = True
+        self._pending_update = self._pending_update or updated
+
+    def _insert(self, row):
+        self._grow_fix(self.nfix + 1)
+        tab = self.fix.reshape(-1, FX_SIZE)
+        lo = self.next_fix()
+        pos = lo + int(np.searchsorted(tab[lo:self.nfix, FX_T], row[FX_T], side="right"))
+        tab[pos + 1:self.nfix + 1] = tab[pos:self.nfix].copy()
+        tab[pos] = row
+        self.nfix += 1
+
+    def add_fixes(self, rows):
+        """Append fix rows already in time order and later than the table's (a whole log's)."""
+        rows = np.asarray(rows, dtype=float).reshape(-1, FX_SIZE)
+        if not len(rows):
+            return
+        if self.nfix and rows[0, FX_T] < self.fix[(self.nfix - 1) * FX_SIZE + FX_T]:
+            raise RunnerError("%s: add_fixes needs fixes after the table's last one" % self.name)
+        self._grow_fix(self.nfix + len(rows))
+        self.fix[self.nfix * FX_SIZE:(self.nfix + len(rows)) * FX_SIZE] = rows.ravel()
+        self.nfix += len(rows)
+
+    # ------------------------------------------------------------------ running
+    def run(self, imu_rows, keep_history=False):
+        """Run IMU sample rows ``(N, IM_SIZE)``; returns the solution rows ``(M, ROW_SIZE)``.
+
+        ``keep_history``: remember a snapshot before each row for late fixes (a live source).
+        """
+        rows = np.ascontiguousarray(imu_rows, dtype=float).reshape(-1, IM_SIZE)
+        if keep_history and self.history_s > 0.0:
+            outs = []
+            for r in rows:
+                t = r[IM_T]
+                self._history.append([self.snapshot(), r.copy(), t if math.isfinite(t) else -math.inf])
+                outs.append(self._run(r.reshape(1, IM_SIZE)))
+            self._evict()
+            out = np.concatenate(outs) if outs else _NO_ROWS
+        else:
+            out = self._run(rows)
+        if self._pending_update and len(out):
+            out[0, ROW_UPDATE] = 1.0
+            self._pending_update = False
+        return out
+
+    def _evict(self):
+        while self._history and self._history[0][2] < self._t_last - self.history_s:
+            self._t_evicted = max(self._t_evicted, self._history.popleft()[2])
+
+    def _run(self, rows):
+        n = len(rows)
+        out = np.zeros((n, ROW_SIZE))
+        flat = rows.ravel()
+        k = 0
+        nr = 0
+        while True:
+            ev, k, got = self._engine(flat, k, n, out[nr:].ravel())
+            nr += got
+            if ev == EVENT_DONE:
+                break
+            if ev == EVENT_DECLINATION:
+                self._declination(self._event_fix())
+            elif ev == EVENT_HISTORY_FULL:
+                self._grow_history()
+            else:
+                raise RunnerError("%s: the compiled loop returned event %d" % (self.name, ev))
+        finite_t = rows[:, IM_T][np.isfinite(rows[:, IM_T])]
+        if len(finite_t):
+            self._t_last = max(self._t_last, float(finite_t.max()))
+        return out[:nr]
+
+    def _declination(self, j):
+        o = j * FX_SIZE
+        lat, lon, alt, t = self.fix[o + FX_LAT], self.fix[o + FX_LON], self.fix[o + FX_ALT], self.fix[o + FX_T]
+        try:
+            self.fix[o + FX_DECL] = deg_to_rad(declination_at_deg(float(lat), float(lon), float(alt), float(t)))
+        except DeclinationError as exc:
+            raise RunnerError("%s: no World Magnetic Model declination at the initialising fix (t_s=%r): %s; set "
+                              "declination_deg instead" % (self.name, float(t), exc)) from exc
+
+    def _grow_history(self):
+        raise RunnerError("%s: no smoother history" % self.name)
+
+    def finish(self):
+        """End of the stream: ``{solution name: rows}`` of the extra solutions (the smoothed one)."""
+        return {}
+
+    @staticmethod
+    def _failures(ist, base):
+        return {STATUS_NAMES[c]: int(ist[base + c]) for c in range(1, len(STATUS_NAMES)) if ist[base + c]}
+
+
+class Ahrs9Runner(Runner):
+    """The seed's filter (one model) of one IMU through :func:`hybridnav.core.engine_ahrs9.ahrs9_run`."""
+
+    kind = "ahrs9"
+
+    def __init__(self, name, imu_name, config, euler_nwu, history_s):
+        super().__init__(name, imu_name, history_s)
+        self.config = config
+        self.filter = Ahrs9Filter(config, name)
+        self.filter.icfg[ea.AC_NWU] = 1 if euler_nwu else 0
+        self.st = np.zeros(ea.AS_SIZE)
+        self.ist = np.zeros(ea.AI_SIZE, dtype=np.int64)
+
+    def next_fix(self):
+        return int(self.ist[ea.AI_NEXT_FIX])
+
+    def _event_fix(self):
+        return int(self.ist[ea.AI_EVENT_FIX])
+
+    def _engine(self, flat, k, n, out):
+        b = self.filter.engine_buffers()
+        return ea.ahrs9_run(b[0], b[1], self.st, self.ist, b[2], b[3], b[4], b[5], b[6], b[7], b[8], b[9], b[10],
+                            flat, k, n, self.fix, self.nfix, out)
+
+    def snapshot(self):
+        return (self.filter.snapshot(), self.st.copy(), self.ist.copy())
+
+    def restore(self, snap):
+        self.filter.restore(snap[0])
+        self.st[:] = snap[1]
+        self.ist[:] = snap[2]
+
+    @property
+    def initialised(self):
+        return self.filter.initialised
+
+    def imu_stats(self):
+        """The IMU's sample counts (the same for every filter of the IMU)."""
+        i = self.ist
+        return {"samples": int(i[ea.AI_SAMPLES]), "rejected_nonfinite": int(i[ea.AI_NONFINITE]),
+                "rejected_time_backwards": int(i[ea.AI_BACKWARDS]), "rejected_duplicate_time": int(i[ea.AI_DUPLICATE]),
+                "stale_skipped": int(i[ea.AI_STALE]), "dropped_convergence": int(i[ea.AI_CONVERGENCE]),
+                "dropped_before_init": int(i[ea.AI_BEFORE_INIT]), "processed": int(i[ea.AI_PROCESSED])}
+
+    def stats(self):
+        i = self.ist
+        out = dict(self.counts)
+        out.update({"used_init": int(i[ea.AI_USED_INIT]), "used_update": int(i[ea.AI_USED_UPDATE]),
+                    "before_init": int(i[ea.AI_FIX_BEFORE_INIT])})
+        rejected = self._failures(i, ea.AI_UPDATE_REJECTED)
+        if rejected:
+            out["rejected_by_filter"] = sum(rejected.values())
+            out["rejected_by_filter_reasons"] = rejected
+        predict = self._failures(i, ea.AI_PREDICT_REJECTED)
+        if predict:
+            out["predict_rejected"] = sum(predict.values())
+            out["predict_rejected_reasons"] = predict
+        out["reanchors"] = self.filter.n_reanchors
+        if self.filter.initialised:
+            out["declination_deg"] = float(np.degrees(self.filter.declination_rad))
+        return out
+
+
+class Ins15Runner(Runner):
+    """The strapdown INS of one IMU through :func:`hybridnav.core.engine_ins15.ins15_run`."""
+
+    kind = "ins15"
+
+    def __init__(self, name, imu_name, config, euler_nwu, rate_hz, history_s, smoother_capacity=8192,
+                 smoother_path=None):
+        super().__init__(name, imu_name, history_s)
+        self.config = config
+        self.rate_hz = float(rate_hz)
+        self.filter = Ins15Filter(config, name, smoother_capacity=smoother_capacity, smoother_path=smoother_path)
+        self.cfg, self.icfg = ins15_runtime_settings(config, euler_nwu, rate_hz)
+        self.st = np.zeros(ei.ES_SIZE)
+        self.st[ei.ES_T_HEADING] = math.nan
+        self.st[ei.ES_T_INIT] = math.nan
+        self.st[ei.ES_T_FIRST] = math.nan
+        self.ist = np.zeros(ei.EI_SIZE, dtype=np.int64)
+        self.ring = np.zeros(int(self.icfg[ei.IC_WINDOW]) * ei.RING_COLS)
+        self.c_vb = np.eye(3).ravel()
+
+    def next_fix(self):
+        return int(self.ist[ei.EI_NEXT_FIX])
+
+    def _event_fix(self):
+        return int(self.ist[ei.EI_EVENT_FIX])
+
+    def _engine(self, flat, k, n, out):
+        fcfg, fs, nom, P, nn, prm, work, phi, scr, gate, rq = self.filter.engine_buffers()
+        return ei.ins15_run(self.cfg, self.icfg, self.st, self.ist, self.ring, fcfg, fs, nom, P, nn, prm, work, phi, scr,
+                            gate, rq, self.c_vb, self.filter.history_buffers(), flat, k, n, self.fix, self.nfix, out)
+
+    def _grow_history(self):
+        self.filter.grow_history()
+
+    def snapshot(self):
+        return (self.filter.snapshot(), self.st.copy(), self.ist.copy(), self.ring.copy())
+
+    def restore(self, snap):
+        self.filter.restore(snap[0])
+        self.st[:] = snap[1]
+        self.ist[:] = snap[2]
+        self.ring[:] = snap[3]
+
+    @property
+    def initialised(self):
+        return self.filter.initialised
+
+    def imu_stats(self):
+        i = self.ist
+        return {"samples": int(i[ei.EI_RAW]), "rejected_nonfinite": int(i[ei.EI_NONFINITE]),
+                "rejected_time_backwards": int(i[ei.EI_BACKWARDS]), "stale_skipped": int(i[ei.EI_STALE]),
+                "time_jumps": int(i[ei.EI_JUMPS]), "kept": int(i[ei.EI_KEPT])}
+
+    def stats(self):
+        """The run.json ``stats.ins15.<imu>`` counts (docs/formats.md)."""
+        i = self.ist
+        st = self.st
+
+        def t(x):
+            return None if not math.isfinite(x) else float(x)
+
+        out = {
+            "imu_samples": int(i[ei.EI_RAW]), "stale_skipped": int(i[ei.EI_STALE]),
+            "time_not_increasing": int(i[ei.EI_BACKWARDS]), "time_jumps": int(i[ei.EI_JUMPS]),
+            "max_step_s": float(st[ei.ES_MAX_STEP]), "median_step_s": 1.0 / self.rate_hz,
+            "fixes": self.nfix + sum(self.counts.get(r, 0) for r in ("invalid", "quality", "no_height", "no_time",
+                                                                     "outage")),
+            "fixes_in_outages": self.counts.get("outage", 0),
+            "fixes_unusable": sum(self.counts.get(r, 0) for r in ("invalid", "quality", "no_height", "no_time")),
+            "fixes_before_start": int(i[ei.EI_FIXES_BEFORE_START]),
+            "position_updates": int(i[ei.EI_POS_UPDATES]), "velocity_updates": int(i[ei.EI_VEL_UPDATES]),
+            "gate_rejections": int(i[ei.EI_GATE_REJECTIONS]), "resets": int(i[ei.EI_RESETS]),
+            "heading_init_t_s": t(st[ei.ES_T_HEADING]), "nhc_updates": int(i[ei.EI_NHC]),
+            "zupt_updates": int(i[ei.EI_ZUPT]), "zaru_updates": int(i[ei.EI_ZARU]),
+            "odometer_updates": int(i[ei.EI_ODOMETER]), "attitude_updates": int(i[ei.EI_ATTITUDE]),
+            "constraint_rejections": int(i[ei.EI_CONSTRAINT_REJECTIONS]),
+            "static_alignments": int(i[ei.EI_STATIC_ALIGNMENTS]),
+            "smoother_epochs": int(self.filter.fs[f.FS_HIST_COUNT]) if self.config.smooth else 0,
+            "init_t_s": t(st[ei.ES_T_INIT]), "reanchors": self.filter.n_reanchors,
+            "rejected_by_reason": self._failures(i, ei.EI_FAIL),
+        }
+        prop = self._failures(i, ei.EI_PROPAGATE_FAIL)
+        if prop:
+            out["propagation_failures"] = prop
+        for reason in ("updates_off", "too_late", "late_rewound"):
+            if self.counts.get(reason):
+                out[reason] = self.counts[reason]
+        return out
+
+    def finish(self):
+        if not (self.config.smooth and self.filter.initialised):
+            return {}
+        from hybridnav.fusion.smoothed import smoothed_rows
+
+        return {self.name + "_smoothed": smoothed_rows(self.filter.smooth())}
+
+
+def ins15_runtime_settings(config, euler_nwu, rate_hz):
+    """The engine's runtime setting buffers ``(cfg, icfg)`` of an :class:`hybridnav.fusion.config.Ins15Config`
+    at a nominal IMU rate [Hz] (the time-jump limit, the detector hold, the ZARU sigma)."""
+    c = config
+    noise = c.noise
+    rate = float(rate_hz)
+    if not (math.isfinite(rate) and rate > 0.0):
+        raise RunnerError("ins15: the IMU rate must be > 0 Hz, got %r" % (rate_hz,))
+    w = int(c.static_window)
+    if not 2 <= w <= ei.RING_MAX:
+        raise RunnerError("ins15: static_window must be 2..%d samples, got %r" % (ei.RING_MAX, c.static_window))
+    cfg = np.zeros(ei.CF_SIZE)
+    cfg[ei.CF_CONSTRAINT_S] = c.constraint_interval_s
+    cfg[ei.CF_AHRS_S] = c.ahrs_interval_s
+    cfg[ei.CF_STEP_LIMIT_S] = c.jump_factor / rate
+    cfg[ei.CF_STATIC_ACC_STD] = c.static_acc_std_mps2
+    cfg[ei.CF_STATIC_ACC_TOL] = c.static_acc_tol_mps2
+    cfg[ei.CF_GRAVITY] = 9.80665
+    cfg[ei.CF_STATIC_GYRO_STD] = c.static_gyro_std_radps
+    cfg[ei.CF_STATIC_GYRO_MEAN_MAX] = c.static_gyro_mean_max_radps
+    cfg[ei.CF_STATIC_MAX_SPEED] = c.static_max_speed_mps
+    cfg[ei.CF_NHC_LATERAL] = c.nhc_sigma_mps[0]
+    cfg[ei.CF_NHC_VERTICAL] = c.nhc_sigma_mps[1]
+    cfg[ei.CF_ZUPT] = c.zupt_sigma_mps
+    step = max(1, int(round(c.constraint_interval_s * rate)))
+    # ZARU: the window-mean gyro of successive (overlapping) windows is not independent; one update
+    # per constraint interval carries the information of that interval's samples only:
+    # sigma = ARW sqrt(rate / step) (the white-noise mean of `step` samples)
+    cfg[ei.CF_ZARU] = (c.zaru_sigma_radps if c.zaru_sigma_radps is not None
+                       else noise.gyro_arw_radps_rthz * math.sqrt(rate / step))
+    cfg[ei.CF_ODOMETER] = c.odometer_sigma_mps
+    cfg[ei.CF_AHRS_TILT] = deg_to_rad(c.ahrs_tilt_sigma_deg)
+    cfg[ei.CF_AHRS_YAW] = deg_to_rad(c.ahrs_yaw_sigma_deg)
+    cfg[ei.CF_DECL] = 0.0 if c.declination_deg is None else deg_to_rad(float(c.declination_deg))
+    cfg[ei.CF_SIG_H_DEFAULT] = c.sigma_horizontal_default_m
+    cfg[ei.CF_SIG_D_DEFAULT] = c.sigma_down_default_m
+    cfg[ei.CF_SIG_FLOOR] = c.fix_sigma_floor_m
+    cfg[ei.CF_SIGV_DEFAULT] = c.vel_sigma_default_mps
+    cfg[ei.CF_SIGV_FLOOR] = c.vel_sigma_floor_mps
+    cfg[ei.CF_INIT_SIG_POS_MIN] = c.init_sigma_pos_min_m
+    cfg[ei.CF_INIT_SIG_VEL] = c.init_sigma_vel_mps
+    cfg[ei.CF_INIT_SIG_TILT] = deg_to_rad(c.init_sigma_tilt_deg)
+    cfg[ei.CF_INIT_SIG_YAW] = deg_to_rad(c.init_sigma_yaw_deg)
+    cfg[ei.CF_BG_SIGMA0] = noise.gyro_bias_sigma0_radps
+    cfg[ei.CF_BA_SIGMA0] = noise.accel_bias_sigma0_mps2
+    cfg[ei.CF_SG_SIGMA0] = noise.gyro_scale_sigma0
+    cfg[ei.CF_SA_SIGMA0] = noise.accel_scale_sigma0
+    cfg[ei.CF_LEVER:ei.CF_LEVER + 3] = c.lever_arm_b_m
+    cfg[ei.CF_RATE_HZ] = rate
+    icfg = np.zeros(ei.IC_SIZE, dtype=np.int64)
+    icfg[ei.IC_NHC] = 1 if c.nhc else 0
+    icfg[ei.IC_ZUPT] = 1 if c.zupt else 0
+    icfg[ei.IC_ZARU] = 1 if c.zaru else 0
+    icfg[ei.IC_ODOMETER] = 1 if c.odometer else 0
+    icfg[ei.IC_USE_VEL] = 1 if c.use_gnss_velocity else 0
+    icfg[ei.IC_AHRS] = {"off": ei.AHRS_OFF, "yaw": ei.AHRS_YAW, "attitude": ei.AHRS_ATTITUDE}[c.ahrs_aiding]
+    icfg[ei.IC_NWU] = 1 if euler_nwu else 0
+    icfg[ei.IC_DECL_FROM_FIX] = 1 if (c.declination_deg is None and c.ahrs_aiding != "off") else 0
+    icfg[ei.IC_WINDOW] = w
+    icfg[ei.IC_HOLD] = max(1, int(round(c.static_hold_s * rate)))
+    return cfg, icfg

@@ -1,1 +1,0 @@
-"""live layer (see docs/architecture.md)."""

@@ -1,0 +1,518 @@
+"""A scenario end to end: sources -> the one pipeline -> sinks (the run folder) -> evaluation.
+
+:func:`run_scenario` is what ``hybridnav run`` (and the demo) does; :func:`simulate_scenario`
+what ``hybridnav sim`` does.  Conventions in :mod:`hybridnav`; file formats in docs/formats.md.
+
+Sources (:mod:`hybridnav.runner.sources`)
+    A scenario with a ``[trajectory]`` is simulated in-process (:func:`hybridnav.sim.simulate`);
+    the simulated receiver's NMEA text is decoded by our own reader, so a simulated run takes the
+    data path a real receiver's log takes.  Without one the scenario names log files (generic IMU
+    CSVs in the user's units, raw IMU CSVs with a TIMETAG, ROS bags; NMEA logs, GNSS CSVs, RTKLIB
+    ``.pos``, ROS bags).
+Pipeline (:mod:`hybridnav.fusion.pipeline`)
+    One pipeline for every IMU and filter of the scenario (:func:`hybridnav.scenario.pipeline_config`,
+    the one translator): every fix of the log first, then each IMU's samples block by block.  Scenario
+    times (outages, events) are seconds from the run start, the first sample of any IMU.
+Sinks (:mod:`hybridnav.runner.sinks`)
+    Every solution streams into the run folder (the solution CSV chunk by chunk, the evaluation
+    sampling it at the reference epochs), so the working set does not grow with the log.
+    GNSS-rate data (the fixes, the reference, the errors at its epochs) is held whole.
+Dead-reckoning windows
+    The ``[[outage]]`` windows (and those of ``[outage_schedule]``, placed on the GNSS log's own
+    epochs) plus the spans from an all-IMU ``updates_off`` event to the next all-IMU ``updates_on``
+    (or the end of the run), in time order (the same rule as :mod:`hybridnav.report.run_data`).
+Reference
+    ``evaluation.reference = "sim"``: the simulator's truth, sampled at the fastest IMU's rate;
+    ``"gnss"``: the decoded fixes at their measurement time (``t_s - gnss_delay_s``);
+    ``"gnss_rtk_fixed"``: only the RTK-fixed ones; else a reference CSV.  The simulator puts every
+    IMU and the antenna at the vehicle reference point, so IMU lever arms are applied by the
+    evaluation only for logs.
+Run folder (docs/formats.md, "Run folder" and "run.json")
+    ``scenario.toml`` (the file as given; with ``--set`` overrides the effective document),
+    ``gnss.csv``, ``reference.csv``, ``solution_<imu>-<model>.csv``, ``metrics.json``,
+    ``imu_<name>.csv`` for simulated IMUs, and ``run.json``: run start, windows, solution names,
+    and every counted rejection.
+
+Errors: :class:`hybridnav.runner.sources.RunError` (a ``ValueError``) for inputs that cannot be
+used, naming the file (and line); :class:`hybridnav.scenario.ScenarioError` for scenario problems
+found only at run time (an outage outside the run, a bad ``--set``).
+"""
+
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hybridnav.evaluation import metrics_dict
+from hybridnav.fusion.pipeline import Pipeline, PipelineError
+from hybridnav.io.csv_formats import (
+    IMU_CSV,
+    FormatError,
+    read_reference_csv,
+    write_atomic_text,
+    write_gnss_csv,
+    write_imu_csv,
+    write_reference_csv,
+)
+from hybridnav.io.json_formats import write_json, write_metrics
+from hybridnav.io.run_folder import (
+    GNSS_FILE,
+    METRICS_FILE,
+    NMEA_FILE,
+    REFERENCE_FILE,
+    RUN_INFO_FILE,
+    SCENARIO_FILE,
+    imu_file_name,
+    solution_file,
+)
+from hybridnav.runner.sinks import RunFolderSink, SolutionFile
+from hybridnav.runner.sources import RunError, imu_source, read_gnss
+from hybridnav.scenario import Outage, ScenarioError, pipeline_config
+from hybridnav.sim.gnss import GnssErrorModel
+from hybridnav.sim.simulate import simulate
+from hybridnav.sim.trajectory import TrajectoryError, reference_arrays, sample
+
+RUN_INFO_FORMAT = "hybridnav-run"
+
+
+def outage_schedule(first_epoch_s, last_epoch_s, first_start_after_first_epoch_s, period_s, length_s, end_margin_s):
+    """Outage windows ``[(start, end), ...]`` (POSIX): the first ``first_start_after`` s after the first
+    GNSS epoch, one every ``period_s``, each ``length_s`` long, none ending later than
+    ``end_margin_s`` before the last epoch (the GNSS_IMU upstream schedule with 40, 45, 15, 30)."""
+    for name, v in (("period_s", period_s), ("length_s", length_s)):
+        if not v > 0:
+            raise ValueError("outage schedule: %s must be > 0, got %r" % (name, v))
+    out = []
+    start = first_epoch_s + first_start_after_first_epoch_s
+    while start + length_s <= last_epoch_s - end_margin_s + 1e-9:
+        out.append((float(start), float(start + length_s)))
+        start += period_s
+    return out
+
+
+def _sim_inputs(scenario):
+    """Simulate the scenario: SimResult."""
+    traj = scenario.trajectory
+    imus = {imu.name: (imu.preset, imu.nominal_rate_hz) for imu in scenario.imus}
+    odometers = {imu.name: (imu.odometer.noise_mps, imu.odometer.scale_error) for imu in scenario.imus}
+    try:
+        gnss_model = GnssErrorModel(**scenario.gnss.sim_model_values())
+        return simulate(traj.start.model_dump(), traj.segment_dicts(), imus, gnss_model, seed=scenario.run.seed,
+                        t0_s=scenario.run.t0_posix_s, rate_hz=traj.rate_hz, odometers=odometers)
+    except TrajectoryError as exc:
+        n_body = len(traj.segments) - (1 if traj.segments[0].kind == "wait" else 0)
+        raise ScenarioError(scenario.path or "<scenario>", [("trajectory.segments", "%s (the list expanded for %d "
+                            "lap(s) of %d segments)" % (exc, traj.laps, n_body))]) from None
+
+
+def _reference_from_sim(sim, scenario):
+    """The truth at the fastest IMU's rate (a divisor of the truth rate, checked by the schema)."""
+    rate = max(imu.nominal_rate_hz for imu in scenario.imus)
+    return reference_arrays(sample(sim.truth, rate))
+
+
+def _imu_columns_for_csv(cols):
+    names = IMU_CSV.required + tuple(c for c in IMU_CSV.optional if c in cols) + ("counter",)
+    return {name: cols[name] for name in names}
+
+
+def dead_reckoning_windows(scenario, t0_s, t_end_s):
+    """GNSS-denied windows ``(start_s, end_s, kind)`` in POSIX seconds, in time order.
+
+    The ``[[outage]]`` windows, and each span from an all-IMU ``updates_off`` event to the next
+    all-IMU ``updates_on`` (or the end of the run).
+    """
+    out = [(t0_s + o.start_s, t0_s + o.end_s, "outage") for o in scenario.outages]
+    off = None
+    for event in sorted(scenario.events, key=lambda e: e.t_s):
+        if event.imu is not None:
+            continue
+        if event.action == "updates_off" and off is None:
+            off = t0_s + event.t_s
+        elif event.action == "updates_on" and off is not None:
+            out.append((off, t0_s + event.t_s, "updates off"))
+            off = None
+    if off is not None and t_end_s > off:
+        out.append((off, t_end_s, "updates off"))
+    return sorted(out)
+
+
+def _with_outage_schedule(scenario, gnss_t_s, t0_s):
+    """The scenario with ``[outage_schedule]`` windows added to its outages (seconds from ``t0_s``).
+
+    The schedule is placed on the GNSS log's first and last epochs (:func:`outage_schedule`).  Each
+    window is closed at its end (the end is moved 1 ms later): the fix at the end epoch is withheld
+    too, so the checkpoint at ``length_s`` into the outage is a dead-reckoned position, not the
+    first fix after it.
+    """
+    sch = scenario.outage_schedule
+    if sch is None or len(gnss_t_s) == 0:
+        return scenario
+    windows = outage_schedule(float(gnss_t_s[0]), float(gnss_t_s[-1]), sch.first_start_after_first_epoch_s,
+                              sch.period_s, sch.length_s, sch.end_margin_s)
+    added = [Outage(start_s=a - t0_s, end_s=b + 1e-3 - t0_s) for a, b in windows if a >= t0_s]
+    outages = sorted(list(scenario.outages) + added, key=lambda o: o.start_s)
+    for k in range(1, len(outages)):
+        if outages[k].start_s < outages[k - 1].end_s:
+            raise ScenarioError(scenario.path or "<scenario>", [("outage_schedule", "a scheduled outage at %.3f s "
+                                "overlaps an [[outage]] window ending at %.3f s" % (outages[k].start_s,
+                                                                                    outages[k - 1].end_s))])
+    return scenario.model_copy(update={"outages": outages})
+
+
+def _log_reference(scenario, gnss_cols, stats):
+    """The reference of a log run: the GNSS fixes (``"gnss"``, ``"gnss_rtk_fixed"``) or a reference CSV."""
+    kind = scenario.evaluation.reference_kind
+    if kind in ("gnss", "gnss_rtk_fixed"):
+        ok = np.isfinite(gnss_cols["alt_hae_m"])
+        if kind == "gnss_rtk_fixed":
+            ok &= gnss_cols["fix_quality"] == 4  # GGA 4: RTK fixed (RTKLIB Q = 1)
+        names = ("t_s", "lat_deg", "lon_deg", "alt_hae_m", "vel_north_mps", "vel_east_mps", "vel_down_mps")
+        reference = {name: gnss_cols[name][ok] for name in names if name in gnss_cols}
+        reference["t_s"] = reference["t_s"] - scenario.gnss.gnss_delay_s
+        return reference
+    if kind == "file":
+        path = scenario.resolve_path(scenario.evaluation.reference)
+        try:
+            table = read_reference_csv(path)
+        except FormatError as exc:
+            raise RunError("evaluation.reference: %s" % exc) from None
+        if table.report.rejected:
+            stats["reference_csv"] = {"file": str(path), "summary": table.report.summary(),
+                                      "rejected": {r: n for r, n in table.report.counts.items() if n}}
+        return dict(table.columns)
+    return None
+
+
+def _evaluation_lever_arm(scenario, imu):
+    """IMU position relative to the reference point (body axes) for the evaluation, or None.
+
+    A GNSS reference is at the antenna: the lever arm is then IMU - antenna.  The simulator puts
+    every IMU at the reference point (None).
+    """
+    if scenario.simulated:
+        return None
+    kind = scenario.evaluation.reference_kind
+    antenna = (np.asarray(scenario.gnss.antenna_lever_arm_b_m, dtype=float)
+               if kind in ("gnss", "gnss_rtk_fixed") else np.zeros(3))
+    return tuple(np.asarray(imu.lever_arm_b_m) - antenna)
+
+
+class RunResult:
+    """What :func:`run_scenario` did.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    out_dir : Path
+    solutions : dict
+        Solution name -> solution CSV columns (read from the run folder on first use).
+    metrics : dict or None
+        The ``metrics.json`` document (None without a reference or with ``output.metrics`` off).
+    windows : list of (start_s, end_s, kind)
+        Dead-reckoning windows (POSIX), the outages of ``metrics.json`` (index from 0).
+    t0_s, t_end_s : float
+        Run start (first IMU sample) and end (last IMU sample), POSIX.
+    stats : dict
+        Counted rejections: the sources' read reports (``imu_csv``, ``imu_log``, ``gnss_csv``,
+        ``nmea``, ``rtklib_pos`` ...), ``pipeline`` (per IMU), ``ins15`` (per strapdown IMU),
+        ``gnss_csv_written``.
+    elapsed_s : float
+        Wall-clock time of the run.
+    files : list of Path
+        Everything written to the run folder.
+    """
+
+    def __init__(self, scenario, out_dir):
+        self.scenario = scenario
+        self.out_dir = Path(out_dir)
+        self.solutions = {}
+        self.metrics = None
+        self.windows = []
+        self.t0_s = None
+        self.t_end_s = None
+        self.stats = {"imu_csv": {}, "pipeline": {}}
+        self.elapsed_s = None
+        self.files = []
+        self.notes = []
+
+    def rejection_lines(self):
+        """Every non-zero rejection count as one readable line each (for the command line)."""
+        lines = []
+        for name, rep in self.stats.get("imu_csv", {}).items():
+            if rep["rejected"]:
+                lines.append("imu %s: %s" % (name, rep["summary"]))
+        if "gnss_csv" in self.stats and self.stats["gnss_csv"]["rejected"]:
+            lines.append("gnss: %s" % self.stats["gnss_csv"]["summary"])
+        nmea = self.stats.get("nmea")
+        if nmea and nmea["rejected"]:
+            detail = ", ".join("%s %d" % kv for kv in sorted(nmea["rejected"].items()))
+            lines.append("gnss %s: NMEA lines rejected: %s" % (nmea.get("file") or "(simulated)", detail))
+        for imu, pst in self.stats.get("pipeline", {}).items():
+            counts = pst["imu"].get(imu, {})
+            bad = {k: v for k, v in counts.items() if k.startswith("rejected") and v}
+            if bad:
+                lines.append("imu %s: samples rejected by the pipeline: %s"
+                             % (imu, ", ".join("%s %d" % kv for kv in sorted(bad.items()))))
+            for sol, c in pst["solutions"].items():
+                bad = {k: v for k, v in c.items()
+                       if k in ("rejected_by_filter", "predict_rejected", "invalid", "no_height", "too_late") and v}
+                if bad:
+                    lines.append("%s: fixes/steps rejected: %s"
+                                 % (sol, ", ".join("%s %d" % kv for kv in sorted(bad.items()))))
+        for imu, rep in self.stats.get("imu_log", {}).items():
+            if rep["bad_lines"] or rep["stale_rows"] or rep["time_jumps"]:
+                lines.append("imu %s: %d bad lines, %d stale rows (not used as measurements), %d time jumps"
+                             % (imu, rep["bad_lines"], rep["stale_rows"], rep["time_jumps"]))
+        for imu, st in self.stats.get("ins15", {}).items():
+            if st["gate_rejections"] or st["resets"] or st["time_not_increasing"]:
+                lines.append("imu %s (ins15): %d GNSS updates rejected by the gate, %d re-acquisition resets, "
+                             "%d samples with non-increasing time" % (imu, st["gate_rejections"], st["resets"],
+                                                                      st["time_not_increasing"]))
+        return lines
+
+
+def _run_info(result, overrides, scenario_path, euler, ahrs_computed):
+    scenario = result.scenario
+    return {
+        "format": RUN_INFO_FORMAT, "version": 1,
+        "t0_s": result.t0_s, "t_end_s": result.t_end_s,
+        "outages": [{"start_s": a, "end_s": b, "kind": kind} for a, b, kind in result.windows],
+        "solutions": [n for n in result.solutions if solution_file(result.out_dir, n) in result.files],
+        "imu_files": {imu.name: imu_file_name(imu.name) for imu in scenario.imus
+                      if result.out_dir / imu_file_name(imu.name) in result.files},
+        "settings": {
+            "scenario_file": None if scenario_path is None else str(scenario_path),
+            "data_dir": str(scenario.base_dir), "overrides": list(overrides), "simulated": scenario.simulated,
+            "reference": scenario.evaluation.reference, "gnss_delay_s": scenario.gnss.gnss_delay_s,
+            "euler_conventions": euler, "ahrs_computed": ahrs_computed,
+        },
+        "stats": result.stats,
+        "notes": result.notes,
+        "elapsed_s": result.elapsed_s,
+    }
+
+
+def _counting(blocks, progress, counter):
+    """Yield ``(name, rows)`` blocks, reporting ``progress(done, total)`` after each."""
+    for name, rows in blocks:
+        yield name, rows
+        counter[0] += len(rows)
+        if progress is not None:
+            progress(counter[0], counter[1])
+
+
+def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides=(), smooth=None):
+    """Run a scenario and write its run folder.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        From :func:`hybridnav.runner.load_scenario_for_run` or :func:`hybridnav.scenario.load_scenario`.
+    out_dir : str or Path
+        The run folder (created; existing files of the same names are replaced).
+    progress : callable, optional
+        ``progress(done, total)`` with IMU samples processed so far and in all (None when unknown).
+    scenario_text : str, optional
+        The TOML kept as ``scenario.toml`` (default: the scenario file's text, copied).
+    overrides : sequence of str
+        The ``--set`` items applied (recorded in run.json).
+    smooth : bool, optional
+        Force the RTS smoother of the ``ins15`` filters on (``--smooth``) or off; None: as the scenario says.
+
+    Returns
+    -------
+    RunResult
+
+    Raises
+    ------
+    RunError, ScenarioError
+    """
+    started = time.perf_counter()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if smooth is not None:
+        imus = [imu.model_copy(update={"filter": imu.filter.model_copy(update={
+            "ins15": imu.filter.ins15.model_copy(update={"smooth": bool(smooth)})})}) for imu in scenario.imus]
+        scenario = scenario.model_copy(update={"imus": imus})
+    result = RunResult(scenario, out_dir)
+    stats = result.stats
+    sim = None
+    if scenario.simulated:
+        sim = _sim_inputs(scenario)
+        scenario.validate_against_duration(float(sim.truth.t_s[-1]))
+    gnss = read_gnss(scenario, sim)
+    for key, entry in gnss.stats:
+        stats[key] = entry
+    sources = [imu_source(scenario, k, imu, gnss.fixes, sim) for k, imu in enumerate(scenario.imus)]
+    result.t0_s = float(min(s.t_first_s for s in sources))
+    result.t_end_s = float(max(s.t_last_s for s in sources))
+    if not scenario.simulated:
+        scenario = _with_outage_schedule(scenario, gnss.t_s, result.t0_s)
+        result.scenario = scenario
+    scenario.validate_against_duration(result.t_end_s - result.t0_s)
+    for source in sources:
+        result.notes += source.notes()
+    if sim is not None:
+        for imu in scenario.imus:
+            cols = sim.imu[imu.name]
+            write_imu_csv(out_dir / imu_file_name(imu.name), _imu_columns_for_csv(cols))
+            result.files.append(out_dir / imu_file_name(imu.name))
+            if imu.euler_convention != cols["euler_convention"] and "euler_convention" in imu.model_fields_set:
+                result.notes.append("imu %s: the %s preset reports in %s; euler_convention = %r ignored"
+                                    % (imu.name, imu.preset, cols["euler_convention"], imu.euler_convention))
+        if any(any(v != 0.0 for v in imu.lever_arm_b_m) for imu in scenario.imus):
+            result.notes.append("the simulator puts every IMU at the reference point: lever_arm_b_m not used")
+        if scenario.gnss.latency_s != scenario.gnss.gnss_delay_s:
+            result.notes.append("gnss.latency_s = %g s but gnss.gnss_delay_s = %g s: the filters apply each "
+                                "simulated fix %g s away from its measurement time"
+                                % (scenario.gnss.latency_s, scenario.gnss.gnss_delay_s,
+                                   abs(scenario.gnss.latency_s - scenario.gnss.gnss_delay_s)))
+    stats["gnss_csv_written"] = {"fixes": len(gnss.fixes) - gnss.skipped, "skipped_no_time_or_position": gnss.skipped}
+    write_gnss_csv(out_dir / GNSS_FILE, gnss.columns)
+    result.files.append(out_dir / GNSS_FILE)
+    reference = _reference_from_sim(sim, scenario) if scenario.evaluation.reference_kind == "sim" else None
+    if reference is None:
+        reference = _log_reference(scenario, gnss.columns, stats)
+    if reference is not None and len(reference["t_s"]):
+        write_reference_csv(out_dir / REFERENCE_FILE, reference)
+        result.files.append(out_dir / REFERENCE_FILE)
+    else:
+        reference = None
+    gnss.columns = None  # written; the reference holds its own copy
+
+    facts = {s.name: {"rate_hz": s.rate_hz, "euler_convention": s.euler_convention} for s in sources}
+    config = pipeline_config(scenario, result.t0_s, facts)
+    levers = {imu.name: _evaluation_lever_arm(scenario, imu) for imu in scenario.imus}
+    folder = RunFolderSink(out_dir, scenario.output.solutions, reference, levers)
+    pipe = Pipeline(config, [folder])
+    total = None if any(s.max_rows is None for s in sources) else sum(s.max_rows for s in sources)
+    counter = [0, total]
+    try:
+        pipe.add_fixes(gnss.fixes)
+        for source in sources:
+            blocks = ((source.name, rows) for rows in source.blocks())
+            for name, rows in _counting(blocks, progress, counter):
+                pipe.push_imu_rows(name, rows)
+        pstats = pipe.finish()
+    except PipelineError as exc:
+        folder.abort()
+        raise RunError(str(exc)) from None
+    except BaseException:
+        folder.abort()
+        raise
+    stats["pipeline"] = pstats["pipeline"]
+    if pstats["ins15"]:
+        stats["ins15"] = pstats["ins15"]
+    for source in sources:
+        key, entry = source.stats()
+        if key is not None:
+            stats.setdefault(key, {})[source.name] = entry
+    errors = {}
+    for name in pipe.solution_names:
+        sink = folder.sinks.get(name)
+        if sink is None:
+            result.notes.append("%s: no solution (the filter was never initialised: no usable fix after the "
+                                "convergence wait)" % name)
+            continue
+        path, err = sink.close()
+        if path is not None:
+            result.solutions[name] = SolutionFile(path)
+            result.files.append(path)
+        if err is not None:
+            errors[name] = err
+    if not scenario.simulated:
+        result.t_end_s = float(max(s.t_last_s for s in sources))
+
+    result.windows = dead_reckoning_windows(scenario, result.t0_s, result.t_end_s)
+    if errors:
+        result.metrics = metrics_dict(errors, [(a, b) for a, b, _ in result.windows],
+                                      scenario.evaluation.checkpoints_s, scenario.checkpoint_tolerance_s,
+                                      reference=scenario.evaluation.reference)
+        if scenario.output.metrics:
+            write_metrics(out_dir / METRICS_FILE, result.metrics)
+            result.files.append(out_dir / METRICS_FILE)
+
+    copy = out_dir / SCENARIO_FILE
+    if scenario_text is not None:
+        write_atomic_text(copy, scenario_text)
+    elif scenario.path is not None and Path(scenario.path).resolve() != copy.resolve():
+        shutil.copyfile(scenario.path, copy)
+    result.files.append(copy)
+    result.elapsed_s = time.perf_counter() - started
+    euler = {s.name: s.euler_convention for s in sources}
+    computed = {s.name: s.ahrs_computed for s in sources}
+    write_json(out_dir / RUN_INFO_FILE, _run_info(result, overrides, scenario.path, euler, computed))
+    result.files.append(out_dir / RUN_INFO_FILE)
+    return result
+
+
+def simulate_scenario(scenario, out_dir):
+    """Write a simulated scenario's logs: ``imu_<name>.csv``, ``gnss.nmea``, ``reference.csv``.
+
+    The reference is the truth at the fastest IMU's rate, as :func:`run_scenario` uses it.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+
+    Raises
+    ------
+    ScenarioError
+        The scenario has no ``[trajectory]`` (nothing to simulate) or a route that cannot be built.
+    """
+    if not scenario.simulated:
+        raise ScenarioError(scenario.path or "<scenario>", [("trajectory", "nothing to simulate: the scenario "
+                                                             "has no [trajectory] table (its sources are log files)")])
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    sim = _sim_inputs(scenario)
+    scenario.validate_against_duration(float(sim.truth.t_s[-1]))
+    files = []
+    for imu in scenario.imus:
+        path = out_dir / imu_file_name(imu.name)
+        write_imu_csv(path, _imu_columns_for_csv(sim.imu[imu.name]))
+        files.append(path)
+    write_atomic_text(out_dir / NMEA_FILE, sim.nmea)
+    files.append(out_dir / NMEA_FILE)
+    write_reference_csv(out_dir / REFERENCE_FILE, _reference_from_sim(sim, scenario))
+    files.append(out_dir / REFERENCE_FILE)
+    return files
+
+
+def drift_table(result):
+    """The drift table as plain strings: ``(header, rows)``.
+
+    One row per solution and dead-reckoning window: the solution, the window (index, start and
+    length in seconds from the run start), then at each checkpoint ``along / cross / horizontal``
+    error [m] (``-`` when skipped: see ``metrics.json`` ``skipped_checkpoints``), then the
+    solution's horizontal RMS and max over the whole run.  Without windows, one row per
+    solution with the RMS and max only.
+    """
+    scenario = result.scenario
+    checkpoints = list(scenario.evaluation.checkpoints_s)
+    header = ["solution", "dead reckoning"] + ["+%g s along/cross/horiz [m]" % c for c in checkpoints]
+    header += ["RMS [m]", "max [m]"]
+    rows = []
+    if result.metrics is None:
+        return header, rows
+    found = {(c["imu"], c["outage_index"], c["t_into_outage_s"]): c for c in result.metrics["checkpoints"]}
+    for name, summ in result.metrics["summary"].items():
+        rms = "-" if summ["horizontal_rms_m"] is None else "%.2f" % summ["horizontal_rms_m"]
+        peak = "-" if summ["horizontal_max_m"] is None else "%.2f" % summ["horizontal_max_m"]
+        windows = result.windows or [None]
+        for k, window in enumerate(windows):
+            if window is None:
+                rows.append([name, "none"] + ["-"] * len(checkpoints) + [rms, peak])
+                continue
+            start, end, _kind = window
+            label = "#%d at %.1f s for %.1f s" % (k, start - result.t0_s, end - start)
+            cells = []
+            for c in checkpoints:
+                rec = found.get((name, k, float(c)))
+                cells.append("-" if rec is None else "%+.2f / %+.2f / %.2f"
+                             % (rec["along_track_m"], rec["cross_track_m"], rec["horizontal_m"]))
+            rows.append([name, label] + cells + [rms, peak])
+    return header, rows

@@ -1,0 +1,500 @@
+"""The sources of a run: every input a scenario can name, as IMU sample rows and GNSS fixes.
+
+An IMU source (:class:`ImuSource`) yields blocks of IMU sample rows (``IM_*`` of
+:mod:`hybridnav.core.stream`) in time order, in vehicle axes (the scenario's mounting and
+misalignment applied to the rates, the specific force and the AHRS attitude), on the GNSS
+clock (``time_offset_s`` added), with the odometer speed where there is one and, when the
+scenario asks for it or the seed's filter needs angles a raw IMU does not give, Euler angles
+computed by our AHRS (the Mahony filter the simulator models: :mod:`hybridnav.core.mahony`).
+Each source also iterates as :class:`~hybridnav.sensors.records.ImuSample` records
+(:meth:`ImuSource.records`) for a consumer that takes one at a time.
+
++--------------------+------------------------------------------------------------------------+
+| ``format``          | reader                                                                 |
++====================+========================================================================+
+| ``generic``         | the generic IMU CSV in the user's units (:func:`hybridnav.io.csv_formats.iter_imu_csv`) |
+| ``raw_timetag``     | a raw CSV + RTKLIB TIMETAG (:func:`hybridnav.sensors.imu_log.iter_imu_log`)   |
+| ``rosbag``          | ``sensor_msgs/Imu`` of a ROS 1 / ROS 2 bag (:func:`hybridnav.sensors.rosbag.read_imu_topic`) |
+| a ``preset``        | the simulator (raw and AHRS output at once)                             |
++--------------------+------------------------------------------------------------------------+
+
+A GNSS source (:func:`read_gnss`) gives every fix of the log as records (GNSS-rate data is held
+whole: about 1 MB per 10 min): an NMEA log (RMC speed and course are the velocity), a generic
+GNSS CSV (positions only get the filters' documented default sigmas), an RTKLIB ``.pos``, a ROS
+bag's ``NavSatFix`` (+ ``TwistStamped``), or the simulated receiver's NMEA text (decoded by our
+own reader, as a real receiver's log would be).
+
+Errors: :class:`RunError` names the scenario key, the file (and line) and why.
+"""
+
+import math
+
+import numpy as np
+
+from hybridnav.core import mahony
+from hybridnav.core.rotation import dcm_from_euler, euler_from_dcm, euler_nwu_to_ned
+from hybridnav.core.stream import IM_ACC, IM_EULER, IM_GYRO, IM_SIZE, IM_SPEED, IM_STALE, IM_T
+from hybridnav.fusion.rows import imu_rows_from_columns
+from hybridnav.io.csv_formats import (
+    FormatError,
+    CsvFormat,
+    iter_imu_csv,
+    last_imu_row_t_s,
+    read_csv,
+    read_gnss_csv,
+)
+from hybridnav.io.records_columns import gnss_columns_from_fixes, gnss_columns_from_pos, gnss_fixes_from_columns
+from hybridnav.sensors.imu_log import ImuLogError, iter_imu_log, mounting_angles_deg, mounting_dcm, read_imu_log
+from hybridnav.sensors.nmea import NmeaError, decode_bytes
+from hybridnav.sensors.records import ImuSample
+from hybridnav.sensors.rtklib import RtklibFormatError, gpst_to_utc, pos_to_fixes, read_pos
+from hybridnav.sensors.sources import NmeaFileSource, SourceError
+from hybridnav.sensors.time_offset import TimeOffsetError, estimate_time_offset
+
+#: Rows per chunk of an IMU log read by a run (about 1 MB of rows).
+CHUNK_ROWS = 8192
+#: Largest |clock scale - 1| a run accepts between a raw log's counters and its TIMETAG (1 %).
+MAX_CLOCK_SCALE_ERROR = 0.01
+#: The odometer CSV: ``t_s`` and ``speed_mps``.
+ODOMETER_CSV = CsvFormat("odometer CSV", required=("t_s", "speed_mps"), key=("t_s", "speed_mps"))
+
+
+class RunError(ValueError):
+    """An input of a run cannot be used; the message names the file (and line) and why."""
+
+
+def _median_rate_hz(t_s):
+    t = np.asarray(t_s, dtype=float)
+    t = t[np.isfinite(t)]
+    if len(t) < 2:
+        return None
+    d = np.diff(t)
+    d = d[d > 0]
+    return None if not len(d) else float(1.0 / np.median(d))
+
+
+class Mounting:
+    """The IMU-to-vehicle rotation of a scenario IMU (``mounting_deg`` + ``misalignment_deg``, summed angle
+    by angle as GNSS_IMU does: :func:`hybridnav.sensors.imu_log.mounting_angles_deg`)."""
+
+    def __init__(self, imu):
+        self.angles_deg = mounting_angles_deg(imu.mounting_deg, imu.misalignment_deg)
+        self.identity = all(a == 0.0 for a in self.angles_deg)
+        self.C_vehicle_imu = mounting_dcm(*self.angles_deg)
+
+    def apply(self, rows, nwu):
+        """Rows in vehicle axes (in place): rates and specific force ``C_vi v``, the AHRS attitude
+        ``C_n,vehicle = C_n,imu C_vi^T`` (in the device's convention, ``nwu`` or NED)."""
+        if self.identity:
+            return rows
+        c = self.C_vehicle_imu
+        rows[:, IM_ACC:IM_ACC + 3] = rows[:, IM_ACC:IM_ACC + 3] @ c.T
+        rows[:, IM_GYRO:IM_GYRO + 3] = rows[:, IM_GYRO:IM_GYRO + 3] @ c.T
+        e = rows[:, IM_EULER:IM_EULER + 3]
+        for i in np.flatnonzero(np.all(np.isfinite(e), axis=1)):
+            r, p, y = e[i]
+            if nwu:
+                r, p, y = euler_nwu_to_ned(r, p, y)
+            cn = np.array(dcm_from_euler(r, p, y)).reshape(3, 3) @ c.T
+            r, p, y = euler_from_dcm(tuple(cn.ravel()))
+            if nwu:
+                r, p, y = euler_nwu_to_ned(r, p, y)
+            e[i] = (r, p, y)
+        return rows
+
+
+class ComputedAhrs:
+    """Our AHRS on a raw IMU's rows, streaming (the state carried across blocks): NED ZYX angles,
+    magnetic yaw (:func:`hybridnav.core.mahony.mahony_run`); without a magnetometer the yaw is the
+    gyro integrated from 0 at the first sample."""
+
+    def __init__(self, kp_radps, ki_radps2):
+        self.kp = float(kp_radps)
+        self.ki = float(ki_radps2)
+        self.state = np.zeros(mahony.STATE_SIZE)
+
+    def apply(self, rows, mag):
+        n = len(rows)
+        t = np.ascontiguousarray(rows[:, IM_T])
+        gyro = np.ascontiguousarray(rows[:, IM_GYRO:IM_GYRO + 3])
+        acc = np.ascontiguousarray(rows[:, IM_ACC:IM_ACC + 3])
+        m = np.full((n, 3), np.nan) if mag is None else np.ascontiguousarray(mag, dtype=float)
+        out = np.full((n, 3), np.nan)
+        mahony.mahony_run(self.state, t, gyro, acc, m, 0, n, self.kp, self.ki, 1.0, out)
+        rows[:, IM_EULER:IM_EULER + 3] = out
+        return rows
+
+
+class ImuSource:
+    """What every IMU source has: ``name``, ``euler_convention`` of its angles, ``has_ahrs`` (the
+    rows carry AHRS angles), ``ahrs_computed``, ``rate_hz``, ``t_first_s``, ``t_last_s`` (from the
+    file's tail until read, then the last sample's), ``max_rows`` (a bound on the rows, for the
+    smoother), ``blocks()`` and :meth:`stats`."""
+
+    def __init__(self, scenario, k, imu):
+        self.k = k
+        self.imu = imu
+        self.name = imu.name
+        self.euler_convention = imu.euler_convention
+        self.mounting = Mounting(imu)
+        self.ahrs_computed = False
+        self.odometer = None
+        if imu.odometer.file is not None:
+            self.odometer = _read_odometer(scenario, k, imu)
+        self._ahrs = None
+        self.n_rows = 0
+
+    def _wants_ahrs(self, has_device_ahrs):
+        """Decide where the angles come from (``imu.ahrs``); True when ours must compute them."""
+        mode = self.imu.ahrs
+        need = bool(self.imu.filter.ahrs9_models) or self.imu.filter.ins15.ahrs_aiding != "off"
+        if mode == "computed" or (mode == "auto" and need and not has_device_ahrs):
+            self._ahrs = ComputedAhrs(self.imu.ahrs_kp_radps, self.imu.ahrs_ki_radps2)
+            self.ahrs_computed = True
+            self.euler_convention = "ned"
+            return True
+        return False
+
+    def _finish_rows(self, rows, mag=None):
+        rows = self.mounting.apply(rows, self.euler_convention == "nwu")
+        if self._ahrs is not None:
+            if not self.mounting.identity and mag is not None:
+                mag = mag @ self.mounting.C_vehicle_imu.T
+            self._ahrs.apply(rows, mag)
+        if self.odometer is not None:
+            t_odo, v_odo = self.odometer
+            i = np.searchsorted(t_odo, rows[:, IM_T], side="right") - 1
+            ok = (i >= 0)
+            age = np.where(ok, rows[:, IM_T] - t_odo[np.maximum(i, 0)], np.inf)
+            use = ok & (age <= self.imu.odometer.max_age_s)
+            rows[:, IM_SPEED] = np.where(use, v_odo[np.maximum(i, 0)], np.nan)
+        self.n_rows += len(rows)
+        return rows
+
+    def records(self):
+        """The rows as :class:`ImuSample` records (``device`` the IMU name), one at a time."""
+        for rows in self.blocks():
+            for r in rows:
+                def v(x):
+                    return None if not math.isfinite(x) else float(x)
+                yield ImuSample(t_s=v(r[IM_T]), acc_x_mps2=v(r[IM_ACC]), acc_y_mps2=v(r[IM_ACC + 1]),
+                                acc_z_mps2=v(r[IM_ACC + 2]), gyro_x_radps=v(r[IM_GYRO]),
+                                gyro_y_radps=v(r[IM_GYRO + 1]), gyro_z_radps=v(r[IM_GYRO + 2]),
+                                roll_rad=v(r[IM_EULER]), pitch_rad=v(r[IM_EULER + 1]), yaw_rad=v(r[IM_EULER + 2]),
+                                speed_mps=v(r[IM_SPEED]), stale=bool(r[IM_STALE] == 1.0), device=self.name)
+
+    def stats(self):
+        """``(run.json stats key, entry)``."""
+        return None, None
+
+    def notes(self):
+        """Remarks for run.json about how the samples were made."""
+        out = []
+        if self.ahrs_computed:
+            out.append("imu %s: AHRS angles computed by our AHRS (Mahony, kp %g rad/s, ki %g rad/s^2)%s"
+                       % (self.name, self.imu.ahrs_kp_radps, self.imu.ahrs_ki_radps2,
+                          "" if self.has_mag else ", without a magnetometer: the yaw is the gyro integrated from 0 "
+                          "at the first sample (no true heading for the seed's filter)"))
+        return out
+
+
+def _read_odometer(scenario, k, imu):
+    path = scenario.resolve_path(imu.odometer.file)
+    try:
+        table = read_csv(path, ODOMETER_CSV)
+    except FormatError as exc:
+        raise RunError("imu[%d].odometer.file: %s" % (k, exc)) from None
+    return np.asarray(table.columns["t_s"], dtype=float), np.asarray(table.columns["speed_mps"], dtype=float)
+
+
+class SimImuSource(ImuSource):
+    """A simulated IMU: the simulator's columns (raw rates, specific force, magnetometer and the device's
+    AHRS angles in its convention, the odometer when the scenario asks for one)."""
+
+    def __init__(self, scenario, k, imu, columns):
+        super().__init__(scenario, k, imu)
+        self.columns = columns
+        self.euler_convention = columns["euler_convention"]
+        self.has_mag = True
+        self.has_ahrs = True
+        self._wants_ahrs(True)
+        self.rate_hz = imu.nominal_rate_hz
+        self.t_first_s = float(columns["t_s"][0])
+        self.t_last_s = float(columns["t_s"][-1])
+        self.max_rows = len(columns["t_s"])
+
+    def blocks(self):
+        n = len(self.columns["t_s"])
+        for a in range(0, n, 65536):
+            cols = {key: v[a:a + 65536] for key, v in self.columns.items() if isinstance(v, np.ndarray)}
+            mag = np.column_stack([cols["mag_%s_ut" % ax] for ax in "xyz"]) if self._ahrs is not None else None
+            yield self._finish_rows(imu_rows_from_columns(cols), mag)
+
+
+class CsvImuSource(ImuSource):
+    """A generic IMU CSV (``imu.file``) in the user's units (``imu.columns``, ``imu.units``), read in chunks
+    of :data:`CHUNK_ROWS` rows; the first chunk at once (``t_first_s``, the rate from its median
+    step when ``imu.rate_hz`` is not given), ``t_last_s`` from the file's tail."""
+
+    def __init__(self, scenario, k, imu, chunk_rows=CHUNK_ROWS):
+        super().__init__(scenario, k, imu)
+        self.path = path = scenario.resolve_path(imu.file)
+        try:
+            self._chunks = iter_imu_csv(path, chunk_rows=chunk_rows, columns=imu.columns or None,
+                                        units=imu.units or None, time_offset_s=float(imu.time_offset_s))
+            names = self._chunks.names
+            self._first = next((c for c in self._chunks if len(c)), None)
+            last = last_imu_row_t_s(path, imu.columns or None, imu.units or None, float(imu.time_offset_s))
+        except FormatError as exc:
+            raise RunError("imu[%d].file: %s" % (k, exc)) from None
+        if self._first is None:
+            raise RunError("imu[%d].file: %s: no usable IMU rows (%s)" % (k, path, self._chunks.report.summary()))
+        self.has_ahrs = all(c in names for c in ("roll_rad", "pitch_rad", "yaw_rad"))
+        self.has_mag = all(("mag_%s_ut" % a) in names for a in "xyz")
+        self._wants_ahrs(self.has_ahrs)
+        if imu.ahrs == "device" and not self.has_ahrs:
+            raise RunError("imu[%d].file: %s: ahrs = 'device' but the file has no roll_rad, pitch_rad, yaw_rad "
+                           "columns (docs/formats.md, generic IMU CSV)" % (k, path))
+        if imu.filter.ahrs9_models and not (self.has_ahrs or self.ahrs_computed):
+            raise RunError("imu[%d].file: %s: no AHRS angles for the seed's filter" % (k, path))
+        t = self._first.columns["t_s"]
+        self.rate_hz = imu.rate_hz if imu.rate_hz is not None else (_median_rate_hz(t) or 50.0)
+        self.t_first_s = float(t[0])
+        self.t_last_s = float(last) if last is not None else float(t[-1])
+        self.max_rows = None
+
+    def blocks(self):
+        try:
+            chunk, self._first = self._first, None
+            while chunk is not None:
+                if len(chunk):
+                    cols = dict(chunk.columns)
+                    mag = (np.column_stack([cols["mag_%s_ut" % a] for a in "xyz"])
+                           if (self._ahrs is not None and self.has_mag) else None)
+                    if self._ahrs is not None:
+                        for c in ("roll_rad", "pitch_rad", "yaw_rad"):
+                            cols.pop(c, None)
+                    rows = self._finish_rows(imu_rows_from_columns(cols), mag)
+                    self.t_last_s = float(rows[-1, IM_T])
+                    yield rows
+                chunk = next(self._chunks, None)
+        except FormatError as exc:
+            raise RunError("imu[%d].file: %s" % (self.k, exc)) from None
+
+    def stats(self):
+        report = self._chunks.report
+        return "imu_csv", {
+            "file": str(self.path), "rows": report.n_rows, "accepted": report.n_accepted,
+            "rejected": {r: n for r, n in report.counts.items() if n},
+            "first_rejected": [{"line": r.line, "reason": r.reason, "detail": r.detail} for r in report.rejected[:20]],
+            "summary": report.summary(), "rate_hz": self.rate_hz, "ahrs_computed": self.ahrs_computed,
+        }
+
+
+class RawImuSource(ImuSource):
+    """A raw IMU CSV + TIMETAG (``format = "raw_timetag"``) in chunks of :data:`CHUNK_ROWS` rows; stale rows
+    flagged.  ``time_offset_s = "estimate"`` (:func:`hybridnav.sensors.time_offset.estimate_time_offset`,
+    yaw rate against the GNSS course rate of ``gnss_fixes``) reads the whole log at once."""
+
+    def __init__(self, scenario, k, imu, gnss_fixes, chunk_rows=CHUNK_ROWS):
+        super().__init__(scenario, k, imu)
+        self.path = scenario.resolve_path(imu.file)
+        tag = None if imu.tag_file is None else scenario.resolve_path(imu.tag_file)
+        self.has_ahrs = False
+        self.has_mag = False
+        self._wants_ahrs(False)
+        self.estimate = None
+        angles = self.mounting.angles_deg
+        try:
+            if imu.time_offset_s == "estimate":
+                log = read_imu_log(self.path, tag, time_offset_s=0.0)
+                gyro_z = log.mounted(*angles).gyro_radps[:, 2]
+                t_g, vn, ve = _gnss_velocity_columns(gnss_fixes)
+                try:
+                    est = estimate_time_offset(log.t_s, gyro_z, t_g, vn, ve, imu_valid=~log.stale)
+                except TimeOffsetError as exc:
+                    raise RunError("imu[%d].time_offset_s = 'estimate': %s" % (k, exc)) from None
+                log.t_s = log.t_s + est.offset_s
+                self.estimate = est
+                self.offset_s = est.offset_s
+                self._first, self._rest = log, iter(())
+                self.max_rows = len(log)
+                self.report = log.report
+                self.t_last_s = float(log.t_s[-1])
+            else:
+                self.offset_s = float(imu.time_offset_s)
+                chunks = iter_imu_log(self.path, tag, time_offset_s=self.offset_s, chunk_rows=chunk_rows)
+                self.report = chunks.report
+                self._first = next(chunks)
+                self._rest = chunks
+                # counters are integer ms and increase: at most one row per ms of the counter's span
+                self.max_rows = int(chunks.ms_end - self._first.counter_ms[0]) + 1
+                self.t_last_s = float(gpst_to_utc(self.report.tag_end_gpst_s)) + self.offset_s
+        except ImuLogError as exc:
+            raise RunError("imu[%d].file: %s" % (k, exc)) from None
+        scale = self.report.clock_scale
+        if not abs(scale - 1.0) <= MAX_CLOCK_SCALE_ERROR:
+            # two clocks differ by ppm (the drive: 257 ppm); a large stretch means the CSV was cut
+            # short or the tag is another log's, and every time of the run would be wrong
+            raise RunError("imu[%d].file: %s: the CSV's counters and the TIMETAG %s disagree about the log's length "
+                           "(clock scale %.6f, more than %g %% from 1): the CSV is cut short or the tag belongs to "
+                           "another log" % (k, self.path, self.report.tag_path, scale, 100 * MAX_CLOCK_SCALE_ERROR))
+        self.t_first_s = float(self._first.t_s[0])
+        self.rate_hz = imu.rate_hz if imu.rate_hz is not None else (_median_rate_hz(self._first.t_s) or 100.0)
+
+    def _rows(self, log):
+        rows = np.full((len(log), IM_SIZE), np.nan)
+        rows[:, IM_T] = log.t_s
+        rows[:, IM_ACC:IM_ACC + 3] = log.acc_mps2
+        rows[:, IM_GYRO:IM_GYRO + 3] = log.gyro_radps
+        rows[:, IM_STALE] = log.stale
+        return self._finish_rows(rows)
+
+    def blocks(self):
+        try:
+            first, self._first = self._first, None
+            last = first
+            yield self._rows(first)
+            for log in self._rest:
+                last = log
+                yield self._rows(log)
+        except ImuLogError as exc:
+            raise RunError("imu[%d].file: %s" % (self.k, exc)) from None
+        self.t_last_s = float(last.t_s[-1])
+
+    def stats(self):
+        rep = self.report
+        entry = {
+            "file": str(self.path), "tag_file": str(rep.tag_path), "lines": rep.lines, "rows": rep.rows,
+            "bad_lines": len(rep.bad_lines),
+            "first_bad_lines": [{"line": b.line, "reason": b.reason} for b in rep.bad_lines[:20]],
+            "stale_rows": rep.stale_count, "time_jumps": len(rep.time_jumps),
+            "first_time_jumps": [{"line": ln, "dt_s": dt} for ln, dt in rep.time_jumps[:20]],
+            "median_dt_s": rep.median_dt_s, "clock_scale": rep.clock_scale, "time_offset_s": self.offset_s,
+        }
+        if self.estimate is not None:
+            est = self.estimate
+            entry["time_offset_estimate"] = {"offset_s": est.offset_s, "r": est.r, "windows": est.n_samples}
+        return "imu_log", entry
+
+
+class RosbagImuSource(ImuSource):
+    """``sensor_msgs/Imu`` messages of a ROS bag (``format = "rosbag"``, ``topic``): FRD specific force and
+    rates, the orientation as NED angles where the messages carry one."""
+
+    def __init__(self, scenario, k, imu):
+        from hybridnav.sensors.rosbag import RosbagError, read_imu_topic
+
+        super().__init__(scenario, k, imu)
+        self.path = scenario.resolve_path(imu.file)
+        try:
+            cols, self.report = read_imu_topic(self.path, imu.topic)
+        except RosbagError as exc:
+            raise RunError("imu[%d].file: %s" % (k, exc)) from None
+        if not len(cols["t_s"]):
+            raise RunError("imu[%d].file: %s: topic %r has no usable message" % (k, self.path, imu.topic))
+        t = np.asarray(cols["t_s"], dtype=float) + float(imu.time_offset_s)
+        cols = dict(cols, t_s=t)
+        self.columns = cols
+        self.euler_convention = "ned"
+        self.has_ahrs = bool(np.all(np.isfinite(cols["roll_rad"])))
+        self.has_mag = False
+        self._wants_ahrs(self.has_ahrs)
+        if imu.filter.ahrs9_models and not (self.has_ahrs or self.ahrs_computed):
+            raise RunError("imu[%d].file: %s: topic %r has no orientation for the seed's filter" % (k, self.path, imu.topic))
+        self.rate_hz = imu.rate_hz if imu.rate_hz is not None else (_median_rate_hz(t) or 100.0)
+        self.t_first_s = float(t[0])
+        self.t_last_s = float(t[-1])
+        self.max_rows = len(t)
+
+    def blocks(self):
+        cols = dict(self.columns)
+        if self._ahrs is not None:
+            for c in ("roll_rad", "pitch_rad", "yaw_rad"):
+                cols.pop(c, None)
+        n = len(cols["t_s"])
+        for a in range(0, n, 65536):
+            yield self._finish_rows(imu_rows_from_columns({key: v[a:a + 65536] for key, v in cols.items()}))
+
+    def stats(self):
+        return "rosbag_imu", dict(self.report)
+
+
+def imu_source(scenario, k, imu, gnss_fixes, sim=None):
+    """The :class:`ImuSource` of ``scenario.imus[k]``."""
+    if imu.preset is not None:
+        return SimImuSource(scenario, k, imu, sim.imu[imu.name])
+    if imu.format == "raw_timetag":
+        return RawImuSource(scenario, k, imu, gnss_fixes)
+    if imu.format == "rosbag":
+        return RosbagImuSource(scenario, k, imu)
+    return CsvImuSource(scenario, k, imu)
+
+
+def _gnss_velocity_columns(fixes):
+    rows = [(f.t_s, f.vel_north_mps, f.vel_east_mps) for f in fixes if f.t_s is not None]
+    a = np.array([[np.nan if v is None else v for v in r] for r in rows]).reshape(-1, 3)
+    return a[:, 0], a[:, 1], a[:, 2]
+
+
+class GnssLog:
+    """The fixes of a run: ``fixes`` (records), ``columns`` (the GNSS CSV of ``gnss.csv``), ``t_s`` (fix
+    times, for the outage schedule), ``skipped`` (fixes without time or position left out of the
+    columns), ``stats`` (``(run.json key, entry)`` pairs)."""
+
+    def __init__(self, fixes, columns, skipped, stats):
+        self.fixes = fixes
+        self.columns = columns
+        self.skipped = skipped
+        self.stats = stats
+        self.t_s = np.array([f.t_s for f in fixes if f.t_s is not None], dtype=float)
+
+
+def read_gnss(scenario, sim=None):
+    """The :class:`GnssLog` of a scenario's ``[gnss]``."""
+    if scenario.gnss.source == "sim":
+        fixes, nmea_stats = decode_bytes(sim.nmea.encode("ascii"))
+        columns, skipped = gnss_columns_from_fixes(fixes)
+        return GnssLog(fixes, columns, skipped, [("nmea", dict(nmea_stats.as_dict(), file=None))])
+    path = scenario.resolve_path(scenario.gnss.file)
+    kind = scenario.gnss.file_kind
+    if kind == "pos":
+        try:
+            pos = read_pos(path)
+        except (RtklibFormatError, OSError) as exc:
+            raise RunError("gnss.file: %s" % exc) from None
+        entry = {"file": str(path), "epochs": len(pos), "bad_lines": len(pos.bad_lines),
+                 "first_bad_lines": [{"line": b.line, "reason": b.reason} for b in pos.bad_lines[:20]]}
+        return GnssLog(pos_to_fixes(pos), gnss_columns_from_pos(pos), 0, [("rtklib_pos", entry)])
+    if kind == "csv":
+        try:
+            table = read_gnss_csv(path)
+        except FormatError as exc:
+            raise RunError("gnss.file: %s" % exc) from None
+        report = table.report
+        entry = {"file": str(path), "rows": report.n_rows, "accepted": report.n_accepted,
+                 "rejected": {r: n for r, n in report.counts.items() if n},
+                 "first_rejected": [{"line": r.line, "reason": r.reason, "detail": r.detail}
+                                    for r in report.rejected[:20]],
+                 "summary": report.summary()}
+        fixes = gnss_fixes_from_columns(table.columns)
+        columns, skipped = gnss_columns_from_fixes(fixes)
+        return GnssLog(fixes, columns, skipped, [("gnss_csv", entry)])
+    if kind == "rosbag":
+        from hybridnav.sensors.rosbag import RosbagError, read_gnss_topics
+
+        try:
+            fixes, report = read_gnss_topics(path, scenario.gnss.topic, scenario.gnss.velocity_topic,
+                                             scenario.gnss.velocity_frame)
+        except RosbagError as exc:
+            raise RunError("gnss.file: %s" % exc) from None
+        columns, skipped = gnss_columns_from_fixes(fixes)
+        return GnssLog(fixes, columns, skipped, [("rosbag_gnss", dict(report))])
+    try:
+        source = NmeaFileSource(path)
+        with source:
+            fixes = list(source)
+    except (SourceError, NmeaError) as exc:
+        raise RunError("gnss.file: %s" % exc) from None
+    columns, skipped = gnss_columns_from_fixes(fixes)
+    return GnssLog(fixes, columns, skipped, [("nmea", dict(source.stats.as_dict(), file=str(path)))])
