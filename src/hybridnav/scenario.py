@@ -271,6 +271,9 @@ class Ins15Settings(_Strict):
     static_max_speed_mps: Positive = Field(0.2, description="... and the filter's own speed below this [m/s]")
     jump_factor: Positive = Field(2.0, description="an IMU step longer than this many periods is a time jump")
     smoother_interval_s: Positive = Field(0.25, description="longest time between smoother epochs [s]")
+    covariance_interval_s: NonNegative = Field(
+        0.0, description="propagate the covariance once this much time has gathered (0: every IMU sample; it "
+                         "is also brought up to date before every update) [s]")
     reanchor_m: Positive = Field(2000.0, description="move the position offset's origin beyond this [m]")
     init_sigma_pos_min_m: Positive = Field(1.0, description="initial position sigma at least [m] (else the fix's)")
     init_sigma_vel_mps: Positive = Field(1.0, description="initial velocity sigma [m/s]")
@@ -955,7 +958,8 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None):
         static_acc_std_mps2=st.static_acc_std_mps2, static_acc_tol_mps2=st.static_acc_tol_mps2,
         static_gyro_std_radps=st.static_gyro_std_radps, static_gyro_mean_max_radps=st.static_gyro_mean_max_radps,
         static_hold_s=st.static_hold_s, static_max_speed_mps=st.static_max_speed_mps, jump_factor=st.jump_factor,
-        smoother_interval_s=st.smoother_interval_s, reanchor_m=st.reanchor_m,
+        smoother_interval_s=st.smoother_interval_s, covariance_interval_s=st.covariance_interval_s,
+        reanchor_m=st.reanchor_m,
         init_sigma_pos_min_m=st.init_sigma_pos_min_m, init_sigma_vel_mps=st.init_sigma_vel_mps,
         init_sigma_tilt_deg=st.init_sigma_tilt_deg, init_sigma_yaw_deg=st.init_sigma_yaw_deg)
 

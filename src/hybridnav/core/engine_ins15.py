@@ -575,7 +575,10 @@ def ins15_run(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, prm, work, phi, scr
                 f.filter_row(fs, nom, P, n, rows, nr, t)
                 nr += 1
                 continue
-            # an event sample: re-anchoring and the smoother's epoch first
+            # an event sample: the covariance brought up to date, re-anchoring and the smoother's epoch
+            stc = k.flush_covariance(nom, P, n, prm, phi, 1 if smooth else 0, work)
+            if stc != STATUS_OK:
+                ist[EI_PROPAGATE_FAIL + stc] += 1
             f.reanchor_if_due(fcfg, fs, nom)
             if smooth and t - fs[f.FS_T_EPOCH] >= fcfg[f.FC_SMOOTHER_INTERVAL_S] - 1e-9:
                 f.history_open(fcfg, fs, P, n, nom, phi, hist)

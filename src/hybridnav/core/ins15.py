@@ -111,7 +111,9 @@ NOM_PREV_DV = 28  # previous corrected velocity increment [m/s]
 NOM_HAVE_PREV = 31  # 1.0 when the previous increments are valid
 NOM_PREV_RATE = 32  # previous raw gyro (3) and accelerometer (3) sample of the "rates" entry
 NOM_HAVE_PREV_RATE = 38
-NOM_SIZE = 39
+NOM_COV_T = 39  # time the covariance has not been propagated over yet [s] (propagate_increments)
+NOM_CF_ACC = 40  # CF_SIZE: the F dt coefficients summed over that time
+NOM_SIZE = 85
 
 # ---------------------------------------------------------------------------
 # Process-noise parameters
@@ -124,7 +126,8 @@ PRM_BA_SIGMA = 4
 PRM_BA_TAU = 5
 PRM_SG_RW = 6
 PRM_SA_RW = 7
-PRM_SIZE = 8
+PRM_COV_INTERVAL = 8  # propagate the covariance once this much time has gathered [s] (0: every step)
+PRM_SIZE = 9
 
 # Status codes: the one table of hybridnav.core.status
 
@@ -211,7 +214,7 @@ CF_WIN = 19  # w_in dt, 3: d(psi)/d(psi) = -[. x]
 CF_TE = 22  # d(psi_N)/d(dv_E) dt = dt / (R_E + h)
 CF_TN = 23  # d(psi_E)/d(dv_N) dt = -dt / (R_N + h)
 CF_TD = 24  # d(psi_D)/d(dv_E) dt = -tan(lat) dt / (R_E + h)
-CF_PHI_BG = 25  # Phi of each gyro bias: 1 - dt / tau (1 for a random walk)
+CF_PHI_BG = 25  # dt / tau of the gyro biases: their Phi is 1 - this (a random walk: 0)
 CF_PHI_BA = 26  # the same for the accelerometer biases
 CF_CF = 27  # C_nb diag(f_b) dt, 9: d(dv)/d(dsa) = -(.)  (n_state 21)
 CF_CG = 36  # C_nb diag(omega_b) dt, 9: d(psi)/d(dsg) = +(.)  (n_state 21)
@@ -258,8 +261,8 @@ def _phi_apply(cf, c0, n, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
     te = cf[c0 + CF_TE]
     tn = cf[c0 + CF_TN]
     td = cf[c0 + CF_TD]
-    pg = cf[c0 + CF_PHI_BG]
-    pa = cf[c0 + CF_PHI_BA]
+    pg = 1.0 - cf[c0 + CF_PHI_BG]
+    pa = 1.0 - cf[c0 + CF_PHI_BA]
     sf = n == N_STATE_SF
     # scale-factor coefficients and components: zero (and unused) with 15 states
     a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
@@ -398,7 +401,11 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     Terms dropped as negligible for road vehicles: the position dependence
     of the Earth and transport rates and of the offset-rate factors, and the
     transport-rate error times velocity in the Coriolis term.  Discretised to
-    first order, ``Phi = I + F dt``, ``Q_d = Q dt``; ``P+ = Phi P Phi^T + Q_d``
+    first order, ``Phi = I + F dt``, ``Q_d = Q dt``; ``P+ = Phi P Phi^T + Q_d``, once
+    ``prm[PRM_COV_INTERVAL]`` seconds have gathered (0: every step): until then the steps' ``F dt``
+    coefficients are summed in ``nom[NOM_CF_ACC:]`` (first order in ``dt``, their sum is the
+    interval's ``F dt``: Groves 2013 section 14.2.5, a system-propagation interval longer than the
+    IMU's), and :func:`flush_covariance` propagates them before anything reads ``P``;
     computed as ``W = P Phi^T`` then ``Phi W`` by :func:`_phi_apply`, which writes the fixed
     block structure of ``F`` out explicitly (no dense ``F``, only the upper triangle of
     ``P+`` computed, the lower one copied from it: exactly symmetric).  ``P`` must be
@@ -567,12 +574,12 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     work[w_f + CF_TD] = -math.tan(lat) / reh * dt_s
     tau_g = prm[PRM_BG_TAU]
     tau_a = prm[PRM_BA_TAU]
-    work[w_f + CF_PHI_BG] = 1.0
-    work[w_f + CF_PHI_BA] = 1.0
+    work[w_f + CF_PHI_BG] = 0.0
+    work[w_f + CF_PHI_BA] = 0.0
     if tau_g > 0.0:
-        work[w_f + CF_PHI_BG] = 1.0 - dt_s / tau_g
+        work[w_f + CF_PHI_BG] = dt_s / tau_g
     if tau_a > 0.0:
-        work[w_f + CF_PHI_BA] = 1.0 - dt_s / tau_a
+        work[w_f + CF_PHI_BA] = dt_s / tau_a
     if n == N_STATE_SF:
         # d(dv)/d(dsa) = -C_nb diag(f_b), d(psi)/d(dsg) = C_nb diag(omega_b)
         gbx = tx / dt_s
@@ -597,12 +604,53 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
         work[w_f + CF_CG + 7] = c[7] * gby * dt_s
         work[w_f + CF_CG + 8] = c[8] * gbz * dt_s
 
-    # --- Phi P Phi^T: W = P Phi^T (row j of W = Phi applied to row j of P), then
-    # B = Phi W (row i of B = Phi applied to column i of W; B is symmetric): only the blocks
-    # on or right of the diagonal block of row i; the commit mirrors the upper triangle
+    # --- this step's F dt with those of the steps whose covariance propagation is still due
+    # (PRM_COV_INTERVAL: the coefficients are first order in dt, so their sum is the F dt of the
+    # whole interval; with an interval of 0 every step propagates, as the sum is then this step's)
+    nc = CF_SIZE if n == N_STATE_SF else CF_CF
+    cov_t = nom[NOM_COV_T] + dt_s
+    for i in range(nc):
+        work[w_f + i] += nom[NOM_CF_ACC + i]
+    if cov_t >= prm[PRM_COV_INTERVAL]:
+        st = _covariance_step(P, n, prm, cov_t, phi_acc, accumulate_phi, work)
+        if st != STATUS_OK:
+            return st
+        cov_t = 0.0
+        for i in range(nc):
+            nom[NOM_CF_ACC + i] = 0.0
+    else:
+        for i in range(nc):
+            nom[NOM_CF_ACC + i] = work[w_f + i]
+    nom[NOM_COV_T] = cov_t
+    # --- commit the nominal state
+    for i in range(10):
+        nom[NOM_POS + i] = work[w_s + i]
+    nom[NOM_PREV_DTHETA] = tx
+    nom[NOM_PREV_DTHETA + 1] = ty
+    nom[NOM_PREV_DTHETA + 2] = tz
+    nom[NOM_PREV_DV] = ux
+    nom[NOM_PREV_DV + 1] = uy
+    nom[NOM_PREV_DV + 2] = uz
+    nom[NOM_HAVE_PREV] = 1.0
+    return STATUS_OK
+
+
+@jit
+def _covariance_step(P, n, prm, dt_s, phi_acc, accumulate_phi, work):
+    """``P = Phi P Phi^T + Q dt`` with ``Phi = I + F dt`` from the coefficients in ``work`` (committed
+    only when finite; ``phi_acc`` left-multiplied by ``Phi`` with ``accumulate_phi`` 1).  Returns a status."""
+    nn = n * n
+    w_f = 0
+    w_a = nn
+    w_b = 2 * nn
+    # W = P Phi^T (row j of W = Phi applied to row j of P), then B = Phi W (row i of B = Phi
+    # applied to column i of W; B is symmetric): only the blocks on or right of the diagonal
+    # block of row i; the commit mirrors the upper triangle
     _phi_apply(work, w_f, n, P, 0, n, 1, work, w_a, n, 1, 0)
     _phi_apply(work, w_f, n, work, w_a, 1, n, work, w_b, n, 1, 1)
-    # --- + Q dt
+    # + Q dt
+    tau_g = prm[PRM_BG_TAU]
+    tau_a = prm[PRM_BA_TAU]
     q_att = prm[PRM_GYRO_ARW] * prm[PRM_GYRO_ARW] * dt_s
     q_vel = prm[PRM_ACC_VRW] * prm[PRM_ACC_VRW] * dt_s
     if tau_g > 0.0:
@@ -626,25 +674,35 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     for i in range(n):
         if not all_finite(work, w_b + i * n + i, n - i):
             return STATUS_NONFINITE_RESULT
-
-    # --- commit (the upper triangle, mirrored: P stays exactly symmetric)
+    # commit (the upper triangle, mirrored: P stays exactly symmetric)
     for i in range(n):
         for j in range(i, n):
             p_ij = work[w_b + i * n + j]
             P[i * n + j] = p_ij
             P[j * n + i] = p_ij
-    for i in range(10):
-        nom[NOM_POS + i] = work[w_s + i]
-    nom[NOM_PREV_DTHETA] = tx
-    nom[NOM_PREV_DTHETA + 1] = ty
-    nom[NOM_PREV_DTHETA + 2] = tz
-    nom[NOM_PREV_DV] = ux
-    nom[NOM_PREV_DV + 1] = uy
-    nom[NOM_PREV_DV + 2] = uz
-    nom[NOM_HAVE_PREV] = 1.0
     if accumulate_phi == 1:
         # Phi_acc <- Phi Phi_acc: Phi applied to each column of Phi_acc, in place
         _phi_apply(work, w_f, n, phi_acc, 0, 1, n, phi_acc, 0, 1, n, 0)
+    return STATUS_OK
+
+
+@jit
+def flush_covariance(nom, P, n, prm, phi_acc, accumulate_phi, work):
+    """Propagate the covariance over the steps :func:`propagate_increments` has gathered (before an
+    update, a reset or a smoother epoch reads ``P``); nothing when none are pending.  Returns a status
+    (``P`` unchanged and the steps still pending unless ``STATUS_OK``)."""
+    cov_t = nom[NOM_COV_T]
+    if not cov_t > 0.0:
+        return STATUS_OK
+    nc = CF_SIZE if n == N_STATE_SF else CF_CF
+    for i in range(nc):
+        work[i] = nom[NOM_CF_ACC + i]
+    st = _covariance_step(P, n, prm, cov_t, phi_acc, accumulate_phi, work)
+    if st != STATUS_OK:
+        return st
+    nom[NOM_COV_T] = 0.0
+    for i in range(nc):
+        nom[NOM_CF_ACC + i] = 0.0
     return STATUS_OK
 
 

@@ -24,6 +24,11 @@ Buffers (allocated by the host, sizes below):
   The scratch buffers go as the tuple ``scr = (dx, z, H, R, uwork)``.  (Grouped, so that no step
   takes 30 arguments or more: Python then passes them as ``*args``, which numba cannot inline.)
 
+The covariance: :func:`hybridnav.core.ins15.propagate_increments` may gather steps before it
+propagates ``P`` (``PRM_COV_INTERVAL``); every step here that reads or writes ``P`` expects it
+brought up to date first (:func:`hybridnav.core.ins15.flush_covariance`: the pipeline's loop does
+it at every event sample, the host filter before each of its calls).
+
 Smoother epochs (the RTS model): an epoch opens at the initialisation, at an update at a new
 time (updates at one time share an epoch) and, at an event sample, when ``smoother_interval_s``
 has passed since the last one; the next propagation closes it (filtered covariance and nominal

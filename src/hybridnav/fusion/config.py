@@ -106,6 +106,7 @@ class Ins15Config:
     static_max_speed_mps: float
     jump_factor: float
     smoother_interval_s: float
+    covariance_interval_s: float
     reanchor_m: float
     init_sigma_pos_min_m: float
     init_sigma_vel_mps: float

@@ -217,6 +217,7 @@ def filter_settings(config):
     prm[k.PRM_BA_TAU] = s.accel_bias_tau_s
     prm[k.PRM_SG_RW] = s.gyro_scale_rw_rths
     prm[k.PRM_SA_RW] = s.accel_scale_rw_rths
+    prm[k.PRM_COV_INTERVAL] = _finite("covariance_interval_s", config.covariance_interval_s, nonneg=True)
     return fcfg, prm, gate_thresholds(config.gate_chi2_prob)
 
 
@@ -427,8 +428,16 @@ class Ins15Filter:
             return False
         f.reanchor_if_due(self.fcfg, self.fs, self.nom)
         if self.history is not None and t - self.fs[f.FS_T_EPOCH] >= self.fcfg[f.FC_SMOOTHER_INTERVAL_S] - 1e-9:
+            self._flush()
             f.history_open(self.fcfg, self.fs, self.P, self.n, self.nom, self.phi, h)
         return True
+
+    def _flush(self):
+        """Bring the covariance up to date over the steps the kernel gathered (before reading ``P``)."""
+        st = k.flush_covariance(self.nom, self.P, self.n, self.prm, self.phi, 1 if self.history is not None else 0,
+                                self.work)
+        if st != STATUS_OK:
+            self._count(status_name(st))
 
     def _room(self):
         if self.history is not None and self.fs[f.FS_HIST_COUNT] + 4 > self.fs[f.FS_HIST_CAP]:
@@ -447,6 +456,7 @@ class Ins15Filter:
         if not isinstance(measurement, Measurement):
             raise InsConfigError("Ins15Filter.update: expected a measurement model, got %r" % (measurement,))
         self._room()
+        self._flush()
         if isinstance(measurement, GnssFix):
             c = self.config
             parts = measurement.parts((c.sigma_horizontal_default_m,) * 2 + (c.sigma_down_default_m,),
@@ -470,7 +480,7 @@ class Ins15Filter:
             g = self.fs[f.FS_LAST_GYRO:f.FS_LAST_GYRO + 3] if measurement.gyro_radps is None else measurement.gyro_radps
             out = f.update_gnss_velocity(*args, self.gate, self.rq, t, v[0], v[1], v[2], s[0], s[1], s[2], la[0],
                                          la[1], la[2], float(g[0]), float(g[1]), float(g[2]), h)
-            return self._outcome(out, 3)
+            return self._outcome(out, 2 if math.isnan(v[2]) else 3)
         if not self.heading_aligned:
             if measurement.kind == "attitude" and measurement.angles_rad[2] is not None:
                 f.set_heading(self.fs, self.nom, self.P, self.n, measurement.angles_rad[2], measurement.sigmas_rad[2])
@@ -499,6 +509,7 @@ class Ins15Filter:
         """Static alignment (Groves 5.6.1): levelling from the mean specific force and the gyro bias from
         the mean rate (:func:`hybridnav.core.ins15_filter.align_static`)."""
         self._require("align_static")
+        self._flush()
         a = [_finite("acc_mean_b_mps2", x) for x in acc_mean_b_mps2]
         w = [_finite("gyro_mean_b_radps", x) for x in gyro_mean_b_radps]
         f.align_static(self.fcfg, self.fs, self.nom, self.P, self.n, a[0], a[1], a[2], w[0], w[1], w[2],
@@ -507,6 +518,7 @@ class Ins15Filter:
     def set_heading(self, yaw_rad, sigma_rad):
         """Set the yaw (true north, ZYX) keeping roll and pitch; its covariance row becomes ``sigma^2`` only."""
         self._require("set_heading")
+        self._flush()
         f.set_heading(self.fs, self.nom, self.P, self.n, _finite("yaw_rad", yaw_rad),
                       _finite("sigma_rad", sigma_rad, positive=True))
 
@@ -515,7 +527,8 @@ class Ins15Filter:
         return self.nom.copy()
 
     def covariance(self):
-        """A copy of the error covariance ``(n, n)``."""
+        """A copy of the error covariance ``(n, n)``, brought up to date."""
+        self._flush()
         return self.P.reshape(self.n, self.n).copy()
 
     def solution(self):
@@ -524,6 +537,7 @@ class Ins15Filter:
         from hybridnav.fusion.rows import solution_from_row
 
         self._require("solution")
+        self._flush()
         f.filter_row(self.fs, self.nom, self.P, self.n, self._row, 0, self.fs[f.FS_T])
         return solution_from_row(self._row, self.name)
 
@@ -600,6 +614,7 @@ class Ins15Filter:
         """
         if self.history is None:
             raise InsStateError("Ins15Filter.smooth: the configuration has smooth off")
+        self._flush()
         f.history_close(self.fs, self.P, self.n, self.nom, self.history.buffers())
         N = int(self.fs[f.FS_HIST_COUNT])
         n = self.n

@@ -1431,8 +1431,20 @@ def format_rows(data, formats):
     return bytes(text), n_fallback
 
 
+def _python_rows(formats, data):
+    """Every line by Python's "%" (interpreted runs: without numba the compiled formatter would be
+    far slower than ``%``); rows without NaN through one format string each."""
+    line = ",".join(formats) + "\n"
+    has_nan = np.isnan(data).any(axis=1).tolist()
+    out = [(_python_row(formats, row) if nan else line % tuple(row)) for row, nan in zip(data.tolist(), has_nan)]
+    return "".join(out).encode("ascii")
+
+
 def _assemble(data, formats, kinds, precs, buf):
-    """Run :func:`_format_block` and splice in Python's lines for the rows it left out."""
+    """Run :func:`_format_block` and splice in Python's lines for the rows it left out (interpreted:
+    every line by Python's "%", counted as 0 fallback rows)."""
+    if not JIT_ENABLED:
+        return _python_rows(formats, data), 0
     n_rows = data.shape[0]
     row_end = np.empty(n_rows, dtype=np.int64)
     fallback = np.empty(n_rows, dtype=np.uint8)
