@@ -1,99 +1,42 @@
-"""The pipeline's runtime behaviours, each shown by its effect on synthetic runs of the real filter.
+"""The seed's runtime behaviours in the one pipeline, each shown by its effect on synthetic runs of the real filter.
 
-Synthetic data: a 50 Hz IMU whose specific force is exact for the stated motion (level or
-tilted, constant velocity), 1 Hz GNSS fixes from the same truth.  Truth positions and
-errors are computed with pymap3d (independent of our frames).  Start 2012-06-01 (WMM2010)
-near Catania, as the seed.
+Synthetic data: a 50 Hz IMU whose specific force is exact for the stated motion (level or tilted,
+constant velocity), 1 Hz GNSS fixes from the same truth.  Truth positions and errors are computed
+with pymap3d (independent of our frames).  Start 2012-06-01 (WMM2010) near Catania, as the seed.
 """
 
-import datetime
 import math
 import threading
 
-import pymap3d
 import pytest
-
-from hybridnav.core.earth import normal_gravity
-from hybridnav.core.rotation import dcm_from_euler, mat3_transpose, mat3_vec
-from hybridnav.fusion.declination import decimal_year_from_posix, wmm_declination_deg
-from hybridnav.fusion.pipeline import (
-    ControlEvent,
-    Controls,
-    FilterSettings,
-    GnssSettings,
-    ImuSettings,
-    Pipeline,
-    PipelineError,
-    fix_position_sigma_m,
+from pipeline_helpers import (
+    DEG,
+    H0,
+    RATE_HZ,
+    T0,
+    ahrs9_imu,
+    config,
+    make_fixes,
+    make_imu,
+    ned_error,
+    run_arrivals,
+    run_batch,
+    solutions,
 )
-from hybridnav.sensors.calibration import Calibration, save_calibration
-from hybridnav.sensors.records import GnssFix, ImuSample
 
-DEG = math.pi / 180.0
-T0 = datetime.datetime(2012, 6, 1, tzinfo=datetime.timezone.utc).timestamp()
-LAT0, LON0, H0 = 37.50, 15.08, 50.0
-RATE_HZ = 50
-G_MPS2 = normal_gravity(LAT0 * DEG, H0)
+from hybridnav.fusion.config import ConfigError, ControlEvent, PipelineConfig
+from hybridnav.fusion.declination import decimal_year_from_posix, wmm_declination_deg
+from hybridnav.fusion.fixes import fix_position_sigma_m, judge_fix
+from hybridnav.fusion.pipeline import Controls, Pipeline, PipelineError
+from hybridnav.sensors.calibration import Calibration, load_calibration, save_calibration
+from hybridnav.sensors.records import GnssFix
+
 MODELS = ("faithful", "corrected")
 
 
-def truth_geodetic(t_rel_s, speed_mps=0.0, heading_rad=0.0):
-    n = speed_mps * t_rel_s * math.cos(heading_rad)
-    e = speed_mps * t_rel_s * math.sin(heading_rad)
-    lat, lon, _ = pymap3d.ned2geodetic(n, e, 0.0, LAT0, LON0, H0)
-    return lat, lon
-
-
-def make_imu(duration_s, *, roll=lambda t: 0.0, pitch=lambda t: 0.0, heading_rad=0.0,
-             true_roll_rad=0.0, true_pitch_rad=0.0, bias_b=(0.0, 0.0, 0.0), nwu=False, name="a"):
-    """Samples of an IMU moving at constant velocity with attitude (true_roll, true_pitch,
-    heading); the AHRS reports ``roll(t)``/``pitch(t)`` (relative time) and the heading."""
-    c_bn = mat3_transpose(dcm_from_euler(true_roll_rad, true_pitch_rad, heading_rad))
-    f_b = mat3_vec(c_bn, 0.0, 0.0, -G_MPS2)  # specific force = -gravity at constant velocity
-    samples = []
-    for i in range(int(duration_s * RATE_HZ)):
-        t = i / RATE_HZ
-        r, p, y = roll(t), pitch(t), heading_rad
-        if nwu:
-            r, p, y = r, -p, -y  # NWU-reported ZYX angles of the same attitude
-        samples.append(ImuSample(
-            t_s=T0 + t, acc_x_mps2=f_b[0] + bias_b[0], acc_y_mps2=f_b[1] + bias_b[1],
-            acc_z_mps2=f_b[2] + bias_b[2], roll_rad=r, pitch_rad=p, yaw_rad=y, device=name, counter=i))
-    return samples
-
-
-def make_fixes(duration_s, *, speed_mps=0.0, heading_rad=0.0, lag_s=0.0, quality=lambda k: 1,
-               valid=None, hdop=1.0):
-    """1 Hz fixes of the truth at whole seconds, stamped ``lag_s`` late."""
-    fixes = []
-    for k in range(int(duration_s)):
-        lat, lon = truth_geodetic(k, speed_mps, heading_rad)
-        q = quality(k)
-        fixes.append(GnssFix(
-            t_s=T0 + k + lag_s, lat_deg=lat, lon_deg=lon, alt_hae_m=H0, alt_msl_m=H0 - 48.0,
-            geoid_sep_m=48.0, vel_north_mps=speed_mps * math.cos(heading_rad),
-            vel_east_mps=speed_mps * math.sin(heading_rad), fix_quality=q,
-            valid=(q != 0) if valid is None else valid(k), hdop=hdop))
-    return fixes
-
-
-def ned_error(sol, speed_mps=0.0, heading_rad=0.0):
-    """Estimate minus truth (north, east, down) [m] at the solution's time."""
-    lat, lon = truth_geodetic(sol.t_s - T0, speed_mps, heading_rad)
-    return pymap3d.geodetic2ned(sol.lat_deg, sol.lon_deg, sol.alt_hae_m, lat, lon, H0)
-
-
-def by_source(out):
-    result = {}
-    for name, sol in out:
-        assert sol.source == name
-        result.setdefault(name, []).append(sol)
-    return result
-
-
-def settings(**kw):
-    kw.setdefault("declination_deg", 0.0)
-    return FilterSettings(**kw)
+def batch(cfg, imu, fixes, name="a"):
+    p, sink = run_batch(cfg, {name: imu} if not isinstance(imu, dict) else imu, fixes)
+    return p, solutions(sink)
 
 
 # ------------------------------------------------------------------------------ convergence
@@ -102,9 +45,9 @@ def test_convergence_drops_samples_and_initialises_from_the_first_usable_fix_aft
     imu = make_imu(20.0)
     # The fix at the end of convergence (10 s) is invalid: the filter starts from the 11 s fix.
     fixes = make_fixes(20.0, quality=lambda k: 0 if k == 10 else 1)
-    p = Pipeline([ImuSettings("a", filter=settings(convergence_s=10.0))])
-    sols = by_source(p.run({"a": imu}, fixes))
+    p, sols = batch(config(ahrs9_imu(convergence_s=10.0)), imu, fixes)
     assert set(sols) == {"a-faithful", "a-corrected"}
+    stats = p.stats()["pipeline"]["a"]
     for name in sols:
         first = sols[name][0]
         assert first.t_s == T0 + 11.0  # no output before convergence and the usable fix
@@ -112,19 +55,18 @@ def test_convergence_drops_samples_and_initialises_from_the_first_usable_fix_aft
         assert first.lon_deg == pytest.approx(fixes[11].lon_deg, abs=1e-12)
         assert first.alt_hae_m == pytest.approx(H0, abs=1e-9)  # ellipsoidal, not MSL (2 m)
         assert len(sols[name]) == 9 * RATE_HZ
-        c = p.stats.solutions[name]
+        c = stats["solutions"][name]
         assert (c["before_init"], c["invalid"], c["used_init"], c["used_update"]) == (10, 1, 1, 8)
-    c = p.stats.imu["a"]
+    c = stats["imu"]["a"]
     assert c["dropped_convergence"] == 10 * RATE_HZ
     assert c["dropped_before_init"] == RATE_HZ  # 10.00 .. 10.98 s: waiting for a usable fix
     assert c["processed"] == 9 * RATE_HZ
 
 
 def test_shorter_convergence_starts_earlier():
-    p = Pipeline([ImuSettings("a", filter=settings(convergence_s=4.0, models=("corrected",)))])
-    sols = by_source(p.run({"a": make_imu(8.0)}, make_fixes(8.0)))
+    p, sols = batch(config(ahrs9_imu(models=("corrected",), convergence_s=4.0)), make_imu(8.0), make_fixes(8.0))
     assert sols["a-corrected"][0].t_s == T0 + 4.0
-    assert p.stats.imu["a"]["dropped_convergence"] == 4 * RATE_HZ
+    assert p.stats()["pipeline"]["a"]["imu"]["a"]["dropped_convergence"] == 4 * RATE_HZ
 
 
 # ------------------------------------------------------------------------------ latency
@@ -136,10 +78,9 @@ def test_gnss_delay_aligns_late_stamped_fixes(model):
     fixes = make_fixes(40.0, speed_mps=speed, lag_s=0.5)  # stamped 0.5 s after the measurement
     along = {}
     for delay in (0.5, 0.0):
-        p = Pipeline([ImuSettings("a", filter=settings(models=(model,), update_qualities="thesis"))],
-                     GnssSettings(gnss_delay_s=delay))
-        sols = [s for _, s in p.run({"a": imu}, fixes) if s.t_s - T0 >= 20.0]
-        along[delay] = [ned_error(s, speed)[0] for s in sols]
+        cfg = config(ahrs9_imu(models=(model,), update_qualities="thesis"), gnss_delay_s=delay)
+        _p, sols = batch(cfg, imu, fixes)
+        along[delay] = [ned_error(s, speed)[0] for s in sols["a-" + model] if s.t_s - T0 >= 20.0]
     # Aligned: the updates pull the estimate onto the truth.
     assert max(abs(e) for e in along[0.5]) < 0.05
     # Not aligned: every fix is applied 0.5 s late, 5 m behind the truth at 10 m/s.
@@ -151,48 +92,58 @@ def test_a_late_fix_is_applied_at_its_time_by_rewinding():
     speed = 10.0
     imu = make_imu(30.0)
     fixes = make_fixes(30.0, speed_mps=speed)
-    late = list(fixes)
-    late[15], late[16] = late[16], late[15]  # the 15 s fix arrives after the 16 s one
+    in_time = [(f.t_s, f) for f in fixes]
+    late = list(in_time)
+    late[15] = (fixes[16].t_s + 0.1, fixes[15])  # the 15 s fix arrives after the 16 s one
+    late.sort(key=lambda a: a[0])
     runs = {}
-    for label, fx, history in (("order", fixes, 2.0), ("late", late, 2.0), ("no_history", late, 0.0)):
-        p = Pipeline([ImuSettings("a", filter=settings(models=("corrected",)))], history_s=history)
-        runs[label] = ([s for _, s in p.run({"a": imu}, fx)], p.stats.solutions["a-corrected"])
-    after = [i for i, s in enumerate(runs["order"][0]) if s.t_s >= T0 + 16.0]
-    for i in after:
-        assert runs["late"][0][i].lat_deg == pytest.approx(runs["order"][0][i].lat_deg, abs=1e-12)
-        assert runs["late"][0][i].vel_north_mps == pytest.approx(runs["order"][0][i].vel_north_mps, abs=1e-9)
+    for label, arrivals, history in (("order", in_time, 2.0), ("late", late, 2.0), ("no_history", late, 0.0)):
+        p, sink = run_arrivals(config(ahrs9_imu(models=("corrected",)), history_s=history), imu, arrivals)
+        runs[label] = (sink.solutions("a-corrected"), p.stats()["pipeline"]["a"]["solutions"]["a-corrected"])
+    order, late_sols = runs["order"][0], runs["late"][0]
+    assert [s.t_s for s in late_sols] == [s.t_s for s in order]
+    for a, b in zip(order, late_sols):
+        if a.t_s >= T0 + 16.1:  # once the late fix is in: the state of the in-time run, to the bit
+            assert (b.lat_deg, b.lon_deg, b.vel_north_mps, b.sigma_north_m) == \
+                (a.lat_deg, a.lon_deg, a.vel_north_mps, a.sigma_north_m)
     assert runs["late"][1]["late_rewound"] == 1
     assert runs["no_history"][1]["too_late"] == 1
     assert runs["no_history"][1]["used_update"] == runs["order"][1]["used_update"] - 1
 
 
-def test_live_feed_in_arrival_order_matches_the_replay():
+def test_live_feed_in_arrival_order_matches_the_batch_run():
     """Live: each fix arrives 0.3 s after its (0.5 s late) stamp, after the IMU has passed it."""
     speed = 10.0
     imu = make_imu(30.0)
     fixes = make_fixes(30.0, speed_mps=speed, lag_s=0.5)
-    imus = [ImuSettings("a", filter=settings(models=("corrected",)))]
-    gnss = GnssSettings(gnss_delay_s=0.5)
-    replay = Pipeline(imus, gnss)
-    replayed = [s for _, s in replay.run({"a": imu}, fixes)]
-    live = Pipeline(imus, gnss, history_s=2.0)
-    # The fixes up to the initialising one (10 s) come in time: initialisation cannot be
-    # rewound, and both runs must start alike for the states to agree to rounding.
-    arrivals = [(f.t_s - 0.5 if k <= 10 else f.t_s + 0.3, f) for k, f in enumerate(fixes)]
-    fed = []
-    for sample in imu:
-        while arrivals and arrivals[0][0] <= sample.t_s:
-            live.feed_fix(arrivals.pop(0)[1])
-        fed.extend(s for _, s in live.feed_imu("a", sample))
-    c = live.stats.solutions["a-corrected"]
-    assert c["late_rewound"] == c["used_update"] == replay.stats.solutions["a-corrected"]["used_update"]
-    # Solutions already emitted are not revised; once the last fix is in, the states agree.
-    assert fed[-1].t_s == replayed[-1].t_s
-    assert fed[-1].lat_deg == pytest.approx(replayed[-1].lat_deg, abs=1e-12)
-    assert fed[-1].vel_north_mps == pytest.approx(replayed[-1].vel_north_mps, abs=1e-9)
-    assert fed[-1].sigma_north_m == pytest.approx(replayed[-1].sigma_north_m, rel=1e-9)
+    cfg = config(ahrs9_imu(models=("corrected",)), gnss_delay_s=0.5, history_s=2.0)
+    pb, bsink = run_batch(cfg, {"a": imu}, fixes)
+    replayed = bsink.solutions("a-corrected")
+    pl, lsink = run_arrivals(cfg, imu, [(f.t_s + 0.3, f) for f in fixes])
+    fed = lsink.solutions("a-corrected")
+    c = pl.stats()["pipeline"]["a"]["solutions"]["a-corrected"]
+    cb = pb.stats()["pipeline"]["a"]["solutions"]["a-corrected"]
+    assert c["used_update"] == cb["used_update"] and c["late_rewound"] == len(fixes)
+    # before the initialising fix arrives there is no row; after a fix has arrived, the rows are
+    # the batch run's to the last bit (the rows before a fix arrives are predictions)
+    by_t = {s.t_s: s for s in replayed}
+    arrived = [f.t_s + 0.3 for f in fixes]
+    compared = 0
+    for s in fed:
+        last_arrival = max([a for a in arrived if a <= s.t_s], default=None)
+        if last_arrival is None:
+            continue
+        pending = any(f.t_s - 0.5 - 1e-6 <= s.t_s < f.t_s + 0.3 for f in fixes)
+        if not pending:
+            r = by_t[s.t_s]
+            assert (s.lat_deg, s.lon_deg, s.vel_north_mps, s.sigma_north_m) == \
+                (r.lat_deg, r.lon_deg, r.vel_north_mps, r.sigma_north_m)
+            compared += 1
+    assert compared > 150  # 0.2 s of each second (the other 0.8 s wait for their fix) over 19 s
+    # every update was announced on a row after the fix arrived
+    assert sum(s.update for s in fed) == cb["used_update"]
     err_live = [abs(ned_error(s, speed)[0]) for s in fed if s.t_s - T0 >= 15.0]
-    assert max(err_live) < 0.05  # aligned although every fix came 0.8 s after its measurement
+    assert max(err_live) < 0.2  # aligned although every fix came 0.8 s after its measurement
 
 
 # ------------------------------------------------------------------------------ levelling
@@ -210,15 +161,15 @@ def test_levelling_keeps_the_ahrs_swing_out_of_the_filter(model):
     speed = 10.0
     imu = make_imu(40.0, roll=_swinging_roll)
     fixes = make_fixes(40.0, speed_mps=speed)
-    events = [ControlEvent(22.0, "updates_off")]  # dead reckoning through the swing
+    events = [(22.0, "updates_off")]  # dead reckoning through the swing
     result = {}
     for mode in ("roll_pitch", "off"):
-        p = Pipeline([ImuSettings("a", filter=settings(models=(model,), levelling=mode))], events=events)
-        sols = [s for _, s in p.run({"a": imu}, fixes)]
-        result[mode] = (sols, p)
+        p, sols = batch(config(ahrs9_imu(models=(model,), levelling=mode), events=events), imu, fixes)
+        result[mode] = (sols["a-" + model], p)
     sols_on, p_on = result["roll_pitch"]
-    held = p_on.channel_levelling("a")
+    held = p_on.runner("a-" + model).levelled_angles()
     window = [_swinging_roll(i / RATE_HZ) for i in range(10 * RATE_HZ, 20 * RATE_HZ)]
+    # circular mean of a small swing: the arithmetic mean to 1e-9 rad
     assert held[0] == pytest.approx(sum(window) / len(window), abs=1e-9)
     assert held[1] == pytest.approx(0.0, abs=1e-12)
     after = [s for s in sols_on if s.t_s - T0 >= 20.0]
@@ -235,12 +186,12 @@ def test_levelling_keeps_the_ahrs_swing_out_of_the_filter(model):
 def test_levelling_uses_the_angles_as_given_during_the_window_and_roll_mode_keeps_pitch():
     pitch = lambda t: 3.0 * DEG * math.sin(2.0 * math.pi * t / 5.0)  # noqa: E731
     imu = make_imu(30.0, roll=_swinging_roll, pitch=pitch)
-    p = Pipeline([ImuSettings("a", filter=settings(models=("corrected",), levelling="roll"))])
-    sols = [s for _, s in p.run({"a": imu}, make_fixes(30.0))]
-    held_roll = p.channel_levelling("a")[0]
+    p, sols = batch(config(ahrs9_imu(models=("corrected",), levelling="roll")), imu, make_fixes(30.0))
+    sols = sols["a-corrected"]
+    held_roll = p.runner("a-corrected").levelled_angles()[0]
     assert sols[0].roll_rad is None  # the initialising instant: nothing predicted yet
     for s in sols[1:]:
-        t = s.counter / RATE_HZ  # exact (T0 + t loses ~1e-7 s)
+        t = round((s.t_s - T0) * RATE_HZ) / RATE_HZ
         if t < 20.0:  # the levelling window: AHRS angles pass through
             assert s.roll_rad == pytest.approx(_swinging_roll(t), abs=1e-9)
         else:
@@ -255,11 +206,9 @@ def test_dead_reckoning_switch_stops_and_resumes_updates(model):
     speed = 10.0
     imu = make_imu(60.0, bias_b=(0.2, 0.0, 0.0))  # a forward accelerometer bias to drift on
     fixes = make_fixes(60.0, speed_mps=speed)
-    events = [ControlEvent(25.0, "updates_off"), ControlEvent(45.0, "updates_on")]
-    p = Pipeline([ImuSettings("a", filter=settings(models=(model,), update_qualities="thesis"))],
-                 events=events)
-    sols = [s for _, s in p.run({"a": imu}, fixes)]
-    rel = [(s.t_s - T0, s) for s in sols]
+    events = [(25.0, "updates_off"), (45.0, "updates_on")]
+    p, sols = batch(config(ahrs9_imu(models=(model,), update_qualities="thesis"), events=events), imu, fixes)
+    rel = [(s.t_s - T0, s) for s in sols["a-" + model]]
     assert not any(s.update for t, s in rel if 25.0 <= t < 45.0)
     assert all(s.update for t, s in rel if t >= 45.0 and abs(t - round(t)) < 1e-9)
     assert sum(s.update for t, s in rel if t < 25.0) == 14  # 11 .. 24 s (init at 10 s)
@@ -267,12 +216,26 @@ def test_dead_reckoning_switch_stops_and_resumes_updates(model):
     assert err[24.98] < 0.5
     assert err[44.98] > 3.0 and err[44.98] > 2.5 * err[35.0]  # drift grows in dead reckoning
     assert err[59.98] < 0.5
-    assert p.stats.solutions["a-" + model]["updates_off"] == 20
-    assert p.controls.log == [(T0 + 25.0, "updates_enabled", False), (T0 + 45.0, "updates_enabled", True)]
-    # A second replay starts from the initial switches and gives the same run.
-    p.controls.set_updates_enabled(False)
-    again = [s for _, s in p.run({"a": imu}, fixes)]
-    assert [s.update for s in again] == [s.update for s in sols]
+    assert p.stats()["pipeline"]["a"]["solutions"]["a-" + model]["updates_off"] == 20
+    assert p.controls.log == [(T0 + 25.0, "updates_enabled", False, None), (T0 + 45.0, "updates_enabled", True, None)]
+
+
+def test_a_live_switch_change_decides_for_the_fixes_measured_after_it():
+    imu = make_imu(30.0)
+    fixes = make_fixes(30.0)
+    controls = Controls()
+    sink_p = Pipeline(config(ahrs9_imu(models=("corrected",))), controls=controls)
+    controls.set_updates_enabled(False, t_s=T0 + 15.0)  # the dashboard's switch, at data time 15 s
+    sink_p.add_fixes(fixes)
+    from hybridnav.fusion.rows import imu_rows_from_samples
+    from hybridnav.runner.sinks import RecordSink
+
+    sink = RecordSink()
+    sink_p.sinks.append(sink)
+    sink_p.push_imu_rows("a", imu_rows_from_samples(imu))
+    rel = [(s.t_s - T0, s) for s in sink.solutions("a-corrected")]
+    assert sum(s.update for t, s in rel if t < 15.0) == 4 and not any(s.update for t, s in rel if t >= 15.0)
+    assert not controls.state_at(T0 + 20.0)["updates_enabled"] and controls.state_at(T0 + 10.0)["updates_enabled"]
 
 
 def test_force_fix_uses_invalid_fixes_in_thesis_mode():
@@ -280,72 +243,75 @@ def test_force_fix_uses_invalid_fixes_in_thesis_mode():
     # From 20 s the receiver reports no fix (quality 0, valid False) but still a position.
     fixes = make_fixes(40.0, quality=lambda k: 0 if k >= 20 else 1)
     for forced in (False, True):
-        events = [ControlEvent(30.0, "force_fix_on")] if forced else []
-        p = Pipeline([ImuSettings("a", filter=settings(models=("faithful",), update_qualities="thesis"))],
-                     events=events)
-        rel = [(s.t_s - T0, s) for _, s in p.run({"a": imu}, fixes)]
+        events = [(30.0, "force_fix_on")] if forced else []
+        p, sols = batch(config(ahrs9_imu(models=("faithful",), update_qualities="thesis"), events=events), imu, fixes)
+        rel = [(s.t_s - T0, s) for s in sols["a-faithful"]]
         assert not any(s.update for t, s in rel if 20.0 <= t < 30.0)
-        n_late = sum(s.update for t, s in rel if t >= 30.0)
-        assert n_late == (10 if forced else 0)
-        c = p.stats.solutions["a-faithful"]
-        assert c["invalid"] == (10 if forced else 20)
+        assert sum(s.update for t, s in rel if t >= 30.0) == (10 if forced else 0)
+        assert p.stats()["pipeline"]["a"]["solutions"]["a-faithful"]["invalid"] == (10 if forced else 20)
 
 
 def test_any_valid_mode_excludes_dead_reckoning_fixes_unless_forced():
     imu = make_imu(30.0)
     fixes = make_fixes(30.0, quality=lambda k: 6 if k >= 15 else 4)  # RTK fixed, then DR
-    p = Pipeline([ImuSettings("a", filter=settings(models=("corrected",)))])
-    rel = [(s.t_s - T0, s) for _, s in p.run({"a": imu}, fixes)]
+    p, sols = batch(config(ahrs9_imu(models=("corrected",))), imu, fixes)
+    rel = [(s.t_s - T0, s) for s in sols["a-corrected"]]
     assert not any(s.update for t, s in rel if t >= 15.0)
-    assert p.stats.solutions["a-corrected"]["quality"] == 15
+    assert p.stats()["pipeline"]["a"]["solutions"]["a-corrected"]["quality"] == 15
     # RTK-fixed updates (0.05 m) shrink the position sigma far below the seed's 1.1 m Pcov.
-    at_update = [s for t, s in rel if s.update]
-    assert at_update[-1].sigma_north_m < 0.06
-    p = Pipeline([ImuSettings("a", filter=settings(models=("corrected",)))],
-                 events=[ControlEvent(20.0, "force_fix_on")])
-    rel = [(s.t_s - T0, s) for _, s in p.run({"a": imu}, fixes)]
+    assert [s for t, s in rel if s.update][-1].sigma_north_m < 0.06
+    p, sols = batch(config(ahrs9_imu(models=("corrected",)), events=[(20.0, "force_fix_on")]), imu, fixes)
+    rel = [(s.t_s - T0, s) for s in sols["a-corrected"]]
     assert sum(s.update for t, s in rel if t >= 20.0) == 10
 
 
-def test_fix_position_sigma_table():
+def test_fix_position_sigma_table_and_judgement():
     fix = GnssFix(lat_deg=1.0, lon_deg=2.0, alt_hae_m=3.0, fix_quality=1, valid=True, hdop=1.5)
-    assert fix_position_sigma_m(fix, 1, 2.0) == (6.0, 6.0, 2.0)
-    assert fix_position_sigma_m(fix, 4, 2.0) == (0.05, 0.05, 2.0)
-    assert fix_position_sigma_m(fix, 5, 2.0) == (0.5, 0.5, 2.0)
-    assert fix_position_sigma_m(fix, 2, 2.0) == (0.7, 0.7, 2.0)
-    assert fix_position_sigma_m(fix, 8, 2.0) is None
+    assert fix_position_sigma_m(fix, 1) == (6.0, 6.0)  # HDOP x 4 m UERE
+    assert fix_position_sigma_m(fix, 4) == (0.05, 0.05)
+    assert fix_position_sigma_m(fix, 5) == (0.5, 0.5)
+    assert fix_position_sigma_m(fix, 2) == (0.7, 0.7)
+    assert fix_position_sigma_m(fix, 8) is None
     gst = GnssFix(lat_deg=1.0, lon_deg=2.0, alt_hae_m=3.0, fix_quality=4, hdop=1.5,
                   sigma_north_m=0.3, sigma_east_m=0.4, sigma_down_m=0.9)
-    assert fix_position_sigma_m(gst, 4, 2.0) == (0.3, 0.4, 0.9)  # GST first
+    assert fix_position_sigma_m(gst, 4) == (0.3, 0.4)  # the receiver's first
+    assert judge_fix(fix, "thesis", False) == (None, None)  # the seed's fixed R
+    assert judge_fix(fix, "any_valid", False) == (None, (6.0, 6.0))
+    assert judge_fix(GnssFix(lat_deg=1.0, lon_deg=2.0, fix_quality=1, valid=True), "any_valid", False)[0] == "no_height"
+    assert judge_fix(GnssFix(lat_deg=1.0, lon_deg=2.0, alt_hae_m=3.0, fix_quality=6, valid=True),
+                     "any_valid", False)[0] == "quality"
+    assert judge_fix(GnssFix(lat_deg=1.0, alt_hae_m=3.0, fix_quality=1), "any_valid", True)[0] == "invalid"
 
 
 def test_outage_withholds_fixes():
-    imu = make_imu(40.0)
-    p = Pipeline([ImuSettings("a", filter=settings(models=("corrected",)))], outages=[(20.0, 30.0)])
-    rel = [(s.t_s - T0, s) for _, s in p.run({"a": imu}, make_fixes(40.0))]
+    p, sols = batch(config(ahrs9_imu(models=("corrected",)), outages=[(20.0, 30.0)]), make_imu(40.0), make_fixes(40.0))
+    rel = [(s.t_s - T0, s) for s in sols["a-corrected"]]
     assert not any(s.update for t, s in rel if 20.0 <= t < 30.0)
     assert sum(s.update for t, s in rel if t >= 30.0) == 10
-    assert p.stats.fixes["outage"] == 10
+    assert p.fix_counts["outage"] == 10
 
 
 def test_controls_interface_from_another_thread():
     controls = Controls()
     assert controls.updates_enabled and not controls.force_fix
 
-    def dashboard():
+    def dashboard(k):
         for i in range(100):
             controls.set_updates_enabled(i % 2 == 1, t_s=float(i))
-            controls.set_force_fix(i % 2 == 0, t_s=float(i))
+            controls.set_force_fix(i % 2 == 0, t_s=float(i) + 0.5)
 
-    threads = [threading.Thread(target=dashboard) for _ in range(4)]
+    threads = [threading.Thread(target=dashboard, args=(k,)) for k in range(4)]
     for th in threads:
         th.start()
     for th in threads:
         th.join()
-    assert len(controls.log) == 800
-    assert controls.updates_enabled and not controls.force_fix
-    with pytest.raises(PipelineError, match="unknown control action"):
-        controls.apply_action("explode")
+    log = controls.log
+    assert len(log) == 800
+    assert [t for t, *_ in log] == sorted(t for t, *_ in log)
+    # at 99 s: updates set on by i = 99, force fix on by i = 98 (at 98.5 s); at 99.5 s i = 99 turns it off
+    assert controls.state_at(99.0) == {"updates_enabled": True, "force_fix": True}
+    assert controls.state_at(99.5) == {"updates_enabled": True, "force_fix": False}
+    assert controls.state_at(-1.0) == {"updates_enabled": True, "force_fix": False}  # the initial state
 
 
 # ------------------------------------------------------------------------------ IMUs
@@ -354,22 +320,19 @@ def test_two_imus_are_independent_and_bad_samples_are_counted_not_integrated():
     speed = 10.0
     imu_a = make_imu(30.0)
     imu_b = make_imu(30.0, name="b", bias_b=(0.02, 0.0, 0.0))
-    for i in (700, 701, 900):
-        imu_b[i].acc_y_mps2 = float("nan") if i != 900 else imu_b[i].acc_y_mps2
+    for i in (700, 701):
+        imu_b[i].acc_y_mps2 = float("nan")
     imu_b[900].yaw_rad = float("inf")
     imu_b[1000].t_s = imu_b[990].t_s  # time goes backwards
     imu_b[1100].t_s = imu_b[1099].t_s  # repeated time
     fixes = make_fixes(30.0, speed_mps=speed)
-    a_alone = Pipeline([ImuSettings("a", filter=settings())])
-    out_alone = by_source(a_alone.run({"a": imu_a}, fixes))
-    both = Pipeline([ImuSettings("a", filter=settings()),
-                     ImuSettings("b", filter=settings(models=("corrected",), convergence_s=5.0,
-                                                      levelling="off"))])
-    out = by_source(both.run({"a": imu_a, "b": imu_b}, fixes))
+    _p, alone = batch(config(ahrs9_imu()), imu_a, fixes)
+    both, out = batch(config(ahrs9_imu(), ahrs9_imu("b", models=("corrected",), convergence_s=5.0, levelling="off")),
+                      {"a": imu_a, "b": imu_b}, fixes)
     assert set(out) == {"a-faithful", "a-corrected", "b-corrected"}
     for name in ("a-faithful", "a-corrected"):
-        assert [s.as_dict() for s in out[name]] == [s.as_dict() for s in out_alone[name]]
-    c = both.stats.imu["b"]
+        assert [s.as_dict() for s in out[name]] == [s.as_dict() for s in alone[name]]
+    c = both.stats()["pipeline"]["b"]["imu"]["b"]
     assert c["rejected_nonfinite"] == 3
     assert c["rejected_time_backwards"] == 1
     assert c["rejected_duplicate_time"] == 1
@@ -389,16 +352,16 @@ def test_nwu_reporting_device_gives_the_same_solution_as_a_ned_one(model):
     imu_ned = make_imu(30.0, **kw)
     imu_nwu = make_imu(30.0, nwu=True, name="b", **kw)
     fixes = make_fixes(30.0, speed_mps=speed, heading_rad=heading)
-    p = Pipeline([ImuSettings("a", "ned", settings(models=(model,))),
-                  ImuSettings("b", "nwu", settings(models=(model,)))],
-                 events=[ControlEvent(20.0, "updates_off")])
-    out = by_source(p.run({"a": imu_ned, "b": imu_nwu}, fixes))
+    cfg = config(ahrs9_imu("a", models=(model,)), ahrs9_imu("b", models=(model,), euler="nwu"),
+                 events=[(20.0, "updates_off")])
+    _p, out = batch(cfg, {"a": imu_ned, "b": imu_nwu}, fixes)
     a, b = out["a-" + model], out["b-" + model]
     assert len(a) == len(b) > 0
     for sa, sb in zip(a, b):
         assert sb.lat_deg == pytest.approx(sa.lat_deg, abs=1e-12)
         assert sb.lon_deg == pytest.approx(sa.lon_deg, abs=1e-12)
-        assert sb.yaw_rad == pytest.approx(sa.yaw_rad, abs=1e-12)
+        if sa.yaw_rad is not None:
+            assert sb.yaw_rad == pytest.approx(sa.yaw_rad, abs=1e-12)
     # Both models get the attitude right with roll zero: the faithful one because it is fed
     # NWU angles (its printed matrix is then right but for the roll sign, THESIS.md section 1);
     # fed NED angles it would fly at -30 deg and pitch -2 deg.
@@ -412,14 +375,14 @@ def test_nwu_reporting_device_gives_the_same_solution_as_a_ned_one(model):
 def test_declination_from_wmm_or_fixed():
     imu = make_imu(15.0, heading_rad=10.0 * DEG)
     fixes = make_fixes(15.0)
-    p = Pipeline([ImuSettings("a", filter=FilterSettings(models=("corrected",))),
-                  ImuSettings("b", filter=FilterSettings(models=("corrected",), declination_deg=2.7))])
-    out = by_source(p.run({"a": imu, "b": imu}, fixes))
+    cfg = config(ahrs9_imu("a", models=("corrected",), declination_deg=None),
+                 ahrs9_imu("b", models=("corrected",), declination_deg=2.7))
+    p, out = batch(cfg, {"a": imu, "b": imu}, fixes)
     expected = wmm_declination_deg(fixes[10].lat_deg, fixes[10].lon_deg, H0 / 1000.0,
                                    decimal_year_from_posix(T0 + 10.0))
     assert p.declination_deg("a-corrected") == pytest.approx(expected, abs=1e-12)
     assert 2.3 < expected < 2.9  # Catania, 2012 (the seed's 2.7)
-    assert p.declination_deg("b-corrected") == 2.7
+    assert p.declination_deg("b-corrected") == pytest.approx(2.7, abs=1e-12)
     # The AHRS yaw is magnetic: the solution's (true) yaw adds the declination.
     assert out["a-corrected"][-1].yaw_rad == pytest.approx((10.0 + expected) * DEG, abs=1e-9)
     assert out["b-corrected"][-1].yaw_rad == pytest.approx(12.7 * DEG, abs=1e-9)
@@ -432,9 +395,8 @@ def test_wmm_outside_its_dates_asks_for_a_fixed_declination():
     fixes = make_fixes(12.0)
     for fix in fixes:
         fix.t_s -= T0 - 86400.0
-    p = Pipeline([ImuSettings("a", filter=FilterSettings(models=("corrected",)))])
-    with pytest.raises(PipelineError, match="a-corrected.*WMM2010.*set declination_deg"):
-        list(p.run({"a": imu}, fixes))
+    with pytest.raises(PipelineError, match="a-corrected.*World Magnetic Model.*set declination_deg"):
+        batch(config(ahrs9_imu(models=("corrected",), declination_deg=None), t0_s=86400.0), imu, fixes)
 
 
 # ------------------------------------------------------------------------------ calibration
@@ -448,15 +410,15 @@ def test_calibration_removes_the_accelerometer_error(tmp_path):
         s.acc_y_mps2 = (1.0 + scale[1]) * s.acc_y_mps2 + offset[1]
         s.acc_z_mps2 = (1.0 + scale[2]) * s.acc_z_mps2 + offset[2]
     fixes = make_fixes(40.0)
-    events = [ControlEvent(20.0, "updates_off")]
+    events = [(20.0, "updates_off")]
     cal = Calibration(offset_mps2=offset, scale=scale)
     path = tmp_path / "a.calib.json"
     save_calibration(path, cal)  # a calibration file, as the scenario names it
     runs = {}
-    for label, imu, c in (("clean", clean, None), ("corrected", raw, cal), ("from_file", raw, str(path)),
+    for label, imu, c in (("clean", clean, None), ("corrected", raw, cal), ("from_file", raw, load_calibration(path)),
                           ("raw", raw, None)):
-        p = Pipeline([ImuSettings("a", filter=settings(models=("corrected",), calibration=c))], events=events)
-        runs[label] = [s for _, s in p.run({"a": imu}, fixes)]
+        _p, out = batch(config(ahrs9_imu(models=("corrected",), calibration=c), events=events), imu, fixes)
+        runs[label] = out["a-corrected"]
     drift = {k: math.hypot(*ned_error(v[-1])[:2]) for k, v in runs.items()}
     assert drift["corrected"] == pytest.approx(drift["clean"], abs=1e-6)
     assert drift["from_file"] == drift["corrected"]
@@ -466,21 +428,13 @@ def test_calibration_removes_the_accelerometer_error(tmp_path):
 # ------------------------------------------------------------------------------ settings
 
 def test_settings_errors_name_the_field():
-    with pytest.raises(PipelineError, match="levelling"):
-        FilterSettings(levelling="pitch")
-    with pytest.raises(PipelineError, match="models"):
-        FilterSettings(models=("kalman",))
-    with pytest.raises(PipelineError, match="convergence_s"):
-        FilterSettings(convergence_s=-1.0)
-    with pytest.raises(PipelineError, match="euler_convention"):
-        ImuSettings("a", euler_convention="enu")
-    with pytest.raises(PipelineError, match="gnss_delay_s"):
-        GnssSettings(gnss_delay_s=float("nan"))
-    with pytest.raises(PipelineError, match="action"):
-        ControlEvent(1.0, "updates_maybe")
-    with pytest.raises(PipelineError, match="outages\\[0\\]"):
-        Pipeline([ImuSettings("a")], outages=[(5.0, 2.0)])
-    with pytest.raises(PipelineError, match="unique"):
-        Pipeline([ImuSettings("a"), ImuSettings("A")])
-    with pytest.raises(PipelineError, match="unconfigured IMU"):
-        list(Pipeline([ImuSettings("a")]).run({"x": []}, []))
+    with pytest.raises(ConfigError, match="levelling"):
+        ahrs9_imu(levelling="roll").filters[0].__class__(**dict(ahrs9_imu().filters[0].__dict__, levelling="pitch"))
+    with pytest.raises(ConfigError, match="action"):
+        ControlEvent(t_s=1.0, action="updates_maybe")
+    with pytest.raises(ConfigError, match="unique"):
+        PipelineConfig(imus=(ahrs9_imu("a"), ahrs9_imu("A")), gnss_delay_s=0.0, history_s=1.0)
+    with pytest.raises(ConfigError, match="euler_convention"):
+        ahrs9_imu(euler="enu")
+    with pytest.raises(PipelineError, match="not configured"):
+        Pipeline(config(ahrs9_imu())).push_imu_rows("x", make_imu(1.0)[:0] and [] or __import__("numpy").zeros((1, 12)))

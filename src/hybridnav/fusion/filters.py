@@ -113,10 +113,10 @@ class Ahrs9Filter:
     layout = "ahrs9"
 
     def __init__(self, config, name=""):
+        self.cfg, self.icfg, self.q_diag = ahrs9_settings(config)
         self.config = config
         self.model = config.model
         self.name = str(name)
-        self.cfg, self.icfg, self.q_diag = ahrs9_settings(config)
         self.x = np.zeros(k.N_STATE)
         self.P = np.zeros(k.N_STATE * k.N_STATE)
         self.fs = np.zeros(e.FS_SIZE)

@@ -297,10 +297,10 @@ class Ins15Filter:
     layout = "ins15"
 
     def __init__(self, config, name="ins15", smoother_capacity=4096, smoother_path=None):
+        self.fcfg, self.prm, self.gate = filter_settings(config)
         self.config = config
         self.name = name
         self.n = n = k.N_STATE_SF if config.scale_factors else k.N_STATE_BASE
-        self.fcfg, self.prm, self.gate = filter_settings(config)
         self.nom = np.zeros(k.NOM_SIZE)
         self.P = np.zeros(n * n)
         self.fs = np.full(f.FS_SIZE, 0.0)

@@ -145,7 +145,7 @@ class Controls:
 class _Channel:
     """One IMU: its calibration and its runners."""
 
-    def __init__(self, imu, history_s):
+    def __init__(self, imu, history_s, smoother_storage):
         self.imu = imu
         self.runners = []
         nwu = imu.euler_convention == "nwu"
@@ -154,7 +154,9 @@ class _Channel:
             if isinstance(cfg, Ahrs9Config):
                 self.runners.append(Ahrs9Runner(name, imu.name, cfg, nwu, history_s))
             elif isinstance(cfg, Ins15Config):
-                self.runners.append(Ins15Runner(name, imu.name, cfg, nwu, imu.rate_hz, history_s))
+                capacity, path = smoother_storage.get(imu.name, (8192, None))
+                self.runners.append(Ins15Runner(name, imu.name, cfg, nwu, imu.rate_hz, history_s,
+                                                smoother_capacity=capacity, smoother_path=path))
             else:
                 raise PipelineError("imu %s: unknown filter configuration %r" % (imu.name, cfg))
         self.samples = 0
@@ -179,13 +181,18 @@ class Pipeline:
         Objects with ``write(solution_name, rows)``.
     controls : Controls, optional
         The switches (a fresh one by default); shared with a dashboard.
+    smoother_storage : dict, optional
+        IMU name -> ``(capacity, path)`` of its strapdown filter's smoother history: epochs to
+        allocate at the start (in memory it grows; with a file prefix ``path`` it is the fixed size
+        of the memory-mapped files).  Default: 8192 epochs in memory.
     """
 
-    def __init__(self, config, sinks=(), controls=None):
+    def __init__(self, config, sinks=(), controls=None, smoother_storage=None):
         self.config = config
         self.sinks = list(sinks)
         self.controls = Controls() if controls is None else controls
-        self._channels = {imu.name: _Channel(imu, config.history_s) for imu in config.imus}
+        storage = smoother_storage or {}
+        self._channels = {imu.name: _Channel(imu, config.history_s, storage) for imu in config.imus}
         self.t0_s = config.t0_s
         self._scheduled = False
         self.fix_counts = {"received": 0, "no_time": 0, "outage": 0}
@@ -336,12 +343,20 @@ class Pipeline:
         return self.stats()
 
     # ------------------------------------------------------------------ read-outs
-    def initialised(self, solution):
-        """True once the filter of ``solution`` has started."""
+    def runner(self, solution):
+        """The runner of ``solution`` (:mod:`hybridnav.fusion.runners`); KeyError when there is none."""
         for runner in self.runners():
             if runner.name == solution:
-                return runner.initialised
+                return runner
         raise KeyError(solution)
+
+    def initialised(self, solution):
+        """True once the filter of ``solution`` has started."""
+        return self.runner(solution).initialised
+
+    def declination_deg(self, solution):
+        """The declination [deg] the filter of ``solution`` uses (None before it starts)."""
+        return self.runner(solution).declination_deg()
 
     def stats(self):
         """Per IMU, what happened to its input (every dropped record has a reason):

@@ -239,6 +239,14 @@ class Ahrs9Runner(Runner):
     def initialised(self):
         return self.filter.initialised
 
+    def levelled_angles(self):
+        """The held ``(roll, pitch)`` [rad, NED] once the levelling window has closed, else None."""
+        return (float(self.st[ea.AS_HELD]), float(self.st[ea.AS_HELD + 1])) if self.ist[ea.AI_HELD] else None
+
+    def declination_deg(self):
+        """The declination [deg] the filter uses (None before it starts)."""
+        return float(np.degrees(self.filter.declination_rad)) if self.filter.initialised else None
+
     def imu_stats(self):
         """The IMU's sample counts (the same for every filter of the IMU)."""
         i = self.ist
@@ -312,6 +320,10 @@ class Ins15Runner(Runner):
     @property
     def initialised(self):
         return self.filter.initialised
+
+    def declination_deg(self):
+        """The declination [deg] of the AHRS aiding (None before the filter starts)."""
+        return float(np.degrees(self.filter.fs[f.FS_DECL])) if self.filter.initialised else None
 
     def imu_stats(self):
         i = self.ist

@@ -74,6 +74,8 @@ from hybridnav.sim.simulate import simulate
 from hybridnav.sim.trajectory import TrajectoryError, reference_arrays, sample
 
 RUN_INFO_FORMAT = "hybridnav-run"
+#: Above this bound on the RTS smoother's history, a run keeps it in memory-mapped files.
+SMOOTHER_MEMORY_LIMIT_BYTES = 512 * 2 ** 20
 
 
 def outage_schedule(first_epoch_s, last_epoch_s, first_start_after_first_epoch_s, period_s, length_s, end_margin_s):
@@ -294,6 +296,48 @@ def _run_info(result, overrides, scenario_path, euler, ahrs_computed):
     }
 
 
+def smoother_epochs_bound(imu, source, n_fixes):
+    """A bound on the smoother epochs of an IMU's strapdown filter: one at the start, at most one per
+    event sample (a fix due, a constraint-grid or AHRS-grid sample: updates at one time share an
+    epoch, and the interval epochs open only at event samples), so the fixes plus the grids' ticks
+    over the IMU's span, and a margin of 3."""
+    st = imu.filter.ins15
+    span = max(source.t_last_s - source.t_first_s, 0.0) + 1.0
+    n = n_fixes + int(span / st.constraint_interval_s) + 2 + 3
+    if st.ahrs_aiding != "off":
+        n += int(span / st.ahrs_interval_s) + 2
+    return n
+
+
+def smoother_bytes(epochs, n_state):
+    """Bytes of ``epochs`` smoother epochs: time, nominal state, three n x n matrices and n floats each."""
+    from hybridnav.core.ins15 import NOM_SIZE
+
+    return epochs * 8 * (1 + NOM_SIZE + 3 * n_state * n_state + n_state)
+
+
+def _smoother_storage(scenario, sources, n_fixes, stats, tmpdirs):
+    """Per IMU with a smoothed strapdown filter: ``(capacity, path)`` sized from the bound; memory-mapped
+    files in a temporary folder above :data:`SMOOTHER_MEMORY_LIMIT_BYTES`."""
+    import tempfile
+
+    out = {}
+    for imu, source in zip(scenario.imus, sources):
+        if "ins15" not in imu.filter.models or not imu.filter.ins15.smooth:
+            continue
+        epochs = smoother_epochs_bound(imu, source, n_fixes)
+        n = 21 if imu.filter.ins15.scale_factors else 15
+        need = smoother_bytes(epochs, n)
+        path = None
+        if need > SMOOTHER_MEMORY_LIMIT_BYTES:
+            tmp = tempfile.TemporaryDirectory(prefix="hybridnav-smoother-")
+            tmpdirs.append(tmp)
+            path = str(Path(tmp.name) / imu.name)
+        out[imu.name] = (max(epochs, 8), path)
+        stats[imu.name] = need
+    return out
+
+
 def _counting(blocks, progress, counter):
     """Yield ``(name, rows)`` blocks, reporting ``progress(done, total)`` after each."""
     for name, rows in blocks:
@@ -386,7 +430,10 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
     config = pipeline_config(scenario, result.t0_s, facts)
     levers = {imu.name: _evaluation_lever_arm(scenario, imu) for imu in scenario.imus}
     folder = RunFolderSink(out_dir, scenario.output.solutions, reference, levers)
-    pipe = Pipeline(config, [folder])
+    tmpdirs = []
+    bounds = {}
+    storage = _smoother_storage(scenario, sources, len(gnss.fixes), bounds, tmpdirs)
+    pipe = Pipeline(config, [folder], smoother_storage=storage)
     total = None if any(s.max_rows is None for s in sources) else sum(s.max_rows for s in sources)
     counter = [0, total]
     try:
@@ -402,9 +449,14 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
     except BaseException:
         folder.abort()
         raise
+    finally:
+        for tmp in tmpdirs:
+            tmp.cleanup()
     stats["pipeline"] = pstats["pipeline"]
     if pstats["ins15"]:
         stats["ins15"] = pstats["ins15"]
+        for name, need in bounds.items():
+            stats["ins15"][name]["smoother_bytes_bound"] = need
     for source in sources:
         key, entry = source.stats()
         if key is not None:
