@@ -371,7 +371,10 @@ def test_nan_and_backwards_samples_in_an_imu_log_are_counted_and_reported(short_
     assert len(result.solutions["mti-corrected"]["t_s"]) > 2000
 
 
-def test_an_imu_log_without_ahrs_angles_is_an_error_naming_the_file(short_sim, tmp_path):
+def test_an_imu_log_without_ahrs_angles_gets_ours_or_is_an_error_when_the_device_is_asked(short_sim, tmp_path):
+    """Without roll/pitch/yaw columns the seed's filter runs on the angles of our AHRS (Mahony on the
+    log's rates, specific force and magnetometer), marked in run.json; ``ahrs = "device"`` refuses
+    the file instead, naming it."""
     _files, sim_dir = short_sim
 
     def edit(lines):
@@ -380,8 +383,27 @@ def test_an_imu_log_without_ahrs_angles_is_an_error_naming_the_file(short_sim, t
         lines[:] = [",".join(line.split(",")[i] for i in keep) for line in lines]
 
     path = _write_imu_csv_with(sim_dir, tmp_path / "logs", edit)
-    with pytest.raises(RunError, match=r"imu\[0\]\.file: .*imu_mti\.csv: no roll_rad, pitch_rad, yaw_rad"):
-        run_scenario(load_scenario(path), tmp_path / "run")
+    device = path.with_name("device.toml")
+    device.write_text(path.read_text().replace('file = "imu_mti.csv"\n', 'file = "imu_mti.csv"\nahrs = "device"\n'))
+    with pytest.raises(RunError, match=r"imu\[0\]\.file: .*imu_mti\.csv: ahrs = 'device' but the file has no "
+                                       r"roll_rad, pitch_rad, yaw_rad"):
+        run_scenario(load_scenario(device), tmp_path / "refused")
+    assert not (tmp_path / "refused" / "solution_mti-corrected.csv").exists()
+    computed = run_scenario(load_scenario(path), tmp_path / "run")
+    reference = run_scenario(load_scenario(_log_scenario(sim_dir)), tmp_path / "device_run")
+    info = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert info["settings"]["ahrs_computed"] == {"mti": True, "inemo": False}
+    assert any("imu mti: AHRS angles computed by our AHRS" in n for n in info["notes"])
+    # the simulated device's AHRS is ours with the preset's gains (kp 1 rad/s, ki 0.01 rad/s^2, the
+    # defaults): on the same rates (rounded to the CSV's 10 digits) it gives the same solutions
+    for name in ("mti-faithful", "mti-corrected"):
+        for key in ("horizontal_rms_m", "horizontal_max_m"):
+            ours = computed.metrics["summary"][name][key]
+            theirs = reference.metrics["summary"][name][key]
+            assert ours == pytest.approx(theirs, abs=1e-4), (name, key)
+    # the inemo log kept its angles: its solution is the device run's, byte for byte
+    assert (tmp_path / "run" / "solution_inemo-corrected.csv").read_bytes() == (
+        tmp_path / "device_run" / "solution_inemo-corrected.csv").read_bytes()
 
 
 def test_a_malformed_imu_log_header_is_an_error_naming_file_and_line(short_sim, tmp_path):
@@ -427,13 +449,13 @@ def test_a_latency_the_pipeline_does_not_undo_is_noted(tmp_path):
 
 def test_a_generic_imu_log_gives_the_same_run_folder_in_any_chunking(short_sim, tmp_path, monkeypatch):
     """The seed's pipeline reads its IMU CSVs in chunks: the run folder does not depend on their size."""
-    from hybridnav import runner
+    from hybridnav.runner import sources
 
     _files, sim_dir = short_sim
     path = _log_scenario(sim_dir)
     folders = {}
     for rows in (10 ** 7, 97):
-        monkeypatch.setattr(runner, "CSV_CHUNK_ROWS", rows)
+        monkeypatch.setattr(sources, "CHUNK_ROWS", rows)
         res = run_scenario(load_scenario(path), tmp_path / str(rows))
         folders[rows] = res
     a, b = tmp_path / str(10 ** 7), tmp_path / "97"

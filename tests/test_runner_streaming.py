@@ -14,12 +14,13 @@ import numpy as np
 import pytest
 
 from conftest import REPO_ROOT, shared_path
-from hybridnav import runner
+from hybridnav.runner import run as run_module
+from hybridnav.runner import sources
 from hybridnav.runner import load_scenario_for_run, run_scenario
 
 sys.path.insert(0, str(REPO_ROOT / "tests" / "fusion"))
 sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
-from test_ins_pipeline import _imu, _write_files  # noqa: E402  (the generated raw-log fixture)
+from test_pipeline_ins15 import _imu, _write_files  # noqa: E402  (the generated raw-log fixture)
 
 
 def _folder(path):
@@ -34,7 +35,7 @@ def _folder(path):
 
 
 def _run(scenario_path, out, chunk_rows, monkeypatch, data_dir=None):
-    monkeypatch.setattr(runner, "STREAM_CHUNK_ROWS", chunk_rows)
+    monkeypatch.setattr(sources, "CHUNK_ROWS", chunk_rows)
     scenario, text = load_scenario_for_run(scenario_path, data_dir=data_dir)
     return run_scenario(scenario, out, scenario_text=text)
 
@@ -76,7 +77,7 @@ def test_the_working_set_does_not_grow_with_the_log(tmp_path, monkeypatch):
     peaks = {}
     for passes in (1, 3):
         path, facts = write_replay(tmp_path / ("replay%d" % passes), passes)
-        monkeypatch.setattr(runner, "STREAM_CHUNK_ROWS", 8192)
+        monkeypatch.setattr(sources, "CHUNK_ROWS", 8192)
         scenario, text = load_scenario_for_run(path)
         tracemalloc.start()
         res = run_scenario(scenario, tmp_path / ("out%d" % passes), scenario_text=text)
@@ -95,7 +96,7 @@ def test_a_smoothed_run_keeps_its_history_on_disk_above_the_limit(tmp_path, monk
     _write_files(tmp_path, _imu())
     scenario, text = load_scenario_for_run(tmp_path / "run.toml")
     in_memory = run_scenario(scenario, tmp_path / "mem", scenario_text=text, smooth=True)
-    monkeypatch.setattr(runner, "SMOOTHER_MEMORY_LIMIT_BYTES", 1)
+    monkeypatch.setattr(run_module, "SMOOTHER_MEMORY_LIMIT_BYTES", 1)
     on_disk = run_scenario(scenario, tmp_path / "disk", scenario_text=text, smooth=True)
     name = "solution_imu-ins15_smoothed.csv"
     assert (tmp_path / "mem" / name).read_bytes() == (tmp_path / "disk" / name).read_bytes()

@@ -442,13 +442,6 @@ class Gnss(_Strict):
     file: Optional[str] = Field(None, description="when source = 'file': .nmea/.log/.txt/.ubx (NMEA), .csv, "
                                               ".pos (RTKLIB solution, GPST converted to UTC) or a ROS bag "
                                               "(.bag, .db3, .mcap, or a ROS 2 bag folder: `topic`)")
-    topic: Optional[str] = Field(None, description="ROS bag: the sensor_msgs/NavSatFix topic")
-    velocity_topic: Optional[str] = Field(None, description="ROS bag: a geometry_msgs/TwistStamped topic of the "
-                                                            "GNSS velocity")
-    velocity_frame: Literal["enu", "ned"] = Field("enu", description="ROS bag: the velocity topic's frame")
-    late_fix_history_s: NonNegative = Field(
-        2.0, description="pipeline: how long each filter keeps its history to apply a fix that arrives after its "
-                         "measurement time (live sources)")
     rate_hz: Positive = Field(1.0, description="fix rate")
     latency_s: NonNegative = Field(0.5, description="sim: how late the receiver stamps its fixes")
     gnss_delay_s: NonNegative = Field(
@@ -469,6 +462,14 @@ class Gnss(_Strict):
     talker: Annotated[str, Field(pattern=r"^[A-Z]{2}$")] = Field("GP", description="sim: NMEA talker id")
     antenna_lever_arm_b_m: Vector3 = Field(
         (0.0, 0.0, 0.0), description="antenna position from the vehicle reference point, body FRD [m]")
+
+    topic: Optional[str] = Field(None, description="ROS bag: the sensor_msgs/NavSatFix topic")
+    velocity_topic: Optional[str] = Field(None, description="ROS bag: a geometry_msgs/TwistStamped topic of the "
+                                                            "GNSS velocity")
+    velocity_frame: Literal["enu", "ned"] = Field("enu", description="ROS bag: the velocity topic's frame")
+    late_fix_history_s: NonNegative = Field(
+        2.0, description="pipeline: how long each filter keeps its history to apply a fix that arrives after its "
+                         "measurement time (live sources)")
 
     @model_validator(mode="after")
     def _file_for_file_source(self):

@@ -2,16 +2,15 @@
 
 References: the simulator's truth (sim/trajectory.py, inverse mechanisation of an analytic
 route), an analytic coning motion integrated here by Gauss-Legendre quadrature,
-finite differences of the mechanisation itself for the error-state Jacobian, dense numpy
-products of ``Phi`` and ``Q`` written here from the documented error model (the covariance
-step), the frozen pre-issue-6 kernel (``benchmarks/_ins15_baseline.py``) over 10,000 steps,
-and the float64 run for the float32 specialisation (bounds from float32's unit roundoff).
+finite differences of the mechanisation itself for the error-state Jacobian, one dense numpy
+reference of the covariance step written here from the documented error model (the full ``F``
+as a matrix, ``Phi = I + F dt``, ``P = Phi P Phi^T + Q dt``: each step, over 10,000 steps, and
+over the covariance interval's gathered steps, ``Phi = I + sum F dt``, ``Q T``), the per-step
+propagation for the interval 0 (bit for bit), and the float64 run for the float32
+specialisation (bounds from float32's unit roundoff).
 """
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -264,7 +263,7 @@ def test_bad_input_leaves_the_state_untouched():
     nom0, P0 = nom.copy(), P.copy()
     assert k.propagate_rates(nom, P, n, math.nan, 0, 0, 0, 0, -9.8, 0.01, prm, phi, 0, work) == k.STATUS_NONFINITE_INPUT
     assert k.propagate_rates(nom, P, n, 0, 0, 0, 0, 0, -9.8, 0.0, prm, phi, 0, work) == k.STATUS_BAD_DT
-    assert k.propagate_rates(nom, P, 16, 0, 0, 0, 0, 0, -9.8, 0.01, prm, phi, 0, work) == k.STATUS_BAD_STATE_SIZE
+    assert k.propagate_rates(nom, P, 16, 0, 0, 0, 0, 0, -9.8, 0.01, prm, phi, 0, work) == k.STATUS_BAD_SIZE
     assert np.array_equal(nom, nom0) and np.array_equal(P, P0)
 
 
@@ -310,26 +309,9 @@ def test_process_noise_grows_the_covariance_as_documented():
 
 
 # ---------------------------------------------------------------------------
-# covariance propagation (issue 6: the block-structured Phi P Phi^T) and float32 buffers
+# covariance propagation: the block-structured Phi P Phi^T against one dense numpy reference,
+# the covariance interval (gathered steps, flush_covariance), float32 buffers
 # ---------------------------------------------------------------------------
-BASELINE = Path(__file__).resolve().parents[2] / "benchmarks" / "_ins15_baseline.py"
-
-
-def _baseline_kernel():
-    """The frozen pre-issue-6 kernel (dense F dt, two passes over its non-zeros, symmetrisation).
-
-    Loaded under the module name ``benchmarks/ins15_kernel.py`` uses: numba's on-disk cache of
-    a function refers to its module by name, so one file must always be loaded under one name.
-    """
-    name = "hybridnav_ins15_baseline"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, BASELINE)
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[name] = mod
-        spec.loader.exec_module(mod)
-    return sys.modules[name]
-
-
 def _weaving_drive(n_samples, seed=5, dtype=np.float64):
     """Noisy IMU rates of a weaving, speeding-up car at 100 Hz: every entry of F is non-zero."""
     rng = np.random.default_rng(seed)
@@ -343,8 +325,9 @@ def _weaving_drive(n_samples, seed=5, dtype=np.float64):
     return gyro.astype(dtype), acc.astype(dtype), np.full(n_samples, 0.01, dtype=dtype)
 
 
-def _moving_filter(n, tau_s, seed=1):
-    """Nominal state with biases (and scale factors), a dense random covariance and noise parameters."""
+def _moving_filter(n, tau_s, seed=1, interval_s=0.0):
+    """Nominal state with biases (and scale factors), a dense random covariance and noise parameters
+    (the covariance propagated every ``interval_s``; 0: every step)."""
     nom = np.zeros(k.NOM_SIZE)
     nom[k.NOM_ORIGIN:k.NOM_ORIGIN + 3] = (0.785, 0.133, 250.0)
     nom[k.NOM_VEL:k.NOM_VEL + 3] = (12.0, 2.0, -0.1)
@@ -357,7 +340,16 @@ def _moving_filter(n, tau_s, seed=1):
     rng = np.random.default_rng(seed)
     a = rng.normal(size=(n, n)) * 0.1
     P = (a @ a.T + 1e-3 * np.eye(n)).ravel()  # dense: every block of P Phi^T is exercised
-    prm = np.array([1e-3, 1e-2, 1e-5, tau_s, 1e-3, tau_s, 1e-6, 2e-6])
+    prm = np.zeros(k.PRM_SIZE)
+    prm[k.PRM_GYRO_ARW] = 1e-3
+    prm[k.PRM_ACC_VRW] = 1e-2
+    prm[k.PRM_BG_SIGMA] = 1e-5
+    prm[k.PRM_BG_TAU] = tau_s
+    prm[k.PRM_BA_SIGMA] = 1e-3
+    prm[k.PRM_BA_TAU] = tau_s
+    prm[k.PRM_SG_RW] = 1e-6
+    prm[k.PRM_SA_RW] = 2e-6
+    prm[k.PRM_COV_INTERVAL] = interval_s
     return nom, P, prm
 
 
@@ -375,8 +367,9 @@ def _skew(v):
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-def _dense_phi_and_q(nom, n, dtheta, dv, dt, prm):
-    """Phi = I + F dt and Q dt of one step, written out densely from the documented error model.
+def _dense_f_and_q(nom, n, dtheta, dv, dt, prm):
+    """The full ``F`` (n x n) and the diagonal of the white-noise PSD ``Q`` of one step, written out
+    densely from the documented error model (the one dense reference of the covariance step).
 
     ``propagate_increments``' docstring (Groves 2013 eqs. 14.63-14.64 in the package sign
     convention), with the Earth model written here: WGS84 radii (Groves eqs. 2.105-2.106),
@@ -421,7 +414,9 @@ def _dense_phi_and_q(nom, n, dtheta, dv, dt, prm):
     if n == 21:
         F[v, k.SA:k.SA + 3] = -c @ np.diag(f_b)
         F[t, k.SG:k.SG + 3] = c @ np.diag(omega_b)
-    gyro_arw, acc_vrw, bg_sigma, bg_tau, ba_sigma, ba_tau, sg_rw, sa_rw = prm
+    gyro_arw, acc_vrw, bg_sigma, bg_tau, ba_sigma, ba_tau, sg_rw, sa_rw = (
+        prm[i] for i in (k.PRM_GYRO_ARW, k.PRM_ACC_VRW, k.PRM_BG_SIGMA, k.PRM_BG_TAU, k.PRM_BA_SIGMA, k.PRM_BA_TAU,
+                         k.PRM_SG_RW, k.PRM_SA_RW))
     q = np.zeros(n)
     q[t] = gyro_arw ** 2
     q[v] = acc_vrw ** 2
@@ -438,7 +433,52 @@ def _dense_phi_and_q(nom, n, dtheta, dv, dt, prm):
     if n == 21:
         q[k.SG:k.SG + 3] = sg_rw ** 2
         q[k.SA:k.SA + 3] = sa_rw ** 2
+    return F, q
+
+
+def _dense_phi_and_q(nom, n, dtheta, dv, dt, prm):
+    """``Phi = I + F dt`` and ``Q dt`` of one step (:func:`_dense_f_and_q`)."""
+    F, q = _dense_f_and_q(nom, n, dtheta, dv, dt, prm)
     return np.eye(n) + F * dt, np.diag(q * dt)
+
+
+class _DenseCovariance:
+    """The dense reference of the covariance propagation with a covariance interval (0: every step).
+
+    Each step adds its ``F dt`` to the sum and ``dt`` to ``T`` (the documented rule: the interval's
+    ``F dt`` is the sum of its steps', first order in ``dt``); once ``T >= interval`` (or at
+    :meth:`flush`) ``Phi = I + sum F dt``, ``P = Phi P Phi^T + Q T`` and ``Phi_acc = Phi Phi_acc``.
+    ``step`` takes the nominal state *before* the step (that of the kernel's run: the nominal state
+    does not depend on the covariance, only the covariance on it).
+    """
+
+    def __init__(self, P, n, prm, phi=None):
+        self.n = n
+        self.prm = prm
+        self.P = np.array(P, dtype=float).reshape(n, n)
+        self.phi = np.eye(n) if phi is None else np.array(phi, dtype=float).reshape(n, n)
+        self.f_dt = np.zeros((n, n))
+        self.q = None
+        self.T = 0.0
+        self.n_propagations = 0
+
+    def step(self, nom_before, dtheta, dv, dt):
+        F, q = _dense_f_and_q(nom_before, self.n, dtheta, dv, dt, self.prm)
+        self.f_dt = self.f_dt + F * dt
+        self.q = q  # the PSD does not change from step to step
+        self.T = self.T + dt
+        if self.T >= self.prm[k.PRM_COV_INTERVAL]:
+            self.flush()
+
+    def flush(self):
+        if not self.T > 0.0:
+            return
+        phi = np.eye(self.n) + self.f_dt
+        self.P = phi @ self.P @ phi.T + np.diag(self.q * self.T)
+        self.phi = phi @ self.phi
+        self.f_dt = np.zeros((self.n, self.n))
+        self.T = 0.0
+        self.n_propagations += 1
 
 
 @pytest.mark.parametrize("n", [15, 21])
@@ -464,36 +504,53 @@ def test_covariance_step_equals_dense_phi_p_phi_t_plus_q(n, tau_s):
         assert np.array_equal(Pm, Pm.T)  # exactly symmetric (the upper triangle is mirrored)
 
 
+def _run_steps(n, tau_s, n_steps, interval_s=0.0, accumulate_phi=1, flush_every=0, reference=False, seed=5):
+    """The kernel over ``n_steps`` of the weaving drive, one ``propagate_increments`` call per step
+    (``flush_covariance`` after every ``flush_every`` steps, 0: never); with ``reference`` the dense
+    reference (:class:`_DenseCovariance`) alongside, fed the nominal state before each step.
+    Returns ``(nom, P, phi, ref)``."""
+    gyro, acc, dt = _weaving_drive(n_steps, seed=seed)
+    nom, P, prm = _moving_filter(n, tau_s, interval_s=interval_s)
+    phi = np.eye(n).ravel()
+    work = np.zeros(k.work_size(n))
+    ref = _DenseCovariance(P, n, prm) if reference else None
+    for s in range(n_steps):
+        dtheta = gyro[s] * dt[s]
+        dv = acc[s] * dt[s]
+        if ref is not None:
+            ref.step(nom.copy(), dtheta, dv, dt[s])
+        assert k.propagate_increments(nom, P, n, *dtheta, *dv, dt[s], prm, phi, accumulate_phi, work) == k.STATUS_OK
+        if flush_every and (s + 1) % flush_every == 0:
+            assert k.flush_covariance(nom, P, n, prm, phi, accumulate_phi, work) == k.STATUS_OK
+            if ref is not None:
+                ref.flush()
+    return nom, P, phi, ref
+
+
 @pytest.mark.parametrize("n", [15, 21])
 @pytest.mark.parametrize("tau_s", [0.0, 300.0])
-@pytest.mark.parametrize("accumulate_phi", [0, 1])
-def test_propagation_agrees_with_the_previous_kernel_over_10000_steps(n, tau_s, accumulate_phi):
-    """The block-structured kernel against the frozen dense one (benchmarks/_ins15_baseline.py).
+def test_propagation_over_10000_steps_equals_the_dense_reference(n, tau_s):
+    """The block-structured kernel against the dense numpy reference over 10,000 steps (100 s of the
+    weaving drive; 200 steps without numba: the plain-Python kernels are ~1000x slower).
 
-    Acceptance of issue 6: state 1e-12 relative, P and Phi_acc 1e-12 of their largest entry, over
-    10,000 steps (200 without numba: the plain-Python kernels are ~1000x slower).
-    """
-    old = _baseline_kernel()
+    Acceptance (as issue 6's against the frozen dense kernel it replaces): P and Phi_acc within
+    1e-12 of their largest entry; the two are independent chains (each propagates its own P), so
+    this bounds the rounding that accumulates, not one step's.  Without the option Phi_acc is not
+    touched and P is bit for bit the same."""
     n_steps = 10_000 if _jit.ENABLED else 200
-    gyro, acc, dt = _weaving_drive(n_steps)
-    out = []
-    for mod in (old, k):
-        nom, P, prm = _moving_filter(n, tau_s)
-        phi = np.eye(n).ravel()
-        work = np.zeros(k.work_size(n))
-        st, kk = mod.propagate_rates_batch(nom, P, n, gyro, acc, dt, 0, n_steps, prm, phi, accumulate_phi, work)
-        assert (st, kk) == (k.STATUS_OK, n_steps)
-        out.append((nom, P, phi))
-    (nom_old, P_old, phi_old), (nom_new, P_new, phi_new) = out
-    used = np.abs(nom_old) > 0.0
-    assert np.all(nom_new[~used] == 0.0)
-    assert np.max(np.abs(nom_new[used] - nom_old[used]) / np.abs(nom_old[used])) <= 1e-12
-    assert np.max(np.abs(P_new - P_old)) <= 1e-12 * np.max(np.abs(P_old))
-    assert np.max(np.abs(phi_new - phi_old)) <= 1e-12 * np.max(np.abs(phi_old))
-    if accumulate_phi == 0:
-        assert np.array_equal(phi_new, np.eye(n).ravel())  # untouched without the option
+    nom, P, phi, ref = _run_steps(n, tau_s, n_steps, reference=True)
+    assert ref.n_propagations == n_steps
+    assert np.max(np.abs(P - ref.P.ravel())) <= 1e-12 * np.max(np.abs(ref.P))
+    assert np.max(np.abs(phi - ref.phi.ravel())) <= 1e-12 * np.max(np.abs(ref.phi))
+    Pm = P.reshape(n, n)
+    assert np.array_equal(Pm, Pm.T)
     # the run moved the filter: the comparison is not between two unchanged buffers
-    assert np.max(np.abs(P_old - _moving_filter(n, tau_s)[1])) > 1e-3 * np.max(np.abs(P_old))
+    P0 = _moving_filter(n, tau_s)[1]
+    assert np.max(np.abs(P - P0)) > 1e-3 * np.max(np.abs(P))
+    assert np.max(np.abs(phi - np.eye(n).ravel())) > 1.0
+    nom0, P_no, phi_no, _ = _run_steps(n, tau_s, n_steps, accumulate_phi=0)
+    assert np.array_equal(phi_no, np.eye(n).ravel())  # untouched without the option
+    assert np.array_equal(P_no, P) and np.array_equal(nom0, nom)
 
 
 def test_non_finite_covariance_result_is_rejected_and_leaves_the_state_untouched():
@@ -518,6 +575,145 @@ def test_non_finite_covariance_result_is_rejected_and_leaves_the_state_untouched
             st = k.propagate_increments(nom, P, n, *(gyro[0] * dt[0]), *(acc[0] * dt[0]), dt[0], prm, phi, 1, work)
         assert st == k.STATUS_NONFINITE_RESULT, bad
         assert np.array_equal(nom, nom0) and np.array_equal(P, P0, equal_nan=True) and np.array_equal(phi, phi0)
+
+
+@pytest.mark.parametrize("n", [15, 21])
+def test_covariance_interval_zero_is_the_per_step_propagation_bit_for_bit(n):
+    """``PRM_COV_INTERVAL`` 0 propagates every step, bit for bit as each step's own propagation:
+    the same steps gathered one at a time (an interval no step reaches) and flushed after every
+    step give the very same P, Phi_acc and nominal state; so does an interval of exactly one step
+    (its time reaches the interval at once).  Nothing is ever left pending."""
+    n_steps = 500 if _jit.ENABLED else 60
+    nom0, P0, phi0, _ = _run_steps(n, 300.0, n_steps, interval_s=0.0)
+    assert nom0[k.NOM_COV_T] == 0.0 and np.all(nom0[k.NOM_CF_ACC:k.NOM_CF_ACC + k.CF_SIZE] == 0.0)
+    nom1, P1, phi1, _ = _run_steps(n, 300.0, n_steps, interval_s=1e9, flush_every=1)
+    nom2, P2, phi2, _ = _run_steps(n, 300.0, n_steps, interval_s=0.01)
+    for nom, P, phi in ((nom1, P1, phi1), (nom2, P2, phi2)):
+        assert np.array_equal(P, P0) and np.array_equal(phi, phi0)
+        assert np.array_equal(nom[:k.NOM_COV_T], nom0[:k.NOM_COV_T])
+        assert nom[k.NOM_COV_T] == 0.0
+    # and a longer interval does change the covariance (the comparison above can fail)
+    nom3, P3, _, _ = _run_steps(n, 300.0, n_steps, interval_s=0.05)
+    assert np.max(np.abs(P3 - P0)) > 1e-9 * np.max(np.abs(P0))
+
+
+@pytest.mark.parametrize("n", [15, 21])
+@pytest.mark.parametrize("tau_s", [0.0, 300.0])
+@pytest.mark.parametrize("interval_s", [0.05, 0.037, 0.25])
+def test_covariance_interval_equals_the_dense_phi_of_the_summed_f_dt(n, tau_s, interval_s):
+    """An interval of several steps: once ``T`` (the sum of their ``dt``) reaches it,
+    ``Phi = I + sum_k F_k dt_k`` and ``P = Phi P Phi^T + Q T`` (the dense reference, each ``F_k`` at
+    the nominal state before its step), ``Phi_acc = Phi Phi_acc``; 1e-12 of the largest entry.
+    0.037 s is not a multiple of the 10 ms step (groups of 4 steps, 0.04 s); 0.25 s gathers 25.
+    The grouped covariance is a different one from the per-step product (first order in the
+    interval): the reference tells them apart by far more than the tolerance."""
+    n_steps = 2000 if _jit.ENABLED else 100
+    nom, P, phi, ref = _run_steps(n, tau_s, n_steps, interval_s=interval_s, reference=True)
+    group = math.ceil(round(interval_s / 0.01, 9))
+    assert ref.n_propagations == n_steps // group
+    pending = n_steps % group
+    assert nom[k.NOM_COV_T] == pytest.approx(pending * 0.01, abs=1e-15) and ref.T == nom[k.NOM_COV_T]
+    assert np.max(np.abs(P - ref.P.ravel())) <= 1e-12 * np.max(np.abs(ref.P))
+    assert np.max(np.abs(phi - ref.phi.ravel())) <= 1e-12 * np.max(np.abs(ref.phi))
+    assert np.array_equal(P.reshape(n, n), P.reshape(n, n).T)
+    # the pending steps' F dt are held in the nominal buffer: the reference's sum of them
+    if pending:
+        cf = nom[k.NOM_CF_ACC:k.NOM_CF_ACC + k.CF_SIZE]
+        assert cf[k.CF_KD] == pytest.approx(ref.f_dt[k.POS + 2, k.VEL + 2], rel=1e-12)
+        assert cf[k.CF_TE] == pytest.approx(ref.f_dt[k.ATT, k.VEL + 1], rel=1e-12)
+    _, P_step, _, _ = _run_steps(n, tau_s, n_steps, interval_s=0.0)
+    assert np.max(np.abs(P - P_step)) > 1e-4 * np.max(np.abs(ref.P))  # measured: 0.9 % to 8 %
+
+
+@pytest.mark.parametrize("n", [15, 21])
+def test_flush_covariance_propagates_the_pending_steps(n):
+    """Steps short of the interval leave P and Phi_acc untouched (bit for bit) and are held in
+    ``nom[NOM_COV_T]`` / ``nom[NOM_CF_ACC:]``; ``flush_covariance`` propagates them as the dense
+    reference (``Phi = I + sum F dt``, ``Q T``), clears them, and a second flush changes nothing.
+    Flushing at random points in a run gives the reference flushed at the same points."""
+    gyro, acc, dt = _weaving_drive(7)
+    nom, P, prm = _moving_filter(n, 300.0, interval_s=1.0)
+    phi = np.eye(n).ravel()
+    work = np.zeros(k.work_size(n))
+    ref = _DenseCovariance(P, n, prm)
+    P_start = P.copy()
+    for s in range(7):
+        dtheta, dv = gyro[s] * dt[s], acc[s] * dt[s]
+        ref.step(nom.copy(), dtheta, dv, dt[s])
+        assert k.propagate_increments(nom, P, n, *dtheta, *dv, dt[s], prm, phi, 1, work) == k.STATUS_OK
+        assert np.array_equal(P, P_start) and np.array_equal(phi, np.eye(n).ravel())
+    assert nom[k.NOM_COV_T] == pytest.approx(0.07, abs=1e-15) and ref.n_propagations == 0
+    assert k.flush_covariance(nom, P, n, prm, phi, 1, work) == k.STATUS_OK
+    ref.flush()
+    assert np.max(np.abs(P - ref.P.ravel())) <= 1e-13 * np.max(np.abs(ref.P))
+    assert np.max(np.abs(phi - ref.phi.ravel())) <= 1e-13 * np.max(np.abs(ref.phi))
+    assert np.max(np.abs(P - P_start)) > 1e-6 * np.max(np.abs(P_start))
+    assert nom[k.NOM_COV_T] == 0.0 and np.all(nom[k.NOM_CF_ACC:] == 0.0)
+    P1, phi1, nom1 = P.copy(), phi.copy(), nom.copy()
+    assert k.flush_covariance(nom, P, n, prm, phi, 1, work) == k.STATUS_OK  # nothing pending: nothing done
+    assert np.array_equal(P, P1) and np.array_equal(phi, phi1) and np.array_equal(nom, nom1)
+    # flushes at random points of a longer run, with a 0.13 s interval between them
+    rng = np.random.default_rng(4)
+    n_steps = 600 if _jit.ENABLED else 60
+    every = rng.integers(1, 20, size=n_steps)
+    gyro, acc, dt = _weaving_drive(n_steps, seed=9)
+    nom, P, prm = _moving_filter(n, 0.0, interval_s=0.13)
+    phi = np.eye(n).ravel()
+    ref = _DenseCovariance(P, n, prm)
+    since = 0
+    for s in range(n_steps):
+        dtheta, dv = gyro[s] * dt[s], acc[s] * dt[s]
+        ref.step(nom.copy(), dtheta, dv, dt[s])
+        assert k.propagate_increments(nom, P, n, *dtheta, *dv, dt[s], prm, phi, 1, work) == k.STATUS_OK
+        since += 1
+        if since >= every[s]:
+            assert k.flush_covariance(nom, P, n, prm, phi, 1, work) == k.STATUS_OK
+            ref.flush()
+            since = 0
+    assert ref.n_propagations > n_steps // 13
+    assert np.max(np.abs(P - ref.P.ravel())) <= 1e-12 * np.max(np.abs(ref.P))
+    assert np.max(np.abs(phi - ref.phi.ravel())) <= 1e-12 * np.max(np.abs(ref.phi))
+
+
+def test_a_failing_gathered_propagation_leaves_the_state_and_the_pending_steps():
+    """With an interval the covariance is only read when the steps are propagated: a step that only
+    gathers succeeds whatever P holds; the step (or flush) that propagates a NaN into P+ is refused
+    with nothing changed (nominal state, P, Phi_acc and the pending steps all as before)."""
+    n = 15
+    gyro, acc, dt = _weaving_drive(3)
+    nom, P, prm = _moving_filter(n, 300.0, interval_s=0.015)  # every second step propagates
+    P[k.ATT * n + k.BA + 1] = P[(k.BA + 1) * n + k.ATT] = math.nan
+    phi = np.eye(n).ravel()
+    work = np.zeros(k.work_size(n))
+    with np.errstate(over="ignore", invalid="ignore"):
+        assert k.propagate_increments(nom, P, n, *(gyro[0] * dt[0]), *(acc[0] * dt[0]), dt[0], prm, phi, 1,
+                                      work) == k.STATUS_OK
+        nom1, P1, phi1 = nom.copy(), P.copy(), phi.copy()
+        assert nom1[k.NOM_COV_T] == 0.01
+        st = k.propagate_increments(nom, P, n, *(gyro[1] * dt[1]), *(acc[1] * dt[1]), dt[1], prm, phi, 1, work)
+        assert st == k.STATUS_NONFINITE_RESULT
+        assert np.array_equal(nom, nom1) and np.array_equal(P, P1, equal_nan=True) and np.array_equal(phi, phi1)
+        st = k.flush_covariance(nom, P, n, prm, phi, 1, work)
+        assert st == k.STATUS_NONFINITE_RESULT
+        assert np.array_equal(nom, nom1) and np.array_equal(P, P1, equal_nan=True) and np.array_equal(phi, phi1)
+    # the same pending step flushes once P is mended
+    P[k.ATT * n + k.BA + 1] = P[(k.BA + 1) * n + k.ATT] = 0.0
+    assert k.flush_covariance(nom, P, n, prm, phi, 1, work) == k.STATUS_OK and nom[k.NOM_COV_T] == 0.0
+
+
+@pytest.mark.parametrize("n", [15, 21])
+def test_nominal_state_does_not_depend_on_the_covariance_interval(n):
+    """The mechanisation never reads P: with any interval (and flushes anywhere) the nominal state is
+    bit for bit that of the per-step run, while the covariance differs."""
+    n_steps = 1500 if _jit.ENABLED else 80
+    nom0, P0, _, _ = _run_steps(n, 300.0, n_steps, interval_s=0.0)
+    for interval_s, flush_every in ((0.03, 0), (0.05, 7), (0.25, 0), (1e9, 0), (1e9, 13)):
+        nom, P, _, _ = _run_steps(n, 300.0, n_steps, interval_s=interval_s, flush_every=flush_every)
+        assert np.array_equal(nom[:k.NOM_COV_T], nom0[:k.NOM_COV_T]), (interval_s, flush_every)
+        if interval_s < 1e9 or flush_every:
+            assert np.max(np.abs(P - P0)) > 1e-9 * np.max(np.abs(P0)), (interval_s, flush_every)
+        else:
+            assert np.array_equal(P, _moving_filter(n, 300.0)[1])  # never propagated
 
 
 def test_dcm_from_quat_is_the_textbook_matrix_to_the_bit_and_type_homogeneous():

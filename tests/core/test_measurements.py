@@ -2,7 +2,8 @@
 
 * every measurement Jacobian against central differences of the measurement function on the
   nominal state (perturbed through the filter's own error injection, i.e. the sign convention);
-* the gated Joseph update against numpy's dense Kalman algebra;
+* the gated update (Joseph form, and the standard form of the seed) against numpy's dense Kalman
+  algebra;
 * the chi-square quantile against tabulated values (Abramowitz and Stegun table 26.8);
 * the error-state RTS step against the textbook full-state RTS (numpy) on a linear system.
 """
@@ -115,16 +116,21 @@ def test_measurement_values_at_truth_are_zero():
     assert np.max(np.abs(z)) < 1e-12  # yaw innovation wrapped
 
 
-def _dense_kalman(x, P, z, H, R):
+def _dense_kalman(x, P, z, H, R, joseph=True):
     S = H @ P @ H.T + R
     K = P @ H.T @ np.linalg.inv(S)
     nu = z - H @ x
     I_KH = np.eye(len(x)) - K @ H
-    return x + K @ nu, I_KH @ P @ I_KH.T + K @ R @ K.T, float(nu @ np.linalg.solve(S, nu))
+    P_new = I_KH @ P @ I_KH.T + K @ R @ K.T if joseph else I_KH @ P
+    return x + K @ nu, P_new, float(nu @ np.linalg.solve(S, nu))
 
 
+@pytest.mark.parametrize("joseph", [1, 0])
 @pytest.mark.parametrize("n,m", [(15, 3), (21, 2), (15, 1), (9, 6)])
-def test_ekf_update_matches_dense_joseph_kalman(n, m):
+def test_ekf_update_matches_dense_kalman(n, m, joseph):
+    """``joseph`` 1: the Joseph form, exactly symmetric; 0: the standard form ``(I - K H) P`` (the
+    seed's), each against its dense numpy formula (which differ far above the tolerance for a
+    gain that is not the optimal one, and to rounding only for the optimal one used here)."""
     rng = np.random.default_rng(n * 10 + m)
     a = rng.normal(size=(n, n))
     P = a @ a.T + np.eye(n)
@@ -134,15 +140,43 @@ def test_ekf_update_matches_dense_joseph_kalman(n, m):
     b = rng.normal(size=(m, m))
     R = b @ b.T + np.eye(m)
     z = rng.normal(size=m)
-    x_ref, P_ref, nis_ref = _dense_kalman(x, P, z, H, R)
+    x_ref, P_ref, nis_ref = _dense_kalman(x, P, z, H, R, joseph == 1)
     xb, Pb = x.copy(), P.ravel().copy()
     work = np.zeros(ekf.update_work_size(n, m))
-    st, nis = ekf.ekf_update(xb, Pb, n, z, H.ravel(), R.ravel(), m, 0.0, work)
+    st, nis = ekf.ekf_update(xb, Pb, n, z, H.ravel(), R.ravel(), m, 0.0, joseph, work)
     assert st == ekf.STATUS_OK
     assert nis == pytest.approx(nis_ref, rel=1e-9)
     assert np.allclose(xb, x_ref, rtol=1e-9, atol=1e-12)
     assert np.allclose(Pb.reshape(n, n), P_ref, rtol=1e-8, atol=1e-10)
-    assert np.array_equal(Pb.reshape(n, n), Pb.reshape(n, n).T)
+    if joseph == 1:
+        assert np.array_equal(Pb.reshape(n, n), Pb.reshape(n, n).T)
+
+
+def test_ekf_update_standard_form_is_not_symmetrised():
+    """With the optimal gain both forms give the same ``x`` and ``P`` up to rounding (the dense
+    references above cannot tell them apart), so what tells them apart is the symmetrisation:
+    ``joseph`` 1 returns an exactly symmetric ``P``; ``joseph`` 0 returns ``(I - K H) P`` as
+    computed, whose rounding leaves it slightly asymmetric (the seed's arithmetic, section 4.1.3)."""
+    rng = np.random.default_rng(3)
+    n, m = 9, 6
+    a = rng.normal(size=(n, n))
+    P = a @ a.T + np.eye(n)
+    H = np.zeros((m, n))
+    H[np.arange(m), np.arange(m)] = 1.0
+    R = np.diag(rng.uniform(0.5, 2.0, m))
+    z = rng.normal(size=m)
+    out = []
+    for joseph in (0, 1):
+        x = np.zeros(n)
+        Pb = P.ravel().copy()
+        st, _ = ekf.ekf_update(x, Pb, n, z, H.ravel(), R.ravel(), m, 0.0, joseph, np.zeros(ekf.update_work_size(n, m)))
+        assert st == ekf.STATUS_OK
+        out.append((x, Pb.reshape(n, n)))
+    (x0, P0), (x1, P1) = out
+    assert np.array_equal(x0, x1)  # the same gain and innovation: the state update is one computation
+    assert np.allclose(P0, P1, rtol=0, atol=1e-12 * np.abs(P).max())
+    assert np.array_equal(P1, P1.T)
+    assert 0.0 < np.abs(P0 - P0.T).max() < 1e-12 * np.abs(P).max()
 
 
 def test_ekf_gate_rejects_and_leaves_state_untouched():
@@ -155,16 +189,16 @@ def test_ekf_gate_rejects_and_leaves_state_untouched():
     z = np.array([10.0, 0.0, 0.0])  # NIS = 100 / 2 = 50
     work = np.zeros(ekf.update_work_size(n, m))
     thr = ekf.chi2_quantile_int(0.999, 3)
-    st, nis = ekf.ekf_update(x, P, n, z, H.ravel(), R.ravel(), m, thr, work)
+    st, nis = ekf.ekf_update(x, P, n, z, H.ravel(), R.ravel(), m, thr, 1, work)
     assert st == ekf.STATUS_GATE_REJECTED and nis == pytest.approx(50.0)
     assert np.all(x == 0.0) and np.array_equal(P, np.eye(n).ravel())
     z[0] = 3.0  # NIS 4.5 < 16.27
-    st, nis = ekf.ekf_update(x, P, n, z, H.ravel(), R.ravel(), m, thr, work)
+    st, nis = ekf.ekf_update(x, P, n, z, H.ravel(), R.ravel(), m, thr, 1, work)
     assert st == ekf.STATUS_OK and x[0] == pytest.approx(1.5)
     # bad inputs
-    assert ekf.ekf_update(x, P, n, np.array([np.nan, 0, 0]), H.ravel(), R.ravel(), m, thr, work)[0] == \
+    assert ekf.ekf_update(x, P, n, np.array([np.nan, 0, 0]), H.ravel(), R.ravel(), m, thr, 1, work)[0] == \
         ekf.STATUS_NONFINITE_INPUT
-    assert ekf.ekf_update(x, P, n, z, H.ravel(), np.zeros(9), m, thr, work)[0] == ekf.STATUS_BAD_VARIANCE
+    assert ekf.ekf_update(x, P, n, z, H.ravel(), np.zeros(9), m, thr, 1, work)[0] == ekf.STATUS_BAD_VARIANCE
 
 
 @pytest.mark.parametrize("prob,dof,table", [

@@ -251,7 +251,8 @@ print(imported, "numba" in sys.modules, hasattr(c._format_block, "py_func"), n_f
 
 
 def test_no_jit_formats_the_same_bytes_without_numba(tmp_path):
-    """HYBRIDNAV_NO_JIT=1: csv_formats imports no numba, compiles nothing, writes the same bytes."""
+    """HYBRIDNAV_NO_JIT=1: csv_formats imports no numba, compiles nothing, writes the same bytes (the
+    compiled path hands the values it cannot vouch for back to Python: at least 3 here)."""
     import subprocess
     import sys
 
@@ -272,7 +273,8 @@ def test_no_jit_formats_the_same_bytes_without_numba(tmp_path):
     env = dict(os.environ, HYBRIDNAV_NO_JIT="1")
     out = subprocess.run([sys.executable, "-c", _NO_JIT_CHILD, str(tmp_path / "data.npy"), str(tmp_path / "out"),
                           ",".join(formats)], env=env, capture_output=True, text=True, check=True, timeout=120)
-    assert out.stdout.split() == ["False", "False", "False", str(expected_fallback), str(n)]
+    # without numba every row goes through Python's "%" (no compiled path hands rows back: 0)
+    assert out.stdout.split() == ["False", "False", "False", "0", str(n)]
     assert (tmp_path / "out").read_bytes() == expected and expected_fallback >= 3
     if ENABLED:  # this interpreter compiles it (the reference the child matched)
         assert hasattr(_format_block, "py_func")

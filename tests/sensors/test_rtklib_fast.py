@@ -329,7 +329,10 @@ def _reference_fixes(pos):
             vel_north_mps=vn, vel_east_mps=ve, vel_down_mps=-float(c["vel_up_mps"][i]),
             fix_quality=gga_quality_from_rtklib_q(q), valid=q != 0, num_sats=int(c["num_sats"][i]),
             sigma_north_m=float(c["sigma_north_m"][i]), sigma_east_m=float(c["sigma_east_m"][i]),
-            sigma_down_m=float(c["sigma_up_m"][i]), sentences="RTKLIB-POS"))
+            sigma_down_m=float(c["sigma_up_m"][i]), sentences="RTKLIB-POS",
+            **{"sigma_vel_%s_mps" % ours: float(c["sigma_vel_%s_mps" % theirs][i])
+               for ours, theirs in (("north", "north"), ("east", "east"), ("down", "up"))
+               if "sigma_vel_%s_mps" % theirs in c}))
     return out
 
 

@@ -267,7 +267,8 @@ def filter_update_fix(cfg, icfg, x, P, fs, uwork, z, H, R, lat_deg, lon_deg, alt
     measured; a NaN down velocity is the seed's pseudo-measurement ``vD = 0`` (``AC_VD_PSEUDO``)
     with ``AF_VD_VAR``.  Velocity sigmas that are NaN take ``AF_VCOV`` / ``AF_VD_VAR``.  The
     faithful model updates in the standard form, the corrected one in the Joseph form.
-    Returns the status of :func:`hybridnav.core.ekf.ekf_update` (no gate).
+    Returns ``(status, nis, m)``: the status and NIS of :func:`hybridnav.core.ekf.ekf_update` (no
+    gate; NIS -1 when not computed) and the rows measured.
     """
     lat = lat_deg / RAD_DEG
     lon = lon_deg / RAD_DEG
@@ -298,10 +299,10 @@ def filter_update_fix(cfg, icfg, x, P, fs, uwork, z, H, R, lat_deg, lon_deg, alt
     var_d = cfg[AF_HCOV] if math.isnan(sig_d) else sig_d * sig_d
     m = k.gnss_measurement(x, faithful, lat, lon, h, fs[FS_ORIGIN], fs[FS_ORIGIN + 1], fs[FS_ORIGIN + 2],
                            var_n, var_e, var_d, vn, ve, vd, var_vn, var_ve, var_vd, z, H, R)
-    st, _nis = ekf_update(x, P, k.N_STATE, z, H, R, m, 0.0, 1 - faithful, uwork)
+    st, nis = ekf_update(x, P, k.N_STATE, z, H, R, m, 0.0, 1 - faithful, uwork)
     if st == STATUS_OK:
         fs[FS_UPDATED] = 1.0
-    return st
+    return st, nis, m
 
 
 @jit
@@ -480,7 +481,7 @@ def ahrs9_run(cfg, icfg, st, ist, x, P, fs, work, uwork, z, H, R, q_diag, imu, k
         while j < j_end:
             f = j * FX_SIZE
             if (int(fix[f + FX_USE]) & USE_UPDATE) != 0:
-                stu = filter_update_fix(cfg, icfg, x, P, fs, uwork, z, H, R, fix[f + FX_LAT], fix[f + FX_LON],
+                stu, _nis, _m = filter_update_fix(cfg, icfg, x, P, fs, uwork, z, H, R, fix[f + FX_LAT], fix[f + FX_LON],
                                         fix[f + FX_ALT], fix[f + FX_VEL], fix[f + FX_VEL + 1], fix[f + FX_VEL + 2],
                                         fix[f + FX_SIG], fix[f + FX_SIG + 1], fix[f + FX_SIG + 2],
                                         fix[f + FX_SIGV], fix[f + FX_SIGV + 1], fix[f + FX_SIGV + 2])

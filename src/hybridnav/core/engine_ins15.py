@@ -112,20 +112,18 @@ CF_AHRS_YAW = 15  # [rad]
 CF_DECL = 16  # fixed declination [rad]
 CF_SIG_H_DEFAULT = 17  # GNSS horizontal sigma when the fix gives none [m]
 CF_SIG_D_DEFAULT = 18  # ... vertical [m]
-CF_SIG_FLOOR = 19  # lower bound of every position sigma [m]
-CF_SIGV_DEFAULT = 20  # GNSS velocity sigma when the fix gives none [m/s]
-CF_SIGV_FLOOR = 21
-CF_INIT_SIG_POS_MIN = 22  # the initial position sigma is the fix's, at least this [m]
-CF_INIT_SIG_VEL = 23  # [m/s]
-CF_INIT_SIG_TILT = 24  # [rad]
-CF_INIT_SIG_YAW = 25  # [rad]
-CF_BG_SIGMA0 = 26  # turn-on bias and scale-factor sigmas
-CF_BA_SIGMA0 = 27
-CF_SG_SIGMA0 = 28
-CF_SA_SIGMA0 = 29
-CF_LEVER = 30  # 3: IMU -> antenna in body axes [m]
-CF_RATE_HZ = 33  # nominal IMU rate (the static gyro-bias sigma)
-CF_SIZE = 34
+CF_SIGV_DEFAULT = 19  # GNSS velocity sigma when the fix gives none [m/s]
+CF_INIT_SIG_POS_MIN = 20  # the initial position sigma is the fix's, at least this [m]
+CF_INIT_SIG_VEL = 21  # [m/s]
+CF_INIT_SIG_TILT = 22  # [rad]
+CF_INIT_SIG_YAW = 23  # [rad]
+CF_BG_SIGMA0 = 24  # turn-on bias and scale-factor sigmas
+CF_BA_SIGMA0 = 25
+CF_SG_SIGMA0 = 26
+CF_SA_SIGMA0 = 27
+CF_LEVER = 28  # 3: IMU -> antenna in body axes [m]
+CF_RATE_HZ = 31  # nominal IMU rate (the static gyro-bias sigma)
+CF_SIZE = 32
 
 # runtime floats (st)
 ES_T_KEPT = 0  # time of the last kept sample
@@ -309,7 +307,6 @@ def _apply_fixes(cfg, icfg, st, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hi
             se = cfg[CF_SIG_H_DEFAULT]
         if not math.isfinite(sd):
             sd = cfg[CF_SIG_D_DEFAULT]
-        floor = cfg[CF_SIG_FLOOR]
         # the position carried from its measurement time to this sample
         if vel_ok:
             cvn = vn
@@ -321,8 +318,9 @@ def _apply_fixes(cfg, icfg, st, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hi
             cvd = nom[k.NOM_VEL + 2]
         lat, lon, alt = _shift_geodetic_deg(fix[o + FX_LAT], fix[o + FX_LON], fix[o + FX_ALT], cvn, cve, cvd,
                                             t - fix[o + FX_T])
-        out = f.update_gnss_position(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, lat * DEG_RAD, lon * DEG_RAD, alt,
-                                     max(sn, floor), max(se, floor), max(sd, floor), la0, la1, la2, hist)
+        floor = fcfg[f.FC_SIG_FLOOR_M]
+        out, _nis = f.update_gnss_position(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, lat * DEG_RAD, lon * DEG_RAD,
+                                           alt, max(sn, floor), max(se, floor), max(sd, floor), la0, la1, la2, hist)
         _count_gnss(ist, out, EI_POS_UPDATES)
         changed = True
         if icfg[IC_USE_VEL] == 0 or not vel_ok:
@@ -330,12 +328,12 @@ def _apply_fixes(cfg, icfg, st, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hi
         svn = fix[o + FX_SIGV]
         sve = fix[o + FX_SIGV + 1]
         svd = fix[o + FX_SIGV + 2]
-        vfloor = cfg[CF_SIGV_FLOOR]
+        vfloor = fcfg[f.FC_SIGV_FLOOR_MPS]
         svn = max(cfg[CF_SIGV_DEFAULT] if math.isnan(svn) else svn, vfloor)
         sve = max(cfg[CF_SIGV_DEFAULT] if math.isnan(sve) else sve, vfloor)
         svd = max(cfg[CF_SIGV_DEFAULT] if math.isnan(svd) else svd, vfloor)
-        out = f.update_gnss_velocity(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, vn, ve, vd, svn, sve, svd,
-                                     la0, la1, la2, gx, gy, gz, hist)
+        out, _nis = f.update_gnss_velocity(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, vn, ve, vd, svn, sve, svd,
+                                           la0, la1, la2, gx, gy, gz, hist)
         _count_gnss(ist, out, EI_VEL_UPDATES)
         if out == f.OUT_HEADING_INIT and not math.isfinite(st[ES_T_HEADING]):
             st[ES_T_HEADING] = t
@@ -346,7 +344,7 @@ def _apply_fixes(cfg, icfg, st, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hi
 @jit
 def _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, kind, counter, hist, t):
     """One constraint update through the gate, counted under ``counter``."""
-    stc = f.update_constraint(fcfg, fs, nom, P, n, phi, scr, m, gate[m], rq, kind, t, hist)
+    stc, _nis = f.update_constraint(fcfg, fs, nom, P, n, phi, scr, m, gate[m], rq, kind, t, hist)
     if stc == STATUS_OK:
         ist[counter] += 1
     elif stc == STATUS_GATE_REJECTED:
@@ -435,7 +433,7 @@ def _initialise(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, prm, phi, hist,
         sig = fix[o + FX_SIG + i]
         if not math.isfinite(sig):
             sig = cfg[CF_SIG_H_DEFAULT] if i < 2 else cfg[CF_SIG_D_DEFAULT]
-        sig = max(sig, cfg[CF_SIG_FLOOR])
+        sig = max(sig, fcfg[f.FC_SIG_FLOOR_M])
         if sig > s:
             s = sig
     f.filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t, fix[o + FX_LAT],

@@ -611,7 +611,8 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     cov_t = nom[NOM_COV_T] + dt_s
     for i in range(nc):
         work[w_f + i] += nom[NOM_CF_ACC + i]
-    if cov_t >= prm[PRM_COV_INTERVAL]:
+    # due at the step nearest the interval (half a step early: IMU times jitter by their rounding)
+    if cov_t >= prm[PRM_COV_INTERVAL] - 0.5 * dt_s:
         st = _covariance_step(P, n, prm, cov_t, phi_acc, accumulate_phi, work)
         if st != STATUS_OK:
             return st

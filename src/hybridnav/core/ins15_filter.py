@@ -97,7 +97,9 @@ FC_ARW = 6  # gyro white-noise density [rad/s/sqrt(Hz)] (the static gyro-bias si
 FC_BG_INSTABILITY = 7  # [rad/s]
 FC_BA_SIGMA0 = 8  # turn-on accelerometer bias sigma [m/s^2] (the levelled tilt sigma)
 FC_SMOOTH = 9  # 1.0: keep the smoother history
-FC_SIZE = 10
+FC_SIG_FLOOR_M = 10  # lower bound of a receiver's position sigmas [m] (a GnssFix's; not of a GnssPosition)
+FC_SIGV_FLOOR_MPS = 11  # lower bound of a receiver's velocity sigmas [m/s]
+FC_SIZE = 12
 
 # re-acquisition buffer (rq): per kind (position, velocity) a count and up to RQ_MAX fixes
 RQ_MAX = 16
@@ -480,18 +482,19 @@ def filter_row(fs, nom, P, n, rows, r, t_s):
 @jit
 def _gnss_update(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, rq, kind, t, hist):
     """A filled GNSS position or velocity measurement once the heading is known: the gated
-    update, or on a gate rejection the re-acquisition (module docstring).  Returns ``OUT_*``."""
+    update, or on a gate rejection the re-acquisition (module docstring).  Returns
+    ``(OUT_*, nis)`` (NIS -1 when not computed)."""
     dx, z, H, R, uwork = scr
-    st, _nis = filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist)
+    st, nis = filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist)
     if st == STATUS_OK:
         accepted(fs, rq, kind, t)
-        return OUT_OK
+        return OUT_OK, nis
     if st == STATUS_GATE_REJECTED:
         if fcfg[FC_REACQUIRE_AFTER] > 0.0 and reacquire(fcfg, fs, nom, P, n, dx, rq, kind, t, z[0], z[1], z[2],
                                                        R[0], R[4], R[8], hist):
-            return OUT_RESET
-        return OUT_REJECTED
-    return OUT_FAILED + st
+            return OUT_RESET, nis
+        return OUT_REJECTED, nis
+    return OUT_FAILED + st, nis
 
 
 @jit
@@ -499,7 +502,7 @@ def update_gnss_position(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, lat_rad, lo
                          sigma_e, sigma_d, lever_x, lever_y, lever_z, hist):
     """A GNSS antenna position at the filter's time (Groves eq. 14.110): before the heading is known
     it resets the position block to the fix; then through the gate (and the re-acquisition).
-    Returns ``OUT_*``; a position update accepted sets the row's update flag."""
+    Returns ``(OUT_*, nis)``; a position update accepted sets the row's update flag."""
     dx, z, H, R, uwork = scr
     m = meas.gnss_position(nom, n, lat_rad, lon_rad, alt_hae_m, sigma_n, sigma_e, sigma_d, lever_x, lever_y,
                            lever_z, z, H, R)
@@ -507,11 +510,11 @@ def update_gnss_position(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, lat_rad, lo
         history_open_for_update(fcfg, fs, P, n, nom, phi, hist)
         reset_block(fcfg, fs, nom, P, n, dx, k.POS, z[0], z[1], z[2], R[0], R[4], R[8], hist)
         fs[FS_UPDATED] = 1.0
-        return OUT_RESET_UNALIGNED
-    out = _gnss_update(fcfg, fs, nom, P, n, phi, scr, m, gate[m], rq, KIND_POS, t, hist)
+        return OUT_RESET_UNALIGNED, -1.0
+    out, nis = _gnss_update(fcfg, fs, nom, P, n, phi, scr, m, gate[m], rq, KIND_POS, t, hist)
     if out == OUT_OK or out == OUT_RESET:
         fs[FS_UPDATED] = 1.0
-    return out
+    return out, nis
 
 
 @jit
@@ -539,7 +542,7 @@ def update_gnss_velocity(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, vn, ve, vd,
     known it resets the velocity block (the down component to 0 with ``sigma_d`` when unknown),
     and a speed above ``FC_HEADING_SPEED_MPS`` gives the heading (the course minus the mounting
     yaw, with the course's own uncertainty plus a 2 deg sideslip allowance); then through the gate
-    ``gate[m]`` (and the re-acquisition).  Returns ``OUT_*``."""
+    ``gate[m]`` (and the re-acquisition).  Returns ``(OUT_*, nis)``."""
     dx, z, H, R, uwork = scr
     horizontal_only = not math.isfinite(vd)
     m = meas.gnss_velocity(nom, n, vn, ve, 0.0 if horizontal_only else vd, sigma_n, sigma_e, sigma_d, lever_x,
@@ -553,8 +556,8 @@ def update_gnss_velocity(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, vn, ve, vd,
             a = math.atan2(sig_v, speed)
             b = 2.0 / RAD_DEG
             set_heading(fs, nom, P, n, math.atan2(ve, vn) - fcfg[FC_HEADING_OFFSET_RAD], math.sqrt(a * a + b * b))
-            return OUT_HEADING_INIT
-        return OUT_RESET_UNALIGNED
+            return OUT_HEADING_INIT, -1.0
+        return OUT_RESET_UNALIGNED, -1.0
     if horizontal_only:
         m = drop_last_row(z, H, R, m, n)
     return _gnss_update(fcfg, fs, nom, P, n, phi, scr, m, gate[m], rq, KIND_VEL, t, hist)
@@ -563,8 +566,8 @@ def update_gnss_velocity(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, vn, ve, vd,
 @jit
 def update_constraint(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, rq, kind, t, hist):
     """A filled constraint or aiding measurement (NHC, ZUPT, ZARU, odometer, attitude) through the
-    gate; returns its kernel status (``STATUS_OK``: applied and booked)."""
-    st, _nis = filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist)
+    gate; returns its kernel status (``STATUS_OK``: applied and booked) and NIS (-1: not computed)."""
+    st, nis = filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist)
     if st == STATUS_OK:
         accepted(fs, rq, kind, t)
-    return st
+    return st, nis

@@ -25,6 +25,7 @@ from hybridnav.core.frames import curvilinear_offset_from_geodetic
 from hybridnav.core.rotation import euler_nwu_to_ned
 from hybridnav.core.status import STATUS_OK, status_name
 from hybridnav.core.stream import ROW_SIZE
+from hybridnav.fusion.fixes import finite
 from hybridnav.fusion.config import LEVELLING_MODES, Ahrs9Config
 from hybridnav.fusion.measurements import GnssFix, UpdateResult
 
@@ -49,11 +50,11 @@ def ahrs9_settings(config, euler_nwu=False):
         raise FilterConfigError("Ahrs9Filter: expected an Ahrs9Config, got %r" % (config,))
     for name in ("pcov_rad2", "vcov_m2ps2", "hcov_m2", "vd_var_m2ps2", "reanchor_m"):
         v = getattr(config, name)
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
+        if not (finite(v) and v > 0.0):
             raise FilterConfigError("Ahrs9Filter: %s must be a finite number > 0, got %r" % (name, v))
     for name in ("q_vel_var", "q_bias_var", "convergence_s", "levelling_s"):
         v = getattr(config, name)
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
+        if not (finite(v) and v >= 0.0):
             raise FilterConfigError("Ahrs9Filter: %s must be a finite number >= 0, got %r" % (name, v))
     cfg = np.zeros(e.AF_SIZE)
     cfg[e.AF_CONV_S] = config.convergence_s
@@ -173,7 +174,7 @@ class Ahrs9Filter:
         Magnetic Model: the pipeline computes that one at the initialising fix).
         """
         values = (t_s, lat_deg, lon_deg, alt_hae_m) + tuple(vel_n_mps)
-        if len(values) != 7 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
+        if len(values) != 7 or not all(finite(v) for v in values):
             raise FilterConfigError("Ahrs9Filter.initialise: t_s, lat_deg, lon_deg, alt_hae_m and vel_n_mps (3) "
                                     "must be finite numbers, got %r" % (values,))
         decl = self.cfg[e.AF_DECL] if declination_deg is None else deg_to_rad(float(declination_deg))
@@ -187,7 +188,7 @@ class Ahrs9Filter:
         self._require("predict")
         values = (sample.t_s, sample.acc_x_mps2, sample.acc_y_mps2, sample.acc_z_mps2, sample.roll_rad,
                   sample.pitch_rad, sample.yaw_rad)
-        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
+        if not all(finite(v) for v in values):
             self._reject(1)
             return False
         t, ax, ay, az, roll, pitch, yaw = (float(v) for v in values)
@@ -215,13 +216,12 @@ class Ahrs9Filter:
         vel = [nan if v is None else v for v in measurement.vel_n_mps]
         sp = measurement.sigma_pos_m or (nan, nan, nan)
         sv = measurement.sigma_vel_mps or (nan, nan, nan)
-        st = e.filter_update_fix(self.cfg, self.icfg, self.x, self.P, self.fs, self.uwork, self.z, self.H, self.R,
-                                 measurement.lat_deg, measurement.lon_deg, measurement.alt_hae_m, vel[0], vel[1],
-                                 vel[2], sp[0], sp[1], sp[2], sv[0], sv[1], sv[2])
+        st, nis, m = e.filter_update_fix(self.cfg, self.icfg, self.x, self.P, self.fs, self.uwork, self.z, self.H,
+                                         self.R, measurement.lat_deg, measurement.lon_deg, measurement.alt_hae_m,
+                                         vel[0], vel[1], vel[2], sp[0], sp[1], sp[2], sv[0], sv[1], sv[2])
         if st != STATUS_OK:
             self._reject(st)
-            return UpdateResult(status_name(st), None, 0)
-        return UpdateResult("ok", None, 0)
+        return UpdateResult("ok" if st == STATUS_OK else status_name(st), float(nis) if nis >= 0.0 else None, int(m))
 
     def state(self):
         """Copy of the state vector (9) in the model's units (:mod:`hybridnav.core.ahrs9`)."""

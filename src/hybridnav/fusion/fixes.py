@@ -16,6 +16,9 @@ Force fix (the seed's switch)
 """
 
 import math
+import numbers
+
+import numpy as np
 
 from hybridnav.core.stream import (
     FX_ALT,
@@ -44,8 +47,9 @@ REASONS = ("invalid", "quality", "no_height", "no_time", "outage", "updates_off"
 
 
 def finite(x):
-    """True for a finite int or float (not a bool, not None)."""
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+    """True for a finite real number: int, float or a numpy scalar such as ``np.float32`` (not a
+    bool, not None)."""
+    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_)) and math.isfinite(x)
 
 
 def fix_position_sigma_m(fix, quality):

@@ -26,6 +26,7 @@ from hybridnav.core.rotation import euler_from_quat
 from hybridnav.core.smoother import rts_backward_step, rts_work_size
 from hybridnav.core.status import STATUS_OK, status_name
 from hybridnav.core.stream import ROW_SIZE
+from hybridnav.fusion.fixes import finite
 from hybridnav.fusion.config import Ins15Config
 from hybridnav.fusion.measurements import (
     AttitudeMeasurement,
@@ -65,6 +66,11 @@ def _finite(name, value, positive=False, nonneg=False):
     if nonneg and value < 0.0:
         raise InsConfigError("%s: must be >= 0, got %r" % (name, value))
     return value
+
+
+def _nis_or_none(nis):
+    """A kernel's NIS (-1: none computed) as an :class:`UpdateResult` field."""
+    return float(nis) if nis >= 0.0 else None
 
 
 # ---------------------------------------------------------------------------
@@ -183,6 +189,9 @@ def gate_thresholds(gate_chi2_prob):
     """NIS thresholds by measurement size 0..6 (0: no gate) for a chi-square gate probability (None: none)."""
     gate = np.zeros(7)
     if gate_chi2_prob is not None:
+        p = _finite("gate_chi2_prob", gate_chi2_prob)
+        if not 0.0 < p < 1.0:
+            raise InsConfigError("gate_chi2_prob: expected a probability in (0, 1), got %r" % (gate_chi2_prob,))
         for m in range(1, 7):
             gate[m] = ekf.chi2_quantile_int(gate_chi2_prob, m)
     return gate
@@ -208,6 +217,8 @@ def filter_settings(config):
     fcfg[f.FC_BG_INSTABILITY] = s.gyro_bias_instability_radps
     fcfg[f.FC_BA_SIGMA0] = s.accel_bias_sigma0_mps2
     fcfg[f.FC_SMOOTH] = 1.0 if config.smooth else 0.0
+    fcfg[f.FC_SIG_FLOOR_M] = _finite("fix_sigma_floor_m", config.fix_sigma_floor_m, positive=True)
+    fcfg[f.FC_SIGV_FLOOR_MPS] = _finite("vel_sigma_floor_mps", config.vel_sigma_floor_mps, positive=True)
     prm = np.zeros(k.PRM_SIZE)
     prm[k.PRM_GYRO_ARW] = s.gyro_arw_radps_rthz
     prm[k.PRM_ACC_VRW] = s.accel_vrw_mps2_rthz
@@ -371,7 +382,9 @@ class Ins15Filter:
         return int(self.fs[f.FS_RESETS])
 
     def covariance_view(self):
-        """The error covariance as an ``(n, n)`` view (writes go into the filter)."""
+        """The error covariance as an ``(n, n)`` view (writes go into the filter), brought up to
+        the filter's time first (the steps a ``covariance_interval_s`` has gathered)."""
+        self._flush()
         return self.P.reshape(self.n, self.n)
 
     def _require(self, what):
@@ -416,7 +429,7 @@ class Ins15Filter:
         self._room()
         values = (sample.t_s, sample.gyro_x_radps, sample.gyro_y_radps, sample.gyro_z_radps, sample.acc_x_mps2,
                   sample.acc_y_mps2, sample.acc_z_mps2)
-        if not all(isinstance(x, (int, float)) and math.isfinite(x) for x in values):
+        if not all(finite(x) for x in values):
             self._count("nonfinite_input")
             return False
         t, gx, gy, gz, ax, ay, az = (float(x) for x in values)
@@ -460,7 +473,8 @@ class Ins15Filter:
         if isinstance(measurement, GnssFix):
             c = self.config
             parts = measurement.parts((c.sigma_horizontal_default_m,) * 2 + (c.sigma_down_default_m,),
-                                      (c.vel_sigma_default_mps,) * 3)
+                                      (c.vel_sigma_default_mps,) * 3, c.lever_arm_b_m, c.fix_sigma_floor_m,
+                                      c.vel_sigma_floor_mps)
             results = [self.update(p, t_s) for p in parts]
             return results[0]
         t = self.t_s if t_s is None else float(t_s)
@@ -469,18 +483,18 @@ class Ins15Filter:
         if isinstance(measurement, GnssPosition):
             la = measurement.lever_arm_b_m
             s = measurement.sigma_ned_m
-            out = f.update_gnss_position(*args, self.gate, self.rq, t, deg_to_rad(measurement.lat_deg),
+            out, nis = f.update_gnss_position(*args, self.gate, self.rq, t, deg_to_rad(measurement.lat_deg),
                                          deg_to_rad(measurement.lon_deg), measurement.alt_hae_m, s[0], s[1], s[2],
                                          la[0], la[1], la[2], h)
-            return self._outcome(out, 3)
+            return self._outcome(out, nis, 3)
         if isinstance(measurement, GnssVelocity):
             la = measurement.lever_arm_b_m
             s = measurement.sigma_ned_mps
             v = measurement.vel_n_mps
             g = self.fs[f.FS_LAST_GYRO:f.FS_LAST_GYRO + 3] if measurement.gyro_radps is None else measurement.gyro_radps
-            out = f.update_gnss_velocity(*args, self.gate, self.rq, t, v[0], v[1], v[2], s[0], s[1], s[2], la[0],
+            out, nis = f.update_gnss_velocity(*args, self.gate, self.rq, t, v[0], v[1], v[2], s[0], s[1], s[2], la[0],
                                          la[1], la[2], float(g[0]), float(g[1]), float(g[2]), h)
-            return self._outcome(out, 2 if math.isnan(v[2]) else 3)
+            return self._outcome(out, nis, 2 if math.isnan(v[2]) else 3)
         if not self.heading_aligned:
             if measurement.kind == "attitude" and measurement.angles_rad[2] is not None:
                 f.set_heading(self.fs, self.nom, self.P, self.n, measurement.angles_rad[2], measurement.sigmas_rad[2])
@@ -490,20 +504,20 @@ class Ins15Filter:
                 self._count("unaligned")
                 return UpdateResult("unaligned", None, 0)
         m = measurement.fill_ins15(self.nom, self.n, self.z, self.H, self.R, self.fs[f.FS_LAST_GYRO:f.FS_LAST_GYRO + 3])
-        st = f.update_constraint(*args, m, self.gate[m], self.rq, KIND_SLOTS.get(measurement.kind, 0), t, h)
+        st, nis = f.update_constraint(*args, m, self.gate[m], self.rq, KIND_SLOTS.get(measurement.kind, 0), t, h)
         if st != STATUS_OK:
             self._count(status_name(st))
-            return UpdateResult(status_name(st), None, m)
-        return UpdateResult("ok", None, m)
+            return UpdateResult(status_name(st), _nis_or_none(nis), m)
+        return UpdateResult("ok", _nis_or_none(nis), m)
 
-    def _outcome(self, out, m):
+    def _outcome(self, out, nis, m):
         if out >= f.OUT_FAILED:
             reason = status_name(out - f.OUT_FAILED)
             self._count(reason)
-            return UpdateResult(reason, None, m)
+            return UpdateResult(reason, _nis_or_none(nis), m)
         if out == f.OUT_REJECTED:
             self._count("rejected")
-        return UpdateResult(_OUTCOMES[out], None, m)
+        return UpdateResult(_OUTCOMES[out], _nis_or_none(nis), m)
 
     def align_static(self, acc_mean_b_mps2, gyro_mean_b_radps, *, n_samples, rate_hz):
         """Static alignment (Groves 5.6.1): levelling from the mean specific force and the gyro bias from

@@ -172,12 +172,15 @@ class GnssFix(Measurement):
         self.sigma_pos_m = None if sigma_pos_m is None else vector3("GnssFix.sigma_pos_m", sigma_pos_m, True)
         self.sigma_vel_mps = None if sigma_vel_mps is None else vector3("GnssFix.sigma_vel_mps", sigma_vel_mps, True)
 
-    def parts(self, sigma_pos_default_m, sigma_vel_default_mps, lever_arm_b_m=(0.0, 0.0, 0.0)):
-        """``[GnssPosition, GnssVelocity]`` (the velocity only when all three components are given)."""
-        out = [GnssPosition(self.lat_deg, self.lon_deg, self.alt_hae_m,
-                            self.sigma_pos_m or sigma_pos_default_m, lever_arm_b_m)]
+    def parts(self, sigma_pos_default_m, sigma_vel_default_mps, lever_arm_b_m=(0.0, 0.0, 0.0), sigma_pos_floor_m=0.0,
+              sigma_vel_floor_mps=0.0):
+        """``[GnssPosition, GnssVelocity]`` (the velocity when its north and east components are
+        given): the receiver's sigmas, or the defaults, raised to the floors (as the pipeline does)."""
+        pos = [max(s, sigma_pos_floor_m) for s in (self.sigma_pos_m or sigma_pos_default_m)]
+        out = [GnssPosition(self.lat_deg, self.lon_deg, self.alt_hae_m, pos, lever_arm_b_m)]
         if self.vel_n_mps[0] is not None and self.vel_n_mps[1] is not None:
-            out.append(GnssVelocity(self.vel_n_mps, self.sigma_vel_mps or sigma_vel_default_mps, lever_arm_b_m))
+            vel = [max(s, sigma_vel_floor_mps) for s in (self.sigma_vel_mps or sigma_vel_default_mps)]
+            out.append(GnssVelocity(self.vel_n_mps, vel, lever_arm_b_m))
         return out
 
 

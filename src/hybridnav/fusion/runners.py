@@ -260,17 +260,12 @@ class Ahrs9Runner(Runner):
         out = dict(self.counts)
         out.update({"used_init": int(i[ea.AI_USED_INIT]), "used_update": int(i[ea.AI_USED_UPDATE]),
                     "before_init": int(i[ea.AI_FIX_BEFORE_INIT])})
-        rejected = self._failures(i, ea.AI_UPDATE_REJECTED)
-        if rejected:
-            out["rejected_by_filter"] = sum(rejected.values())
-            out["rejected_by_filter_reasons"] = rejected
-        predict = self._failures(i, ea.AI_PREDICT_REJECTED)
-        if predict:
-            out["predict_rejected"] = sum(predict.values())
-            out["predict_rejected_reasons"] = predict
+        for key, base in (("rejected_by_filter", ea.AI_UPDATE_REJECTED), ("predict_rejected", ea.AI_PREDICT_REJECTED)):
+            reasons = self._failures(i, base)
+            if reasons:  # the total and one count per kernel status (run.json counts are integers)
+                out[key] = sum(reasons.values())
+                out.update({"%s_%s" % (key, name.lower()): c for name, c in reasons.items()})
         out["reanchors"] = self.filter.n_reanchors
-        if self.filter.initialised:
-            out["declination_deg"] = float(np.degrees(self.filter.declination_rad))
         return out
 
 
@@ -411,9 +406,7 @@ def ins15_runtime_settings(config, euler_nwu, rate_hz):
     cfg[ei.CF_DECL] = 0.0 if c.declination_deg is None else deg_to_rad(float(c.declination_deg))
     cfg[ei.CF_SIG_H_DEFAULT] = c.sigma_horizontal_default_m
     cfg[ei.CF_SIG_D_DEFAULT] = c.sigma_down_default_m
-    cfg[ei.CF_SIG_FLOOR] = c.fix_sigma_floor_m
     cfg[ei.CF_SIGV_DEFAULT] = c.vel_sigma_default_mps
-    cfg[ei.CF_SIGV_FLOOR] = c.vel_sigma_floor_mps
     cfg[ei.CF_INIT_SIG_POS_MIN] = c.init_sigma_pos_min_m
     cfg[ei.CF_INIT_SIG_VEL] = c.init_sigma_vel_mps
     cfg[ei.CF_INIT_SIG_TILT] = deg_to_rad(c.init_sigma_tilt_deg)

@@ -236,11 +236,11 @@ class CsvImuSource(ImuSource):
     of :data:`CHUNK_ROWS` rows; the first chunk at once (``t_first_s``, the rate from its median
     step when ``imu.rate_hz`` is not given), ``t_last_s`` from the file's tail."""
 
-    def __init__(self, scenario, k, imu, chunk_rows=CHUNK_ROWS):
+    def __init__(self, scenario, k, imu, chunk_rows=None):
         super().__init__(scenario, k, imu)
         self.path = path = scenario.resolve_path(imu.file)
         try:
-            self._chunks = iter_imu_csv(path, chunk_rows=chunk_rows, columns=imu.columns or None,
+            self._chunks = iter_imu_csv(path, chunk_rows=chunk_rows or CHUNK_ROWS, columns=imu.columns or None,
                                         units=imu.units or None, time_offset_s=float(imu.time_offset_s))
             names = self._chunks.names
             self._first = next((c for c in self._chunks if len(c)), None)
@@ -296,7 +296,7 @@ class RawImuSource(ImuSource):
     flagged.  ``time_offset_s = "estimate"`` (:func:`hybridnav.sensors.time_offset.estimate_time_offset`,
     yaw rate against the GNSS course rate of ``gnss_fixes``) reads the whole log at once."""
 
-    def __init__(self, scenario, k, imu, gnss_fixes, chunk_rows=CHUNK_ROWS):
+    def __init__(self, scenario, k, imu, gnss_fixes, chunk_rows=None):
         super().__init__(scenario, k, imu)
         self.path = scenario.resolve_path(imu.file)
         tag = None if imu.tag_file is None else scenario.resolve_path(imu.tag_file)
@@ -323,7 +323,8 @@ class RawImuSource(ImuSource):
                 self.t_last_s = float(log.t_s[-1])
             else:
                 self.offset_s = float(imu.time_offset_s)
-                chunks = iter_imu_log(self.path, tag, time_offset_s=self.offset_s, chunk_rows=chunk_rows)
+                chunks = iter_imu_log(self.path, tag, time_offset_s=self.offset_s,
+                                      chunk_rows=chunk_rows or CHUNK_ROWS)
                 self.report = chunks.report
                 self._first = next(chunks)
                 self._rest = chunks
