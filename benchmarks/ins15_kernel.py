@@ -1,18 +1,14 @@
-"""The ins15 strapdown step (mechanisation + covariance propagation): the current kernel against the old one.
+"""The ins15 strapdown step alone (mechanisation + covariance propagation), by covariance interval.
 
-Times :func:`hybridnav.core.ins15.propagate_rates_batch` (the compiled per-sample loop, no
-measurement updates) over ``--samples`` (200,000) samples of a synthetic 100 Hz drive (a
-noisy IMU on a slowly weaving, accelerating car: every entry of ``F`` non-zero), against the
-frozen copy of the kernel before issue 6 (``benchmarks/_ins15_baseline.py``: dense ``F dt``
-zeroed every step, two passes over its non-zeros, a separate symmetrisation).  Both run in
-the SAME process, alternately (old, new, old, new ...), ``--repeat`` (7) times each after an
-untimed compile / cache-load run, so machine noise (up to 2x on a shared 2-core machine) hits
-both alike; best and median steps/s are printed with the load average before and after.
-
-Before timing it checks that both kernels agree over the timed run (state 1e-12 relative, P
-1e-12 of max|P|; the full acceptance check over 10,000 steps and every option is
-``tests/core/test_ins15.py``).  Cases: 15 and 21 states, Gauss-Markov biases (tau 300 s),
-``accumulate_phi`` 0 (``--phi`` adds the smoother's ``accumulate_phi`` 1 cases).
+Times :func:`hybridnav.core.ins15.propagate_rates_batch` (the compiled per-sample loop the
+pipeline's step calls; no measurement updates) over ``--samples`` (200,000) samples of a
+synthetic 100 Hz drive (a noisy IMU on a slowly weaving, accelerating car: every entry of
+``F`` non-zero), for 15 and 21 states and the covariance intervals ``--intervals`` (0: the
+covariance propagated every step; 0.05 s: every fifth step, the summed ``F dt``; see
+``[imu.filter.ins15] covariance_interval_s``).  One untimed compile / cache-load run per case,
+then ``--repeat`` (7) timed runs; best and median steps/s are printed with the load average
+before and after.  The dense numpy reference of the covariance step is in
+``tests/core/test_ins15.py`` (not here: this is a speed figure, not a check).
 
 Run from the repository root::
 
@@ -20,13 +16,10 @@ Run from the repository root::
 """
 
 import argparse
-import importlib.util
 import json
 import os
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -35,19 +28,6 @@ from hybridnav.core.rotation import quat_from_euler
 
 RATE_HZ = 100.0
 G_MPS2 = 9.806
-BASELINE = Path(__file__).resolve().parent / "_ins15_baseline.py"
-
-
-def load_baseline():
-    """The frozen kernel, always under one module name (numba's disk cache refers to it by name;
-    ``tests/core/test_ins15.py`` loads it the same way)."""
-    name = "hybridnav_ins15_baseline"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, BASELINE)
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[name] = mod
-        spec.loader.exec_module(mod)
-    return sys.modules[name]
 
 
 def synthetic_drive(n_samples, seed=5):
@@ -63,7 +43,7 @@ def synthetic_drive(n_samples, seed=5):
     return gyro, acc, np.full(n_samples, 1.0 / RATE_HZ)
 
 
-def initial_state(n, tau_s=300.0):
+def initial_state(n, interval_s, tau_s=300.0):
     """Nominal state, covariance and process-noise parameters of an aligned, moving filter."""
     nom = np.zeros(k.NOM_SIZE)
     nom[k.NOM_ORIGIN:k.NOM_ORIGIN + 3] = (0.785, 0.133, 250.0)
@@ -80,81 +60,53 @@ def initial_state(n, tau_s=300.0):
     prm[k.PRM_BA_TAU] = tau_s
     prm[k.PRM_SG_RW] = 1e-6
     prm[k.PRM_SA_RW] = 1e-6
+    prm[k.PRM_COV_INTERVAL] = interval_s
     return nom, P, prm
 
 
-def run_once(module, n, accumulate_phi, drive):
-    """One timed pass of ``module.propagate_rates_batch``; returns (seconds, nom, P, phi)."""
+def run_once(n, interval_s, accumulate_phi, drive):
+    """One timed pass of ``propagate_rates_batch``; returns seconds."""
     gyro, acc, dt = drive
-    nom, P, prm = initial_state(n)
+    nom, P, prm = initial_state(n, interval_s)
     phi = np.eye(n).ravel()
     work = np.zeros(k.work_size(n))
     t0 = time.perf_counter()
-    st, kk = module.propagate_rates_batch(nom, P, n, gyro, acc, dt, 0, len(dt), prm, phi, accumulate_phi, work)
+    st, kk = k.propagate_rates_batch(nom, P, n, gyro, acc, dt, 0, len(dt), prm, phi, accumulate_phi, work)
     el = time.perf_counter() - t0
     if st != k.STATUS_OK or kk != len(dt):
-        raise RuntimeError("%s: status %d at sample %d" % (module.__name__, st, kk))
-    return el, nom, P, phi
+        raise RuntimeError("status %d at sample %d" % (st, kk))
+    return el
 
 
-def _agreement(a, b):
-    _, nom_a, P_a, phi_a = a
-    _, nom_b, P_b, phi_b = b
-    nom_rel = float(np.max(np.abs(nom_a - nom_b) / np.maximum(np.abs(nom_b), 1e-300)))
-    p_rel = float(np.max(np.abs(P_a - P_b)) / np.max(np.abs(P_b)))
-    phi_rel = float(np.max(np.abs(phi_a - phi_b)) / np.max(np.abs(phi_b)))
-    return {"nom_max_rel": nom_rel, "P_max_rel_of_max": p_rel, "phi_max_rel_of_max": phi_rel}
-
-
-def bench_case(n, accumulate_phi, n_samples, repeat):
-    baseline = load_baseline()
+def bench_case(n, interval_s, accumulate_phi, n_samples, repeat):
     drive = synthetic_drive(n_samples)
-    # untimed: compile (or load the cache) and check the agreement
-    ref = run_once(baseline, n, accumulate_phi, drive)
-    new = run_once(k, n, accumulate_phi, drive)
-    agree = _agreement(new, ref)
-    if agree["nom_max_rel"] > 1e-12 or agree["P_max_rel_of_max"] > 1e-12 or agree["phi_max_rel_of_max"] > 1e-12:
-        raise RuntimeError("kernels disagree: %r" % (agree,))
-    old_sps = []
-    new_sps = []
-    for _ in range(repeat):
-        old_sps.append(n_samples / run_once(baseline, n, accumulate_phi, drive)[0])
-        new_sps.append(n_samples / run_once(k, n, accumulate_phi, drive)[0])
-    ratios = [b / a for a, b in zip(old_sps, new_sps)]
-    return {
-        "n_state": n, "accumulate_phi": accumulate_phi, "samples": n_samples, "repeat": repeat,
-        "old_best_sps": max(old_sps), "old_median_sps": statistics.median(old_sps),
-        "new_best_sps": max(new_sps), "new_median_sps": statistics.median(new_sps),
-        "speedup_of_best": max(new_sps) / max(old_sps), "speedup_median_of_pairs": statistics.median(ratios),
-        "agreement": agree,
-    }
+    run_once(n, interval_s, accumulate_phi, drive)  # compile or load the cache
+    sps = [n_samples / run_once(n, interval_s, accumulate_phi, drive) for _ in range(repeat)]
+    return {"n_state": n, "covariance_interval_s": interval_s, "accumulate_phi": accumulate_phi,
+            "samples": n_samples, "repeat": repeat, "best_sps": max(sps), "median_sps": statistics.median(sps)}
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--samples", type=int, default=200_000)
     ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--intervals", default="0,0.05,0.1", help="covariance intervals [s], comma-separated")
     ap.add_argument("--phi", action="store_true", help="also the accumulate_phi 1 (smoother) cases")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    intervals = [float(v) for v in args.intervals.split(",")]
     load_before = os.getloadavg()
-    cases = [(15, 0), (21, 0)] + ([(15, 1), (21, 1)] if args.phi else [])
-    results = [bench_case(n, acc, args.samples, args.repeat) for n, acc in cases]
+    cases = [(n, iv, acc) for acc in ((0, 1) if args.phi else (0,)) for n in (15, 21) for iv in intervals]
+    results = [bench_case(n, iv, acc, args.samples, args.repeat) for n, iv, acc in cases]
     load_after = os.getloadavg()
     if args.json:
         print(json.dumps({"load_avg_before": load_before, "load_avg_after": load_after, "cases": results}, indent=1))
         return
     print("load average before: %.2f %.2f %.2f, after: %.2f %.2f %.2f" % (load_before + load_after))
-    print("%5s %4s | %12s %12s | %12s %12s | %8s %8s" % (
-        "n", "phi", "old best", "old median", "new best", "new median", "x best", "x median"))
+    print("%5s %10s %4s | %12s %12s" % ("n", "interval", "phi", "best [1/s]", "median [1/s]"))
     for r in results:
-        print("%5d %4d | %12.0f %12.0f | %12.0f %12.0f | %8.2f %8.2f" % (
-            r["n_state"], r["accumulate_phi"], r["old_best_sps"], r["old_median_sps"], r["new_best_sps"],
-            r["new_median_sps"], r["speedup_of_best"], r["speedup_median_of_pairs"]))
-    print("agreement (new vs old over the timed run): " + "; ".join(
-        "n=%d phi=%d nom %.1e, P %.1e, Phi %.1e" % (r["n_state"], r["accumulate_phi"], r["agreement"]["nom_max_rel"],
-                                                  r["agreement"]["P_max_rel_of_max"],
-                                                  r["agreement"]["phi_max_rel_of_max"]) for r in results))
+        print("%5d %10.3f %4d | %12.0f %12.0f" % (r["n_state"], r["covariance_interval_s"], r["accumulate_phi"],
+                                                 r["best_sps"], r["median_sps"]))
 
 
 if __name__ == "__main__":

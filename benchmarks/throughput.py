@@ -1,35 +1,43 @@
-"""Throughput of the filter core: ahrs9 and ins15 batch drivers, the real drive end to end, memory, compile time.
+"""Throughput of the one pipeline: ahrs9 and ins15 filter-only, the real drive end to end, whole processes, memory.
 
 Prints (``--json``: one object):
 
-* ``ahrs9_filter_sps`` / ``ins15_filter_sps``: IMU samples per second through the compiled
-  batch drivers (:mod:`hybridnav.core.ahrs9_run`, :mod:`hybridnav.core.ins15_run`), predict at
-  100 Hz and a GNSS position + velocity update at 1 Hz, on a synthetic straight drive north at
-  15 m/s (re-anchoring every 2 km happens on the way); best of ``--repeat`` runs over
-  ``--ahrs9-samples`` (500,000) and ``--ins15-samples`` (200,000) samples, in chunks of 4096.
+* ``ahrs9_filter_sps`` / ``ins15_filter_sps``: IMU samples per second through the one
+  pipeline (:class:`hybridnav.fusion.pipeline.Pipeline`, whose compiled loops are
+  :func:`hybridnav.core.engine_ahrs9.ahrs9_run` and :func:`hybridnav.core.engine_ins15.ins15_run`)
+  with a sink that only counts the rows: predict at 100 Hz and a GNSS position + velocity
+  update at 1 Hz, on a synthetic straight drive north at 15 m/s (re-anchoring every 2 km on the
+  way); the corrected seed model, and ins15 without constraints (15 states, covariance every
+  step); best of ``--repeat`` runs over ``--ahrs9-samples`` (500,000) and ``--ins15-samples``
+  (200,000) samples pushed in chunks of 4096.  ``ins15_filter_interval_sps``: the same with
+  ``covariance_interval_s = 0.05``.
 * ``numpy_ins15_sps``: the same 15-state filter written as straightforward numpy code here
   (numpy arrays, full 15x15 ``@`` products, no numba), over ``--numpy-samples``;
   ``numpy_ratio`` = ``ins15_filter_sps / numpy_ins15_sps``.
 * ``drive_end_to_end_sps``: ``hybridnav run scenarios/car-drive-15s.toml`` on the real drive
   (``../shared/data/gnss_imu/drive_0708``, 54,860 IMU rows) in this process with a warm numba
-  cache (interpreter start and compilation excluded: one untimed warm-up run first), through
-  :func:`hybridnav.runner.run_scenario`, the function the command calls: read the raw IMU log
-  and the RTKLIB ``.pos``, run ins15 with its constraints and the 11 scheduled outages, write the
-  run folder (solution, GNSS and reference CSVs, metrics.json, run.json) and evaluate; repeated
-  until at least ``--drive-samples`` (500,000) IMU rows were processed.
+  cache (interpreter start, imports and compilation excluded: one untimed warm-up run first),
+  through :func:`hybridnav.runner.run_scenario`, the function the command calls: read the raw
+  IMU log and the RTKLIB ``.pos``, run ins15 with its constraints and the 11 scheduled outages,
+  write the run folder and evaluate; repeated until at least ``--drive-samples`` (500,000) IMU
+  rows were processed.
+* ``process_*_s``: whole processes as a user waits for them (wall clock from spawn to exit:
+  interpreter start, imports, numba's cache or compilation, the run, writing, the table):
+  ``python -c pass``, ``python -c "import hybridnav.cli"``, ``hybridnav run
+  scenarios/car-drive-15s.toml`` and the demo's ``hybridnav run scenarios/thesis-route.toml``,
+  each warm (median of ``--repeat`` after one untimed run, the cache filled) and, for the two
+  runs, cold (a fresh empty ``NUMBA_CACHE_DIR``: a newcomer's first run).
 * ``peak_rss_mb``: peak resident set of this process, and ``stream_rss_10min_mb`` /
   ``stream_rss_2h_mb``: peak RSS (``VmHWM``) of fresh processes running ``run_scenario`` on the
   drive replayed once (9.1 min) and 13 times back to back (1 h 59 min;
   ``benchmarks/replay_drive.py``): the log files on disk, read in chunks.
-* ``compile_cold_s`` / ``compile_warm_s``: first call of both drivers in a subprocess with a
-  fresh temporary ``NUMBA_CACHE_DIR`` (compile + cache write) and again with that cache.
 * ``micropython_ahrs9_predict_sps``: from ``benchmarks/micropython.py --json`` when it runs
   (the WebAssembly port under Node), the slower of the corrected and the faithful model's
   median predict rates; else null.
 
 Run from the repository root::
 
-    .venv/bin/python benchmarks/throughput.py [--json] [--repeat 3] [--quick]
+    .venv/bin/python benchmarks/throughput.py [--json] [--repeat 3] [--quick] [--no-cold]
 """
 
 import argparse
@@ -47,7 +55,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 DRIVE = ROOT / ".." / "shared" / "data" / "gnss_imu" / "drive_0708"
-SCENARIO_15S = ROOT / "src" / "hybridnav" / "data" / "scenarios" / "car-drive-15s.toml"
+SCENARIO_15S = ROOT / "scenarios" / "car-drive-15s.toml"
+SCENARIO_DEMO = ROOT / "scenarios" / "thesis-route.toml"
 RATE_HZ = 100.0
 CHUNK = 4096
 LAT0_DEG = 45.0
@@ -55,6 +64,7 @@ LON0_DEG = 7.6
 ALT0_M = 250.0
 SPEED_MPS = 15.0
 G_MPS2 = 9.806
+T0_S = 1.75e9  # POSIX start of the synthetic drive
 
 
 def _rss_mb():
@@ -105,117 +115,109 @@ def synthetic_fixes(k0, n, every=int(RATE_HZ), seed=11):
 
 
 # ---------------------------------------------------------------------------
-# ins15 batch state
+# the one pipeline on the synthetic drive
 # ---------------------------------------------------------------------------
-class Ins15Batch:
-    """Buffers of the ins15 batch driver for the synthetic drive (filter already aligned)."""
+class CountingSink:
+    """A sink that only counts the solution rows (the filter-only figures write nothing)."""
 
-    def __init__(self, n_out):
-        from hybridnav.core import ins15 as ik
-        from hybridnav.core.constants import deg_to_rad
-        from hybridnav.core.ekf import chi2_quantile_int, update_work_size
-        from hybridnav.core.rotation import quat_from_euler
+    def __init__(self):
+        self.rows = 0
+        self.last = None
 
-        self.n = n = 15
-        self.nom = np.zeros(ik.NOM_SIZE)
-        self.nom[ik.NOM_ORIGIN:ik.NOM_ORIGIN + 3] = deg_to_rad(LAT0_DEG), deg_to_rad(LON0_DEG), ALT0_M
-        self.nom[ik.NOM_VEL] = SPEED_MPS
-        self.nom[ik.NOM_Q:ik.NOM_Q + 4] = quat_from_euler(0.0, 0.0, 0.0)
-        self.P = np.diag([4.0] * 3 + [0.01] * 3 + [1e-4] * 3 + [1e-6] * 3 + [1e-3] * 3).ravel()
-        self.prm = np.zeros(ik.PRM_SIZE)
-        self.prm[ik.PRM_GYRO_ARW] = 1e-3 / math.sqrt(RATE_HZ)
-        self.prm[ik.PRM_ACC_VRW] = 0.02 / math.sqrt(RATE_HZ)
-        self.prm[ik.PRM_BG_SIGMA] = 1e-5
-        self.prm[ik.PRM_BG_TAU] = 300.0
-        self.prm[ik.PRM_BA_SIGMA] = 1e-3
-        self.prm[ik.PRM_BA_TAU] = 300.0
-        self.gate = chi2_quantile_int(0.999, 3)
-        self.phi = np.eye(n).ravel()
-        self.work = np.zeros(ik.work_size(n))
-        self.dx = np.zeros(n)
-        self.z = np.zeros(6)
-        self.H = np.zeros(6 * n)
-        self.R = np.zeros(36)
-        self.uwork = np.zeros(update_work_size(n, 6))
-        self.lever = np.zeros(3)
-        self.out = [np.zeros((n_out, 3)) for _ in range(5)] + [np.zeros(n_out, dtype=np.int64)]
-
-    def run(self, gyro, acc, dt, fk, fpos, fvel, k0=0, k1=None):
-        from hybridnav.core.ins15_run import ins15_run_chunks
-
-        k1 = len(dt) if k1 is None else k1
-        m = len(fk)
-        return ins15_run_chunks(self.nom, self.P, self.n, gyro, acc, dt, k0, k1, CHUNK, fk, fpos,
-                                np.ones((m, 3)), fvel, np.full((m, 3), 0.1), 0, self.lever, self.prm,
-                                self.gate, self.gate, 2000.0, self.phi, self.work, self.dx, self.z, self.H,
-                                self.R, self.uwork, *self.out)
+    def write(self, name, rows):
+        self.rows += len(rows)
+        self.last = rows[-1].copy()
 
 
-def bench_ins15(n_samples, repeat):
-    gyro, acc, dt = synthetic_chunk(0, n_samples)
-    fk, fpos, fvel = synthetic_fixes(0, n_samples)
-    best = 0.0
-    res = None
-    best_cpu = 0.0
+def synthetic_rows(n):
+    """IMU rows (``hybridnav.core.stream.IM_*``) of the synthetic drive: AHRS angles level, north."""
+    from hybridnav.core.stream import IM_ACC, IM_EULER, IM_GYRO, IM_SIZE, IM_STALE, IM_T
+
+    gyro, acc, _dt = synthetic_chunk(0, n)
+    rows = np.zeros((n, IM_SIZE))
+    rows[:, IM_T] = T0_S + np.arange(n) / RATE_HZ
+    rows[:, IM_ACC:IM_ACC + 3] = acc
+    rows[:, IM_GYRO:IM_GYRO + 3] = gyro
+    rows[:, IM_EULER:IM_EULER + 3] = 0.0
+    rows[:, IM_STALE] = 0.0
+    return rows
+
+
+def synthetic_gnss_fixes(n):
+    """:class:`GnssFix` records of the synthetic drive at 1 Hz (1 m and 0.1 m/s noise)."""
+    from hybridnav.core.constants import rad_to_deg
+    from hybridnav.sensors.records import GnssFix
+
+    ks, pos, vel = synthetic_fixes(0, n)
+    return [GnssFix(t_s=T0_S + int(kk) / RATE_HZ, lat_deg=rad_to_deg(p[0]), lon_deg=rad_to_deg(p[1]), alt_hae_m=p[2],
+                    vel_north_mps=v[0], vel_east_mps=v[1], vel_down_mps=v[2], sigma_north_m=1.0, sigma_east_m=1.0,
+                    sigma_down_m=1.0, sigma_vel_north_mps=0.1, sigma_vel_east_mps=0.1, sigma_vel_down_mps=0.1,
+                    fix_quality=1, valid=True)
+            for kk, p, v in zip(ks, pos, vel)]
+
+
+def pipeline_config(model, covariance_interval_s=0.0):
+    """One IMU at 100 Hz running ``model`` ("corrected" or "ins15"), built by the scenario's translator."""
+    from hybridnav.fusion.config import ImuConfig, PipelineConfig
+    from hybridnav.scenario import FilterSettings, Ins15Settings, ahrs9_config, ins15_config
+
+    if model == "ins15":
+        st = Ins15Settings(nhc=False, zupt=False, zaru=False, covariance_interval_s=covariance_interval_s,
+                           gyro_arw_degps_rthz=math.degrees(1e-3 / math.sqrt(RATE_HZ)),
+                           accel_vrw_ug_rthz=0.02 / math.sqrt(RATE_HZ) / G_MPS2 * 1e6)
+        filters = (ins15_config(st),)
+    else:
+        fs = FilterSettings(models=[model], convergence_s=0.0, levelling="off", declination_deg=0.0)
+        filters = (ahrs9_config(fs, model, 4.0),)
+    imu = ImuConfig(name="imu", euler_convention="ned", rate_hz=RATE_HZ, calibration=None, filters=filters)
+    return PipelineConfig(imus=(imu,), gnss_delay_s=0.0, events=(), outages=(), history_s=2.0, t0_s=T0_S)
+
+
+def bench_pipeline(model, n_samples, repeat, covariance_interval_s=0.0):
+    """Best samples/s of ``Pipeline.push_imu_rows`` + ``finish`` over the synthetic drive."""
+    from hybridnav.fusion.pipeline import Pipeline
+
+    rows = synthetic_rows(n_samples)
+    fixes = synthetic_gnss_fixes(n_samples)
+    cfg = pipeline_config(model, covariance_interval_s)
+    best = best_cpu = 0.0
     for r in range(repeat + 1):  # run 0 compiles / loads the cache
-        b = Ins15Batch(n_samples)
+        sink = CountingSink()
+        p = Pipeline(cfg, [sink])
+        p.add_fixes(fixes)
         t0 = time.perf_counter()
         c0 = time.process_time()
-        res = b.run(gyro, acc, dt, fk, fpos, fvel)
+        for a in range(0, n_samples, CHUNK):
+            p.push_imu_rows("imu", rows[a:a + CHUNK])
+        p.finish()
         el = time.perf_counter() - t0
         cpu = time.process_time() - c0
         if r > 0:
             best = max(best, n_samples / el)
             best_cpu = max(best_cpu, n_samples / max(cpu, 1e-9))
-    flags = b.out[5]
-    return best, {"cpu_time_sps": best_cpu, "status": int(res[0]), "reanchors": int(res[3]), "fixes_applied": int(np.sum(flags == 1)),
-                  "fixes": len(fk), "final_north_m_vs_truth": float(
-                      _north_of(b) - SPEED_MPS * (n_samples - 1) / RATE_HZ)}, b
+    name = "imu-" + model
+    stats = p.stats()
+    detail = {"cpu_time_sps": best_cpu, "rows": sink.rows, "fixes": len(fixes),
+              "final_north_m_vs_truth": _north_m(sink.last) - SPEED_MPS * (n_samples - 1) / RATE_HZ}
+    if model == "ins15":
+        ins = stats["ins15"]["imu"]
+        detail.update({"position_updates": ins["position_updates"], "gate_rejections": ins["gate_rejections"],
+                       "reanchors": ins["reanchors"]})
+    else:
+        sol = stats["pipeline"]["imu"]["solutions"][name]
+        detail.update({"used_update": sol["used_update"], "reanchors": sol["reanchors"]})
+    return best, detail
 
 
-def _north_of(b):
-    from hybridnav.core import ins15 as ik
+def _north_m(row):
+    """North offset [m] of a solution row from the synthetic drive's start."""
     from hybridnav.core.constants import deg_to_rad
     from hybridnav.core.frames import curvilinear_offset_from_geodetic
+    from hybridnav.core.stream import ROW_ALT, ROW_LAT, ROW_LON
 
-    lat, lon, h = ik.nominal_geodetic(b.nom)
-    n, _, _ = curvilinear_offset_from_geodetic(lat, lon, h, deg_to_rad(LAT0_DEG), deg_to_rad(LON0_DEG), ALT0_M)
-    return n
-
-
-def bench_ahrs9(n_samples, repeat):
-    from hybridnav.core import ahrs9 as ak
-    from hybridnav.core.ahrs9_run import MODEL_CORRECTED, ahrs9_run_chunks
-    from hybridnav.core.constants import deg_to_rad
-
-    _, acc, dt = synthetic_chunk(0, n_samples)
-    euler = np.zeros((n_samples, 3))
-    fk, fpos, fvel = synthetic_fixes(0, n_samples)
-    var = np.zeros((len(fk), 6))
-    var[:, 0:3] = 1.0
-    var[:, 3:6] = 0.01
-    out = [np.zeros((n_samples, 3)) for _ in range(5)] + [np.zeros(n_samples, dtype=np.int64)]
-    best = 0.0
-    best_cpu = 0.0
-    for r in range(repeat + 1):
-        x = np.zeros(ak.N_STATE)
-        x[ak.VEL0] = SPEED_MPS
-        P = np.eye(ak.N_STATE).ravel()
-        origin = np.array([deg_to_rad(LAT0_DEG), deg_to_rad(LON0_DEG), ALT0_M])
-        work = np.zeros(ak.WORK_SIZE)
-        t0 = time.perf_counter()
-        c0 = time.process_time()
-        res = ahrs9_run_chunks(MODEL_CORRECTED, x, P, origin, acc, euler, dt, 0, n_samples, CHUNK, fk, fpos, fvel,
-                               var, 0, 0.0, 1.62, 5e-7, 1.0, 1.0, 9.81, np.zeros(9), 2000.0, np.zeros(6),
-                               np.zeros(6), np.zeros(6, dtype=np.int64), work, *out)
-        el = time.perf_counter() - t0
-        cpu = time.process_time() - c0
-        if r > 0:
-            best = max(best, n_samples / el)
-            best_cpu = max(best_cpu, n_samples / max(cpu, 1e-9))
-    return best, {"cpu_time_sps": best_cpu, "status": int(res[0]), "reanchors": int(res[3]),
-                  "fixes_applied": int(np.sum(out[5] == 1)),
-                  "fixes": len(fk)}
+    n, _, _ = curvilinear_offset_from_geodetic(deg_to_rad(row[ROW_LAT]), deg_to_rad(row[ROW_LON]), row[ROW_ALT],
+                                               deg_to_rad(LAT0_DEG), deg_to_rad(LON0_DEG), ALT0_M)
+    return float(n)
 
 
 # ---------------------------------------------------------------------------
@@ -346,10 +348,10 @@ def bench_numpy(n_samples, repeat):
                            300.0, (1e-5, 1e-3))
         best = max(best, n_samples / (time.perf_counter() - t0))
         cpu = max(cpu, n_samples / max(time.process_time() - c0, 1e-9))
-    # sanity: the batch driver on the same input ends at about the same north offset
-    b = Ins15Batch(n_samples)
-    b.run(gyro, acc, dt, fk, fpos, fvel)
-    return best, {"cpu_time_sps": cpu, "numpy_final_north_m": float(p[0]), "batch_final_north_m": float(_north_of(b))}
+    # sanity: the pipeline on the same input ends at about the same north offset
+    _, detail = bench_pipeline("ins15", n_samples, 0)
+    return best, {"cpu_time_sps": cpu, "numpy_final_north_m": float(p[0]),
+                  "pipeline_final_north_m": SPEED_MPS * (n_samples - 1) / RATE_HZ + detail["final_north_m_vs_truth"]}
 
 
 # ---------------------------------------------------------------------------
@@ -419,33 +421,49 @@ def bench_replays(passes_short, passes_long):
     return out
 
 
-def compile_child():
+def _hybridnav_command():
+    """The ``hybridnav`` console script beside this interpreter (the venv's), else ``-m hybridnav.cli``."""
+    script = Path(sys.executable).with_name("hybridnav")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "hybridnav.cli"]
+
+
+def _timed_process(argv, env, cwd):
     t0 = time.perf_counter()
-    from hybridnav.core import _jit  # noqa: F401
-    from hybridnav.core import ahrs9_run, ins15_run  # noqa: F401
-    t_import = time.perf_counter() - t0
-    t1 = time.perf_counter()
-    bench_ahrs9(300, 0)
-    t_ahrs9 = time.perf_counter() - t1
-    t2 = time.perf_counter()
-    bench_ins15(300, 0)
-    t_ins15 = time.perf_counter() - t2
-    print(json.dumps({"jit": _jit.ENABLED, "import_s": t_import, "ahrs9_first_call_s": t_ahrs9,
-                      "ins15_first_call_s": t_ins15}))
+    subprocess.run(argv, env=env, cwd=cwd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def bench_processes(repeat, cold):
+    """Whole-process wall-clock seconds (module docstring): warm medians, and cold first runs."""
+    import statistics
+
+    out = {}
+    env = dict(os.environ)
+    env.pop("HYBRIDNAV_NO_JIT", None)
+    with tempfile.TemporaryDirectory() as tmp:
+        cases = {"python": [sys.executable, "-c", "pass"],
+                 "import_cli": [sys.executable, "-c", "import hybridnav.cli"]}
+        runs = {"car_drive_15s": SCENARIO_15S, "demo": SCENARIO_DEMO}
+        for key, scenario in runs.items():
+            if key == "car_drive_15s" and not DRIVE.exists():
+                continue
+            cases[key] = _hybridnav_command() + ["run", str(scenario), "--out", os.path.join(tmp, key)]
+        for key, argv in cases.items():
+            _timed_process(argv, env, tmp)  # untimed: the cache filled, the files in the page cache
+            times = [_timed_process(argv, env, tmp) for _ in range(max(1, repeat))]
+            out["process_%s_warm_s" % key] = statistics.median(times)
+        if cold:
+            for key in runs:
+                if key not in cases:
+                    continue
+                with tempfile.TemporaryDirectory() as cache:
+                    out["process_%s_cold_s" % key] = _timed_process(cases[key], dict(env, NUMBA_CACHE_DIR=cache), tmp)
+    return out
 
 
 def _child(args, env=None):
     proc = subprocess.run([sys.executable, __file__] + args, capture_output=True, text=True, env=env, check=True)
     return json.loads(proc.stdout.strip().splitlines()[-1])
-
-
-def bench_compile():
-    with tempfile.TemporaryDirectory() as tmp:
-        env = dict(os.environ, NUMBA_CACHE_DIR=tmp)
-        env.pop("HYBRIDNAV_NO_JIT", None)
-        cold = _child(["--_compile"], env)
-        warm = _child(["--_compile"], env)
-    return cold, warm
 
 
 def micropython_figure():
@@ -467,29 +485,25 @@ def micropython_figure():
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
-    ap.add_argument("--repeat", type=int, default=3, help="timed runs per figure (best is kept)")
+    ap.add_argument("--repeat", type=int, default=3, help="timed runs per figure (best or median is kept)")
     ap.add_argument("--ahrs9-samples", type=int, default=500_000)
     ap.add_argument("--ins15-samples", type=int, default=200_000)
     ap.add_argument("--numpy-samples", type=int, default=20_000)
     ap.add_argument("--drive-samples", type=int, default=500_000)
     ap.add_argument("--quick", action="store_true", help="small sizes (a smoke run, not the figures)")
+    ap.add_argument("--no-cold", action="store_true", help="skip the cold-cache processes (about a minute)")
     ap.add_argument("--no-micropython", action="store_true")
     ap.add_argument("--_replay", help=argparse.SUPPRESS)
-    ap.add_argument("--_compile", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a._replay is not None:
         return replay_child(a._replay)
-    if a._compile:
-        return compile_child()
     if a.quick:
         a.ahrs9_samples, a.ins15_samples, a.numpy_samples, a.drive_samples, a.repeat = 20000, 20000, 2000, 1, 1
     r = {"load_average_start": os.getloadavg()}
-    cold, warm = bench_compile()
-    r["compile_cold_s"] = cold["ahrs9_first_call_s"] + cold["ins15_first_call_s"]
-    r["compile_warm_s"] = warm["ahrs9_first_call_s"] + warm["ins15_first_call_s"]
-    r["compile_detail"] = {"cold": cold, "warm": warm}
-    r["ahrs9_filter_sps"], r["ahrs9_detail"] = bench_ahrs9(a.ahrs9_samples, a.repeat)
-    r["ins15_filter_sps"], r["ins15_detail"], _ = bench_ins15(a.ins15_samples, a.repeat)
+    r["ahrs9_filter_sps"], r["ahrs9_detail"] = bench_pipeline("corrected", a.ahrs9_samples, a.repeat)
+    r["ins15_filter_sps"], r["ins15_detail"] = bench_pipeline("ins15", a.ins15_samples, a.repeat)
+    r["ins15_filter_interval_sps"], r["ins15_interval_detail"] = bench_pipeline("ins15", a.ins15_samples, a.repeat,
+                                                                                0.05)
     r["numpy_ins15_sps"], r["numpy_detail"] = bench_numpy(a.numpy_samples, 1)
     r["numpy_ratio"] = r["ins15_filter_sps"] / r["numpy_ins15_sps"]
     r["drive_end_to_end_sps"] = None
@@ -503,6 +517,7 @@ def main():
     else:
         r["drive_detail"] = "%s not found" % DRIVE
         r["stream_rss_10min_mb"] = r["stream_rss_2h_mb"] = r["stream_rss_ratio"] = None
+    r.update(bench_processes(a.repeat, not a.no_cold))
     r["peak_rss_mb"] = _rss_mb()
     if a.no_micropython:
         r["micropython_ahrs9_predict_sps"], r["micropython_detail"] = None, "not run (--no-micropython)"
@@ -512,15 +527,13 @@ def main():
     if a.json:
         print(json.dumps(r, indent=1, default=float))
         return None
-    for key in ("ahrs9_filter_sps", "ins15_filter_sps", "numpy_ins15_sps", "numpy_ratio", "drive_end_to_end_sps", "peak_rss_mb", "stream_rss_10min_mb",
-                "stream_rss_2h_mb", "stream_rss_ratio", "compile_cold_s", "compile_warm_s",
-                "micropython_ahrs9_predict_sps"):
-        v = r[key]
-        print("%-32s %s" % (key, "null" if v is None else ("%.4g" % v if isinstance(v, float) else v)))
-    for key in ("ahrs9_detail", "ins15_detail", "numpy_detail", "drive_detail", "stream_detail",
-                "compile_detail", "load_average_start", "load_average_end"):
-        if key in r:
-            print("%-32s %s" % (key, r[key]))
+    for key, v in r.items():
+        if key.endswith("_detail") or key.startswith("load_average"):
+            continue
+        print("%-36s %s" % (key, "null" if v is None else ("%.4g" % v if isinstance(v, float) else v)))
+    for key, v in r.items():
+        if key.endswith("_detail") or key.startswith("load_average"):
+            print("%-36s %s" % (key, v))
     return None
 
 

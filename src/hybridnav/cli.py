@@ -7,6 +7,7 @@ Data goes to stdout; summaries and error messages go to stderr.
 import csv
 import enum
 import json
+import os
 import sys
 from importlib import resources
 from pathlib import Path
@@ -21,6 +22,8 @@ from hybridnav.sensors.nmea import NmeaError
 from hybridnav.sensors.sources import NmeaFileSource, SourceError
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, help="Hybrid inertial/GNSS navigation.")
+#: True in the ``hybridnav`` command's own process (:func:`main`), where the compile mode may change
+_OWN_PROCESS = False
 nmea_app = typer.Typer(no_args_is_help=True, help="NMEA 0183 tools.")
 app.add_typer(nmea_app, name="nmea")
 
@@ -254,9 +257,38 @@ def print_drift_table(result, console=None):
         err.print("note: " + note, markup=False)
 
 
+def _choose_jit(scenario):
+    """On a cold numba cache, run a short scenario interpreted and compile in the background
+    (:mod:`hybridnav.runner.warm`); says so on stderr.  Before any kernel is imported, and only
+    in the command's own process (:func:`main`)."""
+    if not _OWN_PROCESS:
+        return
+    from hybridnav.core import _jit
+    from hybridnav.runner import warm
+
+    try:
+        interpreted, reason = warm.plan(scenario)
+    except ValueError as exc:
+        _fail(str(exc))
+    if not interpreted or not _jit.ENABLED:
+        return
+    err = Console(stderr=True, highlight=False, soft_wrap=True)
+    try:
+        _jit.disable()
+    except RuntimeError:
+        return  # kernels already loaded in this process: compile as usual
+    if warm.jit_mode() == "never":
+        return
+    pid = warm.start_background_warmup()
+    err.print("note: %s; this run is interpreted%s" % (
+        reason, "" if pid is None else " while numba compiles in the background (pid %d, log %s)"
+        % (pid, os.path.join(_jit.CACHE_FOLDER, warm.LOG_FILE))), markup=False)
+
+
 def _run_with_progress(scenario, out, text, overrides):
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    _choose_jit(scenario)
     from hybridnav.runner import run_scenario
 
     err = Console(stderr=True)
@@ -399,5 +431,13 @@ def export_command(
         sys.stdout.write("%s\n" % path)
 
 
-if __name__ == "__main__":  # pragma: no cover
+def main():
+    """The ``hybridnav`` command: this process is the command's own, so on a cold numba cache a short
+    run may go interpreted (:func:`_choose_jit`); ``app`` called in another program never does."""
+    global _OWN_PROCESS
+    _OWN_PROCESS = True
     app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

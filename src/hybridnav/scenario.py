@@ -215,9 +215,10 @@ class Ins15Settings(_Strict):
     """``[imu.filter.ins15]``: the strapdown INS/GNSS filter (:mod:`hybridnav.core.engine_ins15` says what each does).
 
     Every setting of the filter is here with its default (the one table of defaults).  Noise
-    densities left out take the car-drive values of :func:`hybridnav.fusion.ins.vehicle_noise`
-    (data sheet x40 gyro, x20 accelerometer for vibration); bias figures those of
-    :meth:`hybridnav.fusion.ins.ImuNoise.consumer_mems`.
+    figures left out: on a simulated IMU those of its preset's error model (the simulator's
+    datasheet figures, :mod:`hybridnav.sim.imu_errors`); on a log the car-drive values of
+    :func:`hybridnav.fusion.ins.vehicle_noise` (data sheet x40 gyro, x20 accelerometer for
+    vibration) with the bias figures of :meth:`hybridnav.fusion.ins.ImuNoise.consumer_mems`.
     """
 
     nhc: bool = Field(True, description="non-holonomic constraint (no lateral/vertical vehicle velocity) while moving")
@@ -917,15 +918,25 @@ def scenario_json_schema():
 # --------------------------------------------------------------------------------------------
 
 
-def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None):
+def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, preset=None):
     """The :class:`hybridnav.fusion.config.Ins15Config` of an ``[imu.filter.ins15]`` table (an
     :class:`Ins15Settings`); ``lever_arm_b_m`` is the antenna relative to the IMU in body axes.
-    Unit conversions go through the named converters of :mod:`hybridnav.core.constants`."""
+
+    The noise figures not given in the table come from the simulated IMU's ``preset`` (its error
+    model: :meth:`hybridnav.fusion.ins.ImuNoise.from_error_model`), else from
+    :func:`hybridnav.fusion.ins.vehicle_noise` (the car drive's).  Unit conversions go through the
+    named converters of :mod:`hybridnav.core.constants`."""
     from hybridnav.core.constants import degps_to_radps, g_to_mps2
     from hybridnav.fusion.config import Ins15Config
-    from hybridnav.fusion.ins import vehicle_noise
+    from hybridnav.fusion.ins import ImuNoise, vehicle_noise
 
     st = settings
+    if preset is None:
+        noise = vehicle_noise()
+    else:
+        from hybridnav.sim.imu_errors import PRESETS
+
+        noise = ImuNoise.from_error_model(PRESETS[preset])
     changes = {}
     if st.gyro_arw_degps_rthz is not None:
         changes["gyro_arw_radps_rthz"] = degps_to_radps(st.gyro_arw_degps_rthz)
@@ -942,7 +953,7 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None):
     if st.accel_bias_sigma0_mg is not None:
         changes["accel_bias_sigma0_mps2"] = g_to_mps2(st.accel_bias_sigma0_mg * 1e-3)
     return Ins15Config(
-        noise=vehicle_noise().replace(**changes), scale_factors=st.scale_factors,
+        noise=noise.replace(**changes), scale_factors=st.scale_factors,
         update_qualities=st.update_qualities, nhc=st.nhc, zupt=st.zupt, zaru=st.zaru, odometer=st.odometer,
         smooth=st.smooth, use_gnss_velocity=st.gnss_velocity, ahrs_aiding=st.ahrs_aiding,
         lever_arm_b_m=tuple(float(v) for v in lever_arm_b_m), fix_sigma_floor_m=st.fix_sigma_floor_m,
@@ -1007,7 +1018,7 @@ def pipeline_config(scenario, t0_s=None, imu_facts=None):
         filters = [ahrs9_config(fs, model, scenario.gnss.hcov_m2) for model in fs.ahrs9_models]
         if "ins15" in fs.models:
             lever = tuple(a - b for a, b in zip(antenna, imu.lever_arm_b_m))  # IMU -> antenna, body axes
-            filters.append(ins15_config(fs.ins15, lever, fs.declination_deg))
+            filters.append(ins15_config(fs.ins15, lever, fs.declination_deg, imu.preset))
         calibration = None
         if fs.calibration is not None:
             try:

@@ -15,6 +15,9 @@ starts a fresh cache.  The base folder is ``NUMBA_CACHE_DIR`` when set, else
 
 ENABLED = False
 _numba = None
+#: the stamped folder numba caches in (None: not compiling, or no writable folder)
+CACHE_FOLDER = None
+_decorated = [0]  # kernels decorated for compilation so far (see disable)
 
 try:
     import os
@@ -52,12 +55,48 @@ def _use_stamped_cache_dir():
         with open(probe, "w") as handle:
             handle.write("")
     except OSError:
-        return  # read-only install: numba falls back to its own per-user cache
+        return None  # read-only install: numba falls back to its own per-user cache
     _numba.config.CACHE_DIR = path
+    return path
 
 
 if ENABLED:
-    _use_stamped_cache_dir()
+    CACHE_FOLDER = _use_stamped_cache_dir()
+
+
+def _marker(name):
+    return os.path.join(CACHE_FOLDER, "warm-" + name) if CACHE_FOLDER is not None else None
+
+
+def is_warm(name):
+    """True when the kernels of ``name`` (``"ahrs9"``, ``"ins15"``) have been compiled into this
+    core's cache folder (:func:`mark_warm`); False when not compiling."""
+    path = _marker(name)
+    return path is not None and os.path.exists(path)
+
+
+def mark_warm(name):
+    """Record that a run compiled the kernels of ``name`` into the cache folder (no-op when not compiling)."""
+    path = _marker(name)
+    if path is not None and ENABLED:
+        try:
+            with open(path, "w") as handle:
+                handle.write("")
+        except OSError:
+            pass
+
+
+def disable():
+    """Run this process interpreted: kernels decorated from now on stay plain Python.
+
+    Only before any kernel module is imported (a kernel already compiled-decorated cannot be
+    undone): raises RuntimeError otherwise.
+    """
+    global ENABLED
+    if _decorated[0]:
+        raise RuntimeError("hybridnav.core._jit.disable: %d kernels are already decorated for numba; "
+                           "call it before importing them" % _decorated[0])
+    ENABLED = False
 
 
 def _unliteral_call_template(dispatcher):
@@ -84,20 +123,6 @@ def _unliteral_call_template(dispatcher):
 def jit(fn):
     """Compile ``fn`` with numba when enabled (one specialisation per argument types), else return it."""
     if ENABLED:
+        _decorated[0] += 1
         return _unliteral_call_template(_numba.njit(cache=True)(fn))
-    return fn
-
-
-def jit_inline(fn):
-    """:func:`jit`, and inlined into its compiled callers at numba's IR level.
-
-    For the steps of a compiled loop: numba compiles every called function into a module of
-    its own and re-optimises the code of every function it calls, transitively, when it links
-    them into the caller, so a deep chain of small steps costs its depth in compile time
-    (measured on the strapdown loop: 43 s on a cold cache).  An inlined step is typed and
-    optimised once, inside the loop that calls it; called from Python it still compiles on its
-    own.  Without numba it is ``fn`` itself.
-    """
-    if ENABLED:
-        return _unliteral_call_template(_numba.njit(cache=True, inline="always")(fn))
     return fn

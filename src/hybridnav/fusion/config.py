@@ -7,7 +7,29 @@ library users build them the same way (``hybridnav.scenario.pipeline_config_from
 scenario document of any size).  Units are in the names; conventions in :mod:`hybridnav`.
 """
 
+import re
 from dataclasses import dataclass, field
+
+_NAME_PART = re.compile(r"^[a-z0-9_]+$")
+
+
+class PipelineError(ValueError):
+    """A pipeline setting or input that cannot be used (the message names it)."""
+
+
+def solution_name(imu_name, model):
+    """The solution of one IMU's filter: ``"<imu>-<model>"`` in lower case.
+
+    Also the name in metrics.json and in ``solution_<name>.csv`` (docs/formats.md).  Raises
+    :class:`PipelineError` (a ValueError) when a part is empty or holds characters other than
+    ``a-z0-9_`` after lower-casing (a dash inside a part would make the name ambiguous).
+    """
+    parts = (str(imu_name).lower(), str(model).lower())
+    for part in parts:
+        if not _NAME_PART.match(part):
+            raise PipelineError("solution name part %r: expected letters, digits or '_' only" % part)
+    return "%s-%s" % parts
+
 
 AHRS9_MODELS = ("faithful", "corrected")
 FILTER_MODELS = AHRS9_MODELS + ("ins15",)

@@ -40,7 +40,6 @@ Calibration
 """
 
 import math
-import re
 import threading
 import time
 from bisect import insort
@@ -48,34 +47,13 @@ from bisect import insort
 import numpy as np
 
 from hybridnav.core.stream import FX_SIZE, IM_ACC, IM_SIZE, IM_T, USE_INIT, USE_UPDATE
+from hybridnav.fusion.config import PipelineError, solution_name
 from hybridnav.fusion.config import Ahrs9Config, Ins15Config
 from hybridnav.fusion.fixes import REASONS, finite, fix_row, judge_fix
 from hybridnav.fusion.rows import imu_rows_from_samples
 from hybridnav.fusion.runners import Ahrs9Runner, Ins15Runner, RunnerError
 from hybridnav.sensors.calibration import apply as apply_calibration
 from hybridnav.sensors.records import GnssFix, ImuSample
-
-_NAME_PART = re.compile(r"^[a-z0-9_]+$")
-SWITCHES = ("updates_enabled", "force_fix")
-
-
-class PipelineError(ValueError):
-    """A pipeline setting or input that cannot be used (the message names it)."""
-
-
-def solution_name(imu_name, model):
-    """The solution of one IMU's filter: ``"<imu>-<model>"`` in lower case.
-
-    Also the name in metrics.json and in ``solution_<name>.csv`` (docs/formats.md).  Raises
-    :class:`PipelineError` (a ValueError) when a part is empty or holds characters other than
-    ``a-z0-9_`` after lower-casing (a dash inside a part would make the name ambiguous).
-    """
-    parts = (str(imu_name).lower(), str(model).lower())
-    for part in parts:
-        if not _NAME_PART.match(part):
-            raise PipelineError("solution name part %r: expected letters, digits or '_' only" % part)
-    return "%s-%s" % parts
-
 
 class Controls:
     """The run-time switches: GNSS updates on/off (dead reckoning) and force fix, per IMU or for all.

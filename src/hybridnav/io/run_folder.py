@@ -8,7 +8,7 @@ and, for simulated runs, the IMU logs.  ``hybridnav.runner`` writes it.
 
 from pathlib import Path
 
-from hybridnav.fusion.pipeline import solution_name  # noqa: F401  (one implementation, re-exported)
+from hybridnav.fusion.config import solution_name  # noqa: F401  (one implementation, re-exported)
 
 SCENARIO_FILE = "scenario.toml"
 GNSS_FILE = "gnss.csv"

@@ -6,17 +6,28 @@ ties them to :class:`hybridnav.fusion.pipeline.Pipeline` (what ``hybridnav run``
 sim`` do) and :mod:`~hybridnav.runner.overrides` reads a scenario with ``--set`` overrides.
 """
 
-from hybridnav.runner.overrides import apply_overrides, load_scenario_for_run
-from hybridnav.runner.run import (
-    RUN_INFO_FORMAT,
-    RunResult,
-    dead_reckoning_windows,
-    drift_table,
-    outage_schedule,
-    run_scenario,
-    simulate_scenario,
-)
-from hybridnav.runner.sources import RunError
+import importlib
 
-__all__ = ["RUN_INFO_FORMAT", "RunError", "RunResult", "apply_overrides", "dead_reckoning_windows", "drift_table",
-           "load_scenario_for_run", "outage_schedule", "run_scenario", "simulate_scenario"]
+#: public name -> the submodule that defines it; imported on first use, so that reading a
+#: scenario (``load_scenario_for_run``) does not load the compiled kernels (docs/performance.md)
+_HOMES = {
+    "apply_overrides": "overrides", "load_scenario_for_run": "overrides",
+    "RUN_INFO_FORMAT": "run", "RunResult": "run", "dead_reckoning_windows": "run", "drift_table": "run",
+    "outage_schedule": "run", "run_scenario": "run", "simulate_scenario": "run",
+    "RunError": "sources",
+}
+
+__all__ = sorted(_HOMES)
+
+
+def __getattr__(name):
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError("module 'hybridnav.runner' has no attribute %r" % (name,))
+    value = getattr(importlib.import_module("hybridnav.runner." + home), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_HOMES))

@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from hybridnav.evaluation import metrics_dict
+from hybridnav.core._jit import mark_warm
 from hybridnav.fusion.pipeline import Pipeline, PipelineError
 from hybridnav.io.csv_formats import (
     IMU_CSV,
@@ -452,6 +453,8 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
     finally:
         for tmp in tmpdirs:
             tmp.cleanup()
+    for kind in {r.kind for r in pipe.runners()}:
+        mark_warm(kind)  # the loop is in numba's cache now (hybridnav.runner.warm)
     stats["pipeline"] = pstats["pipeline"]
     if pstats["ins15"]:
         stats["ins15"] = pstats["ins15"]

@@ -1,0 +1,5 @@
+"""``python -m hybridnav``: the ``hybridnav`` command."""
+
+from hybridnav.cli import main
+
+main()
