@@ -6,7 +6,9 @@ board runs ``main.py`` at boot.  The filter is the seed thesis' 9-state EKF
 run as the seed ran it: samples of the first ``CONVERGENCE_S`` seconds are
 dropped while the IMU's AHRS converges, the filter starts at the first valid GPS
 fix after that (biases zero, ``P = I``), each IMU sample is a prediction and
-each valid fix an update.  ``MODEL = "corrected"`` runs the textbook model
+each valid fix an update (its ``(z, H, R)`` from :func:`hybridnav.core.ahrs9.gnss_measurement`
+through the package's one update, :func:`hybridnav.core.ekf.ekf_update`: the seed's standard
+form for the faithful model, the Joseph form for the corrected one).  ``MODEL = "corrected"`` runs the textbook model
 instead (:mod:`hybridnav.core.ahrs9`, on a curvilinear offset about the first fix).
 
 GPS UART: NMEA 0183 (RMC then GGA, 1 Hz, any talker), decoded by
@@ -38,9 +40,10 @@ from array import array
 from machine import UART
 
 from hybridnav.core import ahrs9 as k
+from hybridnav.core import ekf
 from hybridnav.core.constants import THESIS_GRAVITY_MPS2, WGS84_A_M, WGS84_B_M, deg_to_rad, rad_to_deg
 from hybridnav.core.earth import radii_of_curvature
-from hybridnav.core.frames import curvilinear_offset_from_geodetic, geodetic_from_curvilinear_offset
+from hybridnav.core.frames import geodetic_from_curvilinear_offset
 from hybridnav.sensors import nmea
 
 # ---------------------------------------------------------------------------
@@ -97,9 +100,11 @@ class Navigator:
         self.x = array("d", [0.0] * k.N_STATE)
         self.P = array("d", [0.0] * (k.N_STATE * k.N_STATE))
         self.work = array("d", [0.0] * k.WORK_SIZE)
-        self.y = array("d", [0.0] * k.N_MEAS)
-        self.r = array("d", [0.0] * k.N_MEAS)
-        self.idx = array("i", [0] * k.N_MEAS)
+        # one GNSS update: its (z, H, R) and the update's own work buffer
+        self.z = array("d", [0.0] * k.N_MEAS)
+        self.H = array("d", [0.0] * (k.N_MEAS * k.N_STATE))
+        self.R = array("d", [0.0] * (k.N_MEAS * k.N_MEAS))
+        self.uwork = array("d", [0.0] * ekf.update_work_size(k.N_STATE, k.N_MEAS))
         self.q = array("d", [0.0, 0.0, 0.0, Q_VEL_VAR, Q_VEL_VAR, Q_VEL_VAR, Q_BIAS_VAR, Q_BIAS_VAR, Q_BIAS_VAR])
         self.decl_rad = deg_to_rad(DECLINATION_DEG)
         self.origin = (0.0, 0.0, 0.0)  # corrected model: offset origin (lat0_rad, lon0_rad, h0_m)
@@ -177,34 +182,26 @@ class Navigator:
         self.out("INIT %s %.8f %.8f %.2f" % (self.t_first_ms, rad_to_deg(lat), rad_to_deg(lon), alt))
 
     def update(self, lat, lon, alt, fix):
-        if self.model == "faithful":
-            pos = (lat, lon, alt)
-            pos_var = (PCOV_RAD2, PCOV_RAD2, HCOV_M2)
+        faithful = 1 if self.model == "faithful" else 0
+        if faithful:
+            var_n, var_e = PCOV_RAD2, PCOV_RAD2  # the state's latitude and longitude [rad]
         else:
-            pos = curvilinear_offset_from_geodetic(lat, lon, alt, self.origin[0], self.origin[1], self.origin[2])
+            # the seed's Pcov in metres at the fix (the corrected state is a curvilinear offset)
             r_n, r_e = radii_of_curvature(lat)
-            pos_var = (PCOV_RAD2 * (r_n + alt) ** 2, PCOV_RAD2 * ((r_e + alt) * math.cos(lat)) ** 2, HCOV_M2)
-        m = 0
-        for i in range(3):
-            self.y[m] = pos[i]
-            self.r[m] = pos_var[i]
-            self.idx[m] = k.POS0 + i
-            m += 1
+            var_n = PCOV_RAD2 * (r_n + alt) ** 2
+            var_e = PCOV_RAD2 * ((r_e + alt) * math.cos(lat)) ** 2
         # NMEA has no vertical velocity: the seed's pseudo-measurement vD = 0 (both models, as the
-        # host wrapper hybridnav.fusion.filters.Ahrs9Filter), which keeps the height from running away
+        # pipeline's ahrs9 loop), which keeps the height from running away; a missing north or
+        # east velocity is not measured (NaN)
+        nan = float("nan")
+        v_n = fix.vel_north_mps if fix.vel_north_mps is not None else nan
+        v_e = fix.vel_east_mps if fix.vel_east_mps is not None else nan
         v_d = fix.vel_down_mps if fix.vel_down_mps is not None else 0.0
-        vel = (fix.vel_north_mps, fix.vel_east_mps, v_d)
-        vel_var = (VCOV_M2PS2, VCOV_M2PS2, VD_VAR_M2PS2)
-        for i in range(3):
-            if vel[i] is not None:
-                self.y[m] = vel[i]
-                self.r[m] = vel_var[i]
-                self.idx[m] = k.VEL0 + i
-                m += 1
-        if self.model == "faithful":
-            st = k.faithful_update(self.x, self.P, self.y, self.r, self.idx, m, self.work)
-        else:
-            st = k.corrected_update(self.x, self.P, self.y, self.r, self.idx, m, self.work)
+        o = self.origin
+        m = k.gnss_measurement(self.x, faithful, lat, lon, alt, o[0], o[1], o[2], var_n, var_e, HCOV_M2,
+                               v_n, v_e, v_d, VCOV_M2PS2, VCOV_M2PS2, VD_VAR_M2PS2, self.z, self.H, self.R)
+        st, _nis = ekf.ekf_update(self.x, self.P, k.N_STATE, self.z, self.H, self.R, m, 0.0, 1 - faithful,
+                                  self.uwork)
         if st != k.STATUS_OK:
             self.n_rejected += 1
             return

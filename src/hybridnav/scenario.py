@@ -273,8 +273,9 @@ class Ins15Settings(_Strict):
     jump_factor: Positive = Field(2.0, description="an IMU step longer than this many periods is a time jump")
     smoother_interval_s: Positive = Field(0.25, description="longest time between smoother epochs [s]")
     covariance_interval_s: NonNegative = Field(
-        0.0, description="propagate the covariance once this much time has gathered (0: every IMU sample; it "
-                         "is also brought up to date before every update) [s]")
+        0.0, description="propagate the covariance at the IMU sample nearest this much gathered time (0: every "
+                         "sample); it is brought up to date before every update, and the solution rows between "
+                         "carry the sigmas of the last propagation [s]")
     reanchor_m: Positive = Field(2000.0, description="move the position offset's origin beyond this [m]")
     init_sigma_pos_min_m: Positive = Field(1.0, description="initial position sigma at least [m] (else the fix's)")
     init_sigma_vel_mps: Positive = Field(1.0, description="initial velocity sigma [m/s]")

@@ -50,7 +50,6 @@ from hybridnav.core.frames import geodetic_from_curvilinear_offset
 from hybridnav.core.rotation import euler_nwu_to_ned
 from hybridnav.core.stream import (
     FX_ALT,
-    FX_DECL,
     FX_LAT,
     FX_LON,
     FX_SIG,
@@ -249,7 +248,6 @@ def run_ahrs9_host(config, imu, fix, nwu=False, held=None):
     (``held``: the levelled roll and pitch to use instead of the mean computed here)."""
     held_given = held
     filt = Ahrs9Filter(config, "host")
-    model = config.model
     t_kept = None
     conv_end = None
     lev = []  # (roll, pitch) NED of the kept samples in the levelling window

@@ -1,12 +1,14 @@
-"""The batch drivers over float32 buffers (numba's float32 specialisation) against the float64 run.
+"""The pipeline's compiled loops over float32 buffers (numba's float32 specialisation) against the float64 run.
 
 A short (20 s, GNSS at 1 Hz) window of the simulated thesis route, run by
-``benchmarks/float32.py``'s helpers (the benchmark reports the 100 s figures).  Configurations
-(``CONFIG_DTYPES`` there): ahrs9 with every buffer float32 (``all32``) and with every filter buffer
-float32 but the geodetic quantities (offset origin, fix lat/lon, output lat/lon) in float64
-(``all32_geo64``); ins15 with every buffer float32 (``all32``) and with the nominal state (which
-holds the offset origin) in float64 (``nom64_geo64``).  Each run must stay finite, keep P symmetric
-positive definite, apply the same fixes, and stay within a bound of the float64 position.
+``benchmarks/float32.py``'s helpers through :func:`hybridnav.core.engine_ahrs9.ahrs9_run` and
+:func:`hybridnav.core.engine_ins15.ins15_run` (the benchmark reports the 100 s figures).
+Configurations (``CONFIG_DTYPES`` there): ahrs9 with every buffer float32 (``all32``) and with every
+filter buffer float32 but the geodetic quantities (the offset origin in the filter scalars, the fix
+table, the solution rows) in float64 (``all32_geo64``); ins15 with every buffer float32 (``all32``)
+and with the nominal state (which holds the offset origin) in float64 (``nom64_geo64``).  Each run
+must stay finite, keep P symmetric positive definite, apply the same fixes, and stay within a bound
+of the float64 position.
 
 Bound with the geodetic quantities in float64, from float32 resolution: the offsets stay below
 256 m on this route (its footprint is about 167 m by 111 m), where a float32 spacing is 2**-16 m
@@ -14,24 +16,28 @@ Bound with the geodetic quantities in float64, from float32 resolution: the offs
 (below 16 m/s, spacing 2**-20 m/s) by at most 4.8e-7 m/s per step, which integrated over the window
 contributes at most 1000 steps * 4.8e-7 m/s * 20 s = 9.5e-3 m.  Summed without any cancellation and
 over 1000 steps: 7.6e-3 + 9.5e-3 m, under ``POS_BOUND_M`` = 0.02 m (measured when this test was
-written: 3.3e-5 m for ahrs9 ``all32_geo64``, 2.5e-5 m for ahrs9 with its work buffer float64,
-2.8e-5 m for ins15 ``nom64_geo64``: storage rounding is not systematic and the fixes pull both runs
-to the same track).
+rewritten for the loops: 2.4e-5 m for ahrs9 ``all32_geo64``, 2.4e-5 m for ahrs9 with its scratch
+buffers float64, 3.7e-5 m for ins15 ``nom64_geo64``, 2.4e-5 and 3.3e-5 m for the emulations:
+storage rounding is not systematic and the fixes pull both runs to the same track).  The sample
+times are seconds from the window start, rounded to float32 with the other inputs: 3.8e-6 s at
+most, which telescopes in the integration instead of adding up (a few 1e-5 m).
 
-Bound with the geodetic quantities in float32 (``all32``): a latitude in radians near 37.5 deg has a
-float32 spacing of 2**-24 rad (0.38 m north; the longitude 0.15 m east), computed below from the
-route; the origin, each fix and each output lat/lon are rounded by at most half a spacing, so the
-three roundings move the position by at most 1.5 spacings north and east (``geo32_bound_m``, 0.61 m
-here) on top of ``POS_BOUND_M``, and the velocity by at most that per 1 s fix interval (measured:
-0.40 m and 0.14 m/s for ahrs9, 0.28 m and 1.3e-3 m/s for ins15).
+Bound with the geodetic quantities in float32 (``all32``): the origin is rounded in radians (a
+latitude near 37.5 deg has a float32 spacing of 2**-24 rad, 0.38 m north; the longitude 0.15 m
+east), each fix and each output in degrees (2**-18 deg, 0.42 m north; 2**-20 deg, 0.08 m east),
+computed below from the route; each of the three roundings moves the position by at most half a
+spacing north and east (``geo32_bound_m``, 0.63 m here) on top of ``POS_BOUND_M``, and the velocity
+by at most that per 1 s fix interval (measured: 0.46 m and 0.16 m/s for ahrs9, 0.34 m and 1.9e-3 m/s
+for ins15).
 
-Deliberate breaks checked when this test was written: storing the ahrs9 state and covariance
-through float16 after every sample gives 1.11 m and fails; keeping the geodetic origin and fix
-lat/lon in float32 (0.38 m north resolution here) gives 0.40 m and fails ``POS_BOUND_M``; rounding
-only the IMU inputs through float16 gives 9.2e-5 m and passes (the 1 Hz fixes absorb it: this bound
-is on the filter's own storage, not on input quantisation).  The same bound holds for the
-benchmark's per-operation float32 emulation (plain-Python kernels over float32 numpy scalars), which
-rounds every operation and not only the stored values.
+Deliberate breaks checked when this test was first written (with the batch drivers these loops
+replaced; the second is also the ``all32`` run here, 0.46 m): storing the ahrs9 state and
+covariance through float16 after every sample gives 1.11 m and fails; keeping the geodetic origin
+and fix lat/lon in float32 (0.38 m north resolution here) gives 0.40 m and fails ``POS_BOUND_M``;
+rounding only the IMU inputs through float16 gives 9.2e-5 m and passes (the 1 Hz fixes absorb it:
+this bound is on the filter's own storage, not on input quantisation).  The same bound holds for
+the benchmark's per-operation float32 emulation (plain-Python kernels over float32 numpy scalars),
+which rounds every operation and not only the stored values.
 """
 
 import importlib.util
@@ -66,11 +72,21 @@ def route():
 
 
 def geo32_bound_m(r):
-    """1.5 float32 spacings of the route's latitude and longitude [m], north and east combined."""
+    """Half a float32 spacing of the origin's latitude and longitude in radians and of the fixes' and
+    outputs' in degrees (three roundings) [m], north and east combined."""
     lat = r.truth_lat_rad[0]
-    north = float(np.spacing(np.float32(lat))) * 6.36e6
-    east = float(np.spacing(np.float32(r.truth_lon_rad[0]))) * 6.39e6 * np.cos(lat)
-    return 1.5 * float(np.hypot(north, east))
+    lon = r.truth_lon_rad[0]
+    r_n, r_e = 6.36e6, 6.39e6 * np.cos(lat)
+
+    def spacing_rad(x_rad):
+        return float(np.spacing(np.float32(x_rad)))
+
+    def spacing_deg(x_rad):
+        return float(np.deg2rad(np.spacing(np.float32(np.rad2deg(x_rad)))))
+
+    north = 0.5 * (spacing_rad(lat) + 2.0 * spacing_deg(lat)) * r_n
+    east = 0.5 * (spacing_rad(lon) + 2.0 * spacing_deg(lon)) * r_e
+    return float(np.hypot(north, east))
 
 
 def _check_pair(b, r, a64, a32, pos_bound_m=POS_BOUND_M, vel_bound_mps=VEL_BOUND_MPS):
@@ -112,14 +128,15 @@ def test_ins15_float32_covariance_stays_within_float32_resolution_of_float64(rou
 
 @pytest.mark.parametrize("filt", ["ahrs9", "ins15"])
 def test_every_buffer_float32_compiles_and_stays_within_the_geodetic_float32_spacing(route, filt):
-    """``all32``: numba compiles both drivers with every buffer float32 (the kernels build no
-    mixed float32/float64 tuple); the extra error is the float32 spacing of lat/lon in radians."""
+    """``all32``: numba compiles both loops with every buffer float32 (the kernels build no
+    mixed float32/float64 tuple); the extra error is the float32 spacing of the origin's lat/lon in
+    radians and of the fixes' and outputs' in degrees."""
     b, r = route
     run = b.run_ahrs9 if filt == "ahrs9" else b.run_ins15
     a64 = run(r, "float64")
     a32 = run(r, "all32")
     bound = geo32_bound_m(r) + POS_BOUND_M
-    assert 0.5 < bound < 0.7  # 0.61 m + 0.02 m on this route
+    assert 0.5 < bound < 0.7  # 0.63 m + 0.02 m on this route
     dh, _ = _check_pair(b, r, a64, a32, pos_bound_m=bound, vel_bound_mps=bound / 1.0)
     assert np.max(np.abs(a32["P"] - a64["P"])) <= 1e-4 * np.max(np.abs(a64["P"]))
 

@@ -446,8 +446,9 @@ class _DenseCovariance:
     """The dense reference of the covariance propagation with a covariance interval (0: every step).
 
     Each step adds its ``F dt`` to the sum and ``dt`` to ``T`` (the documented rule: the interval's
-    ``F dt`` is the sum of its steps', first order in ``dt``); once ``T >= interval`` (or at
-    :meth:`flush`) ``Phi = I + sum F dt``, ``P = Phi P Phi^T + Q T`` and ``Phi_acc = Phi Phi_acc``.
+    ``F dt`` is the sum of its steps', first order in ``dt``); at the step nearest the interval
+    (``T >= interval - dt / 2``: IMU times jitter by their rounding) or at :meth:`flush`,
+    ``Phi = I + sum F dt``, ``P = Phi P Phi^T + Q T`` and ``Phi_acc = Phi Phi_acc``.
     ``step`` takes the nominal state *before* the step (that of the kernel's run: the nominal state
     does not depend on the covariance, only the covariance on it).
     """
@@ -467,7 +468,7 @@ class _DenseCovariance:
         self.f_dt = self.f_dt + F * dt
         self.q = q  # the PSD does not change from step to step
         self.T = self.T + dt
-        if self.T >= self.prm[k.PRM_COV_INTERVAL]:
+        if self.T >= self.prm[k.PRM_COV_INTERVAL] - 0.5 * dt:
             self.flush()
 
     def flush(self):
@@ -599,17 +600,18 @@ def test_covariance_interval_zero_is_the_per_step_propagation_bit_for_bit(n):
 
 @pytest.mark.parametrize("n", [15, 21])
 @pytest.mark.parametrize("tau_s", [0.0, 300.0])
-@pytest.mark.parametrize("interval_s", [0.05, 0.037, 0.25])
+@pytest.mark.parametrize("interval_s", [0.05, 0.037, 0.032, 0.25])
 def test_covariance_interval_equals_the_dense_phi_of_the_summed_f_dt(n, tau_s, interval_s):
-    """An interval of several steps: once ``T`` (the sum of their ``dt``) reaches it,
-    ``Phi = I + sum_k F_k dt_k`` and ``P = Phi P Phi^T + Q T`` (the dense reference, each ``F_k`` at
-    the nominal state before its step), ``Phi_acc = Phi Phi_acc``; 1e-12 of the largest entry.
-    0.037 s is not a multiple of the 10 ms step (groups of 4 steps, 0.04 s); 0.25 s gathers 25.
-    The grouped covariance is a different one from the per-step product (first order in the
-    interval): the reference tells them apart by far more than the tolerance."""
+    """An interval of several steps: at the step whose ``T`` (the sum of the steps' ``dt``) is nearest
+    to it, ``Phi = I + sum_k F_k dt_k`` and ``P = Phi P Phi^T + Q T`` (the dense reference, each
+    ``F_k`` at the nominal state before its step), ``Phi_acc = Phi Phi_acc``; 1e-12 of the largest
+    entry.  0.037 s and 0.032 s are not multiples of the 10 ms step (the nearest: groups of 4 steps
+    and of 3); 0.25 s gathers 25.  The grouped covariance is a different one from the per-step
+    product (first order in the interval): the reference tells them apart by far more than the
+    tolerance."""
     n_steps = 2000 if _jit.ENABLED else 100
     nom, P, phi, ref = _run_steps(n, tau_s, n_steps, interval_s=interval_s, reference=True)
-    group = math.ceil(round(interval_s / 0.01, 9))
+    group = round(interval_s / 0.01)  # the number of 10 ms steps nearest the interval
     assert ref.n_propagations == n_steps // group
     pending = n_steps % group
     assert nom[k.NOM_COV_T] == pytest.approx(pending * 0.01, abs=1e-15) and ref.T == nom[k.NOM_COV_T]
@@ -681,7 +683,7 @@ def test_a_failing_gathered_propagation_leaves_the_state_and_the_pending_steps()
     with nothing changed (nominal state, P, Phi_acc and the pending steps all as before)."""
     n = 15
     gyro, acc, dt = _weaving_drive(3)
-    nom, P, prm = _moving_filter(n, 300.0, interval_s=0.015)  # every second step propagates
+    nom, P, prm = _moving_filter(n, 300.0, interval_s=0.02)  # every second step propagates
     P[k.ATT * n + k.BA + 1] = P[(k.BA + 1) * n + k.ATT] = math.nan
     phi = np.eye(n).ravel()
     work = np.zeros(k.work_size(n))

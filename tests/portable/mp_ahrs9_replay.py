@@ -1,5 +1,9 @@
 """Replay struct-packed ahrs9 input sequences through the kernels; write x, P and status after each step.
 
+A prediction is ``faithful_predict`` or ``corrected_predict``; an update is a GNSS fix through
+``ahrs9.gnss_measurement`` and the one update ``ekf.ekf_update`` (the faithful model in the seed's
+standard form, the corrected one in the Joseph form).
+
 Runs under MicroPython (``tools/micropython/run.mjs``) and CPython alike; used by
 ``test_micropython.py`` to compare MicroPython's arithmetic with CPython's
 (numba) bit patterns, exchanged as little-endian doubles, never as text.
@@ -15,6 +19,7 @@ from array import array
 import ahrs9_replay_format as fmt
 
 from hybridnav.core import ahrs9 as k
+from hybridnav.core import ekf
 
 
 def _new_array(values, dtype):
@@ -33,9 +38,11 @@ def replay(data, write, new_buffer=None):
     (n_cases,) = struct.unpack_from("<i", data, off)
     off += 4
     work = new_buffer([0.0] * k.WORK_SIZE, "d")
-    y = new_buffer([0.0] * k.N_MEAS, "d")
-    r = new_buffer([0.0] * k.N_MEAS, "d")
-    idx = new_buffer([0] * k.N_MEAS, "i")
+    uwork = new_buffer([0.0] * ekf.update_work_size(k.N_STATE, k.N_MEAS), "d")
+    z = new_buffer([0.0] * k.N_MEAS, "d")
+    H = new_buffer([0.0] * (k.N_MEAS * k.N_STATE), "d")
+    R = new_buffer([0.0] * (k.N_MEAS * k.N_MEAS), "d")
+    nan = float("nan")
     for _ in range(n_cases):
         head = struct.unpack_from(fmt.CASE_HEAD, data, off)
         off += struct.calcsize(fmt.CASE_HEAD)
@@ -61,15 +68,22 @@ def replay(data, write, new_buffer=None):
                         x, P, ax, ay, az, roll, pitch, yaw, dt, prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], work
                     )
             else:
+                # the measured velocity components (the others NaN: not measured) and their variances
                 m = int(st[1])
-                for a in range(k.N_MEAS):
-                    idx[a] = int(st[2 + a])
-                    y[a] = st[8 + a]
-                    r[a] = st[14 + a]
-                if model == fmt.MODEL_FAITHFUL:
-                    status = k.faithful_update(x, P, y, r, idx, m, work)
-                else:
-                    status = k.corrected_update(x, P, y, r, idx, m, work)
+                if int(st[2]) != 0 or int(st[3]) != 1 or int(st[4]) != 2:
+                    raise ValueError("a GNSS fix measures the position rows 0, 1, 2 first")
+                vel = [nan, nan, nan]
+                var_vel = [1.0, 1.0, 1.0]
+                for a in range(3, m):
+                    c = int(st[2 + a]) - k.VEL0
+                    vel[c] = st[8 + a]
+                    var_vel[c] = st[14 + a]
+                faithful = 1 if model == fmt.MODEL_FAITHFUL else 0
+                rows = k.gnss_measurement(x, faithful, st[8], st[9], st[10], prm[1], prm[2], prm[3], st[14], st[15],
+                                          st[16], vel[0], vel[1], vel[2], var_vel[0], var_vel[1], var_vel[2], z, H, R)
+                if rows != m:
+                    raise ValueError("gnss_measurement filled %d rows, the step has %d" % (rows, m))
+                status, _nis = ekf.ekf_update(x, P, k.N_STATE, z, H, R, m, 0.0, 1 - faithful, uwork)
             write(struct.pack("<i", status))
             write(struct.pack("<9d", *x))
             write(struct.pack("<81d", *P))

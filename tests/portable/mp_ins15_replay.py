@@ -1,5 +1,9 @@
 """A fixed ins15 sequence (strapdown steps, GNSS position updates, error injection) written as bytes.
 
+Three cases: 15 and 21 states with the covariance propagated every step, and 15 states with it
+gathered over 30 ms (``PRM_COV_INTERVAL``) and brought up to date (``flush_covariance``) before
+each update.
+
 Runs under MicroPython (``tools/micropython/run.mjs``) and CPython alike; used by
 ``test_micropython.py`` to compare MicroPython with the numba-compiled kernels.
 The inputs are generated here from closed-form signals, identically on both
@@ -20,7 +24,7 @@ from hybridnav.core import ins15 as k
 from hybridnav.core import measurements as meas
 from hybridnav.core.rotation import quat_from_euler
 
-CASES = ((k.N_STATE_BASE, 200), (k.N_STATE_SF, 120))
+CASES = ((k.N_STATE_BASE, 200, 0.0), (k.N_STATE_SF, 120, 0.0), (k.N_STATE_BASE, 200, 0.03))
 UPDATE_EVERY = 50
 
 
@@ -32,7 +36,7 @@ def replay(write, new_buffer=None):
     """Run every case; ``write`` receives the output bytes (``new_buffer`` as in mp_ahrs9_replay)."""
     if new_buffer is None:
         new_buffer = _new_array
-    for n, n_steps in CASES:
+    for n, n_steps, interval_s in CASES:
         nom = new_buffer([0.0] * k.NOM_SIZE, "d")
         q = quat_from_euler(0.01, -0.02, 0.7)
         for i in range(4):
@@ -47,7 +51,11 @@ def replay(write, new_buffer=None):
         P = new_buffer([0.0] * (n * n), "d")
         for i in range(n):
             P[i * n + i] = diag[i]
-        prm = new_buffer([1e-3, 1e-2, 1e-4, 300.0, 1e-3, 300.0, 1e-6, 1e-6], "d")
+        prm = new_buffer([0.0] * k.PRM_SIZE, "d")
+        for i, v in ((k.PRM_GYRO_ARW, 1e-3), (k.PRM_ACC_VRW, 1e-2), (k.PRM_BG_SIGMA, 1e-4), (k.PRM_BG_TAU, 300.0),
+                     (k.PRM_BA_SIGMA, 1e-3), (k.PRM_BA_TAU, 300.0), (k.PRM_SG_RW, 1e-6), (k.PRM_SA_RW, 1e-6),
+                     (k.PRM_COV_INTERVAL, interval_s)):
+            prm[i] = v
         phi = new_buffer([0.0] * (n * n), "d")
         work = new_buffer([0.0] * k.work_size(n), "d")
         uwork = new_buffer([0.0] * ekf.update_work_size(n, 6), "d")
@@ -63,7 +71,9 @@ def replay(write, new_buffer=None):
                                        1.5, 1.5, 3.0, 0.2, 0.0, -0.5, z, H, R)
                 for i in range(n):
                     dx[i] = 0.0
-                st, _nis = ekf.ekf_update(dx, P, n, z, H, R, m, 0.0, uwork)
+                st = k.flush_covariance(nom, P, n, prm, phi, 0, work)
+                if st == ekf.STATUS_OK:
+                    st, _nis = ekf.ekf_update(dx, P, n, z, H, R, m, 0.0, 1, uwork)
                 if st == ekf.STATUS_OK:
                     k.inject_error(nom, dx, n)
             else:

@@ -15,6 +15,7 @@ from array import array
 from harness import approx, check, check_all_close, check_close
 
 from hybridnav.core import ahrs9 as k
+from hybridnav.core import ekf
 from hybridnav.core.constants import (
     WGS84_A_M,
     WGS84_B_M,
@@ -275,45 +276,90 @@ def test_faithful_predict_level_step_by_hand():
         check("P pos-bias zero", P[i * 9 + 6 + i] == 0.0)
 
 
+def _meas_buffers():
+    """``(z, H, R, uwork)`` of one GNSS update of the 9-state filter."""
+    return (_zeros(k.N_MEAS), _zeros(k.N_MEAS * k.N_STATE), _zeros(k.N_MEAS * k.N_MEAS),
+            _zeros(ekf.update_work_size(k.N_STATE, k.N_MEAS)))
+
+
 def test_faithful_update_scalar_by_hand():
-    # one measured component: K = P/(P + R), x += K (y - x), P' = P R / (P + R) (seed section 4.1.3)
+    # one measured component (the height: H a unit row) through the one update, standard form:
+    # K = P/(P + R), x += K (y - x), P' = P R / (P + R) (seed section 4.1.3)
     x = array("d", [0.7, 0.2, 50.0, 1.0, 2.0, 0.0, 0.0, 0.0, 0.0])
     P = _eye9()
     P[2 * 9 + 2] = 9.0
-    work = _zeros(k.WORK_SIZE)
-    y = array("d", [53.0, 0, 0, 0, 0, 0])
-    r = array("d", [4.0, 1, 1, 1, 1, 1])
-    idx = array("i", [2, 0, 0, 0, 0, 0])
-    st = k.faithful_update(x, P, y, r, idx, 1, work)
+    z = array("d", [53.0])
+    H = _zeros(9)
+    H[2] = 1.0
+    R = array("d", [4.0])
+    uwork = _zeros(ekf.update_work_size(9, 1))
+    st, nis = ekf.ekf_update(x, P, 9, z, H, R, 1, 0.0, 0, uwork)
     check("status", st == k.STATUS_OK)
     check_close("h", x[2], 50.0 + 9.0 / 13.0 * 3.0, 1e-15)
     check_close("P h", P[2 * 9 + 2], 9.0 * 4.0 / 13.0, 1e-15)
+    check_close("nis", nis, 9.0 / 13.0, 1e-15)
     check("others untouched", x[0] == 0.7 and x[3] == 1.0 and P[0] == 1.0)
 
 
-def test_faithful_six_row_update_matches_sequential_scalar_updates():
+def test_faithful_position_fix_by_hand():
+    # a position-only fix (gnss_measurement: the rows of H = [I6 | 0] for lat, lon, h) on a diagonal
+    # P: three independent scalar updates, each K = P/(P + R); velocity and bias untouched
+    x = array("d", [0.7, 0.2, 50.0, 1.0, 2.0, 0.0, 0.01, 0.0, 0.0])
+    P = _eye9()
+    p_pos = (2e-12, 3e-12, 9.0)
+    for i in range(3):
+        P[i * 9 + i] = p_pos[i]
+    fix = (0.7 + 1e-6, 0.2 - 2e-6, 53.0)
+    r = (1e-12, 1e-12, 4.0)
+    nan = float("nan")
+    z, H, R, uwork = _meas_buffers()
+    m = k.gnss_measurement(x, 1, fix[0], fix[1], fix[2], 0.0, 0.0, 0.0, r[0], r[1], r[2], nan, nan, nan,
+                           1.0, 1.0, 1.0, z, H, R)
+    check("rows", m == 3, "%d" % m)
+    x0 = array("d", x)
+    st, _nis = ekf.ekf_update(x, P, 9, z, H, R, m, 0.0, 0, uwork)
+    check("status", st == k.STATUS_OK)
+    for i in range(3):
+        kg = p_pos[i] / (p_pos[i] + r[i])
+        check_close("x %d" % i, x[i], x0[i] + kg * (fix[i] - x0[i]), 1e-14)
+        check_close("P %d" % i, P[i * 9 + i], p_pos[i] * r[i] / (p_pos[i] + r[i]), 1e-12)
+    for i in range(3, 9):
+        check("untouched %d" % i, x[i] == x0[i] and P[i * 9 + i] == 1.0)
+
+
+def test_six_row_update_matches_sequential_scalar_updates():
     # For a diagonal R a batch update equals the scalar updates in sequence (Groves section 3.2.7):
-    # an independent route through the same equations.
+    # an independent route through the same equations; gnss_measurement's six rows (faithful
+    # units), both forms of the update
     rng = _Lcg(5)
-    x = array("d", [0.7, 0.2, 50.0, 8.0, 3.0, 0.1, 0.01, -0.02, 0.005])
-    P = _zeros(81)
+    x0 = array("d", [0.7, 0.2, 50.0, 8.0, 3.0, 0.1, 0.01, -0.02, 0.005])
+    P0 = _zeros(81)
     # a well-conditioned SPD P = M M^T + I
     m = [rng.uniform(-0.5, 0.5) for _ in range(81)]
     for i in range(9):
         for j in range(9):
-            P[i * 9 + j] = sum(m[i * 9 + t] * m[j * 9 + t] for t in range(9)) + (1.0 if i == j else 0.0)
-    y = array("d", [x[i] + rng.uniform(-1.0, 1.0) for i in range(6)])
-    r = array("d", [rng.uniform(0.5, 2.0) for _ in range(6)])
-    idx = array("i", [0, 1, 2, 3, 4, 5])
-    xs = array("d", x)
-    Ps = array("d", P)
-    work = _zeros(k.WORK_SIZE)
-    check("batch", k.corrected_update(x, P, y, r, idx, 6, work) == k.STATUS_OK)
-    for a in range(6):
-        check("scalar", k.corrected_update(xs, Ps, array("d", [y[a]]), array("d", [r[a]]), array("i", [a]), 1,
-                                           work) == k.STATUS_OK)
-    check_all_close("x", xs, x, 1e-12, 1e-12)
-    check_all_close("P", Ps, P, 1e-10, 1e-12)
+            P0[i * 9 + j] = sum(m[i * 9 + t] * m[j * 9 + t] for t in range(9)) + (1.0 if i == j else 0.0)
+    y = [x0[i] + rng.uniform(-1.0, 1.0) for i in range(6)]
+    r = [rng.uniform(0.5, 2.0) for _ in range(6)]
+    z, H, R, uwork = _meas_buffers()
+    for joseph in (0, 1):
+        x = array("d", x0)
+        P = array("d", P0)
+        rows = k.gnss_measurement(x, 1, y[0], y[1], y[2], 0.0, 0.0, 0.0, r[0], r[1], r[2], y[3], y[4], y[5],
+                                  r[3], r[4], r[5], z, H, R)
+        check("rows", rows == 6)
+        check("batch", ekf.ekf_update(x, P, 9, z, H, R, 6, 0.0, joseph, uwork)[0] == k.STATUS_OK)
+        xs = array("d", x0)
+        Ps = array("d", P0)
+        h1 = _zeros(9)
+        w1 = _zeros(ekf.update_work_size(9, 1))
+        for a in range(6):
+            for j in range(9):
+                h1[j] = 1.0 if j == a else 0.0
+            st, _nis = ekf.ekf_update(xs, Ps, 9, array("d", [y[a]]), h1, array("d", [r[a]]), 1, 0.0, joseph, w1)
+            check("scalar", st == k.STATUS_OK)
+        check_all_close("x", xs, x, 1e-12, 1e-12)
+        check_all_close("P", Ps, P, 1e-10, 1e-12)
 
 
 def test_kernels_reject_bad_input_and_leave_state():
@@ -330,12 +376,14 @@ def test_kernels_reject_bad_input_and_leave_state():
                                      9.81, q, work) == k.STATUS_BAD_DT)
     check("neg q", k.corrected_predict(x, P, 0.0, 0.0, -9.8, 0.0, 0.0, 0.0, 0.02, 0.0, 0.7, 0.2, 50.0, -1.0, 0.0,
                                        work) == k.STATUS_BAD_VARIANCE)
-    y = array("d", [nan, 0, 0, 0, 0, 0])
-    r = array("d", [1.0] * 6)
-    check("nan y", k.corrected_update(x, P, y, r, array("i", [0, 1, 2, 3, 4, 5]), 6, work)
-          == k.STATUS_NONFINITE_INPUT)
-    check("dup idx", k.corrected_update(x, P, array("d", [0.0] * 6), r, array("i", [1, 1, 2, 3, 4, 5]), 2, work)
-          == k.STATUS_BAD_MEASUREMENT_INDEX)
+    z, H, R, uwork = _meas_buffers()
+    m = k.gnss_measurement(x, 0, nan, 0.2, 50.0, 0.7, 0.2, 50.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0,
+                           z, H, R)
+    check("nan position", ekf.ekf_update(x, P, 9, z, H, R, m, 0.0, 1, uwork)[0] == ekf.STATUS_NONFINITE_INPUT)
+    m = k.gnss_measurement(x, 1, 0.7, 0.2, 50.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0,
+                           z, H, R)
+    check("zero variance", ekf.ekf_update(x, P, 9, z, H, R, m, 0.0, 0, uwork)[0] == ekf.STATUS_BAD_VARIANCE)
+    check("no rows", ekf.ekf_update(x, P, 9, z, H, R, 0, 0.0, 0, uwork)[0] == ekf.STATUS_BAD_SIZE)
     check("x unchanged", list(x) == list(x0))
     check("P unchanged", list(P) == list(P0))
 

@@ -4,11 +4,13 @@
 * every portable module imports there;
 * struct-packed ahrs9 input sequences (the shared seed vectors when present, and
   generated faithful and corrected sequences with subset updates and rejected
-  samples) give the same state (1e-12 relative) and covariance (1e-9 of max|P|)
-  under MicroPython as the numba-compiled kernels under CPython;
+  samples; predictions, and GNSS fixes through ``ahrs9.gnss_measurement`` and
+  ``ekf.ekf_update``) give the same state (1e-12 relative) and covariance (1e-9 of
+  max|P|) under MicroPython as the numba-compiled kernels under CPython;
 * a fixed ins15 sequence (strapdown steps, GNSS position updates through
-  ``measurements`` and ``ekf``, error injection; 15 and 21 states) gives the
-  same nominal state and covariance under MicroPython as under numba.
+  ``measurements`` and ``ekf``, error injection; 15 and 21 states, and the
+  covariance gathered over 30 ms and brought up to date before each update) gives
+  the same nominal state and covariance under MicroPython as under numba.
 
 ``examples/micropython/main.py`` is run in ``test_micropython_example.py``.
 
@@ -40,6 +42,7 @@ import test_core_portable  # noqa: E402
 from hybridnav.core import _jit  # noqa: E402
 from hybridnav.core import ahrs9 as k  # noqa: E402
 from hybridnav.core.constants import THESIS_GRAVITY_MPS2, WGS84_A_M, WGS84_B_M  # noqa: E402
+from hybridnav.core.frames import geodetic_from_curvilinear_offset  # noqa: E402
 
 DRIVER = REPO / "tools" / "micropython" / "run.mjs"
 MP_PACKAGE = REPO / "tools" / "micropython" / "node_modules" / "@micropython" / "micropython-webassembly-pyscript"
@@ -167,6 +170,9 @@ def _case_faithful_vectors():
     return fmt.MODEL_FAITHFUL, prm, vec["x0"], np.array(vec["P0"]).ravel(), steps, vec
 
 
+CORRECTED_ORIGIN = (math.radians(43.72), math.radians(10.40), 55.0)
+
+
 def _generated_steps(rng, n_steps, model, x):
     steps = []
     for i in range(n_steps):
@@ -178,8 +184,10 @@ def _generated_steps(rng, n_steps, model, x):
                      8.0 + rng.gauss(0, 0.5), 3.0 + rng.gauss(0, 0.5), 0.0]
                 r = [3e-14, 3e-14, 4.0, 9.0, 9.0, 0.2]
             else:
-                y = [rng.gauss(0, 3.0) + 0.16 * i, rng.gauss(0, 3.0) + 0.06 * i, rng.gauss(0, 2.0),
-                     8.0 + rng.gauss(0, 0.5), 3.0 + rng.gauss(0, 0.5), rng.gauss(0, 0.1)]
+                # the fix a few metres off the offset track, given geodetic (the kernel converts it)
+                offset = (rng.gauss(0, 3.0) + 0.16 * i, rng.gauss(0, 3.0) + 0.06 * i, rng.gauss(0, 2.0))
+                y = list(geodetic_from_curvilinear_offset(*offset, *CORRECTED_ORIGIN))
+                y += [8.0 + rng.gauss(0, 0.5), 3.0 + rng.gauss(0, 0.5), rng.gauss(0, 0.1)]
                 r = [4.0, 4.0, 9.0, 0.25, 0.25, 0.2]
             steps.append(_update_step(idx, [y[j] for j in idx], [r[j] for j in idx]))
         elif i == 40:
@@ -202,7 +210,7 @@ def _case_faithful_generated(seed):
 def _case_corrected_generated(seed):
     rng = random.Random(seed)
     x0 = [0.0, 0.0, 0.0, 8.0, 3.0, 0.05, 0.02, -0.01, 0.003]
-    prm = [0.0355, math.radians(43.72), math.radians(10.40), 55.0, 1.62, 5e-7] + [0.0] * 7
+    prm = [0.0355, *CORRECTED_ORIGIN, 1.62, 5e-7] + [0.0] * 7
     P0 = np.diag([4.0, 4.0, 9.0, 1.0, 1.0, 1.0, 0.01, 0.01, 0.01]).ravel()
     return fmt.MODEL_CORRECTED, prm, x0, P0, _generated_steps(rng, 150, fmt.MODEL_CORRECTED, x0), None
 
@@ -277,7 +285,8 @@ def test_ahrs9_micropython_matches_cpython_numba_bytes(tmp_path):
 
 def test_ins15_micropython_matches_cpython_numba_bytes(tmp_path):
     # the strapdown core (ins15, measurements, ekf) too: a fixed sequence of rate samples with a
-    # GNSS position update and error injection every 50 steps, 15 and 21 states
+    # GNSS position update and error injection every 50 steps, 15 and 21 states, and the
+    # covariance gathered over 30 ms (flushed before each update)
     import mp_ins15_replay
     from hybridnav.core import ins15
 
@@ -290,11 +299,13 @@ def test_ins15_micropython_matches_cpython_numba_bytes(tmp_path):
     ref = b"".join(ref_chunks)
     assert len(got) == len(ref)
     off = 0
-    for n, n_steps in mp_ins15_replay.CASES:
+    P_end = {}
+    for n, n_steps, interval_s in mp_ins15_replay.CASES:
         fmt_step = "<i%dd%dd" % (ins15.NOM_SIZE, n * n)
         size = struct.calcsize(fmt_step)
         prev = None
         n_moved_by_update = 0
+        n_pending = 0
         for s in range(n_steps):
             a = struct.unpack_from(fmt_step, got, off)
             b = struct.unpack_from(fmt_step, ref, off)
@@ -308,5 +319,13 @@ def test_ins15_micropython_matches_cpython_numba_bytes(tmp_path):
             assert np.abs(P_a - P_b).max() <= 1e-9 * np.abs(P_b).max(), "n=%d step %d P" % (n, s)
             if s % mp_ins15_replay.UPDATE_EVERY == mp_ins15_replay.UPDATE_EVERY - 1:
                 n_moved_by_update += int(not np.array_equal(nom_b[:3], prev[:3]))
+                assert nom_b[ins15.NOM_COV_T] == 0.0  # flushed before the update
+            n_pending += int(nom_b[ins15.NOM_COV_T] > 0.0)
             prev = nom_b
         assert n_moved_by_update == n_steps // mp_ins15_replay.UPDATE_EVERY  # the updates did act
+        # steps were gathered exactly when an interval is set (two of every three 10 ms steps)
+        assert (n_pending > n_steps // 2) == (interval_s > 0.0), (n, interval_s, n_pending)
+        P_end[(n, interval_s)] = P_b
+    # and the gathered covariance is another one than the per-step one
+    a, b = P_end[(ins15.N_STATE_BASE, 0.0)], P_end[(ins15.N_STATE_BASE, 0.03)]
+    assert np.abs(a - b).max() > 1e-6 * np.abs(a).max()

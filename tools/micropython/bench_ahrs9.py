@@ -5,9 +5,10 @@ the Node process's CPU time and a wall clock, in microseconds).  Arguments:
 ``N_PREDICT N_UPDATE REPEATS``.  Prints one JSON object on the last line.
 
 Each measurement runs ``N_PREDICT`` predictions (or ``N_UPDATE`` six-row GNSS
-updates) over 64 precomputed, varying input samples, ``REPEATS`` times; the
-loop overhead of a real main loop (fetching the sample, checking the status)
-is included.  Heap figures are ``gc.mem_alloc()`` differences after
+updates: ``ahrs9.gnss_measurement`` then ``ekf.ekf_update``, the seed's standard form for the
+faithful model, the Joseph form for the corrected one) over 64 precomputed, varying input
+samples, ``REPEATS`` times; the loop overhead of a real main loop (fetching the sample, checking
+the status) is included.  Heap figures are ``gc.mem_alloc()`` differences after
 ``gc.collect()``.
 """
 
@@ -22,6 +23,8 @@ import hostclock
 gc.collect()
 _heap0 = gc.mem_alloc()
 from hybridnav.core import ahrs9 as k  # noqa: E402
+from hybridnav.core import ekf  # noqa: E402
+from hybridnav.core.frames import geodetic_from_curvilinear_offset  # noqa: E402
 
 gc.collect()
 _heap_ahrs9 = gc.mem_alloc() - _heap0
@@ -64,9 +67,12 @@ def bench(model, n_predict, n_update, repeats):
     samples = _samples(64)
     work = array("d", [0.0] * k.WORK_SIZE)
     q_diag = array("d", [0.0, 0.0, 0.0, 0.0324, 0.0324, 0.0324, 1e-8, 1e-8, 1e-8])
-    y = array("d", [0.0] * k.N_MEAS)
-    r = array("d", [0.0] * k.N_MEAS)
-    idx = array("i", [0, 1, 2, 3, 4, 5])
+    z = array("d", [0.0] * k.N_MEAS)
+    H = array("d", [0.0] * (k.N_MEAS * k.N_STATE))
+    R = array("d", [0.0] * (k.N_MEAS * k.N_MEAS))
+    uwork = array("d", [0.0] * ekf.update_work_size(k.N_STATE, k.N_MEAS))
+    r = [0.0] * k.N_MEAS
+    y = [0.0] * k.N_MEAS
     lat0 = math.radians(43.72)
     lon0 = math.radians(10.40)
     decl = 0.0355
@@ -99,16 +105,27 @@ def bench(model, n_predict, n_update, repeats):
             r_vals = (4.0, 4.0, 9.0, 0.25, 0.25, 0.2)
         for a in range(k.N_MEAS):
             r[a] = r_vals[a]
+        # three fixes about the state (period 3 in i), precomputed: their position as the kernel
+        # takes it (faithful: the state's lat, lon, h; corrected: geodetic, which gnss_measurement
+        # converts to the offset about the origin)
+        faithful = 1 if model == "faithful" else 0
+        fixes = []
+        for i in range(3):
+            for a in range(k.N_MEAS):
+                y[a] = x[a] + 1e-3 * math.sqrt(r[a]) * ((i + a) % 3 - 1)
+            if faithful:
+                p = (y[0], y[1], y[2])
+            else:
+                p = geodetic_from_curvilinear_offset(y[0], y[1], y[2], lat0, lon0, 15.0)
+            fixes.append((p[0], p[1], p[2], y[3], y[4], y[5]))
         gc.collect()
         c0 = hostclock.cpu_us()
         w0 = hostclock.wall_us()
         for i in range(n_update):
-            for a in range(k.N_MEAS):
-                y[a] = x[a] + 1e-3 * math.sqrt(r[a]) * ((i + a) % 3 - 1)
-            if model == "faithful":
-                st = k.faithful_update(x, P, y, r, idx, 6, work)
-            else:
-                st = k.corrected_update(x, P, y, r, idx, 6, work)
+            f = fixes[i % 3]
+            m = k.gnss_measurement(x, faithful, f[0], f[1], f[2], lat0, lon0, 15.0, r[0], r[1], r[2], f[3], f[4],
+                                   f[5], r[3], r[4], r[5], z, H, R)
+            st, _nis = ekf.ekf_update(x, P, k.N_STATE, z, H, R, m, 0.0, 1 - faithful, uwork)
             if st != 0:
                 bad += 1
         res["update_cpu"].append(_rate(n_update, hostclock.cpu_us() - c0))
@@ -121,19 +138,21 @@ def bench(model, n_predict, n_update, repeats):
 
 
 def heap_of_filter():
-    """Bytes of heap for one filter's buffers (x, P, work, measurement) as the example builds them."""
+    """Bytes of heap for one filter's buffers (x, P, work, the GNSS update's z, H, R and work, q) as the
+    example builds them."""
     gc.collect()
     h0 = gc.mem_alloc()
     x = array("d", [0.0] * k.N_STATE)
     P = array("d", [0.0] * (k.N_STATE * k.N_STATE))
     work = array("d", [0.0] * k.WORK_SIZE)
-    y = array("d", [0.0] * k.N_MEAS)
-    r = array("d", [0.0] * k.N_MEAS)
-    idx = array("i", [0] * k.N_MEAS)
+    z = array("d", [0.0] * k.N_MEAS)
+    H = array("d", [0.0] * (k.N_MEAS * k.N_STATE))
+    R = array("d", [0.0] * (k.N_MEAS * k.N_MEAS))
+    uwork = array("d", [0.0] * ekf.update_work_size(k.N_STATE, k.N_MEAS))
     q = array("d", [0.0] * k.N_STATE)
     gc.collect()
     used = gc.mem_alloc() - h0
-    del x, P, work, y, r, idx, q
+    del x, P, work, z, H, R, uwork, q
     return used
 
 

@@ -126,7 +126,7 @@ PRM_BA_SIGMA = 4
 PRM_BA_TAU = 5
 PRM_SG_RW = 6
 PRM_SA_RW = 7
-PRM_COV_INTERVAL = 8  # propagate the covariance once this much time has gathered [s] (0: every step)
+PRM_COV_INTERVAL = 8  # propagate the covariance at the step nearest this much gathered time [s] (0: every step)
 PRM_SIZE = 9
 
 # Status codes: the one table of hybridnav.core.status
@@ -401,8 +401,9 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     Terms dropped as negligible for road vehicles: the position dependence
     of the Earth and transport rates and of the offset-rate factors, and the
     transport-rate error times velocity in the Coriolis term.  Discretised to
-    first order, ``Phi = I + F dt``, ``Q_d = Q dt``; ``P+ = Phi P Phi^T + Q_d``, once
-    ``prm[PRM_COV_INTERVAL]`` seconds have gathered (0: every step): until then the steps' ``F dt``
+    first order, ``Phi = I + F dt``, ``Q_d = Q dt``; ``P+ = Phi P Phi^T + Q_d`` at the step
+    nearest ``prm[PRM_COV_INTERVAL]`` seconds of gathered time (due once the gathered time is
+    within half this step of it; 0: every step): until then the steps' ``F dt``
     coefficients are summed in ``nom[NOM_CF_ACC:]`` (first order in ``dt``, their sum is the
     interval's ``F dt``: Groves 2013 section 14.2.5, a system-propagation interval longer than the
     IMU's), and :func:`flush_covariance` propagates them before anything reads ``P``;
