@@ -36,6 +36,7 @@ from pydantic import (
     model_validator,
 )
 
+from hybridnav.io.imu_units import check_imu_mapping
 from hybridnav.io.run_folder import solution_name
 
 Positive = Annotated[float, Field(gt=0)]
@@ -400,6 +401,17 @@ class Imu(_Strict):
         (0.0, 0.0, 0.0), description="IMU position from the vehicle reference point, body FRD [m]")
     odometer: Odometer = Field(default_factory=Odometer)
     filter: FilterSettings = Field(default_factory=FilterSettings)
+
+    @field_validator("columns", "units")
+    @classmethod
+    def _mapping(cls, value, info):
+        """The reader's own rules for the column mapping and the units (:mod:`hybridnav.io.imu_units`)."""
+        try:
+            check_imu_mapping(**{info.field_name: value})
+        except ValueError as exc:
+            text = str(exc)
+            raise ValueError(text[len(info.field_name) + 2:] if text.startswith(info.field_name + ": ") else text)
+        return value
 
     @model_validator(mode="after")
     def _preset_or_file(self):

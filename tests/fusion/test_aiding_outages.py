@@ -13,28 +13,30 @@ accuracy for any device's AHRS, so the figure used is the one the scenario state
 ``[imu.filter.ins15] ahrs_yaw_sigma_deg`` (3 deg, the schema's default, written out below): it is
 the accuracy the filter is told the AHRS yaw has.  What the simulated AHRS (the Mahony filter of
 ``hybridnav.core.mahony`` on the preset's raw sensors) really does on this drive is measured here
-too (``AhrsYaw``): within about 2 deg at rest, several degrees in and after the turns, where it
-leans towards the apparent vertical (the seed's turn artefact, ``hybridnav.sim.ahrs``) and the
-magnetic dip (60 deg here) turns that tilt error into a yaw error.
+too (``AhrsYaw``): its mean error at rest is within 2.1 deg, but in the outages it is 4.1-4.4 deg
+RMS (first outage) and 9.6-9.7 deg RMS, 18 deg at worst (second, with its 30 m corner): in turns
+it leans towards the apparent vertical (the seed's turn artefact, ``hybridnav.sim.ahrs``) and the
+magnetic dip (60 deg here) turns that tilt error into a yaw error that lasts past the turn.
 
-**The drive.**  Pisa, 2012-06-15 (WMM2010 declination 2.0 deg E, dip 59.9 deg).  30 s at rest
-(static alignment), then 85 s with GNSS and four turns both ways and speed changes (heading,
-biases), a first 60 s outage (S-bend, a 90 deg corner at 11 m/s, bends at 16 m/s), 77 s with GNSS
-(two turns, 210 deg), a second 60 s outage (three 90 deg corners), 40 s with GNSS and a stop.
-Speeds 10-16 m/s in the outages, 240 and 280 deg of turning in them.  The outages end 0.5 s after
-the 60 s checkpoint, so the fix at 60 s is withheld (as the runner's outage schedule does).  GNSS
-from the simulator (1 Hz, 1 m horizontal noise), no latency.  IMU: preset ``mti`` at 100 Hz
-(``consumer`` was tried: with the schema's default noise figures the plain filter is
-inconsistent there already before the outages, gate rejections and resets with GNSS on, so the
-comparison would measure that and not the aiding; see the report of this file's author).
+**The drive.**  Pisa, 2012-06-15 (WMM declination 2.0 deg E, dip 59.9 deg), 355 s.  30 s at rest
+(static alignment), then 75 s with GNSS, 300 deg of turns both ways and speed changes (heading,
+biases), a first 60 s outage (S-bend, a 90 deg corner at 11 m/s, bends at 16 m/s: 240 deg of
+turns, 880 m), 76 s with GNSS (240 deg of turns), a second 60 s outage (three 90 deg corners at
+10-15 m/s: 270 deg, 815 m), 40 s with GNSS and a stop.  The outages end 0.5 s after the 60 s
+checkpoint, so the fix at 60 s is withheld (as the runner's outage schedule does).  GNSS from the
+simulator (1 Hz, 1 m horizontal noise), no latency.  IMU: preset ``mti`` at 100 Hz.  (``consumer``
+was tried: with the schema's current default noise figures for it, its preset's datasheet
+densities, the plain filter is already inconsistent before the outages, with gate rejections and
+re-acquisition resets while GNSS is on, so the comparison would measure that, not the aiding.)
 
 **Statistics.**  Each claim is judged on 6 seeds x 2 outages = 12 outages, each run three times on
 the *same* simulated data (same seed: identical IMU, AHRS and odometer samples, checked), without
 aiding, with the odometer, with the AHRS yaw: a paired comparison.  A single outage's error is
 the length of a random vector (0.6 to 13 m over 16 seeds for the plain filter), so a per-outage
-"half" is no claim anyone could hold; the RMS over the 12 outages is, and its sampling spread is
-small next to the factor 2 claimed (over 16 seeds, the 6-seed ratios have a 5-95 % range of about
-+-0.13 around their median).  Heading bounds are per outage (the claim says "stays").
+"half" is no claim anyone could hold; the RMS over the 12 outages is.  Its spread, measured over
+16 seeds (6-seed sets drawn from them): the odometer/plain ratio of the 60 s error 0.86 median,
+0.72-0.97 (5-95 %); of the maximum over the outage 0.64, 0.46-0.80.  Heading bounds are per
+outage (the claim says "stays"): 12 outages, each with 240-270 deg of turns.
 
 Errors are recomputed here from ``solution_<imu>-ins15.csv`` and ``reference.csv`` with pymap3d
 (and cross-checked against ``metrics.json``); the declination of the AHRS check comes from
@@ -43,7 +45,6 @@ pygeomag directly.
 
 import hashlib
 import json
-import math
 from dataclasses import dataclass
 from datetime import datetime, timezone
 
@@ -62,8 +63,6 @@ T0_UTC = datetime(2012, 6, 15, 10, 0, 0, tzinfo=timezone.utc)
 START = {"lat_deg": 43.70, "lon_deg": 10.40, "alt_hae_m": 50.0, "heading_deg": 30.0}
 WAIT_S = 30.0
 OUTAGE_LENGTH_S = 60.0
-#: [start_s, end_s) from the run start; each ends 0.5 s after its 60 s checkpoint
-OUTAGES_S = ((115.0, 175.5), (252.0, 312.5))
 #: the AHRS yaw accuracy the scenario states (the schema's default, written out)
 AHRS_YAW_SIGMA_DEG = 3.0
 #: [imu.odometer] of the simulated wheel speed (the schema's defaults, written out)
@@ -76,9 +75,22 @@ CONFIGS = {
     "ahrs_yaw": {"ahrs_aiding": "yaw", "ahrs_yaw_sigma_deg": AHRS_YAW_SIGMA_DEG},
 }
 
-SEGMENTS = [
+
+@dataclass(frozen=True)
+class DriveSpec:
+    """A simulated drive: its segments, its outages ``[start_s, end_s)`` from the run start (each
+    ending 0.5 s after its 60 s checkpoint) and what the truth must show inside each outage."""
+
+    segments: tuple
+    outages_s: tuple
+    min_speed_mps: float
+    max_speed_mps: float
+    min_turning_deg: float
+
+
+WINDING = DriveSpec(segments=(
     ("wait", dict(duration_s=WAIT_S)),
-    # with GNSS: 85 s, turns both ways, speed changes
+    # with GNSS: 75 s of driving, 300 deg of turns both ways, speed changes
     ("accelerate", dict(speed_mps=15.0, accel_mps2=1.5)),
     ("straight", dict(duration_s=10.0)),
     ("turn", dict(angle_deg=90.0, radius_m=80.0)),
@@ -124,7 +136,36 @@ SEGMENTS = [
     ("straight", dict(duration_s=25.0)),
     ("stop", dict(decel_mps2=1.5)),
     ("wait", dict(duration_s=3.0)),
-]
+), outages_s=((115.0, 175.5), (252.0, 312.5)), min_speed_mps=10.0, max_speed_mps=16.0, min_turning_deg=200.0)
+
+SWEEPING = DriveSpec(segments=(
+    ("wait", dict(duration_s=WAIT_S)),
+    # with GNSS: 70 s of driving, 300 deg of turns both ways
+    ("accelerate", dict(speed_mps=15.0, accel_mps2=1.5)),
+    ("straight", dict(duration_s=15.0)),
+    ("turn", dict(angle_deg=90.0, radius_m=80.0)),
+    ("straight", dict(duration_s=10.0)),
+    ("turn", dict(angle_deg=-90.0, radius_m=80.0)),
+    ("accelerate", dict(speed_mps=12.0, accel_mps2=1.0)),
+    ("straight", dict(duration_s=10.0)),
+    ("turn", dict(angle_deg=-120.0, radius_m=60.0)),
+    # the outage (110-170 s): two long turns at 16 and 11 m/s
+    ("accelerate", dict(speed_mps=16.0, accel_mps2=1.0)),
+    ("straight", dict(duration_s=12.0)),
+    ("turn", dict(angle_deg=90.0, radius_m=90.0)),
+    ("straight", dict(duration_s=8.0)),
+    ("accelerate", dict(speed_mps=11.0, accel_mps2=1.0)),
+    ("turn", dict(angle_deg=100.0, radius_m=50.0)),
+    ("accelerate", dict(speed_mps=15.0, accel_mps2=1.0)),
+    ("straight", dict(duration_s=10.0)),
+    # with GNSS to the end
+    ("turn", dict(angle_deg=-90.0, radius_m=70.0)),
+    ("straight", dict(duration_s=15.0)),
+    ("stop", dict(decel_mps2=1.5)),
+    ("wait", dict(duration_s=3.0)),
+), outages_s=((110.0, 170.5),), min_speed_mps=11.0, max_speed_mps=16.0, min_turning_deg=180.0)
+
+DRIVES = {"winding": WINDING, "sweeping": SWEEPING}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -143,11 +184,11 @@ def _inline(table):
     return "{ %s }" % ", ".join("%s = %s" % (k, _toml_value(v)) for k, v in table.items())
 
 
-def scenario_text(seed, ins15_keys):
-    """The scenario of one run: the drive above, one simulated IMU running ins15 with ``ins15_keys``."""
-    segments = ",\n".join("  %s" % _inline(dict(kind=kind, **keys)) for kind, keys in SEGMENTS)
+def scenario_text(spec, seed, ins15_keys):
+    """The scenario of one run: drive ``spec``, one simulated IMU running ins15 with ``ins15_keys``."""
+    segments = ",\n".join("  %s" % _inline(dict(kind=kind, **keys)) for kind, keys in spec.segments)
     ins15 = "\n".join("  %s = %s" % (k, _toml_value(v)) for k, v in ins15_keys.items())
-    outages = "\n".join("[[outage]]\nstart_s = %r\nend_s = %r" % (a, b) for a, b in OUTAGES_S)
+    outages = "\n".join("[[outage]]\nstart_s = %r\nend_s = %r" % (a, b) for a, b in spec.outages_s)
     return f"""
 [run]
 name = "aiding_outages"
@@ -222,7 +263,7 @@ def wrap_deg(angle_deg):
     return (np.asarray(angle_deg) + 180.0) % 360.0 - 180.0
 
 
-def outage_errors(sol, ref, t0_s):
+def outage_errors(sol, ref, t0_s, outages_s):
     """:class:`OutageErrors` of each outage, from the solution and reference columns (pymap3d)."""
     i, j = _matched(sol, ref)
     t = ref["t_s"][j] - t0_s
@@ -233,7 +274,7 @@ def outage_errors(sol, ref, t0_s):
     speed = (np.hypot(sol["vel_north_mps"][i], sol["vel_east_mps"][i])
              - np.hypot(ref["vel_north_mps"][j], ref["vel_east_mps"][j]))
     out = []
-    for start_s, _end_s in OUTAGES_S:
+    for start_s, _end_s in outages_s:
         inside = (t >= start_s - 1e-6) & (t <= start_s + OUTAGE_LENGTH_S + 1e-6)
         before = (t >= start_s - 15.0) & (t < start_s)
         k = int(np.argmin(np.abs(t - (start_s + OUTAGE_LENGTH_S))))
@@ -250,30 +291,37 @@ def outage_errors(sol, ref, t0_s):
 
 @pytest.fixture(scope="module")
 def drives(tmp_path_factory):
-    """``{(config, seed): Drive}`` for every configuration and seed (18 runs through the runner)."""
+    """``{(drive, config, seed): Drive}`` for every drive, configuration and seed (36 runs through the runner)."""
     root = tmp_path_factory.mktemp("aiding_outages")
     out = {}
-    for seed in SEEDS:
-        for config, keys in CONFIGS.items():
-            folder = root / ("%s_%d" % (config, seed))
-            folder.mkdir()
-            path = folder / "scenario.toml"
-            path.write_text(scenario_text(seed, keys))
-            run_dir = folder / "run"
-            run_dir.mkdir()
-            result = run_scenario(load_scenario(path), run_dir)
-            sol = read_solution_csv(run_dir / "solution_imu-ins15.csv", strict=True).columns
-            ref = read_reference_csv(run_dir / "reference.csv", strict=True).columns
-            info = json.loads((run_dir / "run.json").read_text())
-            out[(config, seed)] = Drive(
-                outages=outage_errors(sol, ref, info["t0_s"]), ins15_stats=info["stats"]["ins15"]["imu"],
-                checkpoints=result.metrics["checkpoints"],
-                imu_digest=hashlib.sha256((run_dir / "imu_imu.csv").read_bytes()).hexdigest(), folder=run_dir)
+    for name, spec in DRIVES.items():
+        for seed in SEEDS:
+            for config, keys in CONFIGS.items():
+                folder = root / ("%s_%s_%d" % (name, config, seed))
+                folder.mkdir()
+                path = folder / "scenario.toml"
+                path.write_text(scenario_text(spec, seed, keys))
+                run_dir = folder / "run"
+                run_dir.mkdir()
+                result = run_scenario(load_scenario(path), run_dir)
+                sol = read_solution_csv(run_dir / "solution_imu-ins15.csv", strict=True).columns
+                ref = read_reference_csv(run_dir / "reference.csv", strict=True).columns
+                info = json.loads((run_dir / "run.json").read_text())
+                out[(name, config, seed)] = Drive(
+                    outages=outage_errors(sol, ref, info["t0_s"], spec.outages_s),
+                    ins15_stats=info["stats"]["ins15"]["imu"], checkpoints=result.metrics["checkpoints"],
+                    imu_digest=hashlib.sha256((run_dir / "imu_imu.csv").read_bytes()).hexdigest(), folder=run_dir)
     return out
 
 
+def runs(drives, config):
+    """``(drive name, seed, Drive)`` of one configuration, in a fixed order."""
+    return [(name, seed, drives[(name, config, seed)]) for name in DRIVES for seed in SEEDS]
+
+
 def _pooled(drives, config, field):
-    return np.array([getattr(o, field) for seed in SEEDS for o in drives[(config, seed)].outages])
+    """``field`` of every outage of every drive and seed of ``config`` (one array, fixed order)."""
+    return np.array([getattr(o, field) for _name, _seed, d in runs(drives, config) for o in d.outages])
 
 
 def rms(values):
@@ -306,25 +354,24 @@ class AhrsYaw:
 
 @pytest.fixture(scope="module")
 def ahrs_yaw(drives):
-    """``{seed: AhrsYaw}`` from each seed's IMU log (the AHRS angles in the device's convention)."""
+    """``{(drive, seed): AhrsYaw}`` from each IMU log (the AHRS angles in the device's convention)."""
     decl = declination_deg(START["lat_deg"], START["lon_deg"], START["alt_hae_m"], T0_UTC)
     out = {}
-    for seed in SEEDS:
-        run_dir = drives[("plain", seed)].folder
-        info = json.loads((run_dir / "run.json").read_text())
+    for name, seed, drive in runs(drives, "plain"):
+        info = json.loads((drive.folder / "run.json").read_text())
         convention = info["settings"]["euler_conventions"]["imu"]
-        imu = read_imu_csv(run_dir / "imu_imu.csv", strict=True).columns
-        ref = read_reference_csv(run_dir / "reference.csv", strict=True).columns
+        imu = read_imu_csv(drive.folder / "imu_imu.csv", strict=True).columns
+        ref = read_reference_csv(drive.folder / "reference.csv", strict=True).columns
         assert np.allclose(imu["t_s"], ref["t_s"], rtol=0.0, atol=1e-5)  # one 100 Hz grid
         # NWU-reported ZYX angles of an attitude have the NED yaw negated (THESIS.md section 1)
         yaw_ned_deg = np.degrees(imu["yaw_rad"]) * (-1.0 if convention == "nwu" else 1.0)
         err = wrap_deg(yaw_ned_deg + decl - ref["yaw_deg"])
         t = ref["t_s"] - info["t0_s"]
         rest = (t >= 5.0) & (t < WAIT_S)
-        inside = [(t >= a) & (t <= a + OUTAGE_LENGTH_S) for a, _b in OUTAGES_S]
-        out[seed] = AhrsYaw(rest_mean_deg=float(np.mean(err[rest])),
-                            outage_rms_deg=tuple(rms(err[m]) for m in inside),
-                            outage_max_deg=tuple(float(np.abs(err[m]).max()) for m in inside))
+        inside = [(t >= a) & (t <= a + OUTAGE_LENGTH_S) for a, _b in DRIVES[name].outages_s]
+        out[(name, seed)] = AhrsYaw(rest_mean_deg=float(np.mean(err[rest])),
+                                    outage_rms_deg=tuple(rms(err[m]) for m in inside),
+                                    outage_max_deg=tuple(float(np.abs(err[m]).max()) for m in inside))
     return out
 
 
@@ -332,44 +379,49 @@ def ahrs_yaw(drives):
 # the drive is a fair test
 # ---------------------------------------------------------------------------------------------
 
-def test_the_drive_has_turns_and_road_speeds_in_each_outage(drives):
-    ref = read_reference_csv(drives[("plain", SEEDS[0])].folder / "reference.csv").columns
-    t = ref["t_s"] - ref["t_s"][0]
-    speed = np.hypot(ref["vel_north_mps"], ref["vel_east_mps"])
-    yaw = np.unwrap(np.radians(ref["yaw_deg"]))
-    assert np.all(speed[t < WAIT_S - 0.5] < 1e-6)  # at rest for the alignment
-    for start_s, _end_s in OUTAGES_S:
-        inside = (t >= start_s) & (t <= start_s + OUTAGE_LENGTH_S)
-        assert 10.0 - 1e-6 <= speed[inside].min() and speed[inside].max() <= 16.0 + 1e-6
-        turned_deg = np.degrees(np.sum(np.abs(np.diff(yaw[inside]))))
-        assert turned_deg > 200.0
+def test_each_drive_has_turns_and_road_speeds_in_each_outage(drives):
+    for name, spec in DRIVES.items():
+        ref = read_reference_csv(drives[(name, "plain", SEEDS[0])].folder / "reference.csv").columns
+        t = ref["t_s"] - ref["t_s"][0]
+        speed = np.hypot(ref["vel_north_mps"], ref["vel_east_mps"])
+        yaw = np.unwrap(np.radians(ref["yaw_deg"]))
+        assert np.all(speed[t < WAIT_S - 0.5] < 1e-6)  # at rest for the alignment
+        for start_s, _end_s in spec.outages_s:
+            inside = (t >= start_s) & (t <= start_s + OUTAGE_LENGTH_S)
+            assert spec.min_speed_mps - 1e-6 <= speed[inside].min(), (name, start_s)
+            assert speed[inside].max() <= spec.max_speed_mps + 1e-6, (name, start_s)
+            turned_deg = np.degrees(np.sum(np.abs(np.diff(yaw[inside]))))
+            assert turned_deg > spec.min_turning_deg, (name, start_s, turned_deg)
 
 
 def test_each_seed_feeds_the_three_filters_the_same_samples_and_each_aiding_is_used(drives):
-    for seed in SEEDS:
-        digests = {drives[(c, seed)].imu_digest for c in CONFIGS}
-        assert len(digests) == 1, "seed %d: the configurations did not see the same simulated IMU" % seed
-        plain, odo, ahrs = (drives[(c, seed)].ins15_stats for c in CONFIGS)
-        assert plain["odometer_updates"] == 0 and plain["attitude_updates"] == 0
-        # every constraint epoch while moving (10 Hz, about 320 s) also takes the wheel speed
-        assert odo["odometer_updates"] == odo["nhc_updates"] > 3000
-        assert ahrs["attitude_updates"] > 250  # the 1 s AHRS grid, over the ~320 s after the first heading
+    for name in DRIVES:
+        for seed in SEEDS:
+            digests = {drives[(name, c, seed)].imu_digest for c in CONFIGS}
+            assert len(digests) == 1, "%s, seed %d: the configurations did not see the same simulated IMU" % (
+                name, seed)
+            plain, odo, ahrs = (drives[(name, c, seed)].ins15_stats for c in CONFIGS)
+            assert plain["odometer_updates"] == 0 and plain["attitude_updates"] == 0
+            # every constraint epoch while moving (10 Hz, 170 s or more) also takes the wheel speed
+            assert odo["odometer_updates"] == odo["nhc_updates"] > 1700
+            # the 1 s AHRS grid from the first sample on, less the gate's rejections
+            assert ahrs["attitude_updates"] > 150
 
 
 def test_the_plain_filter_has_converged_before_each_outage(drives):
     """GNSS on: no resets, no gate rejections, position and heading close to the truth in the 15 s
     before each outage; the checkpoints of metrics.json are the errors computed here."""
-    for seed in SEEDS:
-        drive = drives[("plain", seed)]
-        assert drive.ins15_stats["resets"] == 0 and drive.ins15_stats["gate_rejections"] == 0
+    for name, seed, drive in runs(drives, "plain"):
+        assert drive.ins15_stats["resets"] == 0 and drive.ins15_stats["gate_rejections"] == 0, (name, seed)
         for k, o in enumerate(drive.outages):
-            assert o.before_horizontal_max_m < 3.0, (seed, k, o)
-            assert o.before_heading_max_deg < 1.5, (seed, k, o)
-        for config in CONFIGS:
-            got = sorted((c["outage_index"], c["horizontal_m"]) for c in drives[(config, seed)].checkpoints)
-            assert [k for k, _h in got] == [0, 1]
-            mine = [o.end_horizontal_m for o in drives[(config, seed)].outages]
-            assert [h for _k, h in got] == pytest.approx(mine, abs=1e-3)
+            assert o.before_horizontal_max_m < 3.0, (name, seed, k, o)
+            assert o.before_heading_max_deg < 1.5, (name, seed, k, o)
+    for config in CONFIGS:
+        for name, seed, drive in runs(drives, config):
+            got = sorted((c["outage_index"], c["horizontal_m"]) for c in drive.checkpoints)
+            assert [k for k, _h in got] == list(range(len(DRIVES[name].outages_s)))
+            mine = [o.end_horizontal_m for o in drive.outages]
+            assert [h for _k, h in got] == pytest.approx(mine, abs=1e-3), (name, config, seed)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -377,13 +429,14 @@ def test_the_plain_filter_has_converged_before_each_outage(drives):
 # ---------------------------------------------------------------------------------------------
 
 def _drift_table(drives, field):
-    return "; ".join("s%d: %s" % (seed, ", ".join(
+    return "; ".join("%s s%d: %s" % (name, seed, ", ".join(
         "%.1f->%.1f" % (getattr(p, field), getattr(q, field))
-        for p, q in zip(drives[("plain", seed)].outages, drives[("odometer", seed)].outages))) for seed in SEEDS)
+        for p, q in zip(drive.outages, drives[(name, "odometer", seed)].outages)))
+        for name, seed, drive in runs(drives, "plain"))
 
 
 def test_odometer_aiding_halves_the_60_s_outage_drift(drives):
-    """Claim (A): RMS over the 12 outages of the horizontal error 60 s in, and of its maximum over
+    """Claim (A): RMS over the 18 outages of the horizontal error 60 s in, and of its maximum over
     the outage, with the odometer <= half that without."""
     end_plain, end_odo = rms(_pooled(drives, "plain", "end_horizontal_m")), rms(_pooled(drives, "odometer",
                                                                                        "end_horizontal_m"))
@@ -423,42 +476,57 @@ def test_odometer_aiding_removes_the_speed_error_not_the_heading_error(drives):
 
 def _ahrs_summary(ahrs_yaw):
     rest = [a.rest_mean_deg for a in ahrs_yaw.values()]
-    rms_all = [r for a in ahrs_yaw.values() for r in a.outage_rms_deg]
-    max_all = [m for a in ahrs_yaw.values() for m in a.outage_max_deg]
-    return ("the simulated AHRS's own true-yaw error: at rest %+.1f..%+.1f deg (mean per seed), in the outages "
-            "RMS %.1f..%.1f deg, max %.1f deg" % (min(rest), max(rest), min(rms_all), max(rms_all), max(max_all)))
+    parts = []
+    for name, spec in DRIVES.items():
+        for k in range(len(spec.outages_s)):
+            rms_k = [ahrs_yaw[(name, seed)].outage_rms_deg[k] for seed in SEEDS]
+            max_k = [ahrs_yaw[(name, seed)].outage_max_deg[k] for seed in SEEDS]
+            parts.append("%s outage %d: RMS %.1f..%.1f deg, max %.1f deg" % (name, k, min(rms_k), max(rms_k),
+                                                                            max(max_k)))
+    return ("the simulated AHRS's own true-yaw error: at rest %+.1f..%+.1f deg (mean per seed); %s"
+            % (min(rest), max(rest), "; ".join(parts)))
 
 
 def test_the_simulated_ahrs_yaw_meets_the_stated_accuracy_at_rest(ahrs_yaw):
-    """At rest the AHRS yaw is the magnetometer's heading: its mean error is within the stated 3 deg
-    (the gyro-bias residual of the Mahony filter's integral term; the declination is the same WMM's).
-    In the turns it is not (the numbers are in the messages below; the driving errors are what
-    claim B has to survive)."""
-    for seed, a in ahrs_yaw.items():
-        assert abs(a.rest_mean_deg) < AHRS_YAW_SIGMA_DEG, (seed, a)
+    """At rest the AHRS yaw is the magnetometer's heading: its mean error (after 5 s) is within the
+    stated 3 deg (measured: 2.1 deg at worst).  In the turns it is not (the numbers are in the module
+    docstring and the messages below): those driving errors are what claim B has to survive."""
+    for key, a in ahrs_yaw.items():
+        assert abs(a.rest_mean_deg) < AHRS_YAW_SIGMA_DEG, (key, a)
+
+
+def _aided_heading_table(drives):
+    return "; ".join("%s s%d: %s" % (name, seed, ", ".join(
+        "%.2f (%.2f without)" % (o.heading_max_deg, p.heading_max_deg)
+        for o, p in zip(drive.outages, drives[(name, "plain", seed)].outages)))
+        for name, seed, drive in runs(drives, "ahrs_yaw"))
 
 
 def test_ahrs_yaw_aiding_keeps_the_heading_within_the_stated_accuracy_through_each_outage(drives, ahrs_yaw):
     """Claim (B), first part: with ``ahrs_aiding = "yaw"`` the heading error stays within
-    ``ahrs_yaw_sigma_deg`` at every epoch of every outage (12 outages), and below the AHRS's own
+    ``ahrs_yaw_sigma_deg`` at every epoch of every outage (18 outages), and below the AHRS's own
     error (RMS, per outage): the filter does better than its aiding source."""
-    worst = max(((o.heading_max_deg, seed, k) for seed in SEEDS
-                 for k, o in enumerate(drives[("ahrs_yaw", seed)].outages)))
+    for name, seed, drive in runs(drives, "ahrs_yaw"):
+        for k, o in enumerate(drive.outages):
+            assert o.heading_rms_deg < ahrs_yaw[(name, seed)].outage_rms_deg[k], (name, seed, k, o)
+    worst = max((o.heading_max_deg, name, seed, k) for name, seed, drive in runs(drives, "ahrs_yaw")
+                for k, o in enumerate(drive.outages))
+    beyond = sum(o.heading_max_deg > AHRS_YAW_SIGMA_DEG for o in
+                 (o for _n, _s, drive in runs(drives, "ahrs_yaw") for o in drive.outages))
     assert worst[0] <= AHRS_YAW_SIGMA_DEG, (
-        "with AHRS-yaw aiding the heading error reaches %.2f deg (seed %d, outage %d), beyond the stated "
-        "%.1f deg; %s" % (worst[0], worst[1], worst[2], AHRS_YAW_SIGMA_DEG, _ahrs_summary(ahrs_yaw)))
-    for seed in SEEDS:
-        for k, o in enumerate(drives[("ahrs_yaw", seed)].outages):
-            assert o.heading_rms_deg < ahrs_yaw[seed].outage_rms_deg[k], (seed, k, o, ahrs_yaw[seed])
+        "with AHRS-yaw aiding the heading error leaves the stated %.1f deg in %d of %d outages, up to %.2f deg "
+        "(%s drive, seed %d, outage %d); maximum heading error per outage with the aiding: %s; %s"
+        % (AHRS_YAW_SIGMA_DEG, beyond, len(_pooled(drives, "ahrs_yaw", "heading_max_deg")), worst[0], worst[1],
+           worst[2], worst[3], _aided_heading_table(drives), _ahrs_summary(ahrs_yaw)))
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: AHRS-yaw aiding makes the ins15 heading worse on this drive (pooled RMS heading error "
-    "about 0.8 deg with it, 0.5 deg without, 6 seeds x 2 outages): the simulated AHRS yaw is off by "
-    "4.2 deg RMS (up to ~10 deg) in and after the turns, time-correlated, while the filter takes it every "
-    "1 s as white noise of ahrs_yaw_sigma_deg = 3 deg; with 10 deg it is about 0.43 deg"))
+    "measured: AHRS-yaw aiding makes the ins15 heading worse on this drive, pooled RMS heading error 0.78 deg "
+    "with it and 0.42 deg without (6 seeds x 2 outages; 1.46 vs 0.82 deg for the per-outage maxima): the "
+    "simulated AHRS yaw is off by 4-10 deg RMS in the outages, correlated over the turns, and the filter takes "
+    "it every 1 s as white noise of ahrs_yaw_sigma_deg = 3 deg (with 10 deg: 0.43 deg, still no better)"))
 def test_ahrs_yaw_aiding_gives_a_better_heading_than_no_aiding(drives, ahrs_yaw):
-    """Claim (B), second part: the pooled RMS heading error over the outages is smaller with the
+    """Claim (B), second part: the pooled RMS heading error over the 18 outages is smaller with the
     aiding than without."""
     plain = rms(_pooled(drives, "plain", "heading_rms_deg"))
     aided = rms(_pooled(drives, "ahrs_yaw", "heading_rms_deg"))

@@ -324,6 +324,11 @@ def _apply_fixes(cfg, icfg, st, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hi
         _count_gnss(ist, out, EI_POS_UPDATES)
         changed = True
         if icfg[IC_USE_VEL] == 0 or not vel_ok:
+            # positions only: consecutive fixes give the first heading
+            if f.course_from_positions(fcfg, fs, nom, P, n, scr[0], t, lat * DEG_RAD, lon * DEG_RAD,
+                                       math.sqrt(0.5 * (sn * sn + se * se)), hist) == f.OUT_HEADING_INIT:
+                if not math.isfinite(st[ES_T_HEADING]):
+                    st[ES_T_HEADING] = t
             continue
         svn = fix[o + FX_SIGV]
         sve = fix[o + FX_SIGV + 1]

@@ -56,6 +56,7 @@ from hybridnav.core._jit import jit
 from hybridnav.core.constants import RAD_DEG, STANDARD_GRAVITY_MPS2, WGS84_OMEGA_IE_RADPS
 from hybridnav.core.earth import earth_rate_n
 from hybridnav.core.ekf import ekf_update
+from hybridnav.core.frames import curvilinear_offset_from_geodetic
 from hybridnav.core.rotation import dcm_from_quat, euler_from_quat, quat_from_euler
 from hybridnav.core.status import STATUS_GATE_REJECTED, STATUS_OK
 from hybridnav.core.stream import ROW_ACC, ROW_ALT, ROW_ATT, ROW_LAT, ROW_LON, ROW_SIG, ROW_SIZE, ROW_T, ROW_UPDATE, ROW_VEL
@@ -84,7 +85,17 @@ FS_T_EPOCH = FS_EPOCH_OPEN + 1  # time of the last epoch opened
 FS_HIST_COUNT = FS_EPOCH_OPEN + 2  # epochs stored
 FS_HIST_CAP = FS_EPOCH_OPEN + 3  # epochs the history buffers hold
 FS_DECL = FS_EPOCH_OPEN + 4  # magnetic declination for the AHRS yaw [rad], east positive
-FS_SIZE = FS_EPOCH_OPEN + 5
+FS_PREV_FIX = FS_EPOCH_OPEN + 5  # 3: time [s], latitude, longitude [rad] of the course's anchor fix
+FS_SIZE = FS_EPOCH_OPEN + 8
+
+#: fixes give a course (course_from_positions) when at most this far apart [s] ...
+COURSE_MAX_DT_S = 5.0
+#: ... and further apart than this many sigmas of their difference (not noise) ...
+COURSE_NOISE_SIGMAS = 3.0
+#: ... and their mean velocity is set with at least this sigma [m/s] (the speed changes between)
+COURSE_VEL_SIGMA_MPS = 2.0
+#: sideslip allowance of a course taken for the heading [rad] (2 deg)
+SIDESLIP_RAD = 2.0 / RAD_DEG
 
 # filter settings (fcfg)
 FC_REANCHOR_M = 0  # re-anchor the offset origin beyond this [m]
@@ -233,6 +244,8 @@ def filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t_s, lat_deg, lon_deg
     fs[FS_HIST_COUNT] = 0.0
     fs[FS_EPOCH_OPEN] = 0.0
     fs[FS_T_EPOCH] = math.nan
+    for i in range(3):
+        fs[FS_PREV_FIX + i] = math.nan
     history_open(fcfg, fs, P, n, nom, phi, hist)
 
 
@@ -518,6 +531,43 @@ def update_gnss_position(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, lat_rad, lo
 
 
 @jit
+def course_from_positions(fcfg, fs, nom, P, n, dx, t, lat_rad, lon_rad, sigma_h, hist):
+    """Before the heading is known, for a fix without a velocity (positions only): the course and
+    mean velocity from an earlier fix, the anchor (:data:`FS_PREV_FIX`, at most
+    :data:`COURSE_MAX_DT_S` before: an older one is replaced by this fix), once the distance
+    from it is beyond the fixes' noise (``COURSE_NOISE_SIGMAS sqrt(2) sigma_h``) and their mean
+    speed passes ``FC_HEADING_SPEED_MPS``.  The heading is the course minus the mounting yaw,
+    its sigma that of the course (``atan(sqrt(2) sigma_h / distance)``) with the sideslip
+    allowance; the horizontal velocity is reset to the mean velocity (sigma
+    ``sqrt(2) sigma_h / dt``, at least :data:`COURSE_VEL_SIGMA_MPS`).  Returns
+    ``OUT_HEADING_INIT`` when the heading was set, else ``OUT_RESET_UNALIGNED`` (also when the
+    heading is known: nothing done)."""
+    if fs[FS_HEADING] == 1.0:
+        return OUT_RESET_UNALIGNED
+    t0 = fs[FS_PREV_FIX]
+    lat0 = fs[FS_PREV_FIX + 1]
+    lon0 = fs[FS_PREV_FIX + 2]
+    dt = t - t0
+    if not (math.isfinite(dt) and 0.0 < dt <= COURSE_MAX_DT_S):
+        fs[FS_PREV_FIX] = t
+        fs[FS_PREV_FIX + 1] = lat_rad
+        fs[FS_PREV_FIX + 2] = lon_rad
+        return OUT_RESET_UNALIGNED
+    h = nom[k.NOM_ORIGIN + 2]
+    dn, de, _dd = curvilinear_offset_from_geodetic(lat_rad, lon_rad, h, lat0, lon0, h)
+    dist = math.sqrt(dn * dn + de * de)
+    if dist < COURSE_NOISE_SIGMAS * math.sqrt(2.0) * sigma_h or dist / dt < fcfg[FC_HEADING_SPEED_MPS]:
+        return OUT_RESET_UNALIGNED
+    sig_v = max(math.sqrt(2.0) * sigma_h / dt, COURSE_VEL_SIGMA_MPS)
+    reset_block(fcfg, fs, nom, P, n, dx, k.VEL, dn / dt - nom[k.NOM_VEL], de / dt - nom[k.NOM_VEL + 1], 0.0,
+                sig_v * sig_v, sig_v * sig_v, P[(k.VEL + 2) * n + k.VEL + 2], hist)
+    a = math.atan2(math.sqrt(2.0) * sigma_h, dist)
+    set_heading(fs, nom, P, n, math.atan2(de, dn) - fcfg[FC_HEADING_OFFSET_RAD],
+                math.sqrt(a * a + SIDESLIP_RAD * SIDESLIP_RAD))
+    return OUT_HEADING_INIT
+
+
+@jit
 def drop_last_row(z, H, R, m, n):
     """Remove the last row of a filled ``(z, H, R)`` of ``m`` rows (``R`` diagonal): ``m - 1`` rows."""
     mm = m - 1
@@ -554,8 +604,8 @@ def update_gnss_velocity(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, vn, ve, vd,
         if speed >= fcfg[FC_HEADING_SPEED_MPS]:
             sig_v = math.sqrt(sigma_n * sigma_n + sigma_e * sigma_e)
             a = math.atan2(sig_v, speed)
-            b = 2.0 / RAD_DEG
-            set_heading(fs, nom, P, n, math.atan2(ve, vn) - fcfg[FC_HEADING_OFFSET_RAD], math.sqrt(a * a + b * b))
+            set_heading(fs, nom, P, n, math.atan2(ve, vn) - fcfg[FC_HEADING_OFFSET_RAD],
+                        math.sqrt(a * a + SIDESLIP_RAD * SIDESLIP_RAD))
             return OUT_HEADING_INIT, -1.0
         return OUT_RESET_UNALIGNED, -1.0
     if horizontal_only:

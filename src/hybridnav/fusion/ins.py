@@ -475,7 +475,18 @@ class Ins15Filter:
             parts = measurement.parts((c.sigma_horizontal_default_m,) * 2 + (c.sigma_down_default_m,),
                                       (c.vel_sigma_default_mps,) * 3, c.lever_arm_b_m, c.fix_sigma_floor_m,
                                       c.vel_sigma_floor_mps)
+            if not c.use_gnss_velocity:
+                parts = parts[:1]  # as the pipeline: the velocity is not used
             results = [self.update(p, t_s) for p in parts]
+            if len(parts) == 1:
+                # positions only: consecutive fixes give the first heading (as in the pipeline)
+                s = parts[0].sigma_ned_m
+                out = f.course_from_positions(self.fcfg, self.fs, self.nom, self.P, self.n, self.dx,
+                                              self.t_s if t_s is None else float(t_s), deg_to_rad(parts[0].lat_deg),
+                                              deg_to_rad(parts[0].lon_deg), math.sqrt(0.5 * (s[0] ** 2 + s[1] ** 2)),
+                                              self.history_buffers())
+                if out == f.OUT_HEADING_INIT:
+                    return UpdateResult("heading_init", None, 3)
             return results[0]
         t = self.t_s if t_s is None else float(t_s)
         h = self.history_buffers()

@@ -63,6 +63,7 @@ from pathlib import Path
 import numpy as np
 
 from hybridnav.core._jit import ENABLED as JIT_ENABLED
+from hybridnav.io.imu_units import IMU_CANONICAL, IMU_STEMS, IMU_UNITS, check_imu_mapping
 from hybridnav.core.constants import (
     deg_to_rad,
     degps_to_radps,
@@ -247,26 +248,6 @@ SOLUTION_CSV = CsvFormat(
 
 FORMATS = {"imu": IMU_CSV, "gnss": GNSS_CSV, "reference": REFERENCE_CSV, "solution": SOLUTION_CSV}
 
-#: The quantities of a generic IMU CSV and the units :func:`iter_imu_csv` reads each in (the
-#: first is SI, the unit of the canonical names of :data:`IMU_CSV`): a column is named
-#: ``<stem>_<unit>`` (``acc_x_g``), or mapped by the caller with the unit given per quantity.
-IMU_UNITS = {
-    "time": ("s", "ms", "us"),
-    "acc": ("mps2", "g"),
-    "gyro": ("radps", "degps"),
-    "mag": ("ut", "gauss", "nt"),
-    "angles": ("rad", "deg"),
-    "speed": ("mps", "kmph"),
-}
-#: Per quantity, the stems of its columns (one per axis).
-_IMU_STEMS = {
-    "time": ("t",),
-    "acc": ("acc_x", "acc_y", "acc_z"),
-    "gyro": ("gyro_x", "gyro_y", "gyro_z"),
-    "mag": ("mag_x", "mag_y", "mag_z"),
-    "angles": ("roll", "pitch", "yaw"),
-    "speed": ("speed",),
-}
 #: Per (quantity, unit), the named converter to SI (an SI unit has none: its values are kept as read).
 _IMU_TO_SI = {
     ("time", "ms"): ms_to_s, ("time", "us"): us_to_s,
@@ -278,11 +259,9 @@ _IMU_TO_SI = {
 }
 #: Quantities every generic IMU CSV has (all their axes), whose values must be finite.
 _IMU_KEY_QUANTITIES = ("time", "acc", "gyro")
-#: Canonical column -> quantity (None: ``counter``, unit-less), and column name -> (quantity, unit, canonical).
-_IMU_CANONICAL = {stem + "_" + IMU_UNITS[q][0]: q for q, stems in _IMU_STEMS.items() for stem in stems}
-_IMU_CANONICAL["counter"] = None
+#: column name -> (quantity, unit, canonical)
 _IMU_BY_NAME = {stem + "_" + unit: (q, unit, stem + "_" + IMU_UNITS[q][0])
-                for q, stems in _IMU_STEMS.items() for stem in stems for unit in IMU_UNITS[q]}
+                for q, stems in IMU_STEMS.items() for stem in stems for unit in IMU_UNITS[q]}
 
 
 class CsvTable:
@@ -536,29 +515,10 @@ class _ImuMapping:
     """
 
     def __init__(self, columns, units, time_offset_s, path):
-        self.units = dict(units or {})
-        for quantity, unit in self.units.items():
-            if quantity not in IMU_UNITS:
-                raise FormatError("units: unknown quantity %r (the quantities are %s)"
-                                  % (quantity, ", ".join(IMU_UNITS)), path)
-            if not isinstance(unit, str) or unit not in IMU_UNITS[quantity]:
-                raise FormatError("units[%r] is %r: not a unit of %s (allowed: %s)"
-                                  % (quantity, unit, quantity, ", ".join(IMU_UNITS[quantity])), path)
-        self.columns = {}
-        given = {}  # header name -> canonical name
-        for canonical, name in dict(columns or {}).items():
-            if canonical not in _IMU_CANONICAL:
-                raise FormatError("columns: %r is not a canonical IMU column (the keys are %s; a mapped "
-                                  "column's unit goes in units)" % (canonical, ", ".join(_IMU_CANONICAL)), path)
-            if not isinstance(name, str) or not name.strip():
-                raise FormatError("columns[%r] is %r: expected a column name of the file's header"
-                                  % (canonical, name), path)
-            name = name.strip()  # as the reader strips the header's names
-            if name in given:
-                raise FormatError("columns: header column %r is given for both %s and %s"
-                                  % (name, given[name], canonical), path, None, name)
-            given[name] = canonical
-            self.columns[canonical] = name
+        try:
+            self.units, self.columns = check_imu_mapping(columns, units)
+        except ValueError as exc:
+            raise FormatError(str(exc), path) from None
         self.time_offset_s = float(time_offset_s)
         if not math.isfinite(self.time_offset_s):
             raise ValueError("time_offset_s must be finite, not %r" % (time_offset_s,))
@@ -587,7 +547,7 @@ class _ImuLayout:
         sources = []  # (output name, quantity or None, unit or None, header index)
         for j, name in enumerate(header):
             if name in mapped:
-                quantity = _IMU_CANONICAL[mapped[name]]
+                quantity = IMU_CANONICAL[mapped[name]]
                 unit = None if quantity is None else mapping.units.get(quantity, IMU_UNITS[quantity][0])
                 sources.append((mapped[name], quantity, unit, j))
             elif name in _IMU_BY_NAME:
@@ -617,7 +577,7 @@ class _ImuLayout:
             source_of[out] = j
         for quantity in _IMU_KEY_QUANTITIES:
             unit = unit_of.get(quantity, (IMU_UNITS[quantity][0],))[0]
-            for stem in _IMU_STEMS[quantity]:
+            for stem in IMU_STEMS[quantity]:
                 if stem + "_" + IMU_UNITS[quantity][0] not in source_of:
                     raise FormatError(
                         "missing required column %r (an IMU CSV has t, acc_x/y/z and gyro_x/y/z, each "

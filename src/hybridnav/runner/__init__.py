@@ -13,7 +13,7 @@ import importlib
 _HOMES = {
     "apply_overrides": "overrides", "load_scenario_for_run": "overrides",
     "RUN_INFO_FORMAT": "run", "RunResult": "run", "dead_reckoning_windows": "run", "drift_table": "run",
-    "outage_schedule": "run", "run_scenario": "run", "simulate_scenario": "run",
+    "outage_schedule": "run", "run_scenario": "run", "simulate_scenario": "run", "simulated_inputs": "run",
     "RunError": "sources",
 }
 

@@ -94,8 +94,11 @@ def outage_schedule(first_epoch_s, last_epoch_s, first_start_after_first_epoch_s
     return out
 
 
-def _sim_inputs(scenario):
-    """Simulate the scenario: SimResult."""
+def simulated_inputs(scenario):
+    """The simulated sources of a scenario with a ``[trajectory]``: the
+    :class:`hybridnav.sim.simulate.SimResult` (truth, each IMU's samples, the receiver's NMEA text)
+    that :func:`hybridnav.runner.sources.imu_source` and :func:`~hybridnav.runner.sources.read_gnss`
+    read; ScenarioError for a route that cannot be built."""
     traj = scenario.trajectory
     imus = {imu.name: (imu.preset, imu.nominal_rate_hz) for imu in scenario.imus}
     odometers = {imu.name: (imu.odometer.noise_mps, imu.odometer.scale_error) for imu in scenario.imus}
@@ -385,7 +388,7 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
     stats = result.stats
     sim = None
     if scenario.simulated:
-        sim = _sim_inputs(scenario)
+        sim = simulated_inputs(scenario)
         scenario.validate_against_duration(float(sim.truth.t_s[-1]))
     gnss = read_gnss(scenario, sim)
     for key, entry in gnss.stats:
@@ -460,6 +463,11 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
         stats["ins15"] = pstats["ins15"]
         for name, need in bounds.items():
             stats["ins15"][name]["smoother_bytes_bound"] = need
+        for name, st in pstats["ins15"].items():
+            if st["init_t_s"] is not None and st["heading_init_t_s"] is None:
+                result.notes.append("%s-ins15: the heading was never known (no GNSS velocity or course above "
+                                    "heading_speed_mps, no AHRS yaw): positions reset to the fixes, no constraint "
+                                    "applied" % name)
     for source in sources:
         key, entry = source.stats()
         if key is not None:
@@ -523,7 +531,7 @@ def simulate_scenario(scenario, out_dir):
                                                              "has no [trajectory] table (its sources are log files)")])
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    sim = _sim_inputs(scenario)
+    sim = simulated_inputs(scenario)
     scenario.validate_against_duration(float(sim.truth.t_s[-1]))
     files = []
     for imu in scenario.imus:
