@@ -68,7 +68,7 @@ def test_after_each_fix_has_arrived_the_rows_are_the_whole_log_runs(runs, name):
     t = s[:, ROW_T]
     pending = np.zeros(len(t), dtype=bool)
     for stamp in stamps:
-        pending |= (t >= stamp - delay - 1e-9) & (t < stamp)
+        pending |= (t >= stamp - delay) & (t <= stamp)  # a sample at the stamp comes before the fix
     assert (~pending).sum() > 0.3 * len(t)
     cols = [c for c in range(s.shape[1]) if c != ROW_UPDATE]
     np.testing.assert_array_equal(s[~pending][:, cols], b[~pending][:, cols])
@@ -91,7 +91,7 @@ def test_the_first_row_after_each_arrival_says_an_update_was_applied(runs, name)
     n_whole = int((b[:, ROW_UPDATE] == 1).sum())
     # every fix that updates (not in the dead-reckoning window) is announced by the first row
     # at or after its arrival, the last one excepted when no sample follows its arrival
-    announced = {int(np.searchsorted(t, stamp - 1e-9)) for stamp in stamps if stamp <= t_last}
+    announced = {int(np.searchsorted(t, stamp, side="right")) for stamp in stamps if stamp < t_last}
     assert flagged <= announced
     assert n_whole - 1 <= len(flagged) <= n_whole
     if name != "mti-ins15":
