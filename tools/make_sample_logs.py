@@ -4,7 +4,7 @@ The logs a user brings look like this: an IMU CSV with the device's own column n
 (time in milliseconds, specific force in g, rates in deg/s, the device's AHRS Euler angles in
 degrees) and the receiver's NMEA log.  They are made here by the project's simulator (a drive
 near Pisa with a consumer-grade MEMS IMU at 50 Hz and a 1 Hz receiver: 20 s parked, then two
-laps of a block with a straight between, about 170 s), written in those units, so that the two
+laps of a 120 m by 60 m block, 125 s in all), written in those units, so that the two
 scenarios reading them (``scenarios/vendor-csv-ins15.toml``: the strapdown INS on the raw
 columns; ``scenarios/vendor-csv-ahrs9.toml``: the seed's filters on the Euler columns) have a
 truth to be judged against (``reference.csv``).

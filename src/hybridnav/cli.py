@@ -263,18 +263,18 @@ def _choose_jit(scenario):
     in the command's own process (:func:`main`)."""
     if not _OWN_PROCESS:
         return
-    from hybridnav.core import _jit
+    from hybridnav.core._jit import cache_folder, disable, enabled
     from hybridnav.runner import warm
 
     try:
         interpreted, reason = warm.plan(scenario)
     except ValueError as exc:
         _fail(str(exc))
-    if not interpreted or not _jit.ENABLED:
+    if not interpreted or not enabled():
         return
     err = Console(stderr=True, highlight=False, soft_wrap=True)
     try:
-        _jit.disable()
+        disable()
     except RuntimeError:
         return  # kernels already loaded in this process: compile as usual
     if warm.jit_mode() == "never":
@@ -282,7 +282,7 @@ def _choose_jit(scenario):
     pid = warm.start_background_warmup()
     err.print("note: %s; this run is interpreted%s" % (
         reason, "" if pid is None else " while numba compiles in the background (pid %d, log %s)"
-        % (pid, os.path.join(_jit.CACHE_FOLDER, warm.LOG_FILE))), markup=False)
+        % (pid, os.path.join(cache_folder(), warm.LOG_FILE))), markup=False)
 
 
 def _run_with_progress(scenario, out, text, overrides):

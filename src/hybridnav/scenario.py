@@ -320,8 +320,12 @@ class FilterSettings(_Strict):
     @classmethod
     def _kind_means_models(cls, values):
         # kind = "ins15" without models: the strapdown filter alone (the older spelling)
-        if isinstance(values, dict) and values.get("kind") == "ins15" and "models" not in values:
-            values = dict(values, models=["ins15"])
+        if isinstance(values, dict) and values.get("kind") == "ins15":
+            if "models" not in values:
+                values = dict(values, models=["ins15"])
+            elif "ins15" not in values["models"]:
+                raise ValueError("kind = 'ins15' but models = %r has no 'ins15' (give models alone: kind is the "
+                                 "older spelling of models = ['ins15'])" % (values["models"],))
         return values
 
     @field_validator("models")
@@ -428,6 +432,11 @@ class Imu(_Strict):
             raise ValueError("time_offset_s = 'estimate' is only for format = 'raw_timetag' (a number here)")
         if self.format != "generic" and (self.columns or self.units):
             raise ValueError("columns and units are for format = 'generic' (a generic IMU CSV)")
+        if self.preset is not None and (any(self.mounting_deg) or any(self.misalignment_deg)
+                                        or self.time_offset_s != 0.0):
+            raise ValueError("a simulated IMU (preset) is aligned with the vehicle and on the GNSS clock: "
+                             "mounting_deg, misalignment_deg and time_offset_s are for IMU logs (write the logs with "
+                             "`hybridnav sim` and rotate or shift them to try these)")
         if self.format == "raw_timetag" and self.ahrs == "device":
             raise ValueError("ahrs = 'device': a raw log has no AHRS angles (use 'computed' or 'auto')")
         return self
@@ -488,7 +497,7 @@ class Gnss(_Strict):
     @model_validator(mode="after")
     def _file_for_file_source(self):
         if self.source == "file" and self.file is None:
-            raise ValueError("source = 'file' needs file = '<NMEA log or GNSS CSV>'")
+            raise ValueError("source = 'file' needs file = '<NMEA log, GNSS CSV, RTKLIB .pos or ROS bag>'")
         if self.source == "sim" and self.file is not None:
             raise ValueError("file is only for source = 'file' (source is 'sim')")
         if self.file is not None and self.file_kind is None:

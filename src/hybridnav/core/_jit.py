@@ -64,6 +64,16 @@ if ENABLED:
     CACHE_FOLDER = _use_stamped_cache_dir()
 
 
+def enabled():
+    """True while kernels are compiled (numba present, ``HYBRIDNAV_NO_JIT`` unset, not :func:`disable` d)."""
+    return ENABLED
+
+
+def cache_folder():
+    """The folder numba caches in (:data:`CACHE_FOLDER`; None when not compiling or not writable)."""
+    return CACHE_FOLDER
+
+
 def _marker(name):
     return os.path.join(CACHE_FOLDER, "warm-" + name) if CACHE_FOLDER is not None else None
 

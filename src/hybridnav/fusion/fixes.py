@@ -105,10 +105,12 @@ def judge_fix(fix, update_qualities, force_fix):
     return None, fix_position_sigma_m(fix, quality)
 
 
-def fix_row(table, i, fix, t_meas_s, use, sigma_ne):
+def fix_row(table, i, fix, t_meas_s, use, sigma_ne, receiver_sigmas=True):
     """Write fix table row ``i`` (``FX_*``): the measurement time, the ``use`` bits, the position,
     the NED velocity (NaN where not given), the sigmas (NaN: the filter's defaults; the receiver's
-    down sigma when given; the velocity sigmas when given) and an unknown declination (NaN)."""
+    down sigma when given; the velocity sigmas when given; none of the receiver's with
+    ``receiver_sigmas`` False: the seed's fixed R of ``update_qualities = "thesis"``) and an
+    unknown declination (NaN)."""
     o = i * FX_SIZE
     nan = math.nan
 
@@ -128,7 +130,6 @@ def fix_row(table, i, fix, t_meas_s, use, sigma_ne):
     table[o + FX_SIG] = sn
     table[o + FX_SIG + 1] = se
     table[o + FX_SIG + 2] = float(sd) if (finite(sd) and sd > 0.0 and sigma_ne is not None) else nan
-    for c, name in enumerate(("sigma_vel_north_mps", "sigma_vel_east_mps", "sigma_vel_down_mps")):
-        v = fix.sigma_vel_north_mps if c == 0 else (fix.sigma_vel_east_mps if c == 1 else fix.sigma_vel_down_mps)
-        table[o + FX_SIGV + c] = float(v) if (finite(v) and v > 0.0) else nan
+    for c, v in enumerate((fix.sigma_vel_north_mps, fix.sigma_vel_east_mps, fix.sigma_vel_down_mps)):
+        table[o + FX_SIGV + c] = float(v) if (receiver_sigmas and finite(v) and v > 0.0) else nan
     table[o + FX_DECL] = nan

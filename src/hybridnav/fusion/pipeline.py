@@ -243,7 +243,7 @@ class Pipeline:
                 else:
                     runner.count("updates_off")
                 row = np.zeros(FX_SIZE)
-                fix_row(row, 0, fix, t_meas, use, sigma)
+                fix_row(row, 0, fix, t_meas, use, sigma, runner.config.update_qualities != "thesis")
                 out[runner] = row
         return out
 

@@ -396,9 +396,8 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
     sources = [imu_source(scenario, k, imu, gnss.fixes, sim) for k, imu in enumerate(scenario.imus)]
     result.t0_s = float(min(s.t_first_s for s in sources))
     result.t_end_s = float(max(s.t_last_s for s in sources))
-    if not scenario.simulated:
-        scenario = _with_outage_schedule(scenario, gnss.t_s, result.t0_s)
-        result.scenario = scenario
+    scenario = _with_outage_schedule(scenario, gnss.t_s, result.t0_s)
+    result.scenario = scenario
     scenario.validate_against_duration(result.t_end_s - result.t0_s)
     for source in sources:
         result.notes += source.notes()
@@ -504,7 +503,7 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
         shutil.copyfile(scenario.path, copy)
     result.files.append(copy)
     result.elapsed_s = time.perf_counter() - started
-    euler = {s.name: s.euler_convention for s in sources}
+    euler = {s.name: s.device_euler_convention or s.euler_convention for s in sources}  # of the angles in the logs
     computed = {s.name: s.ahrs_computed for s in sources}
     write_json(out_dir / RUN_INFO_FILE, _run_info(result, overrides, scenario.path, euler, computed))
     result.files.append(out_dir / RUN_INFO_FILE)

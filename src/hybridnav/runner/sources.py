@@ -138,6 +138,7 @@ class ImuSource:
         self.euler_convention = imu.euler_convention
         self.mounting = Mounting(imu)
         self.ahrs_computed = False
+        self.device_euler_convention = None  # set when our AHRS replaces the device's angles
         self.odometer = None
         if imu.odometer.file is not None:
             self.odometer = _read_odometer(scenario, k, imu)
@@ -151,6 +152,7 @@ class ImuSource:
         if mode == "computed" or (mode == "auto" and need and not has_device_ahrs):
             self._ahrs = ComputedAhrs(self.imu.ahrs_kp_radps, self.imu.ahrs_ki_radps2)
             self.ahrs_computed = True
+            self.device_euler_convention = self.euler_convention  # the angles a saved log holds
             self.euler_convention = "ned"
             return True
         return False

@@ -109,14 +109,14 @@ def plan(scenario):
     loop the scenario needs is in the cache; otherwise (``auto``, a cold cache) interpreted when
     the estimate of the interpreted run is shorter than compiling the missing loops.
     """
-    from hybridnav.core import _jit
+    from hybridnav.core._jit import enabled, is_warm
 
     mode = jit_mode()
     if mode == "never":
         return True, "%s=never" % JIT_MODE_VARIABLE
-    if not _jit.ENABLED or mode == "always":
-        return False, "numba off" if not _jit.ENABLED else "%s=always" % JIT_MODE_VARIABLE
-    missing = sorted(e for e in engines(scenario) if not _jit.is_warm(e))
+    if not enabled() or mode == "always":
+        return False, "numba off" if not enabled() else "%s=always" % JIT_MODE_VARIABLE
+    missing = sorted(e for e in engines(scenario) if not is_warm(e))
     if not missing:
         return False, "numba's cache holds the compiled filters"
     samples = estimated_imu_samples(scenario)
@@ -135,11 +135,11 @@ def start_background_warmup():
 
     Its output goes to ``warmup.log`` in numba's cache folder.
     """
-    from hybridnav.core import _jit
+    from hybridnav.core._jit import cache_folder
 
-    if _jit.CACHE_FOLDER is None:
+    if cache_folder() is None:
         return None
-    lock = Path(_jit.CACHE_FOLDER) / "warmup.pid"
+    lock = Path(cache_folder()) / "warmup.pid"
     try:
         pid = int(lock.read_text())
         os.kill(pid, 0)
@@ -149,7 +149,7 @@ def start_background_warmup():
     env = dict(os.environ)
     env.pop("HYBRIDNAV_NO_JIT", None)
     env[JIT_MODE_VARIABLE] = "always"
-    with open(Path(_jit.CACHE_FOLDER) / LOG_FILE, "ab") as log:
+    with open(Path(cache_folder()) / LOG_FILE, "ab") as log:
         proc = subprocess.Popen([sys.executable, "-m", "hybridnav.runner.warm"], stdout=log, stderr=log,
                                 stdin=subprocess.DEVNULL, env=env, start_new_session=True, close_fds=True)
     lock.write_text(str(proc.pid))
@@ -162,7 +162,7 @@ def warm_caches():
     mark the loops warm.  Returns the run's solution names."""
     from importlib import resources
 
-    from hybridnav.core import _jit
+    from hybridnav.core._jit import mark_warm
     from hybridnav.runner.overrides import load_scenario_for_run
     from hybridnav.runner.run import run_scenario
 
@@ -179,19 +179,19 @@ def warm_caches():
             for k in range(2)) + "\n")
         read_pos(pos)
     for name in ("ahrs9", "ins15"):
-        _jit.mark_warm(name)
+        mark_warm(name)
     return list(result.solutions)
 
 
 def main():
-    from hybridnav.core import _jit
+    from hybridnav.core._jit import cache_folder
 
     try:
         warm_caches()
     finally:
-        if _jit.CACHE_FOLDER is not None:
+        if cache_folder() is not None:
             try:
-                (Path(_jit.CACHE_FOLDER) / "warmup.pid").unlink()
+                (Path(cache_folder()) / "warmup.pid").unlink()
             except OSError:
                 pass
 
