@@ -248,6 +248,14 @@ class Ins15Settings(_Strict):
     ahrs_interval_s: Positive = Field(1.0, description="time between AHRS measurements [s]")
     ahrs_tilt_sigma_deg: Positive = Field(2.0, description="AHRS roll/pitch 1-sigma [deg]")
     ahrs_yaw_sigma_deg: Positive = Field(3.0, description="AHRS yaw 1-sigma [deg]")
+    ahrs_steady_s: NonNegative = Field(
+        10.0, description="use the AHRS only after this long of steady driving (no turn, no acceleration), as its "
+                          "turn and acceleration artefacts last past them (0: always) [s]")
+    ahrs_steady_rate_degps: Positive = Field(
+        3.0, description="steady: the rate about the vertical (detector-window mean) below this [deg/s] ...")
+    ahrs_steady_acc_mps2: Positive = Field(
+        0.5, description="... and the horizontal specific force (detector-window mean, levelled with the filter's "
+                         "attitude) below this [m/s^2]")
     heading_speed_mps: Positive = Field(1.0, description="GNSS speed above which its course sets the heading")
     heading_offset_deg: float = Field(0.0, description="yaw of the IMU x axis from the direction of travel [deg]")
     fix_sigma_floor_m: Positive = Field(0.05, description="lower bound of the GNSS position sigmas [m]")
@@ -987,6 +995,8 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
         zaru_sigma_radps=None if st.zaru_sigma_degps is None else degps_to_radps(st.zaru_sigma_degps),
         odometer_sigma_mps=st.odometer_sigma_mps, ahrs_interval_s=st.ahrs_interval_s,
         ahrs_tilt_sigma_deg=st.ahrs_tilt_sigma_deg, ahrs_yaw_sigma_deg=st.ahrs_yaw_sigma_deg,
+        ahrs_steady_s=st.ahrs_steady_s, ahrs_steady_rate_radps=degps_to_radps(st.ahrs_steady_rate_degps),
+        ahrs_steady_acc_mps2=st.ahrs_steady_acc_mps2,
         declination_deg=declination_deg, gate_chi2_prob=st.gate_chi2_prob, reacquire_after=st.reacquire_after,
         reacquire_tol_sigma=st.reacquire_tol_sigma, static_window=st.static_window,
         static_acc_std_mps2=st.static_acc_std_mps2, static_acc_tol_mps2=st.static_acc_tol_mps2,

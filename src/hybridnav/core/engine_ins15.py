@@ -18,7 +18,14 @@ Per IMU sample, in this order:
    mean within ``static_acc_tol`` of gravity, and the standard deviation of ``|omega|`` below
    ``static_gyro_std`` and its mean below ``static_gyro_mean_max``; held after ``hold``
    consecutive static samples.  While held, the static run's mean specific force and rate (from
-   the window of its first sample on) are kept for the alignment.
+   the window of its first sample on) are kept for the alignment.  With AHRS aiding and its
+   gate on (``ahrs_steady_s > 0``), the time of the last sample that was not *steady driving*
+   is kept: steady when, over the same window, the mean rate (bias-corrected) about the vertical
+   is below ``ahrs_steady_rate`` and the mean horizontal specific force below
+   ``ahrs_steady_acc``, both levelled with the filter's attitude (before the filter starts and
+   before the window is full, no sample is steady).  A device AHRS levels itself on its
+   accelerometer: in a turn or under acceleration it leans towards the apparent vertical, the
+   magnetic dip turns the tilt error into a yaw error, and both take seconds to decay after it.
 3. **Initialisation** at the first kept sample at or after the first fix allowed to start the
    filter (fixes measured before the first sample are not used): the fix's position, its
    velocity (or zero), roll and pitch levelled from the window-mean specific force, the heading
@@ -32,8 +39,10 @@ Per IMU sample, in this order:
    re-acquisition); on the constraint grid (every ``constraint_interval_s``) ZUPT and ZARU when
    the detector holds static and the filter's own horizontal speed is below
    ``static_max_speed`` (static alignment while the heading is unknown), else the non-holonomic
-   constraint and the odometer; on the AHRS grid the device's attitude (or yaw) as a
-   measurement (it gives the heading when none is known); then the row again.
+   constraint and the odometer; on the AHRS grid (every ``ahrs_interval_s``), if the last
+   ``ahrs_steady_s`` have been steady driving (or the gate is off), the device's attitude (or
+   yaw) as a measurement (it gives the heading when none is known), else it is counted as
+   unsteady and not used; then the row again.
 
 The loop returns to the host only for a declination it needs (``EVENT_DECLINATION``, the WMM
 at the initialising fix, when AHRS aiding is on) and for a full smoother history
@@ -123,7 +132,10 @@ CF_SG_SIGMA0 = 26
 CF_SA_SIGMA0 = 27
 CF_LEVER = 28  # 3: IMU -> antenna in body axes [m]
 CF_RATE_HZ = 31  # nominal IMU rate (the static gyro-bias sigma)
-CF_SIZE = 32
+CF_AHRS_STEADY_S = 32  # the AHRS is used after this long of steady driving [s] (0: always)
+CF_AHRS_STEADY_RATE = 33  # steady: window-mean rate about the vertical below [rad/s]
+CF_AHRS_STEADY_ACC = 34  # ... and window-mean horizontal specific force below [m/s^2]
+CF_SIZE = 35
 
 # runtime floats (st)
 ES_T_KEPT = 0  # time of the last kept sample
@@ -134,7 +146,9 @@ ES_T_HEADING = 4  # when the heading became known (NaN: not yet)
 ES_T_NEXT_GRID = 5
 ES_T_NEXT_AHRS = 6
 ES_RUN_SUM = 7  # 6: static run sums of gyro (3) and specific force (3)
-ES_SIZE = 13
+ES_WIN_SUM = 13  # 6: sums of gyro (3) and specific force (3) over the detector window
+ES_T_DYNAMIC = 19  # the last kept sample that was not steady driving (the AHRS gate)
+ES_SIZE = 20
 
 # runtime ints (ist)
 EI_RAW = 0  # rows seen
@@ -165,7 +179,8 @@ EI_STATIC_ALIGNMENTS = 24
 EI_NO_ROOM = 25  # smoother history full events
 EI_FAIL = 26  # + status (9): updates that failed for another reason than the gate
 EI_PROPAGATE_FAIL = 35  # + status (9): samples whose propagation failed (not used)
-EI_SIZE = 44
+EI_AHRS_UNSTEADY = 44  # AHRS grid samples not used: not steady for ahrs_steady_s
+EI_SIZE = 45
 
 RING_MAX = 1024
 RING_COLS = 8  # gyro (3), specific force (3), |f|, |omega| of the last `window` kept samples
@@ -218,6 +233,10 @@ def _detect(cfg, icfg, st, ist, ring, gx, gy, gz, ax, ay, az):
     c = ist[EI_KEPT]
     r = c % w
     o = r * RING_COLS
+    if c >= w:
+        # the window is full: its oldest sample (this slot) leaves the window sums
+        for a in range(6):
+            st[ES_WIN_SUM + a] -= ring[o + a]
     ring[o] = gx
     ring[o + 1] = gy
     ring[o + 2] = gz
@@ -226,6 +245,8 @@ def _detect(cfg, icfg, st, ist, ring, gx, gy, gz, ax, ay, az):
     ring[o + 5] = az
     ring[o + 6] = math.sqrt(ax * ax + ay * ay + az * az)
     ring[o + 7] = math.sqrt(gx * gx + gy * gy + gz * gz)
+    for a in range(6):
+        st[ES_WIN_SUM + a] += ring[o + a]
     ist[EI_KEPT] = c + 1
     still = False
     if c + 1 >= w:
@@ -252,6 +273,38 @@ def _detect(cfg, icfg, st, ist, ring, gx, gy, gz, ax, ay, az):
             ist[EI_RUN_N] += 1
     ist[EI_HELD] = 1 if held else 0
     return held
+
+
+@jit
+def _track_steady(cfg, icfg, st, ist, fs, nom, n, t):
+    """Step 2, the AHRS gate: ``ES_T_DYNAMIC`` becomes ``t`` unless the kept sample at ``t`` is steady
+    driving (module docstring), judged on the detector window's means with the filter's attitude."""
+    w = icfg[IC_WINDOW]
+    if fs[f.FS_INIT] != 1.0 or ist[EI_KEPT] < w:
+        # no attitude to level the specific force with yet, or no full window: not known to be steady
+        st[ES_T_DYNAMIC] = t
+        return
+    gx, gy, gz = k.corrected_gyro(nom, n, st[ES_WIN_SUM] / w, st[ES_WIN_SUM + 1] / w, st[ES_WIN_SUM + 2] / w)
+    fx = st[ES_WIN_SUM + 3] / w
+    fy = st[ES_WIN_SUM + 4] / w
+    fz = st[ES_WIN_SUM + 5] / w
+    # the down axis in body axes: the third row of C_nb from q_nb (Groves 2013 section 2.2.3)
+    qw = nom[k.NOM_Q]
+    qx = nom[k.NOM_Q + 1]
+    qy = nom[k.NOM_Q + 2]
+    qz = nom[k.NOM_Q + 3]
+    xz_m = qx * qz - qw * qy
+    yz_p = qy * qz + qw * qx
+    dx = xz_m + xz_m
+    dy = yz_p + yz_p
+    dz = qw * qw - qx * qx - qy * qy + qz * qz
+    # omega_D = (C_nb omega_b)_D, f_D = (C_nb f_b)_D, |f_h|^2 = |f|^2 - f_D^2
+    rate_down = dx * gx + dy * gy + dz * gz
+    f_down = dx * fx + dy * fy + dz * fz
+    f_h2 = fx * fx + fy * fy + fz * fz - f_down * f_down
+    acc = cfg[CF_AHRS_STEADY_ACC]
+    if abs(rate_down) >= cfg[CF_AHRS_STEADY_RATE] or f_h2 >= acc * acc:
+        st[ES_T_DYNAMIC] = t
 
 
 @jit
@@ -398,6 +451,21 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
 
 
 @jit
+def _ahrs_due(cfg, icfg, st, ist, t):
+    """Whether the AHRS is used at sample time ``t``: on its grid (advanced here) and, with the gate
+    on (``CF_AHRS_STEADY_S > 0``), after that long of steady driving; a grid sample the gate refuses
+    is counted (``EI_AHRS_UNSTEADY``)."""
+    if icfg[IC_AHRS] == AHRS_OFF or t < st[ES_T_NEXT_AHRS]:
+        return False
+    st[ES_T_NEXT_AHRS] = _next_grid(st[ES_T_NEXT_AHRS], cfg[CF_AHRS_S], t)
+    hold = cfg[CF_AHRS_STEADY_S]
+    if hold > 0.0 and t - st[ES_T_DYNAMIC] < hold:
+        ist[EI_AHRS_UNSTEADY] += 1
+        return False
+    return True
+
+
+@jit
 def _ahrs_aiding(cfg, icfg, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hist, t, roll, pitch, yaw):
     """The device's AHRS attitude (``AHRS_ATTITUDE``) or yaw (``AHRS_YAW``) as a measurement (module
     docstring); its yaw is magnetic: the declination turns it to true north.  Before the heading
@@ -538,6 +606,8 @@ def ins15_run(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, prm, work, phi, scr
         ist[EI_LAST_RAW] = raw
         # 2. the stationary detector
         held = _detect(cfg, icfg, st, ist, ring, gx, gy, gz, ax, ay, az)
+        if icfg[IC_AHRS] != AHRS_OFF and cfg[CF_AHRS_STEADY_S] > 0.0:
+            _track_steady(cfg, icfg, st, ist, fs, nom, n, t)
         if first:
             st[ES_T_FIRST] = t
             # fixes measured before the first sample are not used
@@ -565,6 +635,7 @@ def ins15_run(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, prm, work, phi, scr
             fs[f.FS_LAST_GYRO + 1] = gy
             fs[f.FS_LAST_GYRO + 2] = gz
             grid = False
+            ahrs = _ahrs_due(cfg, icfg, st, ist, t)
         else:
             # 4. propagation and its row
             stp = f.filter_propagate(fcfg, fs, nom, P, n, prm, phi, work, hist, t, gx, gy, gz, ax, ay, az)
@@ -573,7 +644,7 @@ def ins15_run(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, prm, work, phi, scr
                 continue
             grid = t >= st[ES_T_NEXT_GRID]
             due = j_end > ist[EI_NEXT_FIX]
-            ahrs = icfg[IC_AHRS] != AHRS_OFF and t >= st[ES_T_NEXT_AHRS]
+            ahrs = _ahrs_due(cfg, icfg, st, ist, t)
             if not (grid or due or ahrs):
                 f.filter_row(fs, nom, P, n, rows, nr, t)
                 nr += 1
@@ -591,8 +662,7 @@ def ins15_run(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, prm, work, phi, scr
             st[ES_T_NEXT_GRID] = _next_grid(st[ES_T_NEXT_GRID], cfg[CF_CONSTRAINT_S], t)
             _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, gate, rq, c_vb, hist, t, held,
                               imu[o + IM_SPEED])
-        if icfg[IC_AHRS] != AHRS_OFF and t >= st[ES_T_NEXT_AHRS]:
-            st[ES_T_NEXT_AHRS] = _next_grid(st[ES_T_NEXT_AHRS], cfg[CF_AHRS_S], t)
+        if ahrs:
             if _ahrs_aiding(cfg, icfg, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hist, t, imu[o + IM_EULER],
                             imu[o + IM_EULER + 1], imu[o + IM_EULER + 2]):
                 if not math.isfinite(st[ES_T_HEADING]) and fs[f.FS_HEADING] == 1.0:

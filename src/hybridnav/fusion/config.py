@@ -86,7 +86,8 @@ class Ins15Config:
     ``noise`` is a :class:`hybridnav.fusion.ins.ImuNoise`; ``lever_arm_b_m`` the antenna
     position relative to the IMU in body (vehicle) axes; ``zaru_sigma_radps`` None: the white
     noise mean of one constraint interval; ``declination_deg`` None: WMM at the initialising
-    fix (used by the AHRS aiding only); ``gate_chi2_prob`` None: no gate.
+    fix (used by the AHRS aiding only); ``gate_chi2_prob`` None: no gate; ``ahrs_steady_s`` 0:
+    the AHRS aiding on every AHRS grid sample (no steady-driving gate).
     """
 
     noise: object
@@ -115,6 +116,9 @@ class Ins15Config:
     ahrs_interval_s: float
     ahrs_tilt_sigma_deg: float
     ahrs_yaw_sigma_deg: float
+    ahrs_steady_s: float
+    ahrs_steady_rate_radps: float
+    ahrs_steady_acc_mps2: float
     declination_deg: object
     gate_chi2_prob: object
     reacquire_after: int

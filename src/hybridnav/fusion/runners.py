@@ -71,6 +71,22 @@ class Runner:
         self._t_last = -math.inf  # the last finite sample time run
         self._pending_update = False
 
+    def state_buffers(self):
+        """The runtime buffers a rewind restores besides the filter's own (the loop's ``st``, ``ist``, ...)."""
+        return (self.st, self.ist)
+
+    def snapshot(self):
+        return (self.filter.snapshot(), tuple(b.copy() for b in self.state_buffers()))
+
+    def restore(self, snap):
+        self.filter.restore(snap[0])
+        for buffer, saved in zip(self.state_buffers(), snap[1]):
+            buffer[:] = saved
+
+    @property
+    def initialised(self):
+        return self.filter.initialised
+
     # ------------------------------------------------------------------ the fix table
     def count(self, reason, n=1):
         self.counts[reason] = self.counts.get(reason, 0) + n
@@ -227,18 +243,6 @@ class Ahrs9Runner(Runner):
         return ea.ahrs9_run(b[0], b[1], self.st, self.ist, b[2], b[3], b[4], b[5], b[6], b[7], b[8], b[9], b[10],
                             flat, k, n, self.fix, self.nfix, out)
 
-    def snapshot(self):
-        return (self.filter.snapshot(), self.st.copy(), self.ist.copy())
-
-    def restore(self, snap):
-        self.filter.restore(snap[0])
-        self.st[:] = snap[1]
-        self.ist[:] = snap[2]
-
-    @property
-    def initialised(self):
-        return self.filter.initialised
-
     def levelled_angles(self):
         """The held ``(roll, pitch)`` [rad, NED] once the levelling window has closed, else None."""
         return (float(self.st[ea.AS_HELD]), float(self.st[ea.AS_HELD + 1])) if self.ist[ea.AI_HELD] else None
@@ -303,18 +307,8 @@ class Ins15Runner(Runner):
     def _grow_history(self):
         self.filter.grow_history()
 
-    def snapshot(self):
-        return (self.filter.snapshot(), self.st.copy(), self.ist.copy(), self.ring.copy())
-
-    def restore(self, snap):
-        self.filter.restore(snap[0])
-        self.st[:] = snap[1]
-        self.ist[:] = snap[2]
-        self.ring[:] = snap[3]
-
-    @property
-    def initialised(self):
-        return self.filter.initialised
+    def state_buffers(self):
+        return (self.st, self.ist, self.ring)
 
     def declination_deg(self):
         """The declination [deg] of the AHRS aiding (None before the filter starts)."""
@@ -403,6 +397,9 @@ def ins15_runtime_settings(config, euler_nwu, rate_hz):
     cfg[ei.CF_ODOMETER] = c.odometer_sigma_mps
     cfg[ei.CF_AHRS_TILT] = deg_to_rad(c.ahrs_tilt_sigma_deg)
     cfg[ei.CF_AHRS_YAW] = deg_to_rad(c.ahrs_yaw_sigma_deg)
+    cfg[ei.CF_AHRS_STEADY_S] = c.ahrs_steady_s
+    cfg[ei.CF_AHRS_STEADY_RATE] = c.ahrs_steady_rate_radps
+    cfg[ei.CF_AHRS_STEADY_ACC] = c.ahrs_steady_acc_mps2
     cfg[ei.CF_DECL] = 0.0 if c.declination_deg is None else deg_to_rad(float(c.declination_deg))
     cfg[ei.CF_SIG_H_DEFAULT] = c.sigma_horizontal_default_m
     cfg[ei.CF_SIG_D_DEFAULT] = c.sigma_down_default_m
