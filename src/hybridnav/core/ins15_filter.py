@@ -211,11 +211,7 @@ def filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t_s, lat_deg, lon_deg
     nom[k.NOM_VEL + 1] = ve
     nom[k.NOM_VEL + 2] = vd
     aligned = math.isfinite(yaw)
-    q = quat_from_euler(roll, pitch, yaw if aligned else 0.0)
-    nom[k.NOM_Q] = q[0]
-    nom[k.NOM_Q + 1] = q[1]
-    nom[k.NOM_Q + 2] = q[2]
-    nom[k.NOM_Q + 3] = q[3]
+    _set_attitude(nom, roll, pitch, yaw if aligned else 0.0)
     nn = n * n
     for i in range(nn):
         P[i] = 0.0
@@ -331,15 +327,22 @@ def reset_block(fcfg, fs, nom, P, n, dx, off, z0, z1, z2, r0, r1, r2, hist):
 
 
 @jit
-def set_heading(fs, nom, P, n, yaw_rad, sigma_rad):
-    """Set the yaw (true north, ZYX) keeping roll and pitch; its covariance row becomes ``sigma^2``
-    only.  For a magnetometer heading, the IMU's AHRS yaw, or the GNSS course."""
-    roll, pitch, _y = euler_from_quat((nom[k.NOM_Q], nom[k.NOM_Q + 1], nom[k.NOM_Q + 2], nom[k.NOM_Q + 3]))
-    q = quat_from_euler(roll, pitch, yaw_rad)
+def _set_attitude(nom, roll, pitch, yaw):
+    """The nominal attitude from ZYX angles [rad]; returns its quaternion."""
+    q = quat_from_euler(roll, pitch, yaw)
     nom[k.NOM_Q] = q[0]
     nom[k.NOM_Q + 1] = q[1]
     nom[k.NOM_Q + 2] = q[2]
     nom[k.NOM_Q + 3] = q[3]
+    return q
+
+
+@jit
+def set_heading(fs, nom, P, n, yaw_rad, sigma_rad):
+    """Set the yaw (true north, ZYX) keeping roll and pitch; its covariance row becomes ``sigma^2``
+    only.  For a magnetometer heading, the IMU's AHRS yaw, or the GNSS course."""
+    roll, pitch, _y = euler_from_quat((nom[k.NOM_Q], nom[k.NOM_Q + 1], nom[k.NOM_Q + 2], nom[k.NOM_Q + 3]))
+    _set_attitude(nom, roll, pitch, yaw_rad)
     a = k.ATT + 2
     for j in range(n):
         P[a * n + j] = 0.0
@@ -358,11 +361,7 @@ def align_static(fcfg, fs, nom, P, n, fx, fy, fz, wx, wy, wz, n_samples, rate_hz
     ``ARW sqrt(rate / n)`` (plus the unknown-heading Earth-rate term)."""
     roll, pitch = k.level_from_accel(fx - nom[k.NOM_BA], fy - nom[k.NOM_BA + 1], fz - nom[k.NOM_BA + 2])
     _r, _p, yaw = euler_from_quat((nom[k.NOM_Q], nom[k.NOM_Q + 1], nom[k.NOM_Q + 2], nom[k.NOM_Q + 3]))
-    q = quat_from_euler(roll, pitch, yaw)
-    nom[k.NOM_Q] = q[0]
-    nom[k.NOM_Q + 1] = q[1]
-    nom[k.NOM_Q + 2] = q[2]
-    nom[k.NOM_Q + 3] = q[3]
+    q = _set_attitude(nom, roll, pitch, yaw)
     lat, _lon, _h = k.nominal_geodetic(nom)
     c = dcm_from_quat(q)
     w = earth_rate_n(lat)
