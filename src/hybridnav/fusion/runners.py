@@ -342,6 +342,7 @@ class Ins15Runner(Runner):
             "heading_init_t_s": t(st[ei.ES_T_HEADING]), "nhc_updates": int(i[ei.EI_NHC]),
             "zupt_updates": int(i[ei.EI_ZUPT]), "zaru_updates": int(i[ei.EI_ZARU]),
             "odometer_updates": int(i[ei.EI_ODOMETER]), "attitude_updates": int(i[ei.EI_ATTITUDE]),
+            "ahrs_unsteady_skipped": int(i[ei.EI_AHRS_UNSTEADY]),
             "constraint_rejections": int(i[ei.EI_CONSTRAINT_REJECTIONS]),
             "static_alignments": int(i[ei.EI_STATIC_ALIGNMENTS]),
             "smoother_epochs": int(self.filter.fs[f.FS_HIST_COUNT]) if self.config.smooth else 0,
