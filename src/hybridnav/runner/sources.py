@@ -47,7 +47,7 @@ from hybridnav.io.records_columns import gnss_columns_from_fixes, gnss_columns_f
 from hybridnav.sensors.imu_log import ImuLogError, iter_imu_log, mounting_angles_deg, mounting_dcm, read_imu_log
 from hybridnav.sensors.nmea import NmeaError, decode_bytes
 from hybridnav.sensors.records import ImuSample
-from hybridnav.sensors.rtklib import RtklibFormatError, gpst_to_utc, pos_to_fixes, read_pos
+from hybridnav.sensors.rtklib import RtklibFormatError, gpst_to_utc, iter_pos_fixes, read_pos
 from hybridnav.sensors.sources import NmeaFileSource, SourceError
 from hybridnav.sensors.time_offset import TimeOffsetError, estimate_time_offset
 
@@ -440,6 +440,22 @@ def _gnss_velocity_columns(fixes):
     return a[:, 0], a[:, 1], a[:, 2]
 
 
+class FixRecords:
+    """The fixes of a long log as a sequence that makes its records while it is iterated (RTKLIB
+    ``.pos``: a 4 Hz log holds 14,400 fixes an hour, about 1 kB each as records), re-iterable,
+    with a length."""
+
+    def __init__(self, make_iter, n):
+        self.make_iter = make_iter
+        self.n = int(n)
+
+    def __iter__(self):
+        return iter(self.make_iter())
+
+    def __len__(self):
+        return self.n
+
+
 class GnssLog:
     """The fixes of a run: ``fixes`` (records), ``columns`` (the GNSS CSV of ``gnss.csv``), ``t_s`` (fix
     times, for the outage schedule), ``skipped`` (fixes without time or position left out of the
@@ -468,7 +484,8 @@ def read_gnss(scenario, sim=None):
             raise RunError("gnss.file: %s" % exc) from None
         entry = {"file": str(path), "epochs": len(pos), "bad_lines": len(pos.bad_lines),
                  "first_bad_lines": [{"line": b.line, "reason": b.reason} for b in pos.bad_lines[:20]]}
-        return GnssLog(pos_to_fixes(pos), gnss_columns_from_pos(pos), 0, [("rtklib_pos", entry)])
+        return GnssLog(FixRecords(lambda: iter_pos_fixes(pos), len(pos)), gnss_columns_from_pos(pos), 0,
+                       [("rtklib_pos", entry)])
     if kind == "csv":
         try:
             table = read_gnss_csv(path)

@@ -838,10 +838,22 @@ def pos_to_fixes(pos):
 
     Column by column (the calendar date once per UTC day); the records get exactly the
     attributes ``GnssFix(**fields)`` sets, without its per-field keyword handling (most of the
-    cost of thousands of records).  Columnar users should take ``pos.columns`` instead.
+    cost of thousands of records).  Columnar users should take ``pos.columns`` instead; a long
+    log is better read as :func:`iter_pos_fixes` (the records a block at a time).
     """
-    c = pos.columns
+    return list(iter_pos_fixes(pos))
+
+
+def iter_pos_fixes(pos, block_rows=4096):
+    """:func:`pos_to_fixes`'s records, ``block_rows`` at a time (only one block's records exist at once)."""
     n = len(pos)
+    for a in range(0, n, block_rows):
+        yield from _pos_block_fixes({key: v[a:a + block_rows] for key, v in pos.columns.items()},
+                                    min(block_rows, n - a))
+
+
+def _pos_block_fixes(c, n):
+    """The records of ``n`` rows of ``.pos`` columns ``c`` (:func:`pos_to_fixes`)."""
     has_vel = "vel_north_mps" in c and "vel_east_mps" in c
     none = [None] * n
 
