@@ -46,9 +46,8 @@ from bisect import insort
 
 import numpy as np
 
-from hybridnav.core.stream import FX_SIZE, IM_ACC, IM_SIZE, IM_T, USE_INIT, USE_UPDATE
-from hybridnav.fusion.config import PipelineError, solution_name
-from hybridnav.fusion.config import Ahrs9Config, Ins15Config
+from hybridnav.core.stream import FX_SIZE, FX_T, IM_ACC, IM_SIZE, IM_T, USE_INIT, USE_UPDATE
+from hybridnav.fusion.config import Ahrs9Config, Ins15Config, PipelineError, solution_name
 from hybridnav.fusion.fixes import REASONS, finite, fix_row, judge_fix
 from hybridnav.fusion.rows import imu_rows_from_samples
 from hybridnav.fusion.runners import Ahrs9Runner, Ins15Runner, RunnerError
@@ -253,15 +252,29 @@ class Pipeline:
             runner.add_fix(row)
 
     def add_fixes(self, fixes):
-        """Every fix of a log at once, in stamp order (before the IMU samples they apply to)."""
-        per = {}
+        """Every fix of a log at once, in stamp order (before the IMU samples they apply to).
+
+        ``fixes``: any iterable of GnssFix records (with a length, each runner's table is sized
+        once); the rows are gathered per runner in one array, not as one object per fix."""
+        cap = max(len(fixes), 1) if hasattr(fixes, "__len__") else 1024
+        tables = {}
+        used = {}
         for fix in fixes:
             for runner, row in self._judged_rows(fix).items():
-                per.setdefault(runner, []).append(row)
-        for runner, rows in per.items():
-            rows = np.array(rows)
-            order = np.argsort(rows[:, 0], kind="stable")
-            runner.add_fixes(rows[order])
+                table = tables.get(runner)
+                i = used.get(runner, 0)
+                if table is None or i == len(table):
+                    grown = np.empty((cap if table is None else 2 * len(table), FX_SIZE))
+                    if table is not None:
+                        grown[:i] = table
+                    tables[runner] = table = grown
+                table[i] = row
+                used[runner] = i + 1
+        for runner, table in tables.items():
+            rows = table[:used[runner]]
+            if len(rows) > 1 and np.any(np.diff(rows[:, FX_T]) < 0.0):
+                rows = rows[np.argsort(rows[:, FX_T], kind="stable")]
+            runner.add_fixes(rows)
 
     # ------------------------------------------------------------------ IMU samples
     def push(self, record):

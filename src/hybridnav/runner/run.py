@@ -441,6 +441,7 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
     counter = [0, total]
     try:
         pipe.add_fixes(gnss.fixes)
+        gnss.fixes = None  # in the filters' fix tables now (a .pos log's columns go with its records)
         for source in sources:
             blocks = ((source.name, rows) for rows in source.blocks())
             for name, rows in _counting(blocks, progress, counter):
