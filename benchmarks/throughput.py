@@ -26,7 +26,9 @@ Prints (``--json``: one object):
   ``python -c pass``, ``python -c "import hybridnav.cli"``, ``hybridnav run
   scenarios/car-drive-15s.toml`` and the demo's ``hybridnav run scenarios/thesis-route.toml``,
   each warm (median of ``--repeat`` after one untimed run, the cache filled) and, for the two
-  runs, cold (a fresh empty ``NUMBA_CACHE_DIR``: a newcomer's first run).
+  runs, cold (a fresh empty ``NUMBA_CACHE_DIR``: a newcomer's first run, which runs interpreted
+  when that is shorter and starts the background compilation of :mod:`hybridnav.runner.warm`;
+  the benchmark stops that compilation once the run has ended).
 * ``peak_rss_mb``: peak resident set of this process, and ``stream_rss_10min_mb`` /
   ``stream_rss_2h_mb``: peak RSS (``VmHWM``) of fresh processes running ``run_scenario`` on the
   drive replayed once (9.1 min) and 13 times back to back (1 h 59 min;
@@ -433,6 +435,17 @@ def _timed_process(argv, env, cwd):
     return time.perf_counter() - t0
 
 
+def _stop_warmups(cache):
+    """End the background compilation a cold run started (hybridnav.runner.warm) before its cache goes."""
+    import signal
+
+    for lock in Path(cache).glob("*/warmup.pid"):
+        try:
+            os.killpg(int(lock.read_text()), signal.SIGTERM)
+        except (OSError, ValueError):
+            pass
+
+
 def bench_processes(repeat, cold):
     """Whole-process wall-clock seconds (module docstring): warm medians, and cold first runs."""
     import statistics
@@ -458,6 +471,7 @@ def bench_processes(repeat, cold):
                     continue
                 with tempfile.TemporaryDirectory() as cache:
                     out["process_%s_cold_s" % key] = _timed_process(cases[key], dict(env, NUMBA_CACHE_DIR=cache), tmp)
+                    _stop_warmups(cache)
     return out
 
 
