@@ -18,12 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
+from hybridnav.core.stream import IM_ACC, IM_EULER, IM_GYRO, IM_SIZE, IM_STALE, IM_T
 from hybridnav.evaluation import errors_from_columns
-from hybridnav.fusion.pipeline import FilterSettings, GnssSettings, ImuSettings, Pipeline
-from hybridnav.io.records_columns import solution_columns_from_records
+from hybridnav.fusion.config import ImuConfig, PipelineConfig
+from hybridnav.fusion.pipeline import Pipeline
+from hybridnav.fusion.rows import solution_columns
 from hybridnav.runner import load_scenario_for_run, run_scenario
+from hybridnav.runner.sinks import RecordSink
+from hybridnav.scenario import FilterSettings, ahrs9_config
 from hybridnav.sensors.imu_log import mounting_angles_deg, read_imu_log
-from hybridnav.sensors.records import ImuSample
 from hybridnav.sensors.rtklib import pos_to_fixes, read_pos
 from hybridnav.sim.ahrs import mahony_ahrs
 
@@ -100,16 +103,26 @@ def ahrs9_run(scenario, result, levelling="roll_pitch", kp_radps=0.5):
     course = math.atan2(c["vel_east_mps"][i], c["vel_north_mps"][i])
     j = int(np.searchsorted(t, c["t_s"][i]))
     yaw = np.angle(np.exp(1j * (yaw + (course - yaw[j]))))
-    samples = [ImuSample(t_s=float(t[k]), acc_x_mps2=float(acc[k, 0]), acc_y_mps2=float(acc[k, 1]),
-                         acc_z_mps2=float(acc[k, 2]), gyro_x_radps=float(gyro[k, 0]),
-                         gyro_y_radps=float(gyro[k, 1]), gyro_z_radps=float(gyro[k, 2]),
-                         roll_rad=float(roll[k]), pitch_rad=float(pitch[k]), yaw_rad=float(yaw[k]), device="imu")
-               for k in range(len(t))]
-    settings = ImuSettings("imu", "ned", FilterSettings(models=("corrected",), declination_deg=0.0, levelling=levelling))
-    outages = [(o.start_s - (t[0] - result.t0_s), o.end_s - (t[0] - result.t0_s)) for o in result.scenario.outages]
-    pipe = Pipeline([settings], GnssSettings(gnss_delay_s=0.0), outages=outages)
-    sols = [sol for _, sol in pipe.run({"imu": samples}, pos_to_fixes(pos))]
-    return solution_columns_from_records(sols)
+    rows = np.zeros((len(t), IM_SIZE))
+    rows[:, IM_T] = t
+    rows[:, IM_ACC:IM_ACC + 3] = acc
+    rows[:, IM_GYRO:IM_GYRO + 3] = gyro
+    rows[:, IM_EULER] = roll
+    rows[:, IM_EULER + 1] = pitch
+    rows[:, IM_EULER + 2] = yaw
+    rows[:, IM_STALE] = 0.0
+    fs = FilterSettings(models=["corrected"], declination_deg=0.0, levelling=levelling)
+    imu_cfg = ImuConfig(name="imu", euler_convention="ned", rate_hz=rate, calibration=None,
+                        filters=(ahrs9_config(fs, "corrected", scenario.gnss.hcov_m2),))
+    outages = tuple((o.start_s, o.end_s) for o in result.scenario.outages)  # seconds from the run start
+    cfg = PipelineConfig(imus=(imu_cfg,), gnss_delay_s=0.0, events=(), outages=outages, history_s=2.0,
+                         t0_s=result.t0_s)
+    sink = RecordSink()
+    pipe = Pipeline(cfg, [sink])
+    pipe.add_fixes(pos_to_fixes(pos))
+    pipe.push_imu_rows("imu", rows)
+    pipe.finish()
+    return solution_columns(sink.rows("imu-corrected"))
 
 
 def figure(errors, bound, ok, windows, t0, title, path):
