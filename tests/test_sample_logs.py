@@ -73,3 +73,34 @@ def test_ahrs9_reads_the_euler_columns_in_degrees(runs):
         assert _checkpoint(res, name, 10.0) < 5.0
         # ... and drift further than the strapdown INS once the outage's turns begin
         assert _checkpoint(res, name, 30.0) > 5.0 * _checkpoint(ins, "imu-ins15", 30.0)
+
+
+def _copy_with(tmp_path, old, new):
+    """The bundled logs in ``tmp_path`` and the ins15 scenario with ``old`` replaced by ``new``."""
+    for p in BUNDLED.iterdir():
+        (tmp_path / p.name).write_bytes(p.read_bytes())
+    text = (REPO_ROOT / "scenarios" / "vendor-csv-ins15.toml").read_text().replace('data_dir = "../sample_logs"',
+                                                                                 'data_dir = "."')
+    assert old in text
+    path = tmp_path / "run.toml"
+    path.write_text(text.replace(old, new))
+    return path
+
+
+def test_accelerations_in_another_unit_than_stated_are_refused_before_anything_is_written(tmp_path):
+    from hybridnav.runner import RunError
+
+    path = _copy_with(tmp_path, 'acc = "g"', 'acc = "mps2"')
+    with pytest.raises(RunError, match=r"imu\[0\]\.file: .*vendor_imu\.csv: the median specific force of the first "
+                                       r"\d+ samples is 1\.0\d m/s\^2, expected about 9\.81 .*units = \{ acc = \"g\" \}"):
+        run_scenario(load_scenario_for_run(path)[0], tmp_path / "out")
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+def test_imu_times_in_another_unit_than_stated_are_refused_naming_both_spans(tmp_path):
+    from hybridnav.runner import RunError
+
+    path = _copy_with(tmp_path, 'units = { time = "ms", ', 'units = { ')  # milliseconds read as seconds
+    with pytest.raises(RunError, match=r"imu\[0\]\.file: its samples \(1715947200000\.0+ to .* and the GNSS fixes "
+                                       r"\(1715947200\.0+ to .*do not overlap in time: is the IMU time in another unit"):
+        run_scenario(load_scenario_for_run(path)[0], tmp_path / "out")

@@ -396,6 +396,13 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
     sources = [imu_source(scenario, k, imu, gnss.fixes, sim) for k, imu in enumerate(scenario.imus)]
     result.t0_s = float(min(s.t_first_s for s in sources))
     result.t_end_s = float(max(s.t_last_s for s in sources))
+    if len(gnss.t_s):
+        for k, source in enumerate(sources):
+            if source.t_last_s < gnss.t_s[0] or source.t_first_s > gnss.t_s[-1]:
+                raise RunError("imu[%d].file: its samples (%.6f to %.6f s) and the GNSS fixes (%.6f to %.6f s) do "
+                               "not overlap in time: is the IMU time in another unit (imu.units time = s|ms|us) or "
+                               "on another clock (imu.time_offset_s)?" % (k, source.t_first_s, source.t_last_s,
+                                                                         gnss.t_s[0], gnss.t_s[-1]))
     scenario = _with_outage_schedule(scenario, gnss.t_s, result.t0_s)
     result.scenario = scenario
     scenario.validate_against_duration(result.t_end_s - result.t0_s)

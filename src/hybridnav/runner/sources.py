@@ -31,6 +31,8 @@ import math
 
 import numpy as np
 
+from hybridnav.core.constants import STANDARD_GRAVITY_MPS2
+
 from hybridnav.core import mahony
 from hybridnav.core.rotation import dcm_from_euler, euler_from_dcm, euler_nwu_to_ned
 from hybridnav.core.stream import IM_ACC, IM_EULER, IM_GYRO, IM_SIZE, IM_SPEED, IM_STALE, IM_T
@@ -157,6 +159,22 @@ class ImuSource:
             return True
         return False
 
+    def _check_gravity(self, acc_mps2):
+        """The first chunk of a log whose units the user states: the median specific-force magnitude
+        must be of gravity's order (0.5 to 2 g), else the accelerations are in another unit."""
+        f = np.linalg.norm(acc_mps2, axis=1)
+        f = f[np.isfinite(f)]
+        if not len(f):
+            return
+        med = float(np.median(f))
+        if not 0.5 * STANDARD_GRAVITY_MPS2 <= med <= 2.0 * STANDARD_GRAVITY_MPS2:
+            hint = ("read in g? the file's accelerations look like m/s^2: units = { acc = \"mps2\" }"
+                    if med > 2.0 * STANDARD_GRAVITY_MPS2 else
+                    "the file's accelerations look like g: units = { acc = \"g\" } (or name the columns acc_*_g)")
+            raise RunError("imu[%d].file: %s: the median specific force of the first %d samples is %.3g m/s^2, "
+                           "expected about %.2f (gravity): %s" % (self.k, self.path, len(f), med,
+                                                                  STANDARD_GRAVITY_MPS2, hint))
+
     def _finish_rows(self, rows, mag=None):
         rows = self.mounting.apply(rows, self.euler_convention == "nwu")
         if self._ahrs is not None:
@@ -251,6 +269,8 @@ class CsvImuSource(ImuSource):
             raise RunError("imu[%d].file: %s" % (k, exc)) from None
         if self._first is None:
             raise RunError("imu[%d].file: %s: no usable IMU rows (%s)" % (k, path, self._chunks.report.summary()))
+        c = self._first.columns
+        self._check_gravity(np.column_stack([c["acc_%s_mps2" % a] for a in "xyz"]))
         self.has_ahrs = all(c in names for c in ("roll_rad", "pitch_rad", "yaw_rad"))
         self.has_mag = all(("mag_%s_ut" % a) in names for a in "xyz")
         self._wants_ahrs(self.has_ahrs)
