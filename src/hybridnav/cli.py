@@ -1260,6 +1260,20 @@ _ACC_STD_HELP = "Still: every accelerometer axis's moving std below this [m/s^2]
 _GYRO_STD_HELP = "Still: every gyro axis's moving std below this [deg/s]."
 _WINDOW_HELP = "The moving window of the stillness test [s]."
 
+# The options of a command that reads one IMU log (calibrate six-position, calibrate static, allan):
+# one definition each, shared by those commands.
+_IMU_FORMAT_OPTION = typer.Option(ImuFormat.generic, "--format", metavar=_choices(ImuFormat), help=_FORMAT_HELP)
+_IMU_COLUMNS_OPTION = typer.Option(None, "--columns", metavar="COLUMN=HEADER", help=_COLUMNS_HELP)
+_IMU_UNITS_OPTION = typer.Option(None, "--units", metavar="QUANTITY=UNIT", help=_UNITS_HELP)
+_IMU_TOPIC_OPTION = typer.Option(None, "--topic", help="ROS bag: the sensor_msgs/Imu topic.")
+_IMU_TAG_FILE_OPTION = typer.Option(None, "--tag-file", metavar="FILE", help="raw_timetag: the TIMETAG (default LOG.tag).")
+_IMU_RATE_OPTION = typer.Option(None, "--rate-hz", min=0.001, help="Sampling rate (default: the log's median step).")
+_LOG_START_OPTION = typer.Option(None, "--start-s", help="Use the samples from this many seconds after the first.")
+_LOG_END_OPTION = typer.Option(None, "--end-s", help="... up to this many seconds after the first.")
+_STILL_WINDOW_OPTION = typer.Option(1.0, "--window-s", help=_WINDOW_HELP)
+_STILL_ACC_STD_OPTION = typer.Option(0.05, "--acc-std-max", help=_ACC_STD_HELP)
+_STILL_GYRO_STD_OPTION = typer.Option(0.5, "--gyro-std-max", help=_GYRO_STD_HELP)
+
 
 def _pairs(values, option):
     """``KEY=VALUE`` items of a repeated, comma-separated option as a dict (a usage error names the item)."""
@@ -1315,18 +1329,18 @@ def calibrate_six_position(
     samples: int = typer.Option(10000, "--samples", min=1,
                                 help="--live: still samples averaged per position (the seed's 10,000)."),
     timeout_s: float = typer.Option(None, "--timeout-s", min=0.0, help="--live: give up after this long [s]."),
-    fmt: ImuFormat = typer.Option(ImuFormat.generic, "--format", metavar=_choices(ImuFormat), help=_FORMAT_HELP),
-    columns: list[str] = typer.Option(None, "--columns", metavar="COLUMN=HEADER", help=_COLUMNS_HELP),
-    units: list[str] = typer.Option(None, "--units", metavar="QUANTITY=UNIT", help=_UNITS_HELP),
-    topic: str = typer.Option(None, "--topic", help="ROS bag: the sensor_msgs/Imu topic."),
-    tag_file: Path = typer.Option(None, "--tag-file", metavar="FILE", help="raw_timetag: the TIMETAG (default LOG.tag)."),
-    rate_hz: float = typer.Option(None, "--rate-hz", min=0.001, help="Sampling rate (default: the log's median step)."),
+    fmt: ImuFormat = _IMU_FORMAT_OPTION,
+    columns: list[str] = _IMU_COLUMNS_OPTION,
+    units: list[str] = _IMU_UNITS_OPTION,
+    topic: str = _IMU_TOPIC_OPTION,
+    tag_file: Path = _IMU_TAG_FILE_OPTION,
+    rate_hz: float = _IMU_RATE_OPTION,
     lat_deg: float = typer.Option(None, "--lat-deg", min=-90.0, max=90.0,
                                   help="Latitude of the test site: g from WGS84 normal gravity (default: standard gravity 9.80665)."),
     alt_m: float = typer.Option(0.0, "--alt-m", help="Ellipsoidal height of the test site [m] (with --lat-deg)."),
-    window_s: float = typer.Option(1.0, "--window-s", help=_WINDOW_HELP),
-    acc_std_max: float = typer.Option(0.05, "--acc-std-max", help=_ACC_STD_HELP),
-    gyro_std_max: float = typer.Option(0.5, "--gyro-std-max", help=_GYRO_STD_HELP),
+    window_s: float = _STILL_WINDOW_OPTION,
+    acc_std_max: float = _STILL_ACC_STD_OPTION,
+    gyro_std_max: float = _STILL_GYRO_STD_OPTION,
     min_hold_s: float = typer.Option(20.0, "--min-hold-s", help="A hold is at least this long, still, on one face [s]."),
     device: str = typer.Option(None, "--device", help="Provenance: the IMU's name or serial number."),
 ):
@@ -1453,21 +1467,21 @@ def _calibrate_live(scenario_path, imu_name, samples, timeout_s, rules, g_mps2, 
 @calibrate_app.command("static")
 def calibrate_static(
     log: Path = typer.Argument(..., metavar="LOG", help="An IMU log standing still (or a still stretch of it)."),
-    fmt: ImuFormat = typer.Option(ImuFormat.generic, "--format", metavar=_choices(ImuFormat), help=_FORMAT_HELP),
-    columns: list[str] = typer.Option(None, "--columns", metavar="COLUMN=HEADER", help=_COLUMNS_HELP),
-    units: list[str] = typer.Option(None, "--units", metavar="QUANTITY=UNIT", help=_UNITS_HELP),
-    topic: str = typer.Option(None, "--topic", help="ROS bag: the sensor_msgs/Imu topic."),
-    tag_file: Path = typer.Option(None, "--tag-file", metavar="FILE", help="raw_timetag: the TIMETAG (default LOG.tag)."),
-    rate_hz: float = typer.Option(None, "--rate-hz", min=0.001, help="Sampling rate (default: the log's median step)."),
-    start_s: float = typer.Option(None, "--start-s", help="Use the samples from this many seconds after the first."),
-    end_s: float = typer.Option(None, "--end-s", help="... up to this many seconds after the first."),
+    fmt: ImuFormat = _IMU_FORMAT_OPTION,
+    columns: list[str] = _IMU_COLUMNS_OPTION,
+    units: list[str] = _IMU_UNITS_OPTION,
+    topic: str = _IMU_TOPIC_OPTION,
+    tag_file: Path = _IMU_TAG_FILE_OPTION,
+    rate_hz: float = _IMU_RATE_OPTION,
+    start_s: float = _LOG_START_OPTION,
+    end_s: float = _LOG_END_OPTION,
     lat_deg: float = typer.Option(None, "--lat-deg", min=-90.0, max=90.0, help="Latitude of the site [deg]."),
     alt_m: float = typer.Option(None, "--alt-m", help="Ellipsoidal height of the site [m] (default 0, or the scenario's)."),
     scenario_file: Path = typer.Option(None, "--scenario", metavar="SCENARIO", help="Take the latitude and height "
                                        "from this scenario: its [trajectory] start, else its GNSS log's first fix."),
-    window_s: float = typer.Option(1.0, "--window-s", help=_WINDOW_HELP),
-    acc_std_max: float = typer.Option(0.05, "--acc-std-max", help=_ACC_STD_HELP),
-    gyro_std_max: float = typer.Option(0.5, "--gyro-std-max", help=_GYRO_STD_HELP),
+    window_s: float = _STILL_WINDOW_OPTION,
+    acc_std_max: float = _STILL_ACC_STD_OPTION,
+    gyro_std_max: float = _STILL_GYRO_STD_OPTION,
 ):
     """Gyro and accelerometer biases of an IMU standing still.
 
@@ -1550,14 +1564,14 @@ def _scenario_site(scenario_file):
 def allan_command(
     log: Path = typer.Argument(..., metavar="LOG", help="An IMU log standing still (the longer the better: hours)."),
     out: Path = typer.Option(..., "--out", metavar="DIR", help="Folder for imu_noise.toml, allan.csv, allan.json, allan.png."),
-    fmt: ImuFormat = typer.Option(ImuFormat.generic, "--format", metavar=_choices(ImuFormat), help=_FORMAT_HELP),
-    columns: list[str] = typer.Option(None, "--columns", metavar="COLUMN=HEADER", help=_COLUMNS_HELP),
-    units: list[str] = typer.Option(None, "--units", metavar="QUANTITY=UNIT", help=_UNITS_HELP),
-    topic: str = typer.Option(None, "--topic", help="ROS bag: the sensor_msgs/Imu topic."),
-    tag_file: Path = typer.Option(None, "--tag-file", metavar="FILE", help="raw_timetag: the TIMETAG (default LOG.tag)."),
-    rate_hz: float = typer.Option(None, "--rate-hz", min=0.001, help="Sampling rate (default: the log's median step)."),
-    start_s: float = typer.Option(None, "--start-s", help="Use the samples from this many seconds after the first."),
-    end_s: float = typer.Option(None, "--end-s", help="... up to this many seconds after the first."),
+    fmt: ImuFormat = _IMU_FORMAT_OPTION,
+    columns: list[str] = _IMU_COLUMNS_OPTION,
+    units: list[str] = _IMU_UNITS_OPTION,
+    topic: str = _IMU_TOPIC_OPTION,
+    tag_file: Path = _IMU_TAG_FILE_OPTION,
+    rate_hz: float = _IMU_RATE_OPTION,
+    start_s: float = _LOG_START_OPTION,
+    end_s: float = _LOG_END_OPTION,
 ):
     """Allan deviation of a still IMU log and its noise keys.
 
