@@ -334,7 +334,7 @@ def test_a_filter_that_never_initialises_beside_one_that_does_is_a_warning(sim_d
 
 
 @pytest.mark.parametrize("table, key", [
-    ('{ gap_action = "split" }', "imu[0].data_quality.gap_action"),
+    ('{ gap_action = "drop" }', "imu[0].data_quality.gap_action"),
     ("{ max_gap_periods = 0.5 }", "imu[0].data_quality.max_gap_periods"),
     ("{ warn_fraction = 2.0 }", "imu[0].data_quality.warn_fraction"),
     ('{ stale_action = "bridge" }', "imu[0].data_quality.stale_action"),

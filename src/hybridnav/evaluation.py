@@ -10,8 +10,12 @@ Method (:func:`errors_vs_reference`):
 
 * The solution is linearly interpolated to each reference epoch (latitude, longitude with the
   longitude unwrapped across the antimeridian, height).  A reference epoch outside the
-  solution's time span, or between two solution samples more than ``max_gap_s`` apart, has no
-  error (NaN, ``valid`` False): nothing is extrapolated.
+  solution's time span, between two solution samples more than ``max_gap_s`` apart, or between
+  two samples of different segments (a filter restarted at a split of its IMU's log: the
+  solution CSV's ``segment``) has no error (NaN, ``valid`` False): nothing is extrapolated.  A
+  solution has rows only once its filter has started (no row in a convergence wait or before the
+  initialising fix), so the time before a filter starts, at the start of a run or after a
+  restart, is never counted as error.
 * North/east/down are the exact tangent-plane coordinates of the solution point in the NED
   frame at the reference point (through ECEF, :func:`hybridnav.core.frames.geodetic_to_ned`).
 * Lever arm: the solution is at the IMU; the reference is at its own point (the vehicle
@@ -76,8 +80,9 @@ def ned_offsets(lat_deg, lon_deg, alt_hae_m, lat0_deg, lon0_deg, alt0_hae_m):
     return out
 
 
-def _interpolate_to(t_query, t, values, max_gap_s):
-    """Linear interpolation of each row of ``values`` at ``t_query``; NaN outside or in gaps."""
+def _interpolate_to(t_query, t, values, max_gap_s, segment=None):
+    """Linear interpolation of each row of ``values`` at ``t_query``; NaN outside, in gaps and (given
+    the samples' ``segment``) between two segments."""
     t = np.asarray(t, dtype=float)
     idx = np.searchsorted(t, t_query, side="right")
     inside = (t_query >= t[0]) & (t_query <= t[-1])
@@ -85,7 +90,11 @@ def _interpolate_to(t_query, t, values, max_gap_s):
     lo = hi - 1
     gap = t[hi] - t[lo]
     exact = t_query == t[lo]  # on a sample: no gap check needed
-    ok = inside & ((gap <= max_gap_s) | exact)
+    joined = gap <= max_gap_s
+    if segment is not None:
+        segment = np.asarray(segment, dtype=float)
+        joined &= segment[hi] == segment[lo]
+    ok = inside & (joined | exact)
     out = []
     for v in values:
         res = np.interp(t_query, t, v)
@@ -132,7 +141,7 @@ def errors_vs_reference(sol_t, sol_lat_deg, sol_lon_deg, sol_alt_m, ref_t, ref_l
                         ref_alt_m, ref_vel_n=None, ref_roll_rad=None, ref_pitch_rad=None,
                         ref_yaw_rad=None, lever_arm_b_m=None, sol_sigma_north_m=None,
                         sol_sigma_east_m=None, sol_sigma_down_m=None, max_gap_s=1.0,
-                        min_speed_mps=0.5):
+                        min_speed_mps=0.5, sol_segment=None):
     """Position errors of a solution at each reference epoch (method in the module docstring).
 
     Parameters
@@ -153,6 +162,8 @@ def errors_vs_reference(sol_t, sol_lat_deg, sol_lon_deg, sol_alt_m, ref_t, ref_l
         Largest solution sample spacing interpolated across [s].
     min_speed_mps : float
         Below this reference speed the direction of travel is held.
+    sol_segment : array_like, shape (M,), optional
+        The solution's segment per sample (a filter restarted at a split): never interpolated across.
 
     Returns
     -------
@@ -177,7 +188,7 @@ def errors_vs_reference(sol_t, sol_lat_deg, sol_lon_deg, sol_alt_m, ref_t, ref_l
     series = [np.asarray(sol_lat_deg, dtype=float), sol_lon_unwrapped, np.asarray(sol_alt_m, dtype=float)]
     sigmas = (sol_sigma_north_m, sol_sigma_east_m, sol_sigma_down_m)
     series += [np.asarray(s, dtype=float) for s in sigmas if s is not None]
-    interpolated, valid = _interpolate_to(ref_t, sol_t, series, max_gap_s)
+    interpolated, valid = _interpolate_to(ref_t, sol_t, series, max_gap_s, sol_segment)
     names = [n for n, s_ in zip(("sigma_north_m", "sigma_east_m", "sigma_down_m"), sigmas) if s_ is not None]
     return _errors_at_epochs(ref_t, ref_lat, ref_lon, ref_alt, interpolated, valid, names, ref_vel_n,
                              ref_roll_rad, ref_pitch_rad, ref_yaw_rad, lever_arm_b_m, min_speed_mps)
@@ -227,13 +238,15 @@ def errors_from_columns(solution, reference, lever_arm_b_m=None, **options):
         Columns as docs/formats.md names them (``CsvTable.columns`` or the simulator's truth):
         the reference's optional ``vel_*_mps`` give the direction of travel and its optional
         ``roll_deg``/``pitch_deg``/``yaw_deg`` the attitude for the lever arm; the solution's
-        ``sigma_*_m`` are passed on when present.
+        ``sigma_*_m`` and ``segment`` are passed on when present.
     lever_arm_b_m : sequence of 3 float, optional
     **options
         ``max_gap_s``, ``min_speed_mps``.
     """
     vel, attitude = _reference_motion(reference)
     sigmas = {"sol_" + k: solution[k] for k in ("sigma_north_m", "sigma_east_m", "sigma_down_m") if k in solution}
+    if "segment" in solution:
+        sigmas["sol_segment"] = solution["segment"]
     return errors_vs_reference(
         solution["t_s"], solution["lat_deg"], solution["lon_deg"], solution["alt_hae_m"],
         reference["t_s"], reference["lat_deg"], reference["lon_deg"], reference["alt_hae_m"],
@@ -281,6 +294,7 @@ class SolutionSampler:
         self._values = None
         self._valid = np.zeros(len(self.ref_t), dtype=bool)
         self._carry = None  # (t, [values]) of the last sample pushed
+        self._carry_segment = None  # its segment (a solution with a ``segment`` column)
         self.n_samples = 0
 
     def _series(self, columns):
@@ -292,10 +306,10 @@ class SolutionSampler:
         out = [np.asarray(columns["lat_deg"], dtype=float), lon_u, np.asarray(columns["alt_hae_m"], dtype=float)]
         return out + [np.asarray(columns[n], dtype=float) for n in self._names[3:]]
 
-    def _fill(self, sel, t, series):
+    def _fill(self, sel, t, series, segment=None):
         if not sel.size:
             return
-        got, ok = _interpolate_to(self.ref_t[sel], t, series, self.max_gap_s)
+        got, ok = _interpolate_to(self.ref_t[sel], t, series, self.max_gap_s, segment)
         for dst, src in zip(self._values, got):
             dst[sel] = src
         self._valid[sel] = ok
@@ -311,26 +325,30 @@ class SolutionSampler:
         if len(t) > 1 and not np.all(np.diff(t) > 0) or (self._carry is not None and t[0] <= self._carry[0]):
             raise ValueError("SolutionSampler.push: solution t_s must increase strictly across chunks")
         series = self._series(columns)
+        segment = np.asarray(columns["segment"], dtype=float) if "segment" in columns else None
         if self._carry is not None:
             t = np.concatenate(([self._carry[0]], t))
             series = [np.concatenate(([c], s)) for c, s in zip(self._carry[1], series)]
+            if segment is not None:
+                segment = np.concatenate(([self._carry_segment], segment))
         self.n_samples += len(columns["t_s"])
         # epochs in [t[0], t[-1]): bracketed by two samples of this chunk (or on its first one)
         lo = int(np.searchsorted(self.ref_t, t[0], side="left"))
         hi = int(np.searchsorted(self.ref_t, t[-1], side="left"))
         if len(t) > 1:
-            self._fill(np.arange(lo, hi), t, series)
+            self._fill(np.arange(lo, hi), t, series, segment)
         self._carry = (float(t[-1]), [float(s[-1]) for s in series])
-        self._tail = (t[-2:], [s[-2:] for s in series])
+        self._carry_segment = None if segment is None else float(segment[-1])
+        self._tail = (t[-2:], [s[-2:] for s in series], None if segment is None else segment[-2:])
 
     def errors(self):
         """The :func:`errors_vs_reference` dictionary at every reference epoch."""
         if self._carry is None:
             raise ValueError("SolutionSampler.errors: no solution sample was pushed")
         # epochs on the very last sample: the whole-solution rule (the last interval's gap applies)
-        t_tail, s_tail = self._tail
+        t_tail, s_tail, segment_tail = self._tail
         sel = np.flatnonzero(self.ref_t == self._carry[0])
-        self._fill(sel, t_tail, s_tail)
+        self._fill(sel, t_tail, s_tail, segment_tail)
         r = self.reference
         vel, attitude = _reference_motion(r)
         return _errors_at_epochs(self.ref_t, np.asarray(r["lat_deg"], dtype=float),

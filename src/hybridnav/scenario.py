@@ -418,13 +418,16 @@ class DataQuality(_Strict):
     """``[imu.data_quality]``: what a run does with the IMU samples a log should not have
     (:mod:`hybridnav.runner.quality`, applied to every IMU source before the filters).  Each rule's
     action: ``drop`` the sample, ``bridge`` (a gap: keep going, the filters propagate across it;
-    counted and warned about), ``flag`` (a stale sample: kept, marked, not used as a measurement),
+    counted and warned about), ``split`` (a gap: the IMU's filters start again after it, as at the
+    start of a log; counted and warned about), ``flag`` (a stale sample: kept, marked, not used as a measurement),
     ``stop`` (refuse the log, naming the line)."""
 
     max_gap_periods: Annotated[float, Field(gt=1)] = Field(
         10.0, description="a step longer than this many sample periods (1 / rate_hz) is a gap")
-    gap_action: Literal["bridge", "stop"] = Field(
-        "bridge", description="a gap: bridge (the filters propagate across it; counted, warned) or stop")
+    gap_action: Literal["bridge", "split", "stop"] = Field(
+        "bridge", description="a gap: bridge (the filters propagate across it; counted, warned), split (the "
+                              "IMU's filters start again after it, as at the start of the log; counted, warned) "
+                              "or stop")
     time_backward_action: Literal["drop", "stop"] = Field(
         "drop", description="a sample not later than the previous one kept: drop it or stop")
     time_outlier_action: Literal["drop", "stop"] = Field(

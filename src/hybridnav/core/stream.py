@@ -21,7 +21,9 @@ Solution rows (``ROW_*``, ``ROW_SIZE`` columns), one per IMU sample the filter p
     time; position of the IMU (lat, lon [deg], height [m]); NED velocity; attitude (ZYX roll,
     pitch, yaw [rad], true north); update flag (1.0: a GNSS position update was applied since
     the previous row); 1-sigma position errors north, east, down [m]; north and east
-    navigation-frame acceleration [m/s^2] (NaN when the filter has none).
+    navigation-frame acceleration [m/s^2] (NaN when the filter has none); the segment (0, then
+    1, 2 ... after each restart of the filter at a split of its IMU's log; the host fills it in,
+    the engines leave it).
 
 Engine events (what a compiled run returns to the host) are ``EVENT_*``.  Portable (no imports).
 """
@@ -60,7 +62,8 @@ ROW_ATT = 7  # 3: roll, pitch, yaw [rad]
 ROW_UPDATE = 10  # 1.0 after a GNSS position update
 ROW_SIG = 11  # 3: 1-sigma north, east, down [m]
 ROW_ACC = 14  # 2: navigation-frame acceleration north, east [m/s^2] (NaN: none)
-ROW_SIZE = 16
+ROW_SEGMENT = 16  # the filter's segment: 0, + 1 at each restart (a split of the IMU's log), as a float
+ROW_SIZE = 17
 
 # what a compiled run returns
 EVENT_DONE = 0  # every sample of the range was processed

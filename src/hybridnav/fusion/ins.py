@@ -350,6 +350,15 @@ class Ins15Filter:
         self.history = SmootherHistory(self.n, capacity, path)
         self._sync_capacity()
 
+    def restarted(self):
+        """A fresh filter of the same configuration and name (not initialised) that takes over this one's
+        smoother storage (its epochs are overwritten: smooth this one first)."""
+        fresh = Ins15Filter(self.config, self.name, smoother_capacity=8)
+        if self.history is not None:
+            fresh.history = self.history
+            fresh.fs[f.FS_HIST_CAP] = float(self.history.capacity)
+        return fresh
+
     def grow_history(self):
         """Make room in a full smoother history (in memory: double it)."""
         self.history.grow(int(self.fs[f.FS_HIST_COUNT]))

@@ -40,6 +40,14 @@ Run-time parameters (:data:`PARAMETERS`, :meth:`Controls.set_parameter`)
     Pcov / Vcov / Hcov as factors on the configured values, which each runner applies from the
     samples after the change (:mod:`hybridnav.fusion.runners`); the strapdown filter's fix
     sigmas are scaled here, with the factors in force at the fix's measurement time.
+Splits (:meth:`Pipeline.split_imu`)
+    A log cut at a hole (``[imu.data_quality] gap_action = "split"``): every filter of the IMU starts
+    again from its next samples, as at the first sample of a log (the seed's convergence wait and
+    levelling, the strapdown alignment, initialisation from the next fix allowed to), with the same
+    fix table (:meth:`hybridnav.fusion.runners.Runner.restart`).  The rows already given to the
+    sinks stay; each solution goes on in the same sink, its rows numbered by segment
+    (``ROW_SEGMENT``); the smoothed solution of the segment that ends goes to the sinks at the
+    split (the RTS pass never crosses one).  Other IMUs are not touched.
 Calibration
     An IMU's accelerometer calibration (:func:`hybridnav.sensors.calibration.apply`: the seed's
     ``true = (measured - offset) / (1 + scale)``, or the least-squares affine model) is applied
@@ -409,6 +417,16 @@ class Pipeline:
             if len(out):
                 for sink in self.sinks:
                     sink.write(runner.name, out)
+
+    def split_imu(self, imu_name):
+        """Start every filter of ``imu_name`` again from its next samples (module docstring, "Splits"); the
+        smoothed solutions of the segment that ends go to the sinks now."""
+        channel = self._channel(imu_name)
+        for runner in channel.runners:
+            for name, rows in runner.restart().items():
+                if len(rows):
+                    for sink in self.sinks:
+                        sink.write(name, rows)
 
     def run(self, imu_blocks, fixes=()):
         """A whole run: ``fixes`` first (:meth:`add_fixes`), then ``imu_blocks`` (an iterable of

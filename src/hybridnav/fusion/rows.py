@@ -24,6 +24,7 @@ from hybridnav.core.stream import (
     ROW_ATT,
     ROW_LAT,
     ROW_LON,
+    ROW_SEGMENT,
     ROW_SIG,
     ROW_SIZE,
     ROW_T,
@@ -69,11 +70,11 @@ def imu_rows_from_columns(columns, n=None):
     return rows
 
 
-def solution_columns(rows):
+def solution_columns(rows, segment=False):
     """The solution CSV columns (docs/formats.md) of ``(N, ROW_SIZE)`` solution rows (degrees for
-    the attitude; ``update`` 0/1)."""
+    the attitude; ``update`` 0/1); with ``segment`` also the filter's segment (0, 1, ...)."""
     r = np.asarray(rows).reshape(-1, ROW_SIZE)
-    return {
+    columns = {
         "t_s": r[:, ROW_T], "lat_deg": r[:, ROW_LAT], "lon_deg": r[:, ROW_LON], "alt_hae_m": r[:, ROW_ALT],
         "vel_north_mps": r[:, ROW_VEL], "vel_east_mps": r[:, ROW_VEL + 1], "vel_down_mps": r[:, ROW_VEL + 2],
         "roll_deg": rad_to_deg(r[:, ROW_ATT]), "pitch_deg": rad_to_deg(r[:, ROW_ATT + 1]),
@@ -81,6 +82,9 @@ def solution_columns(rows):
         "sigma_north_m": r[:, ROW_SIG], "sigma_east_m": r[:, ROW_SIG + 1], "sigma_down_m": r[:, ROW_SIG + 2],
         "acc_north_mps2": r[:, ROW_ACC], "acc_east_mps2": r[:, ROW_ACC + 1],
     }
+    if segment:
+        columns["segment"] = r[:, ROW_SEGMENT]
+    return columns
 
 
 def solution_from_row(row, source):

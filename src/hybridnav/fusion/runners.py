@@ -24,6 +24,15 @@ so every sample, and every sample a rewind runs again, sees the values of the ch
 its time.
 While none has changed the settings are never touched (the run is bit for bit the one without
 controls).
+
+Restarts (:meth:`Runner.restart`, a split of the IMU's log: ``[imu.data_quality] gap_action =
+"split"``): the filter and the loop's runtime state start again as at the first sample of a log
+(the seed's convergence wait and levelling, the strapdown detector and alignment, initialisation
+from the next fix allowed to), from the next fix of the same table.  What carries across: the
+fix table, the counters (summed over the segments), the rows already emitted; the smoother
+history is smoothed at the restart (RTS over each segment alone: never across a restart) and
+its storage reused.  Every solution row carries its segment (``ROW_SEGMENT``: 0, then + 1 at
+each restart); a late fix for a time before the restart is counted ``too_late``.
 """
 
 import math
@@ -51,6 +60,7 @@ from hybridnav.core.stream import (
     FX_T,
     IM_SIZE,
     IM_T,
+    ROW_SEGMENT,
     ROW_SIZE,
     ROW_UPDATE,
 )
@@ -82,6 +92,9 @@ class Runner:
         self._t_last = -math.inf  # the last finite sample time run
         self._pending_update = False
         self.controls = None  # the pipeline's Controls (run-time parameters), set by the pipeline
+        self.segment = 0  # + 1 at each restart (ROW_SEGMENT of the rows)
+        self._ist_done = None  # the loop's integer counters summed over the segments before this one
+        self._initialised_before = False  # a segment before this one initialised
 
     def state_buffers(self):
         """The runtime buffers a rewind restores besides the filter's own (the loop's ``st``, ``ist``, ...)."""
@@ -97,7 +110,39 @@ class Runner:
 
     @property
     def initialised(self):
-        return self.filter.initialised
+        """The filter has started, in this segment or an earlier one."""
+        return self._initialised_before or self.filter.initialised
+
+    def counters(self):
+        """The loop's integer runtime (``ist``) with its counters summed over every segment (its flags and
+        indices summed too: only the counters are to be read from it)."""
+        return self.ist if self._ist_done is None else self.ist + self._ist_done
+
+    def restart(self):
+        """Start the filter again as at the first sample of a log (module docstring, "Restarts");
+        returns :meth:`finish` of the segment that ends (its smoothed solution)."""
+        ended = self.finish()
+        self._initialised_before = self.initialised
+        self._ist_done = self.counters().copy()
+        self._segment_ended()
+        next_fix = self.next_fix()
+        self._new_segment()
+        self._set_next_fix(next_fix)
+        self._history.clear()
+        self._t_evicted = max(self._t_evicted, self._t_last)
+        self._pending_update = False
+        self.segment += 1
+        return ended
+
+    def _segment_ended(self):
+        """Keep what the counters of a segment do not hold (before its state is replaced)."""
+
+    def _new_segment(self):
+        """A fresh filter and runtime state (the loop's ``st``, ``ist`` ...)."""
+        raise NotImplementedError
+
+    def _set_next_fix(self, j):
+        raise NotImplementedError
 
     # ------------------------------------------------------------------ the fix table
     def count(self, reason, n=1):
@@ -234,6 +279,7 @@ class Runner:
         finite_t = rows[:, IM_T][np.isfinite(rows[:, IM_T])]
         if len(finite_t):
             self._t_last = max(self._t_last, float(finite_t.max()))
+        out[:nr, ROW_SEGMENT] = self.segment
         return out[:nr]
 
     def _declination(self, j):
@@ -265,13 +311,26 @@ class Ahrs9Runner(Runner):
     def __init__(self, name, imu_name, config, euler_convention, history_s):
         super().__init__(name, imu_name, history_s)
         self.config = config
-        self.filter = Ahrs9Filter(config, name)
-        self.filter.icfg[ea.AC_EULER] = EULER_CODES[euler_convention]
+        self.euler_convention = euler_convention
+        self._reanchors_before = 0  # the filter's own counts of the segments before this one
+        self._resets_before = 0
+        self._new_segment()
+
+    def _new_segment(self):
+        self.filter = Ahrs9Filter(self.config, self.name)
+        self.filter.icfg[ea.AC_EULER] = EULER_CODES[self.euler_convention]
         self.st = np.zeros(ea.AS_SIZE)
         self.ist = np.zeros(ea.AI_SIZE, dtype=np.int64)
 
+    def _segment_ended(self):
+        self._reanchors_before += self.filter.n_reanchors
+        self._resets_before += self.filter.n_resets
+
     def next_fix(self):
         return int(self.ist[ea.AI_NEXT_FIX])
+
+    def _set_next_fix(self, j):
+        self.ist[ea.AI_NEXT_FIX] = j
 
     def apply_parameters(self, parameters):
         """The seed's R (THESIS.md section 4): Pcov (latitude/longitude), Vcov (north/east velocity) and
@@ -317,14 +376,14 @@ class Ahrs9Runner(Runner):
 
     def imu_stats(self):
         """The IMU's sample counts (the same for every filter of the IMU)."""
-        i = self.ist
+        i = self.counters()
         return {"samples": int(i[ea.AI_SAMPLES]), "rejected_nonfinite": int(i[ea.AI_NONFINITE]),
                 "rejected_time_backwards": int(i[ea.AI_BACKWARDS]), "rejected_duplicate_time": int(i[ea.AI_DUPLICATE]),
                 "stale_skipped": int(i[ea.AI_STALE]), "dropped_convergence": int(i[ea.AI_CONVERGENCE]),
                 "dropped_before_init": int(i[ea.AI_BEFORE_INIT]), "processed": int(i[ea.AI_PROCESSED])}
 
     def stats(self):
-        i = self.ist
+        i = self.counters()
         out = dict(self.counts)
         out.update({"used_init": int(i[ea.AI_USED_INIT]), "used_update": int(i[ea.AI_USED_UPDATE]),
                     "before_init": int(i[ea.AI_FIX_BEFORE_INIT])})
@@ -333,8 +392,10 @@ class Ahrs9Runner(Runner):
             if reasons:  # the total and one count per kernel status (run.json counts are integers)
                 out[key] = sum(reasons.values())
                 out.update({"%s_%s" % (key, name.lower()): c for name, c in reasons.items()})
-        out["reanchors"] = self.filter.n_reanchors
-        out["reacquired"] = self.filter.n_resets
+        out["reanchors"] = self._reanchors_before + self.filter.n_reanchors
+        out["reacquired"] = self._resets_before + self.filter.n_resets
+        if self.segment:
+            out["segments"] = self.segment + 1
         return out
 
 
@@ -350,6 +411,11 @@ class Ins15Runner(Runner):
         self.rate_hz = float(rate_hz)
         self.filter = Ins15Filter(config, name, smoother_capacity=smoother_capacity, smoother_path=smoother_path)
         self.cfg, self.icfg = ins15_runtime_settings(config, euler_convention, rate_hz)
+        self._new_runtime()
+        self.c_vb = np.eye(3).ravel()
+        self._segments_before = []  # per segment before this one: its times and the filter's own counts
+
+    def _new_runtime(self):
         self.st = np.zeros(ei.ES_SIZE)
         self.st[ei.ES_T_HEADING] = math.nan
         self.st[ei.ES_GNSS_SPEED] = math.nan
@@ -357,10 +423,30 @@ class Ins15Runner(Runner):
         self.st[ei.ES_T_FIRST] = math.nan
         self.ist = np.zeros(ei.EI_SIZE, dtype=np.int64)
         self.ring = np.zeros(int(self.icfg[ei.IC_WINDOW]) * ei.RING_COLS)
-        self.c_vb = np.eye(3).ravel()
+
+    def _new_segment(self):
+        self.filter = self.filter.restarted()
+        self._new_runtime()
+
+    def _segment_ended(self):
+        self._segments_before.append(self._segment_facts())
+
+    def _segment_facts(self):
+        st = self.st
+
+        def t(x):
+            return None if not math.isfinite(x) else float(x)
+
+        return {"first_t_s": t(st[ei.ES_T_FIRST]), "init_t_s": t(st[ei.ES_T_INIT]),
+                "heading_init_t_s": t(st[ei.ES_T_HEADING]), "max_step_s": float(st[ei.ES_MAX_STEP]),
+                "reanchors": self.filter.n_reanchors,
+                "smoother_epochs": int(self.filter.fs[f.FS_HIST_COUNT]) if self.config.smooth else 0}
 
     def next_fix(self):
         return int(self.ist[ei.EI_NEXT_FIX])
+
+    def _set_next_fix(self, j):
+        self.ist[ei.EI_NEXT_FIX] = j
 
     def apply_parameters(self, parameters):
         """Vcov's factor scales the velocity process noise: the accelerometer white-noise density
@@ -410,23 +496,24 @@ class Ins15Runner(Runner):
         return float(np.degrees(self.filter.fs[f.FS_DECL])) if self.filter.initialised else None
 
     def imu_stats(self):
-        i = self.ist
+        i = self.counters()
         return {"samples": int(i[ei.EI_RAW]), "rejected_nonfinite": int(i[ei.EI_NONFINITE]),
                 "rejected_time_backwards": int(i[ei.EI_BACKWARDS]), "stale_skipped": int(i[ei.EI_STALE]),
                 "time_jumps": int(i[ei.EI_JUMPS]), "kept": int(i[ei.EI_KEPT])}
 
     def stats(self):
-        """The run.json ``stats.ins15.<imu>`` counts (docs/formats.md)."""
-        i = self.ist
-        st = self.st
+        """The run.json ``stats.ins15.<imu>`` counts (docs/formats.md); after restarts the counts of every
+        segment summed, the times the first segment's that has them, and ``segments`` each segment's."""
+        i = self.counters()
+        segments = self._segments_before + [self._segment_facts()]
 
-        def t(x):
-            return None if not math.isfinite(x) else float(x)
+        def first(key):
+            return next((seg[key] for seg in segments if seg[key] is not None), None)
 
         out = {
             "imu_samples": int(i[ei.EI_RAW]), "stale_skipped": int(i[ei.EI_STALE]),
             "time_not_increasing": int(i[ei.EI_BACKWARDS]), "time_jumps": int(i[ei.EI_JUMPS]),
-            "max_step_s": float(st[ei.ES_MAX_STEP]), "median_step_s": 1.0 / self.rate_hz,
+            "max_step_s": max(seg["max_step_s"] for seg in segments), "median_step_s": 1.0 / self.rate_hz,
             "fixes": self.nfix + sum(self.counts.get(r, 0) for r in ("invalid", "quality", "no_height", "no_time",
                                                                      "outage")),
             "fixes_in_outages": self.counts.get("outage", 0),
@@ -434,14 +521,14 @@ class Ins15Runner(Runner):
             "fixes_before_start": int(i[ei.EI_FIXES_BEFORE_START]),
             "position_updates": int(i[ei.EI_POS_UPDATES]), "velocity_updates": int(i[ei.EI_VEL_UPDATES]),
             "gate_rejections": int(i[ei.EI_GATE_REJECTIONS]), "resets": int(i[ei.EI_RESETS]),
-            "heading_init_t_s": t(st[ei.ES_T_HEADING]), "nhc_updates": int(i[ei.EI_NHC]),
+            "heading_init_t_s": first("heading_init_t_s"), "nhc_updates": int(i[ei.EI_NHC]),
             "zupt_updates": int(i[ei.EI_ZUPT]), "zaru_updates": int(i[ei.EI_ZARU]),
             "odometer_updates": int(i[ei.EI_ODOMETER]), "attitude_updates": int(i[ei.EI_ATTITUDE]),
             "ahrs_unsteady_skipped": int(i[ei.EI_AHRS_UNSTEADY]),
             "constraint_rejections": int(i[ei.EI_CONSTRAINT_REJECTIONS]),
             "static_alignments": int(i[ei.EI_STATIC_ALIGNMENTS]),
-            "smoother_epochs": int(self.filter.fs[f.FS_HIST_COUNT]) if self.config.smooth else 0,
-            "init_t_s": t(st[ei.ES_T_INIT]), "reanchors": self.filter.n_reanchors,
+            "smoother_epochs": sum(seg["smoother_epochs"] for seg in segments),
+            "init_t_s": first("init_t_s"), "reanchors": sum(seg["reanchors"] for seg in segments),
             "rejected_by_reason": self._failures(i, ei.EI_FAIL),
         }
         prop = self._failures(i, ei.EI_PROPAGATE_FAIL)
@@ -450,14 +537,18 @@ class Ins15Runner(Runner):
         for reason in ("updates_off", "too_late", "late_rewound"):
             if self.counts.get(reason):
                 out[reason] = self.counts[reason]
+        if len(segments) > 1:
+            out["segments"] = [{key: seg[key] for key in ("first_t_s", "init_t_s", "heading_init_t_s")}
+                               for seg in segments]
         return out
 
     def finish(self):
+        """The smoothed solution of the current segment (``<name>_smoothed``), when smoothing."""
         if not (self.config.smooth and self.filter.initialised):
             return {}
         from hybridnav.fusion.smoothed import smoothed_rows
 
-        return {self.name + "_smoothed": smoothed_rows(self.filter.smooth())}
+        return {self.name + "_smoothed": smoothed_rows(self.filter.smooth(), self.segment)}
 
 
 def ins15_runtime_settings(config, euler_convention, rate_hz):

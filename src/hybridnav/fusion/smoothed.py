@@ -2,13 +2,25 @@
 
 import numpy as np
 
-from hybridnav.core.stream import ROW_ACC, ROW_ALT, ROW_ATT, ROW_LAT, ROW_LON, ROW_SIG, ROW_SIZE, ROW_T, ROW_UPDATE, ROW_VEL
+from hybridnav.core.stream import (
+    ROW_ACC,
+    ROW_ALT,
+    ROW_ATT,
+    ROW_LAT,
+    ROW_LON,
+    ROW_SEGMENT,
+    ROW_SIG,
+    ROW_SIZE,
+    ROW_T,
+    ROW_UPDATE,
+    ROW_VEL,
+)
 
 
-def smoothed_rows(smoothed):
+def smoothed_rows(smoothed, segment=0):
     """Rows of :meth:`hybridnav.fusion.ins.Ins15Filter.smooth`'s smoothed solution: one row per epoch
     time (updates at one time share an epoch; the last row of a time wins), ``update`` 0, no
-    navigation-frame acceleration."""
+    navigation-frame acceleration, ``segment`` (``ROW_SEGMENT``) the filter's segment."""
     t = smoothed["t_s"]
     ok = np.isfinite(t)
     t = t[ok]
@@ -25,4 +37,5 @@ def smoothed_rows(smoothed):
     rows[:, ROW_UPDATE] = 0.0
     rows[:, ROW_SIG:ROW_SIG + 3] = s["sigma_pos_ned_m"]
     rows[:, ROW_ACC:ROW_ACC + 2] = np.nan
+    rows[:, ROW_SEGMENT] = segment
     return rows

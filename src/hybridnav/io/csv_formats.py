@@ -80,7 +80,7 @@ UNIT_SUFFIXES = (
 )
 #: Known unit-less column names accepted as extras.
 UNITLESS_NAMES = (
-    "fix_quality", "update", "counter", "num_sats", "hdop", "vdop", "pdop", "valid",
+    "fix_quality", "update", "counter", "num_sats", "hdop", "vdop", "pdop", "valid", "segment",
 )
 
 
@@ -206,7 +206,7 @@ class CsvFormat:
             return "%.6f"  # microseconds; POSIX times near 1.3e9 s keep ~0.2 us in float64
         if column in ("lat_deg", "lon_deg"):
             return "%.10f"  # 1e-10 deg is about 10 um
-        if column in ("update", "fix_quality", "counter", "num_sats"):
+        if column in ("update", "fix_quality", "counter", "num_sats", "segment"):
             return "%.0f"  # integers (NaN, like every column, is written as an empty field)
         for suffix, fmt in _UNIT_FORMATS:
             if column.endswith(suffix):
@@ -252,12 +252,14 @@ REFERENCE_CSV = CsvFormat(
     key=("t_s", "lat_deg", "lon_deg", "alt_hae_m"),
 )
 
-#: One filter's output, one row per IMU sample (after any update at it); position at the IMU.
+#: One filter's output, one row per IMU sample (after any update at it); position at the IMU.  The optional
+#: ``segment`` (0, then + 1 at each restart of the filter) is written when the IMU's log may be split.
 SOLUTION_CSV = CsvFormat(
     "solution CSV",
     required=("t_s", "lat_deg", "lon_deg", "alt_hae_m", "vel_north_mps", "vel_east_mps", "vel_down_mps",
               "roll_deg", "pitch_deg", "yaw_deg", "update",
               "sigma_north_m", "sigma_east_m", "sigma_down_m", "acc_north_mps2", "acc_east_mps2"),
+    optional=("segment",),
     key=("t_s", "lat_deg", "lon_deg", "alt_hae_m"),
 )
 

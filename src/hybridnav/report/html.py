@@ -185,6 +185,16 @@ def _data_quality_html(run):
     if gaps:
         parts.append("<p>Gaps in the IMU logs: %s.</p>" % _esc("; ".join(
             "%s %s" % (imu, json.dumps(gap, ensure_ascii=False)) for imu, gap in gaps)))
+    t0_s = (run.run_info or {}).get("t0_s")
+    for imu, entry in quality.items():
+        if entry.get("splits"):
+            where = ["segment %d from %s (%s %s, after %.3f s without samples)"
+                     % (k, "%+.3f s" % (gap["end_s"] - t0_s) if t0_s is not None else "%.6f s" % gap["end_s"],
+                        "line" if "line" in gap else "sample", gap.get("line", gap.get("sample")), gap["duration_s"])
+                     for k, gap in enumerate([g for g in entry.get("gaps", []) if g.get("action") == "split"], 1)]
+            parts.append("<p>IMU %s: log split at %d gap(s), its filters started again after each as at the start "
+                         "of the log (the solution files' <code>segment</code>): %s.</p>"
+                         % (_esc(imu), entry["splits"], _esc("; ".join(where))))
     return parts
 
 

@@ -40,13 +40,14 @@ class Pacer:
         self._wall0 = None
 
     def slices(self, blocks):
-        """``(first time, name, rows)`` slices of ``blocks`` (``(imu name, IM_* rows)``), each at most
-        :data:`SLICE_S` of data time, in the blocks' order (no waiting)."""
-        for name, rows in blocks:
+        """``(first time, name, rows, *rest)`` slices of ``blocks`` (``(imu name, IM_* rows, *rest)``: what
+        follows the rows, such as their segment, goes with every slice), each at most :data:`SLICE_S` of
+        data time, in the blocks' order (no waiting)."""
+        for name, rows, *rest in blocks:
             t_s = rows[:, IM_T]
             starts = np.flatnonzero(np.diff(np.floor((t_s - self.t0_s) / SLICE_S), prepend=-np.inf) > 0)
             for a, b in zip(starts, list(starts[1:]) + [len(rows)]):
-                yield float(t_s[a]), name, rows[a:b]
+                yield (float(t_s[a]), name, rows[a:b], *rest)
 
     def paced(self, blocks):
         """Yield ``(name, rows)`` slices of ``blocks`` (``(imu name, IM_* rows)``) no earlier than their time."""
@@ -59,10 +60,10 @@ class Pacer:
         return self._waited(merged)
 
     def _waited(self, slices):
-        for t_first_s, name, rows in slices:
+        for t_first_s, *block in slices:
             if self._wall0 is None:
                 self._wall0 = self._clock() - (t_first_s - self.t0_s) / self.speed
             wait_s = self._wall0 + (t_first_s - self.t0_s) / self.speed - self._clock()
             if wait_s > 0:
                 self._sleep(wait_s)
-            yield name, rows
+            yield tuple(block)

@@ -28,7 +28,9 @@ The rules, per sample, in this order (``action`` from the scenario):
 ``gap``
     The same jump ahead when the samples after it carry on from it (the log really has a hole):
     ``bridge`` (kept; the filters propagate across it as one long step, unaided; each gap is a
-    warning) or ``stop``.
+    warning), ``split`` (kept; the stream is cut there into segments, :meth:`StreamQuality.segments`,
+    and the IMU's filters start again at the first sample after the gap as at the start of a log:
+    :meth:`hybridnav.fusion.pipeline.Pipeline.split_imu`; each split is a warning) or ``stop``.
 ``stale``
     A sample whose six values (rates and specific force) equal the last kept sample's, under a
     new time (a repeated reading, :func:`hybridnav.sensors.imu_log.stale_mask`; a raw log's
@@ -126,6 +128,9 @@ class StreamQuality:
         self.counts = {rule: 0 for rule in RULES}
         self.first = {rule: [] for rule in RULES}
         self.gaps = []
+        self.splits = 0  # gaps the stream was split at (gap_action = "split")
+        self._split_times_s = []  # times of the first samples after splits not yet handed on by segments()
+        self._segment = 0
         self._t_last_s = None  # time of the last sample kept
         self._last_values = None  # its six sensor values (the stale rule)
         self._pending = None  # (rows, indices) held back for the lookahead
@@ -177,6 +182,20 @@ class StreamQuality:
         out = self._push(None, None, final=True)
         if out is not None:
             yield out
+
+    def segments(self, blocks):
+        """:meth:`filter` with the stream cut at every split (``gap_action = "split"``): ``(rows, segment)``
+        pieces, ``segment`` 0 up to the first split, then 1, 2 ...; a piece never spans a split."""
+        for rows in self.filter(blocks):
+            t_s = rows[:, IM_T]
+            a = 0
+            while self._split_times_s and self._split_times_s[0] <= t_s[-1]:
+                b = int(np.searchsorted(t_s, self._split_times_s.pop(0), side="left"))
+                if b > a:
+                    yield rows[a:b], self._segment
+                    a = b
+                self._segment += 1
+            yield rows[a:], self._segment
 
     def _push(self, rows, indices, final):
         if rows is not None and len(rows):
@@ -273,6 +292,9 @@ class StreamQuality:
                     self.gaps.append({"start_s": prev, "end_s": ti, "duration_s": ti - prev,
                                       ("line" if self.has_lines else "sample"): int(indices[i]),
                                       "action": self.action("gap")})
+                if self.action("gap") == "split":
+                    self.splits += 1
+                    self._split_times_s.append(ti)  # a stale first sample dropped: the next one starts it
             prev = ti
         if prev is not None:
             self._t_last_s = float(prev)
@@ -305,7 +327,7 @@ class StreamQuality:
             "rows_in": self.rows_in, "rows_used": self.rows_used,
             "rules": {rule: {"action": self.action(rule), "count": self.counts[rule], first_key: list(self.first[rule])}
                       for rule in RULES},
-            "gaps": list(self.gaps), "gap_threshold_s": self.gap_s,
+            "gaps": list(self.gaps), "gap_threshold_s": self.gap_s, "splits": self.splits,
         }
 
     def warnings(self, imu_name):
@@ -315,9 +337,11 @@ class StreamQuality:
         n_gaps = self.counts["gap"]
         if n_gaps:
             g = self.gaps[0]
-            out.append("imu %s: %d gap(s) longer than %g sample periods (%.3g s) bridged, the filters propagating "
-                       "across unaided; the first %.3f s long at %s %d (%.6f to %.6f s)"
-                       % (imu_name, n_gaps, self.policy.max_gap_periods, self.gap_s, g["duration_s"], what[:-1],
+            done = ("split: the filters start again after each, as at the start of the log (segments 0 to %d)"
+                    % n_gaps if self.action("gap") == "split" else "bridged, the filters propagating across unaided")
+            out.append("imu %s: %d gap(s) longer than %g sample periods (%.3g s) %s; the first %.3f s long at %s %d "
+                       "(%.6f to %.6f s)"
+                       % (imu_name, n_gaps, self.policy.max_gap_periods, self.gap_s, done, g["duration_s"], what[:-1],
                           g.get("line", g.get("sample")), g["start_s"], g["end_s"]))
         dropped = self.dropped()
         if self.rows_in and dropped > self.policy.warn_fraction * self.rows_in:
@@ -343,5 +367,5 @@ class StreamQuality:
 
     def _done(self, rule):
         action = self.action(rule)
-        return {"drop": "dropped", "bridge": "bridged", "flag": "flagged (kept, not used as measurements)"}.get(
+        return {"drop": "dropped", "bridge": "bridged", "split": "split (the filters restarted after it)", "flag": "flagged (kept, not used as measurements)"}.get(
             action, action)

@@ -273,6 +273,11 @@ class RunResult:
                     lines.append("imu %s: %s: %d sample(s), action %s (first %s %s)"
                                  % (imu, rule, entry["count"], entry["action"], what[key],
                                     ", ".join(str(i) for i in entry[key])))
+            if dq.get("splits"):
+                splits = [g for g in dq["gaps"] if g["action"] == "split"]
+                lines.append("imu %s: log split at %d gap(s): %s" % (imu, dq["splits"], "; ".join(
+                    "segment %d from %+.3f s (%s %d)" % (k, g["end_s"] - self.t0_s, "line" if "line" in g else "sample",
+                                                         g.get("line", g.get("sample"))) for k, g in enumerate(splits, 1))))
         return lines
 
     def moved_to(self, target):
@@ -407,15 +412,16 @@ def _never_initialised(runner, source, t0_s, gnss_t_s):
 
 
 def _named_blocks(source):
-    """``(imu name, rows)`` for each block of an IMU source."""
-    for rows in source.blocks():
-        yield source.name, rows
+    """``(imu name, rows, segment)`` for each block of an IMU source (the segment of its log: 0, then + 1
+    at each split, :meth:`hybridnav.runner.sources.ImuSource.segments`)."""
+    for rows, segment in source.segments():
+        yield source.name, rows, segment
 
 
 def _counting(blocks, progress, counter):
-    """Yield ``(name, rows)`` blocks, reporting ``progress(done, total)`` after each."""
-    for name, rows in blocks:
-        yield name, rows
+    """Yield ``(name, rows, segment)`` blocks, reporting ``progress(done, total)`` after each."""
+    for name, rows, segment in blocks:
+        yield name, rows, segment
         counter[0] += len(rows)
         if progress is not None:
             progress(counter[0], counter[1])
@@ -589,7 +595,8 @@ def _run_into(scenario, out_dir, progress, scenario_text, overrides, smooth, sin
     facts = {s.name: {"rate_hz": s.rate_hz, "euler_convention": s.euler_convention} for s in sources}
     config = pipeline_config(scenario, result.t0_s, facts)
     levers = {imu.name: _evaluation_lever_arm(scenario, imu) for imu in scenario.imus}
-    folder = RunFolderSink(out_dir, scenario.output.solutions, reference, levers, scenario.output.compress)
+    split = [imu.name for imu in scenario.imus if imu.data_quality.gap_action == "split"]
+    folder = RunFolderSink(out_dir, scenario.output.solutions, reference, levers, scenario.output.compress, split)
     tmpdirs = []
     bounds = {}
     storage = _smoother_storage(scenario, sources, len(gnss.fixes), bounds, tmpdirs, out_dir)
@@ -615,10 +622,14 @@ def _run_into(scenario, out_dir, progress, scenario_text, overrides, smooth, sin
         if pacer is not None:  # the IMUs side by side on the wall clock, as live devices
             every = [pacer.interleaved(every)]
         watchers = [s for s in sinks if hasattr(s, "imu_arrived")]
+        segment_of = {source.name: 0 for source in sources}
         for blocks in every:
-            for name, rows in _counting(blocks, progress, counter):
+            for name, rows, segment in _counting(blocks, progress, counter):
                 if arriving is not None:
                     arriving.until(rows[0, IM_T])
+                while segment_of[name] < segment:  # a split of the log: the IMU's filters start again
+                    pipe.split_imu(name)
+                    segment_of[name] += 1
                 for sink in watchers:
                     sink.imu_arrived(name, rows)
                 pipe.push_imu_rows(name, rows, keep_history=arriving is not None)

@@ -23,17 +23,20 @@ from hybridnav.io.run_folder import solution_file
 
 class SolutionSink:
     """One solution of a run, streamed into ``solution_<name>.csv`` (when the scenario writes
-    solutions) and into the evaluation (when there is a reference)."""
+    solutions; with its ``segment`` column when ``segmented``: the IMU's log may be split) and into
+    the evaluation (when there is a reference)."""
 
-    def __init__(self, name, out_dir, write_file, reference, lever_arm_b_m, compressed=False):
+    def __init__(self, name, out_dir, write_file, reference, lever_arm_b_m, compressed=False, segmented=False):
         self.name = name
         self.path = solution_file(out_dir, name, compressed)
-        self.writer = CsvWriter(self.path, SOLUTION_CSV, SOLUTION_CSV.required) if write_file else None
+        self.segmented = bool(segmented)
+        names = SOLUTION_CSV.required + (("segment",) if self.segmented else ())
+        self.writer = CsvWriter(self.path, SOLUTION_CSV, names) if write_file else None
         self.sampler = None if reference is None else SolutionSampler(reference, lever_arm_b_m=lever_arm_b_m)
         self.n_rows = 0
 
     def write(self, rows):
-        columns = solution_columns(rows)
+        columns = solution_columns(rows, segment=self.segmented)
         if self.writer is not None:
             self.writer.write(columns)
         if self.sampler is not None:
@@ -60,8 +63,9 @@ class SolutionSink:
 class RunFolderSink:
     """Every solution of a run into its :class:`SolutionSink` (made on the first rows of a name)."""
 
-    def __init__(self, out_dir, write_files, reference, lever_arms, compressed=False):
+    def __init__(self, out_dir, write_files, reference, lever_arms, compressed=False, segmented=()):
         self.out_dir = Path(out_dir)
+        self.segmented = set(segmented)  # IMU names whose logs may be split: their files get `segment`
         self.write_files = write_files
         self.compressed = compressed  # solution_<name>.csv.gz ([output] compress)
         self.reference = reference
@@ -73,7 +77,8 @@ class RunFolderSink:
         if sink is None:
             imu = name.split("-", 1)[0]
             sink = self.sinks[name] = SolutionSink(name, self.out_dir, self.write_files, self.reference,
-                                                    self.lever_arms.get(imu), self.compressed)
+                                                    self.lever_arms.get(imu), self.compressed,
+                                                    imu in self.segmented)
         sink.write(rows)
 
     def abort(self):

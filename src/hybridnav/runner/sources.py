@@ -128,6 +128,10 @@ class ComputedAhrs:
         self.ki = float(ki_radps2)
         self.state = np.zeros(mahony.STATE_SIZE)
 
+    def restart(self):
+        """Start again from the state of a first sample (a split of the log)."""
+        self.state = np.zeros(mahony.STATE_SIZE)
+
     def apply(self, rows, mag):
         n = len(rows)
         t = np.ascontiguousarray(rows[:, IM_T])
@@ -222,17 +226,28 @@ class ImuSource:
 
     def blocks(self):
         """Blocks of IMU sample rows, the data-quality policy applied (:mod:`hybridnav.runner.quality`),
-        in vehicle axes, with the AHRS and the odometer."""
+        in vehicle axes, with the AHRS and the odometer (:meth:`segments` without the segment)."""
+        for rows, _segment in self.segments():
+            yield rows
+
+    def segments(self):
+        """``(rows, segment)``: the blocks of :meth:`blocks` cut at the splits of the log
+        (``gap_action = "split"``, :meth:`hybridnav.runner.quality.StreamQuality.segments`), ``segment``
+        0, 1, ...; our AHRS starts again at each split, as at the first sample."""
         where = "imu[%d].file: %s" % (self.k, self.path) if self.path is not None else "imu[%d] (%s)" % (
             self.k, self.name)
         self.quality = StreamQuality(self.imu.data_quality, 1.0 / self.rate_hz, where,
                                      "imu[%d].data_quality" % self.k, self._angles_used(), self.has_lines)
+        segment = 0
         try:
-            for rows in self.quality.filter(self._raw_blocks()):
+            for rows, k in self.quality.segments(self._raw_blocks()):
+                if k != segment and self._ahrs is not None:
+                    self._ahrs.restart()
+                segment = k
                 mag = np.ascontiguousarray(rows[:, IM_SIZE:]) if rows.shape[1] > IM_SIZE else None
                 out = self._finish_rows(np.ascontiguousarray(rows[:, :IM_SIZE]), mag)
                 self.t_last_s = float(out[-1, IM_T])
-                yield out
+                yield out, segment
         except DataQualityError as exc:
             raise RunError(str(exc)) from None
 
