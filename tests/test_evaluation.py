@@ -359,3 +359,65 @@ def test_the_streaming_sampler_refuses_time_going_back():
     sampler.push({k: v[10:20] for k, v in sol.items()})
     with pytest.raises(ValueError, match="increase"):
         sampler.push({k: v[5:30] for k, v in sol.items()})
+
+
+def _drifting_north(n_ref=21, update_at_s=10.0):
+    """A reference going north at 10 m/s (1 Hz epochs) and a 10 Hz solution 0.2 m/s faster than it
+    (its velocity column says so) until a fix at ``update_at_s`` puts it back on the reference."""
+    t_ref = T0 + np.arange(n_ref, dtype=float)
+    ref_lat, ref_lon, ref_alt = pymap3d.ned2geodetic(10.0 * (t_ref - T0), 0.0, 0.0, LAT0, LON0, ALT0)
+    t = T0 + 0.1 * np.arange(10 * (n_ref - 1) + 1)
+    rel = t - T0
+    ahead = np.where(rel < update_at_s, 0.2 * rel, 0.0)
+    lat, lon, alt = pymap3d.ned2geodetic(10.0 * rel + ahead, 0.0, 0.0, LAT0, LON0, ALT0)
+    sol = {"t_s": t, "lat_deg": np.asarray(lat), "lon_deg": np.asarray(lon), "alt_hae_m": np.asarray(alt),
+           "vel_north_mps": np.where(rel < update_at_s, 10.2, 10.0), "vel_east_mps": np.zeros(len(t)),
+           "vel_down_mps": np.zeros(len(t))}
+    ref = {"t_s": t_ref, "lat_deg": np.asarray(ref_lat), "lon_deg": np.asarray(ref_lon),
+           "alt_hae_m": np.asarray(ref_alt), "vel_north_mps": np.full(n_ref, 10.0), "vel_east_mps": np.zeros(n_ref)}
+    return sol, ref
+
+
+def test_the_end_of_a_window_is_measured_before_the_first_fix_after_it_is_used():
+    """At the fix ending a window the row has used it (error 0 here); the drift is the a-priori one:
+    the last row before the fix carried over 0.1 s with its own velocity, 0.2 m/s x 10 s = 2 m ahead."""
+    from hybridnav.evaluation import SolutionSampler
+
+    sol, ref = _drifting_north()
+    sampler = SolutionSampler(ref)
+    for a in range(0, len(sol["t_s"]), 37):
+        sampler.push({k: v[a:a + 37] for k, v in sol.items()})
+    errors = sampler.errors()
+    k_fix = 10
+    assert errors["horizontal_m"][k_fix] == pytest.approx(0.0, abs=1e-6)  # the row after the update
+    assert errors["before_update"]["along_track_m"][k_fix] == pytest.approx(2.0, abs=1e-6)
+    assert errors["before_update"]["along_track_m"][5] == pytest.approx(1.0, abs=1e-6)  # = the row itself there
+    cps, skipped = checkpoint_errors(errors, "a-corrected", [(T0, T0 + 10.0)], [5.0, 10.0], 0.5)
+    assert skipped == []
+    assert [round(c["along_track_m"], 6) for c in cps] == [1.0, 2.0]
+    assert [c.get("before_update", False) for c in cps] == [False, True]
+
+
+def test_a_reference_epoch_between_two_segments_has_no_error():
+    """A filter restarted (``segment`` 0 then 1): an epoch between its segments, 0.6 s apart (less than
+    max_gap_s), is not interpolated across the restart; without the column it would be."""
+    from hybridnav.evaluation import SolutionSampler, errors_from_columns
+
+    sol, ref = _drifting_north()
+    keep = (sol["t_s"] <= T0 + 5.0 + 1e-9) | (sol["t_s"] >= T0 + 5.6 - 1e-9)
+    sol = {k: v[keep] for k, v in sol.items()}
+    sol["segment"] = np.where(sol["t_s"] > T0 + 5.3, 1.0, 0.0)
+    ref = dict(ref)
+    ref_t = np.sort(np.append(ref["t_s"], T0 + 5.3))
+    lat, lon, alt = pymap3d.ned2geodetic(10.0 * (ref_t - T0), 0.0, 0.0, LAT0, LON0, ALT0)
+    ref = {"t_s": ref_t, "lat_deg": np.asarray(lat), "lon_deg": np.asarray(lon), "alt_hae_m": np.asarray(alt)}
+    k = int(np.flatnonzero(ref_t == T0 + 5.3)[0])
+    whole = errors_from_columns(sol, ref)
+    sampler = SolutionSampler(ref)
+    for a in range(0, len(sol["t_s"]), 11):
+        sampler.push({key: v[a:a + 11] for key, v in sol.items()})
+    for errors in (whole, sampler.errors()):
+        assert not errors["valid"][k] and errors["valid"][k - 1] and errors["valid"][k + 1]
+    assert not sampler.errors()["before_update"]["valid"][k]
+    joined = errors_from_columns({key: v for key, v in sol.items() if key != "segment"}, ref)
+    assert joined["valid"][k]

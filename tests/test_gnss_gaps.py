@@ -8,11 +8,13 @@ from functools import reduce
 from pathlib import Path
 
 import numpy as np
+import pymap3d
 import pytest
 from conftest import short_log_scenario_toml
 from typer.testing import CliRunner
 
 from hybridnav.cli import app
+from hybridnav.io.csv_formats import read_reference_csv, read_solution_csv
 from hybridnav.runner import drift_table, run_scenario
 from hybridnav.runner.run import gnss_gap_windows, usable_fix_times
 from hybridnav.scenario import load_scenario
@@ -105,3 +107,36 @@ def test_a_bad_gap_threshold_is_refused_with_its_key(tunnel_logs, tmp_path):
         shutil.copyfile(tunnel_logs / name, tmp_path / name)
     result = CliRunner().invoke(app, ["scenario", "check", str(path)])
     assert result.exit_code == 2 and "evaluation.gnss_gap_s" in result.output
+
+
+def test_the_drift_at_the_end_of_a_tunnel_is_the_one_before_its_first_fix_is_used(tunnel_logs, tmp_path):
+    """Against the GNSS, the checkpoint at the tunnel's end (16 s: the first fix after it) is measured on
+    the solution before that fix's update: the last row before the fix carried to it with its own
+    velocity, here computed with pymap3d from the solution file, against the fix itself."""
+    path = tmp_path / "end.toml"
+    path.write_text((tunnel_logs / "tunnel-gnss-ref.toml").read_text().replace("checkpoints_s = [4.0, 8.0]",
+                                                                             "checkpoints_s = [4.0, 8.0, 16.0]"))
+    for name in ("imu_mti.csv", "gnss.nmea"):
+        shutil.copyfile(tunnel_logs / name, tmp_path / name)
+    result = run_scenario(load_scenario(path), tmp_path / "run")
+    (end,) = [c for c in result.metrics["checkpoints"] if c["outage_index"] == 0]
+    assert end["t_into_outage_s"] == 16.0 and end["before_update"] is True
+    t_fix = T0 + 26.5  # the first fix after the tunnel, at its measurement time
+    assert end["t_s"] == t_fix
+
+    sol = read_solution_csv(tmp_path / "run" / "solution_mti-corrected.csv")
+    ref = read_reference_csv(tmp_path / "run" / "reference.csv")
+    k_ref = int(np.flatnonzero(ref["t_s"] == t_fix)[0])
+    fix = (ref["lat_deg"][k_ref], ref["lon_deg"][k_ref], ref["alt_hae_m"][k_ref])
+    k = int(np.searchsorted(sol["t_s"], t_fix)) - 1  # the last row before the fix
+    dt = t_fix - sol["t_s"][k]
+    assert 0.0 < dt <= 0.02
+    prior = pymap3d.ned2geodetic(sol["vel_north_mps"][k] * dt, sol["vel_east_mps"][k] * dt,
+                                 sol["vel_down_mps"][k] * dt, sol["lat_deg"][k], sol["lon_deg"][k], sol["alt_hae_m"][k])
+    north, east, _down = pymap3d.geodetic2ned(*prior, *fix)
+    assert end["north_m"] == pytest.approx(north, abs=2e-3) and end["east_m"] == pytest.approx(east, abs=2e-3)
+    assert end["horizontal_m"] == pytest.approx(np.hypot(north, east), abs=2e-3)
+    # the row at the fix has used it: its error is not the drift
+    n_after, e_after, _ = pymap3d.geodetic2ned(sol["lat_deg"][k + 1], sol["lon_deg"][k + 1], sol["alt_hae_m"][k + 1], *fix)
+    assert sol["t_s"][k + 1] == pytest.approx(t_fix, abs=1e-6) and sol["update"][k + 1] == 1
+    assert np.hypot(north, east) > 0.5 and np.hypot(n_after, e_after) < 0.5 * np.hypot(north, east)

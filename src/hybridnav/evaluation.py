@@ -28,6 +28,14 @@ Method (:func:`errors_vs_reference`):
   ends).  Where the reference moves slower than ``min_speed_mps`` the last direction is held
   (the first one before the vehicle first moves); a reference that never moves has NaN
   along/cross-track errors.
+* The solution *before the update* at each epoch (:class:`SolutionSampler`, ``before_update``):
+  a solution row is written after the updates at its sample, so at a GNSS reference epoch the
+  row at (or just after) the fix has already used that very fix.  The a-priori position at the
+  epoch is the last row strictly before it carried to the epoch with that row's own velocity
+  (first order, Groves eq. 2.111: ``lat += v_N dt / (R_N + h)``, ``lon += v_E dt / ((R_E + h)
+  cos lat)``, ``h -= v_D dt``), over at most ``max_gap_s`` and within one segment.  The end of a
+  dead-reckoning window is measured on it (:func:`checkpoint_errors`): the drift when the
+  first fix after the window arrives, before the filter has used it.
 
 Layer 3: imports only core, sensors, fusion (docs/architecture.md).
 """
@@ -38,7 +46,8 @@ from statistics import NormalDist
 import numpy as np
 
 from hybridnav.core._jit import jit
-from hybridnav.core.constants import deg_to_rad
+from hybridnav.core.constants import deg_to_rad, rad_to_deg
+from hybridnav.core.earth import radii_of_curvature
 from hybridnav.core.frames import geodetic_to_ned
 from hybridnav.core.rotation import dcm_from_euler
 
@@ -295,6 +304,8 @@ class SolutionSampler:
         self._valid = np.zeros(len(self.ref_t), dtype=bool)
         self._carry = None  # (t, [values]) of the last sample pushed
         self._carry_segment = None  # its segment (a solution with a ``segment`` column)
+        self._prior = np.full((len(self.ref_t), 3), np.nan)  # lat, lon, alt before the update at each epoch
+        self._prior_carry = None  # (t, lat, lon, alt, vn, ve, vd, segment) of the last sample pushed
         self.n_samples = 0
 
     def _series(self, columns):
@@ -339,10 +350,41 @@ class SolutionSampler:
             self._fill(np.arange(lo, hi), t, series, segment)
         self._carry = (float(t[-1]), [float(s[-1]) for s in series])
         self._carry_segment = None if segment is None else float(segment[-1])
+        self._push_prior(columns)
         self._tail = (t[-2:], [s[-2:] for s in series], None if segment is None else segment[-2:])
 
+    def _push_prior(self, columns):
+        """The a-priori position at the epochs after each sample (module docstring, "before the update")."""
+        if not all(k in columns for k in ("vel_north_mps", "vel_east_mps", "vel_down_mps")):
+            return
+        names = ("t_s", "lat_deg", "lon_deg", "alt_hae_m", "vel_north_mps", "vel_east_mps", "vel_down_mps")
+        cols = [np.asarray(columns[k], dtype=float) for k in names]
+        cols.append(np.asarray(columns["segment"], dtype=float) if "segment" in columns else np.zeros(len(cols[0])))
+        if self._prior_carry is not None:
+            cols = [np.concatenate(([c], v)) for c, v in zip(self._prior_carry, cols)]
+        t, lat, lon, alt, vn, ve, vd, segment = cols
+        # epochs in (t[0], t[-1]]: the sample before each is of this chunk (or the carried one)
+        lo = int(np.searchsorted(self.ref_t, t[0], side="right"))
+        hi = int(np.searchsorted(self.ref_t, t[-1], side="right"))
+        self._prior_carry = tuple(float(v[-1]) for v in cols)
+        if hi <= lo:
+            return
+        sel = np.arange(lo, hi)
+        before = np.searchsorted(t, self.ref_t[sel], side="left") - 1
+        after = np.minimum(before + 1, len(t) - 1)
+        dt = self.ref_t[sel] - t[before]
+        ok = (dt <= self.max_gap_s) & (segment[before] == segment[after])
+        sel, before, dt = sel[ok], before[ok], dt[ok]
+        lat_rad = deg_to_rad(lat[before])
+        r_meridian, r_prime = np.vectorize(radii_of_curvature, otypes=[float, float])(lat_rad)
+        # Groves eq. 2.111, first order over dt
+        self._prior[sel, 0] = lat[before] + rad_to_deg(vn[before] * dt / (r_meridian + alt[before]))
+        self._prior[sel, 1] = lon[before] + rad_to_deg(ve[before] * dt / ((r_prime + alt[before]) * np.cos(lat_rad)))
+        self._prior[sel, 2] = alt[before] - vd[before] * dt
+
     def errors(self):
-        """The :func:`errors_vs_reference` dictionary at every reference epoch."""
+        """The :func:`errors_vs_reference` dictionary at every reference epoch, with ``before_update``: the
+        same dictionary of the a-priori solution (module docstring) when the solution has velocities."""
         if self._carry is None:
             raise ValueError("SolutionSampler.errors: no solution sample was pushed")
         # epochs on the very last sample: the whole-solution rule (the last interval's gap applies)
@@ -351,11 +393,15 @@ class SolutionSampler:
         self._fill(sel, t_tail, s_tail, segment_tail)
         r = self.reference
         vel, attitude = _reference_motion(r)
-        return _errors_at_epochs(self.ref_t, np.asarray(r["lat_deg"], dtype=float),
-                                 np.asarray(r["lon_deg"], dtype=float), np.asarray(r["alt_hae_m"], dtype=float),
-                                 self._values, self._valid, self._names[3:], vel, attitude.get("roll"),
-                                 attitude.get("pitch"), attitude.get("yaw"), self.lever_arm_b_m,
-                                 self.min_speed_mps)
+        ref = (self.ref_t, np.asarray(r["lat_deg"], dtype=float), np.asarray(r["lon_deg"], dtype=float),
+               np.asarray(r["alt_hae_m"], dtype=float))
+        motion = (vel, attitude.get("roll"), attitude.get("pitch"), attitude.get("yaw"), self.lever_arm_b_m,
+                  self.min_speed_mps)
+        out = _errors_at_epochs(*ref, self._values, self._valid, self._names[3:], *motion)
+        if self._prior_carry is not None:
+            prior = [self._prior[:, 0], self._prior[:, 1], self._prior[:, 2]]
+            out["before_update"] = _errors_at_epochs(*ref, prior, np.isfinite(self._prior[:, 0]), [], *motion)
+        return out
 
 
 def _lever_arm_n(lever_arm_b_m, roll_rad, pitch_rad, yaw_rad, heading_rad):
@@ -409,7 +455,10 @@ def checkpoint_errors(errors, name, outages, checkpoints_s, tolerance_s):
         horizontal_m, along_track_m, cross_track_m, vertical_m, north_m, east_m`` (the
         metrics.json record).  A skipped one holds ``imu, outage_index, outage_start_s,
         t_into_outage_s, reason``: after the outage end, no reference epoch within the
-        tolerance, or no solution at that epoch.
+        tolerance, or no solution at that epoch.  A checkpoint whose reference epoch is at or
+        after the window's end (the first fix after it, for a GNSS gap) is measured on the
+        solution before the update (``errors["before_update"]``, when given): ``"before_update":
+        true`` in its record.
     """
     t_ref = np.asarray(errors["t_s"], dtype=float)
     checkpoints = []
@@ -428,13 +477,18 @@ def checkpoint_errors(errors, name, outages, checkpoints_s, tolerance_s):
                 skipped.append(dict(head, reason="no reference epoch within %.3f s of t_s %.3f (nearest %.3f)"
                                     % (tolerance_s, t_cp, t_ref[i])))
                 continue
-            if not errors["valid"][i] or not np.isfinite(errors["along_track_m"][i]):
-                why = "no solution" if not errors["valid"][i] else "no direction of travel"
-                skipped.append(dict(head, reason="%s at the reference epoch t_s %.3f" % (why, t_ref[i])))
+            at_end = t_ref[i] >= end_s and "before_update" in errors
+            err = errors["before_update"] if at_end else errors
+            if not err["valid"][i] or not np.isfinite(err["along_track_m"][i]):
+                why = "no solution" if not err["valid"][i] else "no direction of travel"
+                skipped.append(dict(head, reason="%s%s at the reference epoch t_s %.3f"
+                                    % (why, " before the update" if at_end else "", t_ref[i])))
                 continue
             rec = dict(head, t_s=float(t_ref[i]))
             for key in ("horizontal_m", "along_track_m", "cross_track_m", "vertical_m", "north_m", "east_m"):
-                rec[key] = float(errors[key][i])
+                rec[key] = float(err[key][i])
+            if at_end:
+                rec["before_update"] = True
             checkpoints.append(rec)
     return checkpoints, skipped
 

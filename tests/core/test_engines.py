@@ -70,6 +70,7 @@ from hybridnav.core.stream import (
     ROW_ATT,
     ROW_LAT,
     ROW_LON,
+    ROW_SEGMENT,
     ROW_SIG,
     ROW_SIZE,
     ROW_T,
@@ -186,6 +187,7 @@ def _row_of(sol):
         return NAN if x is None else x
 
     r = np.full(ROW_SIZE, NAN)
+    r[ROW_SEGMENT] = 0.0  # the runner's (the host filter has no restarts)
     r[ROW_T] = sol.t_s
     r[ROW_LAT], r[ROW_LON], r[ROW_ALT] = sol.lat_deg, sol.lon_deg, sol.alt_hae_m
     r[ROW_VEL:ROW_VEL + 3] = v(sol.vel_north_mps), v(sol.vel_east_mps), v(sol.vel_down_mps)
@@ -463,6 +465,7 @@ def run_ins15_host(config, imu, fix):
                     # no update: the covariance is not brought up to date here (as in the loop)
                     lat, lon, h = filt.geodetic_rad_m()
                     r = np.full(ROW_SIZE, NAN)
+                    r[ROW_SEGMENT] = 0.0
                     r[ROW_T], r[ROW_LAT], r[ROW_LON], r[ROW_ALT] = t, rad_to_deg(lat), rad_to_deg(lon), h
                     r[ROW_VEL:ROW_VEL + 3] = filt.velocity_ned_mps()
                     r[ROW_ATT:ROW_ATT + 3] = filt.attitude_rad()

@@ -40,6 +40,8 @@ def _random_columns(fmt, n, rng, optional=True):
             cols[name] = rng.integers(0, 9, n).astype(float)
         elif name == "num_sats":
             cols[name] = rng.integers(0, 40, n).astype(float)
+        elif name == "segment":
+            cols[name] = np.sort(rng.integers(0, 4, n)).astype(float)
         else:
             cols[name] = rng.normal(0, 10, n)
     return cols

@@ -58,7 +58,7 @@ IMU_TSV_COLUMNS = ("acc_x_mps2", "acc_y_mps2", "acc_z_mps2", "gyro_x_radps", "gy
                    "mag_x_ut", "mag_y_ut", "mag_z_ut", "roll_deg", "pitch_deg", "yaw_deg",
                    "device", "counter", "t_s")
 
-_INTEGER_COLUMNS = ("update", "fix_quality", "num_sats", "device", "counter", "date_yyyymmdd")
+_INTEGER_COLUMNS = ("update", "fix_quality", "num_sats", "device", "counter", "date_yyyymmdd", "segment")
 
 
 class ExportError(ValueError):
