@@ -159,3 +159,18 @@ def test_the_evaluation_does_not_count_the_restart_and_the_report_names_the_spli
     assert report.exit_code == 0, report.output
     html = (runs["split"] / "report" / "report.html").read_text()
     assert "IMU mti: log split at 1 gap(s)" in html and "segment 1 from" in html
+
+
+def test_a_segment_too_short_to_start_again_is_a_warning_naming_it(sim_dir, tmp_path):
+    """The log ends 3 s after the hole, inside the seed's 4 s convergence wait: its filters have no row
+    after the split, and the run says so for each (the strapdown filter, without a wait, starts again)."""
+    n_lines = len((sim_dir / "imu_mti.csv").read_text().splitlines())
+    path, lines = _logs(sim_dir, tmp_path / "short", lambda k: k < FIRST or k > n_lines - 150)
+    result = run_scenario(load_scenario(path), tmp_path / "run")
+    t_after = _t(lines[FIRST - 1])
+    again = [w for w in result.warnings if "never initialised again" in w]
+    assert [w.split(":")[0] for w in again] == ["mti-faithful", "mti-corrected"]
+    assert all("segment 1 from %+.3f s" % (t_after - result.t0_s) in w for w in again)
+    for name in ("mti-faithful", "mti-corrected"):
+        assert set(result.solutions[name]["segment"]) == {0.0}
+    assert set(result.solutions["mti-ins15"]["segment"]) == {0.0, 1.0}

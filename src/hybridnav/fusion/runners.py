@@ -113,6 +113,11 @@ class Runner:
         """The filter has started, in this segment or an earlier one."""
         return self._initialised_before or self.filter.initialised
 
+    @property
+    def segment_initialised(self):
+        """The filter has started in the current segment (after the last restart)."""
+        return self.filter.initialised
+
     def counters(self):
         """The loop's integer runtime (``ist``) with its counters summed over every segment (its flags and
         indices summed too: only the counters are to be read from it)."""

@@ -657,6 +657,15 @@ def _run_into(scenario, out_dir, progress, scenario_text, overrides, smooth, sin
         raise RunError("no filter of the run was ever initialised (nothing to write): "
                        + "; ".join(never + quality_warnings))
     result.warnings += never + quality_warnings
+    for runner in pipe.runners():
+        if runner.initialised and not runner.segment_initialised:
+            source = by_name[runner.imu_name]
+            splits = [g for g in source.quality.gaps if g["action"] == "split"]
+            start = ("from %+.3f s " % (splits[runner.segment - 1]["end_s"] - result.t0_s)
+                     if runner.segment <= len(splits) else "")
+            result.warnings.append("%s: never initialised again after the split of its log: segment %d %shas no "
+                                   "solution (no usable GNSS fix after its convergence wait before the log ends at "
+                                   "%+.3f s)" % (runner.name, runner.segment, start, source.t_last_s - result.t0_s))
     stats["pipeline"] = pstats["pipeline"]
     live_changes = pipe.controls.live_log
     if live_changes:  # the changes made while the run went (a dashboard): a replay of them reproduces it
