@@ -146,7 +146,7 @@ def test_positions_alone_give_the_heading_with_the_course_sigma_and_reset_the_ve
     course = math.radians(-135.0)
     t, lat, lon = _fixes(40, 0.4, course, sigma_m, seed=11)
     for i in range(len(t)):
-        out = f.course_from_positions(fcfg, fs, nom, P, n, dx, t[i], lat[i], lon[i], sigma_m, hist)
+        out = f.course_from_positions(fcfg, fs, nom, P, n, phi, dx, t[i], lat[i], lon[i], sigma_m, hist)
         if out == f.OUT_HEADING_INIT:
             break
     assert out == f.OUT_HEADING_INIT and fs[f.FS_HEADING] == 1.0

@@ -628,6 +628,94 @@ def test_rts_smoother_reduces_error_during_an_outage(tmp_path):
         make_filter().smooth()
 
 
+def _smoothed_drive(seed, n_samples, shift_from_s=math.inf, shift_north_m=0.0, **keys):
+    """The smoothed solution of TRAJ's first ``n_samples`` samples: static alignment, ZUPT at 10 Hz
+    while at rest (to 20 s), a fix and a GNSS velocity every second from 16 s (so the unaligned
+    resets at 16-20 s and the heading from the GNSS velocity at 21 s), the fixes from
+    ``shift_from_s`` on moved ``shift_north_m`` north.  Returns ``(filter, smooth())``."""
+    imu = Imu(seed)
+    rng = np.random.default_rng(seed + 1000)
+    f = make_filter(smooth=True, smoother_interval_s=0.5, smoother_capacity=64, **keys)
+    f.initialise(0.0, START["lat_deg"], START["lon_deg"], START["alt_hae_m"], sigma_pos_m=3.0, sigma_vel_mps=0.1)
+    ns = int(WAIT_S * RATE_HZ * 0.8)
+    f.align_static(imu.acc[1:ns].mean(axis=0), imu.gyro[1:ns].mean(axis=0), n_samples=ns, rate_hz=RATE_HZ)
+    for s in range(1, n_samples):
+        assert f.predict(_sample(imu, s))
+        t = TRAJ.t_s[s]
+        if s % 10 == 0 and TRAJ.speed_mps[s] == 0.0 and t < WAIT_S:
+            assert f.update(ZeroVelocity(0.01)).status == "ok"
+        if s % int(RATE_HZ) == 0 and t >= 16.0:
+            f.update(_fix(s, rng, shift_north_m if t >= shift_from_s else 0.0))
+            f.update(_vel(s, rng))
+    return f, f.smooth()
+
+
+def test_smoother_cuts_at_the_heading_initialisation_the_segments_smooth_alone():
+    """The heading's initialisation (a yaw set, not measured) is a new start for the smoother: what it
+    made of the unaligned start is exactly the smoothing of the run stopped before the heading (the
+    independent reference: the segment smoothed on its own), in the state and its sigmas."""
+    n_h = int(21.0 * RATE_HZ)  # the GNSS velocity at 21 s gives the heading (1.5 m/s, 5 sigmas 0.35)
+    whole_f, whole = _smoothed_drive(31, int(60.0 * RATE_HZ))
+    part_f, part = _smoothed_drive(31, n_h)
+    assert not part_f.heading_aligned and whole_f.heading_aligned
+    before = whole["t_s"] < TRAJ.t_s[n_h]
+    assert np.array_equal(whole["t_s"][before], part["t_s"])
+    for key in ("lat_deg", "lon_deg", "alt_hae_m", "vel_n_mps", "euler_rad", "sigma_pos_ned_m", "sigma_att_rad"):
+        np.testing.assert_allclose(whole["smoothed"][key][before], part["smoothed"][key], rtol=0, atol=1e-9,
+                                   err_msg=key)
+    # the segment before did see the unaligned resets and was smoothed inside itself
+    assert np.abs(part["smoothed_dx"]).max() > 0.0
+    # after the heading the smoother still beats the filter (truth at the epochs, 25-60 s)
+    t = whole["t_s"]
+    sel = (t > 25.0) & np.isfinite(t)
+    idx = np.round(t[sel] * RATE_HZ).astype(int)
+
+    def rms(sol):
+        dn = (np.radians(sol["lat_deg"][sel]) - TRAJ.lat_rad[idx]) * 6.37e6
+        de = (np.radians(sol["lon_deg"][sel]) - TRAJ.lon_rad[idx]) * 6.37e6 * math.cos(TRAJ.lat_rad[0])
+        return np.sqrt(np.mean(dn ** 2 + de ** 2))
+
+    assert rms(whole["smoothed"]) < rms(whole["forward"])
+
+
+def test_a_reacquisition_reset_is_a_new_prior_for_its_block_in_the_smoother():
+    """The fixes jump north at 40 s (a receiver's new solution): the gate rejects them and the
+    re-acquisition resets the position to them.  A reset is a new prior for its block, so the
+    smoothed solution before it must not depend on where the fixes after it put the position:
+    jumps of 25 m and 40 m (after the reset the two runs differ by the 15 m offset alone) give the
+    same smoothed solution before the reset.  Carried backwards, the reset's jump would move it
+    by up to the 15 m."""
+    n = int(60.0 * RATE_HZ)
+    runs = {d: _smoothed_drive(32, n, shift_from_s=40.0, shift_north_m=d) for d in (25.0, 40.0)}
+    for f, _ in runs.values():
+        assert f.n_resets == 1
+    a, b = runs[25.0][1], runs[40.0][1]
+    t = a["t_s"]
+    assert np.array_equal(t, b["t_s"])
+
+    def north_east_m(sol, sel):
+        lat = np.radians(sol["lat_deg"][sel])
+        lon = np.radians(sol["lon_deg"][sel])
+        return (lat - TRAJ.lat_rad[0]) * 6.37e6, (lon - TRAJ.lon_rad[0]) * 6.37e6 * math.cos(TRAJ.lat_rad[0])
+
+    before = t < 40.0
+    na, ea = north_east_m(a["smoothed"], before)
+    nb, eb = north_east_m(b["smoothed"], before)
+    assert np.hypot(na - nb, ea - eb).max() < 1e-3
+    np.testing.assert_allclose(a["smoothed"]["sigma_pos_ned_m"][before], b["smoothed"]["sigma_pos_ned_m"][before],
+                               rtol=1e-5)  # the 15 m of latitude in the Earth model
+    # ... and it was smoothed (by the fixes before 40 s and the velocities after)
+    assert np.abs(a["smoothed_dx"][before]).max() > 0.0
+    # after the reset the smoothed solutions are on their moved fixes, 15 m apart
+    after = t > 45.0
+    na, _ = north_east_m(a["smoothed"], after)
+    nb, _ = north_east_m(b["smoothed"], after)
+    np.testing.assert_allclose(nb - na, 15.0, atol=0.01)
+    idx = np.round(t[after] * RATE_HZ).astype(int)
+    north_err = (np.radians(a["smoothed"]["lat_deg"][after]) - TRAJ.lat_rad[idx]) * 6.37e6
+    assert abs(np.median(north_err) - 25.0) < 1.0
+
+
 # ---------------------------------------------------------------------------
 # host API
 # ---------------------------------------------------------------------------

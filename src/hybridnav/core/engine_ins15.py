@@ -190,7 +190,8 @@ EI_SIZE = 45
 
 RING_MAX = 1024
 RING_COLS = 8  # gyro (3), specific force (3), |f|, |omega| of the last `window` kept samples
-SMOOTHER_MARGIN = 4  # epochs one sample may open (at most two: an interval, an update time)
+SMOOTHER_MARGIN = 8  # epochs one sample may open (an interval, an update time, and a reset after an update
+# at that time for each kind of fix due: ins15_filter's module docstring, "Resets in the smoother model")
 
 
 @jit
@@ -390,7 +391,7 @@ def _apply_fixes(cfg, icfg, st, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hi
             # no velocity: the fixes' course.  Where there is a velocity its own course is used
             # (the synthetic start of tests/fusion/test_pipeline_ins15.py drifted tens of metres
             # when the course of its first centimetres of positions was taken instead)
-            if f.course_from_positions(fcfg, fs, nom, P, n, scr[0], t, lat * DEG_RAD, lon * DEG_RAD,
+            if f.course_from_positions(fcfg, fs, nom, P, n, phi, scr[0], t, lat * DEG_RAD, lon * DEG_RAD,
                                        math.sqrt(0.5 * (sn * sn + se * se)), hist) == f.OUT_HEADING_INIT:
                 if not math.isfinite(st[ES_T_HEADING]):
                     st[ES_T_HEADING] = t
@@ -451,9 +452,9 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
     if held and speed < cfg[CF_STATIC_MAX_SPEED]:
         if not aligned:
             rn = float(ist[EI_RUN_N])
-            f.align_static(fcfg, fs, nom, P, n, st[ES_RUN_SUM + 3] / rn, st[ES_RUN_SUM + 4] / rn,
+            f.align_static(fcfg, fs, nom, P, n, phi, st[ES_RUN_SUM + 3] / rn, st[ES_RUN_SUM + 4] / rn,
                            st[ES_RUN_SUM + 5] / rn, st[ES_RUN_SUM] / rn, st[ES_RUN_SUM + 1] / rn,
-                           st[ES_RUN_SUM + 2] / rn, rn, cfg[CF_RATE_HZ])
+                           st[ES_RUN_SUM + 2] / rn, rn, cfg[CF_RATE_HZ], hist)
             ist[EI_STATIC_ALIGNMENTS] += 1
             if icfg[IC_ZUPT] == 0:
                 # without ZUPT the velocity is still zeroed while unaligned and static, or the INS
@@ -506,7 +507,7 @@ def _ahrs_aiding(cfg, icfg, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hist, 
     roll, pitch, yaw = euler_device_to_ned(icfg[IC_EULER], roll, pitch, yaw)
     yaw = yaw + fs[f.FS_DECL]
     if fs[f.FS_HEADING] != 1.0:
-        f.set_heading(fs, nom, P, n, yaw, cfg[CF_AHRS_YAW])
+        f.set_heading(fcfg, fs, nom, P, n, phi, yaw, cfg[CF_AHRS_YAW], hist)
         return True
     use_tilt = 1 if icfg[IC_AHRS] == AHRS_ATTITUDE else 0
     m = meas.attitude_euler(nom, n, roll, pitch, yaw, cfg[CF_AHRS_TILT], cfg[CF_AHRS_TILT], cfg[CF_AHRS_YAW],

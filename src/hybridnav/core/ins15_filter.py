@@ -35,6 +35,22 @@ has passed since the last one; the next propagation closes it (filtered covarian
 state stored).  Epoch ``r`` holds the predicted covariance, the transition from epoch ``r-1``,
 the filtered covariance and nominal state, and ``u``, the sum of the injected corrections.
 
+Resets in the smoother model: a step that sets a block of the state to a new value with a new
+covariance and clears its cross-covariances (the re-acquisition, the unaligned GNSS and
+zero-velocity resets, the static alignment's tilt and gyro bias, the heading's initialisation)
+is not a measurement update: the block's new error is independent of everything before.  It
+is a transition ``dx+ = T dx- + S w`` with ``T = I - S`` (``S`` selects the block) and ``w`` of
+the new covariance, so the reset's covariance is ``T P T^T + S R S^T``, exactly what the filter
+writes.  The epoch records it as part of its prediction (:func:`history_reset_begin`,
+:func:`history_reset_rows`, :func:`history_reset_end`): the block's rows of its transition are
+zeroed and its predicted covariance is the one after the reset, so the RTS gain of the block is
+zero and nothing of what follows the reset reaches back into the block before it; the other
+states smooth across it.  The heading's initialisation is a cut of every row (the whole segment
+before it is smoothed on its own): its yaw jump is far outside the error state's small angles,
+and the filter keeps the tilt covariance of the old yaw.  A reset after an update at the same
+time opens an epoch of its own (at that time, transition identity), so that the epoch's
+prediction, update and reset keep their order.
+
 Re-acquisition after an outage: GNSS position and velocity fixes rejected by the chi-square
 gate are remembered; when ``reacquire_after`` consecutive rejected fixes agree with one another
 (their innovations differ by less than ``reacquire_tol_sigma`` combined measurement sigmas,
@@ -197,6 +213,49 @@ def history_open_for_update(fcfg, fs, P, n, nom, phi, hist):
 
 
 @jit
+def history_reset_begin(fcfg, fs, P, n, nom, phi, hist):
+    """Before a reset (module docstring, "Resets in the smoother model"): an epoch open at this time
+    with nothing applied since its predicted covariance; after an update in it, a new epoch at the
+    same time (transition identity).  Nothing without the smoother."""
+    if fcfg[FC_SMOOTH] != 1.0:
+        return
+    history_open_for_update(fcfg, fs, P, n, nom, phi, hist)
+    r = int(fs[FS_HIST_COUNT]) - 1
+    nn = n * n
+    h_pp = hist[2]
+    for i in range(nn):
+        if P[i] != h_pp[r * nn + i]:
+            if fs[FS_HIST_COUNT] < fs[FS_HIST_CAP]:
+                history_open(fcfg, fs, P, n, nom, phi, hist)
+            return
+
+
+@jit
+def history_reset_rows(fcfg, fs, n, hist, first, count):
+    """The open epoch's transition ``T Phi`` with ``T = I - S``: rows ``first .. first + count - 1``
+    (the reset block) zeroed."""
+    if fcfg[FC_SMOOTH] != 1.0:
+        return
+    h_phi = hist[4]
+    o = (int(fs[FS_HIST_COUNT]) - 1) * n * n
+    for i in range(first, first + count):
+        for j in range(n):
+            h_phi[o + i * n + j] = 0.0
+
+
+@jit
+def history_reset_end(fcfg, fs, P, n, hist):
+    """After a reset: the open epoch's predicted covariance is the reset one, ``T P_p T^T + S R S^T``."""
+    if fcfg[FC_SMOOTH] != 1.0:
+        return
+    h_pp = hist[2]
+    nn = n * n
+    o = (int(fs[FS_HIST_COUNT]) - 1) * nn
+    for i in range(nn):
+        h_pp[o + i] = P[i]
+
+
+@jit
 def filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t_s, lat_deg, lon_deg,
                       alt_hae_m, vn, ve, vd, roll, pitch, yaw, sigma_pos_m, sigma_vel_mps, sigma_tilt_rad,
                       sigma_yaw_rad, bg_sigma0, ba_sigma0, sg_sigma0, sa_sigma0):
@@ -311,9 +370,11 @@ def filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist):
 
 
 @jit
-def reset_block(fcfg, fs, nom, P, n, dx, off, z0, z1, z2, r0, r1, r2, hist):
+def reset_block(fcfg, fs, nom, P, n, phi, dx, off, z0, z1, z2, r0, r1, r2, hist):
     """Add ``(z0, z1, z2)`` to the nominal block at error-state offset ``off`` (through the
-    injection) and set its covariance to ``diag(r0, r1, r2)``, cross-covariances cleared."""
+    injection) and set its covariance to ``diag(r0, r1, r2)``, cross-covariances cleared; the
+    smoother epoch records it as a reset (module docstring)."""
+    history_reset_begin(fcfg, fs, P, n, nom, phi, hist)
     for i in range(n):
         dx[i] = 0.0
     dx[off] = z0
@@ -328,6 +389,8 @@ def reset_block(fcfg, fs, nom, P, n, dx, off, z0, z1, z2, r0, r1, r2, hist):
     P[off * n + off] = r0
     P[(off + 1) * n + off + 1] = r1
     P[(off + 2) * n + off + 2] = r2
+    history_reset_rows(fcfg, fs, n, hist, off, 3)
+    history_reset_end(fcfg, fs, P, n, hist)
 
 
 @jit
@@ -342,9 +405,11 @@ def _set_attitude(nom, roll, pitch, yaw):
 
 
 @jit
-def set_heading(fs, nom, P, n, yaw_rad, sigma_rad):
+def set_heading(fcfg, fs, nom, P, n, phi, yaw_rad, sigma_rad, hist):
     """Set the yaw (true north, ZYX) keeping roll and pitch; its covariance row becomes ``sigma^2``
-    only.  For a magnetometer heading, the IMU's AHRS yaw, or the GNSS course."""
+    only.  For a magnetometer heading, the IMU's AHRS yaw, or the GNSS course.  For the smoother
+    a cut of every row (module docstring): the segment before is smoothed on its own."""
+    history_reset_begin(fcfg, fs, P, n, nom, phi, hist)
     roll, pitch, _y = euler_from_quat((nom[k.NOM_Q], nom[k.NOM_Q + 1], nom[k.NOM_Q + 2], nom[k.NOM_Q + 3]))
     _set_attitude(nom, roll, pitch, yaw_rad)
     a = k.ATT + 2
@@ -353,16 +418,20 @@ def set_heading(fs, nom, P, n, yaw_rad, sigma_rad):
         P[j * n + a] = 0.0
     P[a * n + a] = sigma_rad * sigma_rad
     fs[FS_HEADING] = 1.0
+    history_reset_rows(fcfg, fs, n, hist, 0, n)
+    history_reset_end(fcfg, fs, P, n, hist)
 
 
 @jit
-def align_static(fcfg, fs, nom, P, n, fx, fy, fz, wx, wy, wz, n_samples, rate_hz):
+def align_static(fcfg, fs, nom, P, n, phi, fx, fy, fz, wx, wy, wz, n_samples, rate_hz, hist):
     """Static alignment (Groves 5.6.1): roll and pitch by levelling the mean specific force, the gyro
     bias from the mean rate minus the Earth rate resolved in the levelled body frame with the
     current yaw (exact when the heading is known; otherwise the horizontal Earth rate, at most
     7.3e-5 rad/s, is left in the bias uncertainty).  The tilt sigma becomes the accelerometer-bias
     sigma over g, the gyro-bias sigma that of the mean of ``n_samples`` of white noise,
-    ``ARW sqrt(rate / n)`` (plus the unknown-heading Earth-rate term)."""
+    ``ARW sqrt(rate / n)`` (plus the unknown-heading Earth-rate term).  For the smoother a reset of
+    the tilt and gyro-bias rows (module docstring)."""
+    history_reset_begin(fcfg, fs, P, n, nom, phi, hist)
     roll, pitch = k.level_from_accel(fx - nom[k.NOM_BA], fy - nom[k.NOM_BA + 1], fz - nom[k.NOM_BA + 2])
     _r, _p, yaw = euler_from_quat((nom[k.NOM_Q], nom[k.NOM_Q + 1], nom[k.NOM_Q + 2], nom[k.NOM_Q + 3]))
     q = _set_attitude(nom, roll, pitch, yaw)
@@ -391,6 +460,9 @@ def align_static(fcfg, fs, nom, P, n, fx, fy, fz, wx, wy, wz, n_samples, rate_hz
             P[b * n + j] = 0.0
             P[j * n + b] = 0.0
         P[b * n + b] = max(bg_var, 1e-14)
+    history_reset_rows(fcfg, fs, n, hist, k.ATT, 2)
+    history_reset_rows(fcfg, fs, n, hist, k.BG, 3)
+    history_reset_end(fcfg, fs, P, n, hist)
     # the tilt error is the accelerometer bias seen through gravity; they are left uncorrelated
     # (conservative), the tilt variance being the bias variance over g^2
 
@@ -399,14 +471,13 @@ def align_static(fcfg, fs, nom, P, n, fx, fy, fz, wx, wy, wz, n_samples, rate_hz
 def zero_velocity_unaligned(fcfg, fs, nom, P, n, phi, dx, sigma_mps, hist):
     """Before the heading is known, a vehicle held static: the velocity block reset to zero with
     ``sigma_mps`` (cross-covariances cleared), as the unaligned GNSS fixes reset their blocks."""
-    history_open_for_update(fcfg, fs, P, n, nom, phi, hist)
     s2 = sigma_mps * sigma_mps
-    reset_block(fcfg, fs, nom, P, n, dx, k.VEL, -nom[k.NOM_VEL], -nom[k.NOM_VEL + 1], -nom[k.NOM_VEL + 2], s2, s2,
+    reset_block(fcfg, fs, nom, P, n, phi, dx, k.VEL, -nom[k.NOM_VEL], -nom[k.NOM_VEL + 1], -nom[k.NOM_VEL + 2], s2, s2,
                 s2, hist)
 
 
 @jit
-def reacquire(fcfg, fs, nom, P, n, dx, rq, kind, t, z0, z1, z2, r0, r1, r2, hist):
+def reacquire(fcfg, fs, nom, P, n, phi, dx, rq, kind, t, z0, z1, z2, r0, r1, r2, hist):
     """Keep a gate-rejected GNSS position (``kind`` KIND_POS) or velocity (KIND_VEL) fix; reset to
     it after ``FC_REACQUIRE_AFTER`` consistent ones (module docstring).  Returns True on a reset."""
     need = int(fcfg[FC_REACQUIRE_AFTER])
@@ -452,7 +523,7 @@ def reacquire(fcfg, fs, nom, P, n, dx, rq, kind, t, z0, z1, z2, r0, r1, r2, hist
                 rq[base] = 1
                 return False
     off = k.POS if kind == KIND_POS else k.VEL
-    reset_block(fcfg, fs, nom, P, n, dx, off, rq[last + 1], rq[last + 2], rq[last + 3], rq[last + 4],
+    reset_block(fcfg, fs, nom, P, n, phi, dx, off, rq[last + 1], rq[last + 2], rq[last + 3], rq[last + 4],
                 rq[last + 5], rq[last + 6], hist)
     if kind == KIND_POS:
         t_acc = fs[FS_T_ACCEPT + KIND_POS]
@@ -465,6 +536,7 @@ def reacquire(fcfg, fs, nom, P, n, dx, rq, kind, t, z0, z1, z2, r0, r1, r2, hist
             a = k.VEL + i
             if P[a * n + a] < drift * drift:
                 P[a * n + a] = drift * drift
+        history_reset_end(fcfg, fs, P, n, hist)  # the raise is process noise of the reset's transition
     rq[base] = 0
     fs[FS_T_ACCEPT + kind] = t
     fs[FS_RESETS] += 1.0
@@ -516,7 +588,7 @@ def _gnss_update(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, rq, kind, t, hist)
         accepted(fs, rq, kind, t)
         return OUT_OK, nis
     if st == STATUS_GATE_REJECTED:
-        if fcfg[FC_REACQUIRE_AFTER] > 0.0 and reacquire(fcfg, fs, nom, P, n, dx, rq, kind, t, z[0], z[1], z[2],
+        if fcfg[FC_REACQUIRE_AFTER] > 0.0 and reacquire(fcfg, fs, nom, P, n, phi, dx, rq, kind, t, z[0], z[1], z[2],
                                                        R[0], R[4], R[8], hist):
             return OUT_RESET, nis
         return OUT_REJECTED, nis
@@ -533,8 +605,7 @@ def update_gnss_position(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, lat_rad, lo
     m = meas.gnss_position(nom, n, lat_rad, lon_rad, alt_hae_m, sigma_n, sigma_e, sigma_d, lever_x, lever_y,
                            lever_z, z, H, R)
     if fs[FS_HEADING] != 1.0:
-        history_open_for_update(fcfg, fs, P, n, nom, phi, hist)
-        reset_block(fcfg, fs, nom, P, n, dx, k.POS, z[0], z[1], z[2], R[0], R[4], R[8], hist)
+        reset_block(fcfg, fs, nom, P, n, phi, dx, k.POS, z[0], z[1], z[2], R[0], R[4], R[8], hist)
         fs[FS_UPDATED] = 1.0
         return OUT_RESET_UNALIGNED, -1.0
     out, nis = _gnss_update(fcfg, fs, nom, P, n, phi, scr, m, gate[m], rq, KIND_POS, t, hist)
@@ -653,7 +724,7 @@ def course_fit(fcfg, fs, h_m):
 
 
 @jit
-def course_from_positions(fcfg, fs, nom, P, n, dx, t, lat_rad, lon_rad, sigma_h, hist):
+def course_from_positions(fcfg, fs, nom, P, n, phi, dx, t, lat_rad, lon_rad, sigma_h, hist):
     """Before the heading is known, for a GNSS position without a velocity: the fix joins the course ring (:func:`_course_push`) and, once :func:`course_fit` finds a course above
     the fixes' noise, the heading is the course minus the mounting yaw, its sigma that of the
     course (``atan(sigma_v / speed)``) with the sideslip allowance, and the horizontal velocity is
@@ -667,10 +738,10 @@ def course_from_positions(fcfg, fs, nom, P, n, dx, t, lat_rad, lon_rad, sigma_h,
     if used == 0:
         return OUT_RESET_UNALIGNED
     sig_v = max(sig_fit, COURSE_VEL_SIGMA_MPS)
-    reset_block(fcfg, fs, nom, P, n, dx, k.VEL, vn - nom[k.NOM_VEL], ve - nom[k.NOM_VEL + 1], 0.0,
+    reset_block(fcfg, fs, nom, P, n, phi, dx, k.VEL, vn - nom[k.NOM_VEL], ve - nom[k.NOM_VEL + 1], 0.0,
                 sig_v * sig_v, sig_v * sig_v, P[(k.VEL + 2) * n + k.VEL + 2], hist)
-    set_heading(fs, nom, P, n, course - fcfg[FC_HEADING_OFFSET_RAD],
-                math.sqrt(sig_course * sig_course + SIDESLIP_RAD * SIDESLIP_RAD))
+    set_heading(fcfg, fs, nom, P, n, phi, course - fcfg[FC_HEADING_OFFSET_RAD],
+                math.sqrt(sig_course * sig_course + SIDESLIP_RAD * SIDESLIP_RAD), hist)
     return OUT_HEADING_INIT
 
 
@@ -705,14 +776,13 @@ def update_gnss_velocity(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, vn, ve, vd,
     m = meas.gnss_velocity(nom, n, vn, ve, 0.0 if horizontal_only else vd, sigma_n, sigma_e, sigma_d, lever_x,
                            lever_y, lever_z, gx, gy, gz, z, H, R)
     if fs[FS_HEADING] != 1.0:
-        history_open_for_update(fcfg, fs, P, n, nom, phi, hist)
-        reset_block(fcfg, fs, nom, P, n, dx, k.VEL, z[0], z[1], z[2], R[0], R[4], R[8], hist)
+        reset_block(fcfg, fs, nom, P, n, phi, dx, k.VEL, z[0], z[1], z[2], R[0], R[4], R[8], hist)
         speed = math.sqrt(vn * vn + ve * ve)
         sig_v = math.sqrt(sigma_n * sigma_n + sigma_e * sigma_e)
         if speed >= fcfg[FC_HEADING_SPEED_MPS] and speed >= fcfg[FC_HEADING_SIGMAS] * sig_v:
             a = math.atan2(sig_v, speed)
-            set_heading(fs, nom, P, n, math.atan2(ve, vn) - fcfg[FC_HEADING_OFFSET_RAD],
-                        math.sqrt(a * a + SIDESLIP_RAD * SIDESLIP_RAD))
+            set_heading(fcfg, fs, nom, P, n, phi, math.atan2(ve, vn) - fcfg[FC_HEADING_OFFSET_RAD],
+                        math.sqrt(a * a + SIDESLIP_RAD * SIDESLIP_RAD), hist)
             return OUT_HEADING_INIT, -1.0
         return OUT_RESET_UNALIGNED, -1.0
     if horizontal_only:

@@ -483,7 +483,7 @@ class Ins15Filter:
             if not self.heading_aligned and len(parts) == 1:
                 # positions only: the fixes' course (as in the pipeline)
                 s = parts[0].sigma_ned_m
-                out = f.course_from_positions(self.fcfg, self.fs, self.nom, self.P, self.n, self.dx,
+                out = f.course_from_positions(self.fcfg, self.fs, self.nom, self.P, self.n, self.phi, self.dx,
                                               self.t_s if t_s is None else float(t_s), deg_to_rad(parts[0].lat_deg),
                                               deg_to_rad(parts[0].lon_deg), math.sqrt(0.5 * (s[0] ** 2 + s[1] ** 2)),
                                               self.history_buffers())
@@ -510,7 +510,8 @@ class Ins15Filter:
             return self._outcome(out, nis, 2 if math.isnan(v[2]) else 3)
         if not self.heading_aligned:
             if measurement.kind == "attitude" and measurement.angles_rad[2] is not None:
-                f.set_heading(self.fs, self.nom, self.P, self.n, measurement.angles_rad[2], measurement.sigmas_rad[2])
+                f.set_heading(self.fcfg, self.fs, self.nom, self.P, self.n, self.phi, measurement.angles_rad[2],
+                              measurement.sigmas_rad[2], self.history_buffers())
                 return UpdateResult("heading_init", None, 1)
             if measurement.kind in ("nhc", "odometer"):
                 # vehicle-frame constraints are meaningless with an unknown yaw
@@ -536,18 +537,21 @@ class Ins15Filter:
         """Static alignment (Groves 5.6.1): levelling from the mean specific force and the gyro bias from
         the mean rate (:func:`hybridnav.core.ins15_filter.align_static`)."""
         self._require("align_static")
+        self._room()
         self._flush()
         a = [_finite("acc_mean_b_mps2", x) for x in acc_mean_b_mps2]
         w = [_finite("gyro_mean_b_radps", x) for x in gyro_mean_b_radps]
-        f.align_static(self.fcfg, self.fs, self.nom, self.P, self.n, a[0], a[1], a[2], w[0], w[1], w[2],
-                       _finite("n_samples", n_samples, positive=True), _finite("rate_hz", rate_hz, positive=True))
+        f.align_static(self.fcfg, self.fs, self.nom, self.P, self.n, self.phi, a[0], a[1], a[2], w[0], w[1], w[2],
+                       _finite("n_samples", n_samples, positive=True), _finite("rate_hz", rate_hz, positive=True),
+                       self.history_buffers())
 
     def set_heading(self, yaw_rad, sigma_rad):
         """Set the yaw (true north, ZYX) keeping roll and pitch; its covariance row becomes ``sigma^2`` only."""
         self._require("set_heading")
+        self._room()
         self._flush()
-        f.set_heading(self.fs, self.nom, self.P, self.n, _finite("yaw_rad", yaw_rad),
-                      _finite("sigma_rad", sigma_rad, positive=True))
+        f.set_heading(self.fcfg, self.fs, self.nom, self.P, self.n, self.phi, _finite("yaw_rad", yaw_rad),
+                      _finite("sigma_rad", sigma_rad, positive=True), self.history_buffers())
 
     def state(self):
         """A copy of the nominal-state buffer (layout ``NOM_*`` of :mod:`hybridnav.core.ins15`)."""
@@ -608,12 +612,16 @@ class Ins15Filter:
     # ------------------------------------------------------------------ snapshots
     def snapshot(self):
         """Copy of everything :meth:`restore` needs to return to this instant (with the smoother, its
-        open epoch's correction sum: later epochs are rewritten by what follows)."""
-        u_row = None
+        last epoch's correction sum, predicted covariance and transition, which a later update or
+        reset at the same time rewrites; later epochs are rewritten by what follows)."""
+        rows = None
         if self.history is not None and self.fs[f.FS_HIST_COUNT] > 0:
             r = int(self.fs[f.FS_HIST_COUNT]) - 1
-            u_row = self.history.arrays["u"][r * self.n:(r + 1) * self.n].copy()
-        return (self.nom.copy(), self.P.copy(), self.fs.copy(), self.phi.copy(), self.rq.copy(), u_row)
+            a = self.history.arrays
+            nn = self.n * self.n
+            rows = (a["u"][r * self.n:(r + 1) * self.n].copy(), a["pp"][r * nn:(r + 1) * nn].copy(),
+                    a["phi"][r * nn:(r + 1) * nn].copy())
+        return (self.nom.copy(), self.P.copy(), self.fs.copy(), self.phi.copy(), self.rq.copy(), rows)
 
     def restore(self, snap):
         """Return to a :meth:`snapshot` (copies in; the snapshot stays reusable)."""
@@ -626,7 +634,11 @@ class Ins15Filter:
         self.rq[:] = snap[4]
         if snap[5] is not None:
             r = int(self.fs[f.FS_HIST_COUNT]) - 1
-            self.history.arrays["u"][r * self.n:(r + 1) * self.n] = snap[5]
+            a = self.history.arrays
+            nn = self.n * self.n
+            a["u"][r * self.n:(r + 1) * self.n] = snap[5][0]
+            a["pp"][r * nn:(r + 1) * nn] = snap[5][1]
+            a["phi"][r * nn:(r + 1) * nn] = snap[5][2]
 
     # ------------------------------------------------------------------ smoother
     def smooth(self):

@@ -348,10 +348,14 @@ def smoother_epochs_bound(imu, source, n_fixes):
     """A bound on the smoother epochs of an IMU's strapdown filter: one at the start, at most one per
     event sample (a fix due, a constraint-grid or AHRS-grid sample: updates at one time share an
     epoch, and the interval epochs open only at event samples), so the fixes plus the grids' ticks
-    over the IMU's span, and a margin of 3."""
+    over the IMU's span; plus one per reset that follows an update at its time (it opens an epoch
+    of its own: a re-acquisition, after ``reacquire_after`` rejected fixes of its kind, or the
+    heading's initialisation), and a margin of 3."""
     st = imu.filter.ins15
     span = max(source.t_last_s - source.t_first_s, 0.0) + 1.0
-    n = n_fixes + int(span / st.constraint_interval_s) + 2 + 3
+    n = n_fixes + int(span / st.constraint_interval_s) + 2 + 1 + 3
+    if st.reacquire_after > 0:
+        n += 2 * n_fixes // st.reacquire_after
     if st.ahrs_aiding != "off":
         n += int(span / st.ahrs_interval_s) + 2
     return n

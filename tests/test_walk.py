@@ -1,0 +1,57 @@
+"""The walk (../shared/data/gnss_imu/walk_0827) through ``hybridnav run``'s runner, with the smoother.
+
+A handheld consumer IMU, tight turns, RTK GNSS at 4 Hz with fixed and float epochs; ins15 without
+NHC (scenarios/walk-10s.toml).  With GNSS on throughout the filter meets float fixes beside fixed
+ones, rejects some and re-acquires (resets its position), and before its heading is known it
+resets its position and velocity at every fix and re-levels at the stops: the runs the RTS
+smoother once failed (1.97 m RMS, 14.2 m max against the forward filter's 0.13 / 1.23 m).  The
+reference is the data's own: the RTK-fixed epochs (withheld in the outages).
+"""
+
+import numpy as np
+import pytest
+
+from conftest import REPO_ROOT, shared_path
+from hybridnav.runner import load_scenario_for_run, run_scenario
+
+SCENARIO = REPO_ROOT / "scenarios" / "walk-10s.toml"
+GNSS_ON = "outage_schedule.first_start_after_first_epoch_s=10000"
+
+
+def _run(tmp_path, overrides):
+    data = shared_path("gnss_imu", "walk_0827")
+    overrides = ["imu.filter.ins15.smooth=true"] + list(overrides)
+    scenario, text = load_scenario_for_run(SCENARIO, data_dir=data, overrides=overrides)
+    return run_scenario(scenario, tmp_path, scenario_text=text, overrides=overrides)
+
+
+@pytest.fixture(scope="module")
+def walk_gnss_on(tmp_path_factory):
+    return _run(tmp_path_factory.mktemp("walk_on"), [GNSS_ON])
+
+
+def test_smoothed_walk_with_gnss_on_is_not_worse_than_the_forward_filter(walk_gnss_on):
+    res = walk_gnss_on
+    st = res.stats["ins15"]["imu"]
+    # what the smoother has to model: re-acquisition resets and, before the heading, resets and re-levelling
+    assert st["resets"] >= 1 and st["gate_rejections"] >= 1 and st["static_alignments"] >= 1
+    fwd = res.metrics["summary"]["imu-ins15"]
+    smo = res.metrics["summary"]["imu-ins15_smoothed"]
+    assert fwd["horizontal_rms_m"] < 0.2  # the filter follows its RTK fixes
+    assert smo["horizontal_rms_m"] <= fwd["horizontal_rms_m"]
+    assert smo["horizontal_max_m"] <= fwd["horizontal_max_m"]
+
+
+def test_smoothed_walk_outages_are_pinned_at_both_ends(tmp_path):
+    res = _run(tmp_path, [])
+    cp = res.metrics["checkpoints"]
+    for t_in in (5.0, 10.0):
+        fwd = {c["outage_index"]: c["horizontal_m"] for c in cp if c["imu"] == "imu-ins15" and c["t_into_outage_s"] == t_in}
+        smo = {c["outage_index"]: c["horizontal_m"] for c in cp
+               if c["imu"] == "imu-ins15_smoothed" and c["t_into_outage_s"] == t_in}
+        assert fwd and set(fwd) == set(smo)
+        # at the end of an outage the smoother has the fix after it; inside, both ends
+        assert np.median(list(smo.values())) < 0.5 * np.median(list(fwd.values()))
+        assert max(smo.values()) < 1.0
+    summary = res.metrics["summary"]
+    assert summary["imu-ins15_smoothed"]["horizontal_rms_m"] < summary["imu-ins15"]["horizontal_rms_m"]
