@@ -10,7 +10,9 @@ of the smoother, both on the 15 s schedule.
 Usage: ``.venv/bin/python benchmarks/drive_tuning.py [--tried] [--alone] [--step NAME=KEY=VALUE,KEY=VALUE ...]``
 (without options: the cumulative table of docs/results.md; ``--tried``: the changes tried on
 top of the bundled scenarios one at a time; ``--grid``: the 24 settings the bundled ones were
-chosen from, by their NEES alone: forward on both schedules and smoothed in 1.0-2.5).  The last step of the cumulative table is a
+chosen from, by their NEES alone: forward on both schedules and smoothed in 1.0-2.5;
+``--nhc-lever``: NHC lever arms from the IMU to the rear axle, each alone on the bundled
+scenarios).  The last step of the cumulative table is a
 change tried and not kept, added to the bundled settings.
 """
 
@@ -59,6 +61,17 @@ TRIED = [
     ("+ stationary detector: mean rate below 0.1 rad/s, specific force within 0.6 m/s^2 of g", [P + "static_gyro_mean_max_radps=0.1",
                                                                    P + "static_acc_tol_mps2=0.6"]),
 ]
+
+#: NHC lever arms (``--nhc-lever``): IMU -> the middle of the rear axle, body axes (forward, right,
+#: down) [m], each alone on the bundled scenarios.  The data README gives the IMU 0.65 m above the
+#: system origin and no forward offset from it; where the origin sits against the rear axle is not
+#: given: first the origin taken as the rear axle's middle (the IMU 0.65 m straight above it), then
+#: the forward offset over a car's plausible range (a roof IMU 0.5-2 m ahead of the rear axle, or
+#: up to 1 m behind it), the axle 1.2 m below a roof IMU (or at its height)
+NHC_LEVERS = [("bundled (NHC at the IMU)", [])] + [
+    ("+ NHC lever arm [%s, 0, %s] m" % (x, z), [P + "nhc_lever_arm_b_m=[%s, 0.0, %s]" % (x, z)])
+    for x, z in (("0.0", "0.65"), ("1.0", "1.2"), ("0.5", "1.2"), ("0.0", "1.2"), ("-0.5", "1.2"), ("-1.0", "1.2"),
+                 ("-1.5", "1.2"), ("-2.0", "1.2"), ("0.5", "0.0"), ("-0.5", "0.0"), ("-1.0", "0.0"))]
 
 
 def run_once(schedule, overrides, out_dir, smooth):
@@ -122,9 +135,11 @@ def main(argv=None):
     ap.add_argument("--alone", action="store_true", help="each --step on its own over the first (not cumulative)")
     ap.add_argument("--tried", action="store_true", help="the TRIED table: each change alone on the bundled scenarios")
     ap.add_argument("--grid", action="store_true", help="the 24-point consistency grid (each alone)")
+    ap.add_argument("--nhc-lever", action="store_true", help="the NHC lever arms to the rear axle (each alone)")
     args = ap.parse_args(argv)
-    steps = args.step or (TRIED if args.tried else [STEPS[0]] + GRID if args.grid else STEPS)
-    args.alone = args.alone or args.tried or args.grid
+    steps = args.step or (TRIED if args.tried else [STEPS[0]] + GRID if args.grid
+                          else NHC_LEVERS if args.nhc_lever else STEPS)
+    args.alone = args.alone or args.tried or args.grid or args.nhc_lever
     print("| step | 15 s median | 15 s max | 60 s median | 60 s max | NEES forward | NEES smoothed | "
           "NEES forward (60 s sched.) |")
     print("|---|---|---|---|---|---|---|---|")

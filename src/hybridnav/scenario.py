@@ -252,6 +252,10 @@ class Ins15Settings(_Strict):
     gyro_bias_sigma0_degps: Optional[Positive] = Field(None, description="turn-on gyro bias sigma [deg/s] (0.5)")
     accel_bias_sigma0_mg: Optional[Positive] = Field(None, description="turn-on accelerometer bias sigma [mg] (20)")
     nhc_sigma_mps: Positive = Field(0.3, description="NHC 1-sigma lateral and vertical velocity [m/s]")
+    nhc_lever_arm_b_m: Vector3 = Field(
+        (0.0, 0.0, 0.0), description="from the IMU to the point where the NHC holds (a car: the middle of the rear "
+                                     "axle, on the ground), body axes (x forward, y right, z down) [m]: that "
+                                     "point's velocity v_b + omega x l is constrained, not the IMU's")
     zupt_sigma_mps: Positive = Field(0.02, description="ZUPT 1-sigma [m/s]")
     zaru_sigma_degps: Optional[Positive] = Field(
         None, description="ZARU 1-sigma [deg/s] (default: the white-noise mean of one constraint interval)")
@@ -1286,6 +1290,7 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
         heading_speed_mps=st.heading_speed_mps, heading_sigmas=st.heading_sigmas,
         heading_window_s=st.heading_window_s, heading_offset_deg=st.heading_offset_deg,
         constraint_interval_s=st.constraint_interval_s, nhc_sigma_mps=(st.nhc_sigma_mps, st.nhc_sigma_mps),
+        nhc_lever_arm_b_m=tuple(float(v) for v in st.nhc_lever_arm_b_m),
         zupt_sigma_mps=st.zupt_sigma_mps,
         zaru_sigma_radps=None if st.zaru_sigma_degps is None else degps_to_radps(st.zaru_sigma_degps),
         odometer_sigma_mps=st.odometer_sigma_mps, ahrs_interval_s=st.ahrs_interval_s,

@@ -498,17 +498,19 @@ def run_ins15_host(config, imu, fix):
         if grid:
             while t_next_grid <= t:
                 t_next_grid += c.constraint_interval_s
-            res = filt.update(NonHolonomic(sigma_mps=c.nhc_sigma_mps))  # before the heading: "unaligned"
+            # before the heading: "unaligned"
+            res = filt.update(NonHolonomic(sigma_mps=c.nhc_sigma_mps, lever_arm_b_m=c.nhc_lever_arm_b_m))
             counts["nhc"] += res.status == "ok"
         rows.append(_row_of(filt.solution()))
     return filt, np.array(rows), counts
 
 
-@pytest.mark.parametrize("scale_factors,interval_s", [(False, 0.0), (True, 0.0), (False, 0.05)])
-def test_ins15_loop_matches_the_host_filter_on_a_drive(scale_factors, interval_s):
+@pytest.mark.parametrize("scale_factors,interval_s,nhc_lever", [(False, 0.0, None), (True, 0.0, None),
+                                                                 (False, 0.05, None), (True, 0.0, (-1.1, 0.1, 1.3))])
+def test_ins15_loop_matches_the_host_filter_on_a_drive(scale_factors, interval_s, nhc_lever):
     imu = imu_rows(seed=5)
     fix = fix_rows(seed=6, outlier=9)
-    config = ins15_settings(scale_factors, interval_s)
+    config = ins15_settings(scale_factors, interval_s, **({} if nhc_lever is None else {"nhc_lever_arm_b_m": nhc_lever}))
     runner, rows = run_ins15_runner(config, imu, fix)
     host, ref, counts = run_ins15_host(config, imu, fix)
     st = runner.stats()

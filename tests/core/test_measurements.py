@@ -51,7 +51,9 @@ def _models(rng):
             nom, n, lat, lon, h, 1.0, 1.5, 3.0, 0.8, -0.4, -1.2, z, H, R)),
         ("gnss_velocity", lambda nom, n, z, H, R: meas.gnss_velocity(
             nom, n, 8.1, -10.9, 0.3, 0.1, 0.1, 0.2, 0.8, -0.4, -1.2, *gyro, z, H, R)),
-        ("nhc", lambda nom, n, z, H, R: meas.non_holonomic(nom, n, C_VB, 0.1, 0.05, z, H, R)),
+        ("nhc", lambda nom, n, z, H, R: meas.non_holonomic(nom, n, C_VB, 0.1, 0.05, 0, 0, 0, *gyro, z, H, R)),
+        ("nhc_lever_arm", lambda nom, n, z, H, R: meas.non_holonomic(nom, n, C_VB, 0.1, 0.05, -1.3, 0.2, 1.4, *gyro,
+                                                                     z, H, R)),
         ("odometer", lambda nom, n, z, H, R: meas.odometer_speed(nom, n, C_VB, 13.0, 0.1, z, H, R)),
         ("zupt", lambda nom, n, z, H, R: meas.zero_velocity(nom, n, 0.01, z, H, R)),
         ("zaru", lambda nom, n, z, H, R: meas.zero_angular_rate(nom, n, 1e-3, -2e-3, 5e-4, 1e-4, z, H, R)),
@@ -71,7 +73,7 @@ def _fill(fn, nom, n):
 
 
 @pytest.mark.parametrize("n", [15, 21])
-@pytest.mark.parametrize("index", range(8))
+@pytest.mark.parametrize("index", range(9))
 def test_jacobian_matches_central_differences(n, index):
     rng = np.random.default_rng(10 + index)
     nom = _nominal(n, rng)
@@ -108,8 +110,16 @@ def test_measurement_values_at_truth_are_zero():
     z, _, _ = _fill(lambda nm, n, z, H, R: meas.odometer_speed(nm, n, np.eye(3).ravel(), v_b[0], 0.1, z, H, R),
                     nom, 15)
     assert abs(z[0]) < 1e-12
-    z, _, _ = _fill(lambda nm, n, z, H, R: meas.non_holonomic(nm, n, np.eye(3).ravel(), 0.1, 0.1, z, H, R), nom, 15)
+    z, _, _ = _fill(lambda nm, n, z, H, R: meas.non_holonomic(nm, n, np.eye(3).ravel(), 0.1, 0.1, 0, 0, 0, 0.3, 0.1,
+                                                               -0.2, z, H, R), nom, 15)
     assert np.allclose(z, -v_b[1:], atol=1e-12)
+    # with a lever arm the point's velocity v_b + omega x l, omega the gyro less the nominal bias
+    lever = np.array([-1.3, 0.2, 1.4])
+    gyro = np.array([0.3, 0.1, -0.2])
+    z, _, _ = _fill(lambda nm, n, z, H, R: meas.non_holonomic(nm, n, np.eye(3).ravel(), 0.1, 0.1, *lever, *gyro,
+                                                               z, H, R), nom, 15)
+    v_point = v_b + np.cross(gyro - nom[k.NOM_BG:k.NOM_BG + 3], lever)
+    assert np.allclose(z, -v_point[1:], atol=1e-12)
     r, p, y = euler_from_quat(tuple(nom[k.NOM_Q:k.NOM_Q + 4]))
     z, _, _ = _fill(lambda nm, n, z, H, R: meas.attitude_euler(nm, n, r, p, y + 2 * math.pi, 1, 1, 1, 1, 1, 1,
                                                                 z, H, R), nom, 15)

@@ -465,6 +465,72 @@ def test_nhc_reduces_drift_in_a_15s_gnss_outage():
     assert np.median(hor_nhc) < 1.5
 
 
+IMU_AHEAD_OF_AXLE_B_M = np.array([1.2, 0.0, -1.0])  # a roof IMU: 1.2 m ahead of the rear axle, 1 m above it
+
+
+def _imu_ahead_of_the_axle(seed):
+    """TRAJ is the rear axle's (its velocity along the body x axis); the IMU rides at
+    ``IMU_AHEAD_OF_AXLE_B_M``: its specific force gains the lever arm's acceleration, the second
+    derivative of ``C_nb l`` taken numerically here (the rates are the rigid body's own)."""
+    imu = Imu(seed)
+    c_nb = np.array([_c_nb_true(i) for i in range(len(TRAJ.t_s))])
+    arm_n = c_nb @ IMU_AHEAD_OF_AXLE_B_M
+    dt = 1.0 / RATE_HZ
+    acc_arm_n = np.gradient(np.gradient(arm_n, dt, axis=0), dt, axis=0)
+    imu.acc += np.einsum("nji,nj->ni", c_nb, acc_arm_n)
+    return imu
+
+
+def _nhc_innovations(imu, nhc_lever_b_m, t_end=120.0):
+    """Drive with GNSS at the IMU every second and NHC at 10 Hz while moving; returns the yaw rate and the
+    NHC innovations ``(lateral, vertical)`` on the filter's state before each NHC update, and the updates'
+    statuses."""
+    f = make_filter()
+    rng = imu.rng
+    f.initialise(0.0, START["lat_deg"], START["lon_deg"], START["alt_hae_m"], sigma_pos_m=3.0, sigma_vel_mps=0.1)
+    ns = int(WAIT_S * RATE_HZ * 0.8)
+    f.align_static(imu.acc[1:ns].mean(axis=0), imu.gyro[1:ns].mean(axis=0), n_samples=ns, rate_hz=RATE_HZ)
+    rate, innov, status = [], [], []
+    for i in range(1, int(t_end * RATE_HZ), 10):
+        _predict(f, imu, i, i + 10)
+        kk = i + 9
+        if kk % 100 == 0 and TRAJ.t_s[kk] > WAIT_S * 0.8:
+            f.update(_fix(kk, rng, lever=IMU_AHEAD_OF_AXLE_B_M))
+            f.update(_vel(kk, rng, lever=IMU_AHEAD_OF_AXLE_B_M))
+        if f.heading_aligned and TRAJ.speed_mps[kk] > 2.0 and TRAJ.t_s[kk] > 40.0:
+            model = NonHolonomic(sigma_mps=0.1, lever_arm_b_m=nhc_lever_b_m)
+            innov.append(model.zhr(f.state(), f.n, imu.gyro[kk])[0])
+            rate.append(TRAJ.omega_ib_b[kk, 2])
+            status.append(f.update(model).status)
+    return np.array(rate), np.array(innov), status
+
+
+def test_nhc_lever_arm_to_the_rear_axle_makes_its_innovations_zero_mean_in_turns():
+    """A vehicle turns with the IMU 1.2 m ahead of (and 1 m above) the rear axle, where the constraint
+    holds: the IMU itself slides sideways at yaw rate x 1.2 m in the turns.  The NHC with the lever
+    arm from the IMU to the axle has innovations of zero mean there; at the IMU its lateral
+    innovation follows the yaw rate (z = 0 - v_lateral: a slope toward -1.2 m)."""
+    imu_to_axle = -IMU_AHEAD_OF_AXLE_B_M
+    for lever, slope_expected in ((imu_to_axle, 0.0), ((0.0, 0.0, 0.0), -IMU_AHEAD_OF_AXLE_B_M[0])):
+        rate, z, status = _nhc_innovations(_imu_ahead_of_the_axle(41), lever)
+        turning = np.abs(rate) > 0.1
+        assert turning.sum() > 100 and (~turning).sum() > 100
+        slope = np.polyfit(rate[turning], z[turning, 0], 1)[0]
+        lateral_in_turns = z[turning, 0] * np.sign(rate[turning])
+        if slope_expected == 0.0:
+            assert all(s == "ok" for s in status)
+            assert abs(slope) < 0.1
+            assert abs(lateral_in_turns.mean()) < 0.02  # m/s
+            assert abs(z[turning, 1].mean()) < 0.02
+        else:
+            # the filter leans its state toward the wrong constraint and takes up part of it (measured:
+            # slope -0.49 m, mean -0.11 m/s; with the lever arm 0.02 m and 0.005 m/s), and its gate
+            # refuses it in the tightest turns
+            assert slope_expected < slope < -0.3
+            assert lateral_in_turns.mean() < -0.06
+            assert "rejected" in status
+
+
 def test_odometer_bounds_the_along_track_drift_nhc_cannot():
     """A 90 s outage in which the forward accelerometer bias jumps by 0.05 m/s^2 (unmodelled)."""
     outage = (60.0, 150.0)

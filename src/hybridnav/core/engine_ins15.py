@@ -140,7 +140,8 @@ CF_RATE_HZ = 31  # nominal IMU rate (the static gyro-bias sigma)
 CF_AHRS_STEADY_S = 32  # the AHRS is used after this long of steady driving [s] (0: always)
 CF_AHRS_STEADY_RATE = 33  # steady: window-mean rate about the vertical below [rad/s]
 CF_AHRS_STEADY_ACC = 34  # ... and window-mean horizontal specific force below [m/s^2]
-CF_SIZE = 35
+CF_NHC_LEVER = 35  # 3: IMU -> the point where the NHC holds, body axes [m]
+CF_SIZE = 38
 
 # runtime floats (st)
 ES_T_KEPT = 0  # time of the last kept sample
@@ -472,7 +473,9 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
         return False
     changed = False
     if icfg[IC_NHC] == 1:
-        m = meas.non_holonomic(nom, n, c_vb, cfg[CF_NHC_LATERAL], cfg[CF_NHC_VERTICAL], z, H, R)
+        m = meas.non_holonomic(nom, n, c_vb, cfg[CF_NHC_LATERAL], cfg[CF_NHC_VERTICAL], cfg[CF_NHC_LEVER],
+                               cfg[CF_NHC_LEVER + 1], cfg[CF_NHC_LEVER + 2], fs[f.FS_LAST_GYRO],
+                               fs[f.FS_LAST_GYRO + 1], fs[f.FS_LAST_GYRO + 2], z, H, R)
         _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_NHC, EI_NHC, hist, t)
         changed = True
     if icfg[IC_ODOMETER] == 1 and math.isfinite(speed_mps):

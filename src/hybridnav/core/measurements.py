@@ -221,18 +221,66 @@ def _vehicle_velocity_rows(nom, n, c_vb, rows0, nrows, z, H):
 
 
 @jit
-def non_holonomic(nom, n, c_vb, sigma_lateral_mps, sigma_vertical_mps, z, H, R):
-    """Non-holonomic constraint (Groves section 16.2.4): vehicle-frame lateral and vertical velocity are 0.
+def _lever_arm_rows(nom, n, c_vb, rows0, nrows, lever_x_m, lever_y_m, lever_z_m, gyro_x_radps, gyro_y_radps,
+                    gyro_z_radps, z, H):
+    """``z[a] -= (C_vb (omega x l_b))[rows0 + a]`` and its gyro-bias (and scale-factor) Jacobian columns,
+    ``omega`` the raw gyro corrected with the nominal bias (and scale factor): ``H_bg = C_vb [l_b x] / (1 + s)``,
+    ``H_sg = H_bg diag(omega)``, as :func:`gnss_velocity`'s lever arm."""
+    wx, wy, wz = corrected_gyro(nom, n, gyro_x_radps, gyro_y_radps, gyro_z_radps)
+    lx = lever_x_m
+    ly = lever_y_m
+    lz = lever_z_m
+    # omega x l
+    ox = wy * lz - wz * ly
+    oy = wz * lx - wx * lz
+    oz = wx * ly - wy * lx
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    if n == N_STATE_SF:
+        s0 = nom[NOM_SG]
+        s1 = nom[NOM_SG + 1]
+        s2 = nom[NOM_SG + 2]
+    for a in range(nrows):
+        r = rows0 + a
+        c0 = c_vb[3 * r]
+        c1 = c_vb[3 * r + 1]
+        c2 = c_vb[3 * r + 2]
+        z[a] -= c0 * ox + c1 * oy + c2 * oz
+        # row r of C_vb [l x], [l x] = [[0,-lz,ly],[lz,0,-lx],[-ly,lx,0]]
+        h0 = c1 * lz - c2 * ly
+        h1 = -c0 * lz + c2 * lx
+        h2 = c0 * ly - c1 * lx
+        H[a * n + BG + 0] = h0 / (1.0 + s0)
+        H[a * n + BG + 1] = h1 / (1.0 + s1)
+        H[a * n + BG + 2] = h2 / (1.0 + s2)
+        if n == N_STATE_SF:
+            H[a * n + SG + 0] = h0 * wx / (1.0 + s0)
+            H[a * n + SG + 1] = h1 * wy / (1.0 + s1)
+            H[a * n + SG + 2] = h2 * wz / (1.0 + s2)
 
-    ``v_v = C_vb C_nb^T v_n`` with ``C_vb`` (9, row-major) the IMU-to-vehicle
-    mounting rotation (vehicle x forward, y right, z down); the IMU is taken at
-    the vehicle's reference point (no lever arm to the rear axle).
+
+@jit
+def non_holonomic(nom, n, c_vb, sigma_lateral_mps, sigma_vertical_mps, lever_x_m, lever_y_m, lever_z_m,
+                  gyro_x_radps, gyro_y_radps, gyro_z_radps, z, H, R):
+    """Non-holonomic constraint (Groves section 16.2.4): the lateral and vertical vehicle-frame velocity of
+    the point where the constraint holds (a car: the middle of the rear axle, on the ground) are 0.
+
+    ``v_v = C_vb (C_nb^T v_n + omega_ib_b x l_b)`` with ``C_vb`` (9, row-major) the IMU-to-vehicle
+    mounting rotation (vehicle x forward, y right, z down) and ``l_b`` from the IMU to that point in
+    body axes; ``gyro_*`` the raw gyro sample, corrected here with
+    the nominal bias (and scale factor).  The Earth-rate part of the point's velocity
+    (``omega_ie x l``, below 1e-4 m/s per metre of arm) is dropped.
     ``z = (0 - v_v[1], 0 - v_v[2])``; ``H_vel = (C_vb C_nb^T)[1:3]``,
-    ``H_psi = -(C_vb C_nb^T [v_n x])[1:3]``.
+    ``H_psi = -(C_vb C_nb^T [v_n x])[1:3]``, ``H_bg = (C_vb [l_b x])[1:3] / (1 + s)`` (and
+    ``H_sg = H_bg diag(omega)``).  ``l_b = 0``: the constraint at the IMU.
     """
     m = 2
     _clear(z, H, R, m, n)
     _vehicle_velocity_rows(nom, n, c_vb, 1, 2, z, H)
+    if lever_x_m != 0.0 or lever_y_m != 0.0 or lever_z_m != 0.0:
+        _lever_arm_rows(nom, n, c_vb, 1, 2, lever_x_m, lever_y_m, lever_z_m, gyro_x_radps, gyro_y_radps,
+                        gyro_z_radps, z, H)
     R[0] = sigma_lateral_mps * sigma_lateral_mps
     R[3] = sigma_vertical_mps * sigma_vertical_mps
     return m

@@ -121,6 +121,7 @@ class Ins15Config:
     heading_offset_deg: float
     constraint_interval_s: float
     nhc_sigma_mps: tuple
+    nhc_lever_arm_b_m: tuple
     zupt_sigma_mps: float
     zaru_sigma_radps: object
     odometer_sigma_mps: float

@@ -189,13 +189,16 @@ class NonHolonomic(Measurement):
 
     ``C_vb`` maps body (IMU) vectors to the vehicle frame (x forward, y right, z down); identity
     when the IMU is mounted aligned.  ``sigma_mps`` is one sigma for both components, or a pair
-    (lateral, vertical).
+    (lateral, vertical).  ``lever_arm_b_m``: from the IMU to the point where the constraint holds
+    (a car: the middle of the rear axle), body axes [m]; that point's velocity ``v_b + omega x l``
+    is constrained, with the filter's last gyro sample.
     """
 
     kind = "nhc"
 
-    def __init__(self, C_vb=None, sigma_mps=0.1):
+    def __init__(self, C_vb=None, sigma_mps=0.1, lever_arm_b_m=(0.0, 0.0, 0.0)):
         self.C_vb = np.eye(3).ravel() if C_vb is None else rotation3("NonHolonomic.C_vb", C_vb)
+        self.lever_arm_b_m = vector3("NonHolonomic.lever_arm_b_m", lever_arm_b_m)
         if np.ndim(sigma_mps) == 0:
             sigma_mps = (sigma_mps, sigma_mps)
         if len(sigma_mps) != 2:
@@ -203,7 +206,9 @@ class NonHolonomic(Measurement):
         self.sigma_mps = tuple(finite("NonHolonomic.sigma_mps", s, positive=True) for s in sigma_mps)
 
     def fill_ins15(self, nom, n, z, H, R, gyro_radps):
-        return meas.non_holonomic(nom, n, self.C_vb, self.sigma_mps[0], self.sigma_mps[1], z, H, R)
+        la = self.lever_arm_b_m
+        return meas.non_holonomic(nom, n, self.C_vb, self.sigma_mps[0], self.sigma_mps[1], la[0], la[1], la[2],
+                                  float(gyro_radps[0]), float(gyro_radps[1]), float(gyro_radps[2]), z, H, R)
 
 
 class ZeroVelocity(Measurement):
