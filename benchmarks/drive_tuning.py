@@ -18,7 +18,6 @@ change tried and not kept, added to the bundled settings.
 
 import argparse
 import json
-import math
 import sys
 import tempfile
 import time

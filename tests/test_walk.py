@@ -46,7 +46,8 @@ def test_smoothed_walk_outages_are_pinned_at_both_ends(tmp_path):
     res = _run(tmp_path, [])
     cp = res.metrics["checkpoints"]
     for t_in in (5.0, 10.0):
-        fwd = {c["outage_index"]: c["horizontal_m"] for c in cp if c["imu"] == "imu-ins15" and c["t_into_outage_s"] == t_in}
+        fwd = {c["outage_index"]: c["horizontal_m"] for c in cp
+               if c["imu"] == "imu-ins15" and c["t_into_outage_s"] == t_in}
         smo = {c["outage_index"]: c["horizontal_m"] for c in cp
                if c["imu"] == "imu-ins15_smoothed" and c["t_into_outage_s"] == t_in}
         assert fwd and set(fwd) == set(smo)

@@ -510,7 +510,8 @@ def run_ins15_host(config, imu, fix):
 def test_ins15_loop_matches_the_host_filter_on_a_drive(scale_factors, interval_s, nhc_lever):
     imu = imu_rows(seed=5)
     fix = fix_rows(seed=6, outlier=9)
-    config = ins15_settings(scale_factors, interval_s, **({} if nhc_lever is None else {"nhc_lever_arm_b_m": nhc_lever}))
+    lever = {} if nhc_lever is None else {"nhc_lever_arm_b_m": nhc_lever}
+    config = ins15_settings(scale_factors, interval_s, **lever)
     runner, rows = run_ins15_runner(config, imu, fix)
     host, ref, counts = run_ins15_host(config, imu, fix)
     st = runner.stats()
