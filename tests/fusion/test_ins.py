@@ -465,6 +465,72 @@ def test_nhc_reduces_drift_in_a_15s_gnss_outage():
     assert np.median(hor_nhc) < 1.5
 
 
+IMU_AHEAD_OF_AXLE_B_M = np.array([1.2, 0.0, -1.0])  # a roof IMU: 1.2 m ahead of the rear axle, 1 m above it
+
+
+def _imu_ahead_of_the_axle(seed):
+    """TRAJ is the rear axle's (its velocity along the body x axis); the IMU rides at
+    ``IMU_AHEAD_OF_AXLE_B_M``: its specific force gains the lever arm's acceleration, the second
+    derivative of ``C_nb l`` taken numerically here (the rates are the rigid body's own)."""
+    imu = Imu(seed)
+    c_nb = np.array([_c_nb_true(i) for i in range(len(TRAJ.t_s))])
+    arm_n = c_nb @ IMU_AHEAD_OF_AXLE_B_M
+    dt = 1.0 / RATE_HZ
+    acc_arm_n = np.gradient(np.gradient(arm_n, dt, axis=0), dt, axis=0)
+    imu.acc += np.einsum("nji,nj->ni", c_nb, acc_arm_n)
+    return imu
+
+
+def _nhc_innovations(imu, nhc_lever_b_m, t_end=120.0):
+    """Drive with GNSS at the IMU every second and NHC at 10 Hz while moving; returns the yaw rate and the
+    NHC innovations ``(lateral, vertical)`` on the filter's state before each NHC update, and the updates'
+    statuses."""
+    f = make_filter()
+    rng = imu.rng
+    f.initialise(0.0, START["lat_deg"], START["lon_deg"], START["alt_hae_m"], sigma_pos_m=3.0, sigma_vel_mps=0.1)
+    ns = int(WAIT_S * RATE_HZ * 0.8)
+    f.align_static(imu.acc[1:ns].mean(axis=0), imu.gyro[1:ns].mean(axis=0), n_samples=ns, rate_hz=RATE_HZ)
+    rate, innov, status = [], [], []
+    for i in range(1, int(t_end * RATE_HZ), 10):
+        _predict(f, imu, i, i + 10)
+        kk = i + 9
+        if kk % 100 == 0 and TRAJ.t_s[kk] > WAIT_S * 0.8:
+            f.update(_fix(kk, rng, lever=IMU_AHEAD_OF_AXLE_B_M))
+            f.update(_vel(kk, rng, lever=IMU_AHEAD_OF_AXLE_B_M))
+        if f.heading_aligned and TRAJ.speed_mps[kk] > 2.0 and TRAJ.t_s[kk] > 40.0:
+            model = NonHolonomic(sigma_mps=0.1, lever_arm_b_m=nhc_lever_b_m)
+            innov.append(model.zhr(f.state(), f.n, imu.gyro[kk])[0])
+            rate.append(TRAJ.omega_ib_b[kk, 2])
+            status.append(f.update(model).status)
+    return np.array(rate), np.array(innov), status
+
+
+def test_nhc_lever_arm_to_the_rear_axle_makes_its_innovations_zero_mean_in_turns():
+    """A vehicle turns with the IMU 1.2 m ahead of (and 1 m above) the rear axle, where the constraint
+    holds: the IMU itself slides sideways at yaw rate x 1.2 m in the turns.  The NHC with the lever
+    arm from the IMU to the axle has innovations of zero mean there; at the IMU its lateral
+    innovation follows the yaw rate (z = 0 - v_lateral: a slope toward -1.2 m)."""
+    imu_to_axle = -IMU_AHEAD_OF_AXLE_B_M
+    for lever, slope_expected in ((imu_to_axle, 0.0), ((0.0, 0.0, 0.0), -IMU_AHEAD_OF_AXLE_B_M[0])):
+        rate, z, status = _nhc_innovations(_imu_ahead_of_the_axle(41), lever)
+        turning = np.abs(rate) > 0.1
+        assert turning.sum() > 100 and (~turning).sum() > 100
+        slope = np.polyfit(rate[turning], z[turning, 0], 1)[0]
+        lateral_in_turns = z[turning, 0] * np.sign(rate[turning])
+        if slope_expected == 0.0:
+            assert all(s == "ok" for s in status)
+            assert abs(slope) < 0.1
+            assert abs(lateral_in_turns.mean()) < 0.02  # m/s
+            assert abs(z[turning, 1].mean()) < 0.02
+        else:
+            # the filter leans its state toward the wrong constraint and takes up part of it (measured:
+            # slope -0.49 m, mean -0.11 m/s; with the lever arm 0.02 m and 0.005 m/s), and its gate
+            # refuses it in the tightest turns
+            assert slope_expected < slope < -0.3
+            assert lateral_in_turns.mean() < -0.06
+            assert "rejected" in status
+
+
 def test_odometer_bounds_the_along_track_drift_nhc_cannot():
     """A 90 s outage in which the forward accelerometer bias jumps by 0.05 m/s^2 (unmodelled)."""
     outage = (60.0, 150.0)
@@ -626,6 +692,94 @@ def test_rts_smoother_reduces_error_during_an_outage(tmp_path):
         assert out["forward"]["lat_deg"][-1] == pytest.approx(f.solution().lat_deg, abs=1e-12)
     with pytest.raises(InsStateError, match="smooth"):
         make_filter().smooth()
+
+
+def _smoothed_drive(seed, n_samples, shift_from_s=math.inf, shift_north_m=0.0, **keys):
+    """The smoothed solution of TRAJ's first ``n_samples`` samples: static alignment, ZUPT at 10 Hz
+    while at rest (to 20 s), a fix and a GNSS velocity every second from 16 s (so the unaligned
+    resets at 16-20 s and the heading from the GNSS velocity at 21 s), the fixes from
+    ``shift_from_s`` on moved ``shift_north_m`` north.  Returns ``(filter, smooth())``."""
+    imu = Imu(seed)
+    rng = np.random.default_rng(seed + 1000)
+    f = make_filter(smooth=True, smoother_interval_s=0.5, smoother_capacity=64, **keys)
+    f.initialise(0.0, START["lat_deg"], START["lon_deg"], START["alt_hae_m"], sigma_pos_m=3.0, sigma_vel_mps=0.1)
+    ns = int(WAIT_S * RATE_HZ * 0.8)
+    f.align_static(imu.acc[1:ns].mean(axis=0), imu.gyro[1:ns].mean(axis=0), n_samples=ns, rate_hz=RATE_HZ)
+    for s in range(1, n_samples):
+        assert f.predict(_sample(imu, s))
+        t = TRAJ.t_s[s]
+        if s % 10 == 0 and TRAJ.speed_mps[s] == 0.0 and t < WAIT_S:
+            assert f.update(ZeroVelocity(0.01)).status == "ok"
+        if s % int(RATE_HZ) == 0 and t >= 16.0:
+            f.update(_fix(s, rng, shift_north_m if t >= shift_from_s else 0.0))
+            f.update(_vel(s, rng))
+    return f, f.smooth()
+
+
+def test_smoother_cuts_at_the_heading_initialisation_the_segments_smooth_alone():
+    """The heading's initialisation (a yaw set, not measured) is a new start for the smoother: what it
+    made of the unaligned start is exactly the smoothing of the run stopped before the heading (the
+    independent reference: the segment smoothed on its own), in the state and its sigmas."""
+    n_h = int(21.0 * RATE_HZ)  # the GNSS velocity at 21 s gives the heading (1.5 m/s, 5 sigmas 0.35)
+    whole_f, whole = _smoothed_drive(31, int(60.0 * RATE_HZ))
+    part_f, part = _smoothed_drive(31, n_h)
+    assert not part_f.heading_aligned and whole_f.heading_aligned
+    before = whole["t_s"] < TRAJ.t_s[n_h]
+    assert np.array_equal(whole["t_s"][before], part["t_s"])
+    for key in ("lat_deg", "lon_deg", "alt_hae_m", "vel_n_mps", "euler_rad", "sigma_pos_ned_m", "sigma_att_rad"):
+        np.testing.assert_allclose(whole["smoothed"][key][before], part["smoothed"][key], rtol=0, atol=1e-9,
+                                   err_msg=key)
+    # the segment before did see the unaligned resets and was smoothed inside itself
+    assert np.abs(part["smoothed_dx"]).max() > 0.0
+    # after the heading the smoother still beats the filter (truth at the epochs, 25-60 s)
+    t = whole["t_s"]
+    sel = (t > 25.0) & np.isfinite(t)
+    idx = np.round(t[sel] * RATE_HZ).astype(int)
+
+    def rms(sol):
+        dn = (np.radians(sol["lat_deg"][sel]) - TRAJ.lat_rad[idx]) * 6.37e6
+        de = (np.radians(sol["lon_deg"][sel]) - TRAJ.lon_rad[idx]) * 6.37e6 * math.cos(TRAJ.lat_rad[0])
+        return np.sqrt(np.mean(dn ** 2 + de ** 2))
+
+    assert rms(whole["smoothed"]) < rms(whole["forward"])
+
+
+def test_a_reacquisition_reset_is_a_new_prior_for_its_block_in_the_smoother():
+    """The fixes jump north at 40 s (a receiver's new solution): the gate rejects them and the
+    re-acquisition resets the position to them.  A reset is a new prior for its block, so the
+    smoothed solution before it must not depend on where the fixes after it put the position:
+    jumps of 25 m and 40 m (after the reset the two runs differ by the 15 m offset alone) give the
+    same smoothed solution before the reset.  Carried backwards, the reset's jump would move it
+    by up to the 15 m."""
+    n = int(60.0 * RATE_HZ)
+    runs = {d: _smoothed_drive(32, n, shift_from_s=40.0, shift_north_m=d) for d in (25.0, 40.0)}
+    for f, _ in runs.values():
+        assert f.n_resets == 1
+    a, b = runs[25.0][1], runs[40.0][1]
+    t = a["t_s"]
+    assert np.array_equal(t, b["t_s"])
+
+    def north_east_m(sol, sel):
+        lat = np.radians(sol["lat_deg"][sel])
+        lon = np.radians(sol["lon_deg"][sel])
+        return (lat - TRAJ.lat_rad[0]) * 6.37e6, (lon - TRAJ.lon_rad[0]) * 6.37e6 * math.cos(TRAJ.lat_rad[0])
+
+    before = t < 40.0
+    na, ea = north_east_m(a["smoothed"], before)
+    nb, eb = north_east_m(b["smoothed"], before)
+    assert np.hypot(na - nb, ea - eb).max() < 1e-3
+    np.testing.assert_allclose(a["smoothed"]["sigma_pos_ned_m"][before], b["smoothed"]["sigma_pos_ned_m"][before],
+                               rtol=1e-5)  # the 15 m of latitude in the Earth model
+    # ... and it was smoothed (by the fixes before 40 s and the velocities after)
+    assert np.abs(a["smoothed_dx"][before]).max() > 0.0
+    # after the reset the smoothed solutions are on their moved fixes, 15 m apart
+    after = t > 45.0
+    na, _ = north_east_m(a["smoothed"], after)
+    nb, _ = north_east_m(b["smoothed"], after)
+    np.testing.assert_allclose(nb - na, 15.0, atol=0.01)
+    idx = np.round(t[after] * RATE_HZ).astype(int)
+    north_err = (np.radians(a["smoothed"]["lat_deg"][after]) - TRAJ.lat_rad[idx]) * 6.37e6
+    assert abs(np.median(north_err) - 25.0) < 1.0
 
 
 # ---------------------------------------------------------------------------

@@ -140,7 +140,8 @@ CF_RATE_HZ = 31  # nominal IMU rate (the static gyro-bias sigma)
 CF_AHRS_STEADY_S = 32  # the AHRS is used after this long of steady driving [s] (0: always)
 CF_AHRS_STEADY_RATE = 33  # steady: window-mean rate about the vertical below [rad/s]
 CF_AHRS_STEADY_ACC = 34  # ... and window-mean horizontal specific force below [m/s^2]
-CF_SIZE = 35
+CF_NHC_LEVER = 35  # 3: IMU -> the point where the NHC holds, body axes [m]
+CF_SIZE = 38
 
 # runtime floats (st)
 ES_T_KEPT = 0  # time of the last kept sample
@@ -190,7 +191,8 @@ EI_SIZE = 45
 
 RING_MAX = 1024
 RING_COLS = 8  # gyro (3), specific force (3), |f|, |omega| of the last `window` kept samples
-SMOOTHER_MARGIN = 4  # epochs one sample may open (at most two: an interval, an update time)
+SMOOTHER_MARGIN = 8  # epochs one sample may open (an interval, an update time, and a reset after an update
+# at that time for each kind of fix due: ins15_filter's module docstring, "Resets in the smoother model")
 
 
 @jit
@@ -390,7 +392,7 @@ def _apply_fixes(cfg, icfg, st, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hi
             # no velocity: the fixes' course.  Where there is a velocity its own course is used
             # (the synthetic start of tests/fusion/test_pipeline_ins15.py drifted tens of metres
             # when the course of its first centimetres of positions was taken instead)
-            if f.course_from_positions(fcfg, fs, nom, P, n, scr[0], t, lat * DEG_RAD, lon * DEG_RAD,
+            if f.course_from_positions(fcfg, fs, nom, P, n, phi, scr[0], t, lat * DEG_RAD, lon * DEG_RAD,
                                        math.sqrt(0.5 * (sn * sn + se * se)), hist) == f.OUT_HEADING_INIT:
                 if not math.isfinite(st[ES_T_HEADING]):
                     st[ES_T_HEADING] = t
@@ -451,9 +453,9 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
     if held and speed < cfg[CF_STATIC_MAX_SPEED]:
         if not aligned:
             rn = float(ist[EI_RUN_N])
-            f.align_static(fcfg, fs, nom, P, n, st[ES_RUN_SUM + 3] / rn, st[ES_RUN_SUM + 4] / rn,
+            f.align_static(fcfg, fs, nom, P, n, phi, st[ES_RUN_SUM + 3] / rn, st[ES_RUN_SUM + 4] / rn,
                            st[ES_RUN_SUM + 5] / rn, st[ES_RUN_SUM] / rn, st[ES_RUN_SUM + 1] / rn,
-                           st[ES_RUN_SUM + 2] / rn, rn, cfg[CF_RATE_HZ])
+                           st[ES_RUN_SUM + 2] / rn, rn, cfg[CF_RATE_HZ], hist)
             ist[EI_STATIC_ALIGNMENTS] += 1
             if icfg[IC_ZUPT] == 0:
                 # without ZUPT the velocity is still zeroed while unaligned and static, or the INS
@@ -471,7 +473,9 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
         return False
     changed = False
     if icfg[IC_NHC] == 1:
-        m = meas.non_holonomic(nom, n, c_vb, cfg[CF_NHC_LATERAL], cfg[CF_NHC_VERTICAL], z, H, R)
+        m = meas.non_holonomic(nom, n, c_vb, cfg[CF_NHC_LATERAL], cfg[CF_NHC_VERTICAL], cfg[CF_NHC_LEVER],
+                               cfg[CF_NHC_LEVER + 1], cfg[CF_NHC_LEVER + 2], fs[f.FS_LAST_GYRO],
+                               fs[f.FS_LAST_GYRO + 1], fs[f.FS_LAST_GYRO + 2], z, H, R)
         _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_NHC, EI_NHC, hist, t)
         changed = True
     if icfg[IC_ODOMETER] == 1 and math.isfinite(speed_mps):
@@ -506,7 +510,7 @@ def _ahrs_aiding(cfg, icfg, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hist, 
     roll, pitch, yaw = euler_device_to_ned(icfg[IC_EULER], roll, pitch, yaw)
     yaw = yaw + fs[f.FS_DECL]
     if fs[f.FS_HEADING] != 1.0:
-        f.set_heading(fs, nom, P, n, yaw, cfg[CF_AHRS_YAW])
+        f.set_heading(fcfg, fs, nom, P, n, phi, yaw, cfg[CF_AHRS_YAW], hist)
         return True
     use_tilt = 1 if icfg[IC_AHRS] == AHRS_ATTITUDE else 0
     m = meas.attitude_euler(nom, n, roll, pitch, yaw, cfg[CF_AHRS_TILT], cfg[CF_AHRS_TILT], cfg[CF_AHRS_YAW],
