@@ -41,11 +41,12 @@ def test_15s_outages_with_nhc_meet_the_median_target(drive_15s):
     res = drive_15s
     e = _end_errors(res, "imu-ins15", 15.0)
     assert len(res.windows) == 11 and len(e) == 11  # no outage excluded, the first one included
-    # the issue's targets: median < 2.5 m (met: 2.06 m measured) and max < 5 m (NOT met: 5.80 m
-    # measured, outage #1, along-track; docs/results.md).  Asserted: the median target and the
-    # max we reach.
-    assert np.median(e) < 2.5
-    assert np.max(e) < 6.0
+    # issue 12's targets: median < 2.0 m (met: 1.99 m measured) and max < 5 m (NOT met since the
+    # levelling's tilt follows the accelerometer bias, 2026-12-24: 6.92 m, outage #1, along-track;
+    # it was 4.17 m with the uncorrelated levelling that diverged in the seeded Monte Carlo;
+    # docs/results.md).  Asserted: the median target and the max we reach.
+    assert np.median(e) < 2.0
+    assert np.max(e) < 7.5
     # the upstream filter (15 states, ZUPT + NHC): median 5.1 m, max 10.3 m
     assert np.median(e) < 5.1 / 2 and np.max(e) < 10.3
     # every checkpoint 5 and 10 s in exists and is smaller on the median than at 15 s

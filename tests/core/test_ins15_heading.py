@@ -178,3 +178,43 @@ def test_a_slow_gnss_velocity_gives_the_heading_once_above_its_noise():
     assert out == f.OUT_HEADING_INIT and fs[f.FS_HEADING] == 1.0
     expected = math.hypot(math.atan2(math.sqrt(0.02), 0.45), f.SIDESLIP_RAD)
     assert math.sqrt(P[(k.ATT + 2) * n + k.ATT + 2]) == pytest.approx(expected, rel=1e-12)
+
+
+def test_setting_the_heading_turns_the_tilt_covariance_with_the_attitude():
+    """Roll and pitch are kept as Euler angles, so the nav-frame tilt error turns with the new yaw.
+
+    The independent reference: the tilt error of a true attitude (roll and pitch off by small
+    angles) against the estimate before the heading (yaw 0, the true yaw unknown: the truth taken
+    at yaw 0) and after it (the true yaw), each from ``attitude_error``; a linear map between them
+    is what the covariance must follow."""
+    from hybridnav.core.rotation import quat_from_euler
+
+    roll, pitch, yaw_new = math.radians(2.0), math.radians(-3.0), math.radians(130.0)
+    d_roll, d_pitch = math.radians(0.2), math.radians(-0.1)
+    # the map from the old tilt error to the new one, column by column
+    cols = []
+    for dr, dp in ((d_roll, 0.0), (0.0, d_pitch)):
+        old = k.attitude_error(quat_from_euler(roll + dr, pitch + dp, 0.0), quat_from_euler(roll, pitch, 0.0))
+        new = k.attitude_error(quat_from_euler(roll + dr, pitch + dp, yaw_new), quat_from_euler(roll, pitch, yaw_new))
+        cols.append((np.array(old[:2]), np.array(new[:2])))
+    A_old = np.column_stack([c[0] for c in cols])
+    A_new = np.column_stack([c[1] for c in cols])
+    M = A_new @ np.linalg.inv(A_old)  # psi_new = M psi_old (first order)
+    fcfg, fs, nom, P, n, phi, hist = _filter()
+    f._set_attitude(nom, roll, pitch, 0.0)
+    rng = np.random.default_rng(3)
+    L = rng.normal(size=(n, n))
+    P[:] = (L @ L.T).ravel()  # a full covariance: tilt correlated with everything
+    P_before = P.reshape(n, n).copy()
+    f.set_heading(fcfg, fs, nom, P, n, phi, yaw_new, math.radians(2.0), hist)
+    P_after = P.reshape(n, n)
+    T = np.eye(n)
+    T[k.ATT:k.ATT + 2, k.ATT:k.ATT + 2] = M
+    expected = T @ P_before @ T.T
+    a = k.ATT + 2
+    expected[a, :] = expected[:, a] = 0.0
+    expected[a, a] = math.radians(2.0) ** 2
+    assert np.allclose(P_after, expected, rtol=1e-3, atol=1e-3 * np.abs(P_before).max())
+    # and the map is the rotation by the yaw change, not the identity
+    assert M == pytest.approx(np.array([[math.cos(yaw_new), -math.sin(yaw_new)],
+                                        [math.sin(yaw_new), math.cos(yaw_new)]]), abs=2e-3)

@@ -21,7 +21,7 @@ from hybridnav.core.constants import STANDARD_GRAVITY_MPS2, deg_to_rad, rad_to_d
 from hybridnav.core.ekf import chi2_quantile_int
 from hybridnav.core.earth import earth_rate_n
 from hybridnav.core.frames import geodetic_from_curvilinear_offset
-from hybridnav.core.rotation import dcm_from_euler, quat_from_euler, wrap_pi
+from hybridnav.core.rotation import dcm_from_euler, dcm_from_quat, quat_from_euler, wrap_pi
 from hybridnav.fusion.ins import ImuNoise, Ins15Filter, InsConfigError, InsStateError, vehicle_noise
 from hybridnav.fusion.measurements import (
     AttitudeMeasurement,
@@ -243,7 +243,13 @@ def test_static_levelling_matches_accel_bias_over_g_and_gyro_bias():
     # the reported tilt sigma covers the bias-induced tilt
     P = f.covariance()
     assert math.sqrt(P[6, 6]) > abs(0.04 / g)
-    assert P[6, 6] == pytest.approx((0.05 / STANDARD_GRAVITY_MPS2) ** 2, rel=1e-12)  # accel bias sigma0 / g
+    # accel bias sigma0 / g, and the mean white noise of the hold
+    f_mps2 = np.linalg.norm(imu.acc[1:ns].mean(axis=0))  # the levelled specific force
+    own = ACC_VRW ** 2 * RATE_HZ / ns / f_mps2 ** 2
+    assert P[6, 6] == pytest.approx((0.05 / f_mps2) ** 2 + own, rel=1e-12)
+    # the tilt is the bias seen through gravity: fully correlated with it (roll with -b_y, pitch with b_x)
+    assert P[6, 13] / math.sqrt(P[6, 6] * P[13, 13]) == pytest.approx(-1.0, abs=1e-4)
+    assert P[7, 12] / math.sqrt(P[7, 7] * P[12, 12]) == pytest.approx(1.0, abs=1e-4)
     # gyro bias: true bias + the Earth rate not removed (heading unknown: at most its horizontal part)
     err = f.gyro_bias_radps() - imu.gyro_bias
     assert np.max(np.abs(err)) < 7.3e-5 * math.cos(deg_to_rad(45.2)) + 5 * GYRO_ARW * math.sqrt(RATE_HZ / ns)
@@ -251,6 +257,47 @@ def test_static_levelling_matches_accel_bias_over_g_and_gyro_bias():
     e_h = 7.292115e-5 * math.cos(deg_to_rad(START["lat_deg"]))
     assert P[9, 9] == pytest.approx(GYRO_ARW ** 2 * RATE_HZ / ns + e_h ** 2, rel=1e-6)
     assert not f.heading_aligned
+
+
+def test_levelling_again_gives_the_tilt_the_bias_rows_through_gravity_and_no_new_information():
+    """Levelling a tilted, headed IMU with a bias estimate: the tilt error's covariance rows are
+    J times the bias rows, J the numerical derivative of the levelled attitude's error
+    (``attitude_error``) with respect to the bias error; so a second levelling of the same hold
+    changes nothing (no information made up)."""
+    f = make_filter()
+    f.initialise(0.0, START["lat_deg"], START["lon_deg"], START["alt_hae_m"])
+    f.set_heading(math.radians(-115.0), math.radians(3.0))
+    n = f.n
+    rng = np.random.default_rng(8)
+    L = rng.normal(scale=0.05, size=(n, n))
+    f.P[:] = (L @ L.T + 1e-4 * np.eye(n)).ravel()
+    f.nom[k.NOM_BA:k.NOM_BA + 3] = (0.02, -0.03, 0.05)
+    roll_true, pitch_true, yaw = math.radians(4.0), math.radians(-7.0), math.radians(-115.0)
+    c_true = np.array(dcm_from_quat(quat_from_euler(roll_true, pitch_true, yaw))).reshape(3, 3)
+    f_mean = c_true.T @ np.array([0.0, 0.0, -STANDARD_GRAVITY_MPS2])
+    before = f.P.reshape(n, n).copy()
+    f.align_static(f_mean, np.zeros(3), n_samples=2000, rate_hz=RATE_HZ)
+    q_est = f.quaternion()
+    b_est = f.accel_bias_mps2()
+    J = np.zeros((2, 3))
+    eps = 1e-6
+    for i in range(3):
+        b_true = b_est.copy()
+        b_true[i] += eps
+        r, p = k.level_from_accel(*(f_mean - b_true))
+        psi = k.attitude_error(quat_from_euler(r, p, yaw), q_est)
+        J[:, i] = np.array(psi[:2]) / eps
+    P = f.P.reshape(n, n)
+    ba = slice(12, 15)
+    att = slice(6, 8)
+    others = [j for j in range(n) if j not in (6, 7, 9, 10, 11)]  # gyro-bias rows are reset to the hold's mean
+    assert np.allclose(P[att, others], J @ before[ba, others], rtol=1e-4, atol=1e-10)
+    own = ACC_VRW ** 2 * RATE_HZ / 2000 / np.sum((f_mean - b_est) ** 2)
+    assert np.allclose(P[att, att], J @ before[ba, ba] @ J.T + own * np.eye(2), rtol=1e-4, atol=1e-12)
+    assert np.allclose(P[att, 9:12], 0.0)
+    once = P.copy()
+    f.align_static(f_mean, np.zeros(3), n_samples=2000, rate_hz=RATE_HZ)
+    assert np.allclose(f.P.reshape(n, n), once, rtol=1e-9, atol=1e-15)
 
 
 def test_heading_from_gnss_velocity_after_the_speed_threshold_then_converges():

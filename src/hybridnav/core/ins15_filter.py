@@ -69,7 +69,7 @@ import math
 from hybridnav.core import ins15 as k
 from hybridnav.core import measurements as meas
 from hybridnav.core._jit import jit
-from hybridnav.core.constants import RAD_DEG, STANDARD_GRAVITY_MPS2, WGS84_OMEGA_IE_RADPS
+from hybridnav.core.constants import RAD_DEG, WGS84_OMEGA_IE_RADPS
 from hybridnav.core.earth import earth_rate_n
 from hybridnav.core.ekf import ekf_update
 from hybridnav.core.frames import curvilinear_offset_from_geodetic
@@ -124,7 +124,7 @@ FC_REACQUIRE_TOL_SIGMA = 4
 FC_SMOOTHER_INTERVAL_S = 5  # longest time between smoother epochs
 FC_ARW = 6  # gyro white-noise density [rad/s/sqrt(Hz)] (the static gyro-bias sigma)
 FC_BG_INSTABILITY = 7  # [rad/s]
-FC_BA_SIGMA0 = 8  # turn-on accelerometer bias sigma [m/s^2] (the levelled tilt sigma)
+FC_VRW = 8  # accelerometer white-noise density [m/s^2/sqrt(Hz)] (the levelled tilt's own noise)
 FC_SMOOTH = 9  # 1.0: keep the smoother history
 FC_SIG_FLOOR_M = 10  # lower bound of a receiver's position sigmas [m] (a GnssFix's; not of a GnssPosition)
 FC_SIGV_FLOOR_MPS = 11  # lower bound of a receiver's velocity sigmas [m/s]
@@ -410,8 +410,27 @@ def set_heading(fcfg, fs, nom, P, n, phi, yaw_rad, sigma_rad, hist):
     only.  For a magnetometer heading, the IMU's AHRS yaw, or the GNSS course.  For the smoother
     a cut of every row (module docstring): the segment before is smoothed on its own."""
     history_reset_begin(fcfg, fs, P, n, nom, phi, hist)
-    roll, pitch, _y = euler_from_quat((nom[k.NOM_Q], nom[k.NOM_Q + 1], nom[k.NOM_Q + 2], nom[k.NOM_Q + 3]))
+    roll, pitch, yaw_old = euler_from_quat((nom[k.NOM_Q], nom[k.NOM_Q + 1], nom[k.NOM_Q + 2], nom[k.NOM_Q + 3]))
     _set_attitude(nom, roll, pitch, yaw_rad)
+    # With C_nb = Rz(yaw) Ry(pitch) Rx(roll) the new attitude is Rz(yaw - yaw_old) C_nb_old, so the
+    # nav-frame tilt error psi_n turns with it (C_true = (I - [psi x]) C_est: psi_new = Rz psi_old);
+    # its covariance rows and columns (and their correlation with the body-frame biases, which
+    # the static alignment and ZUPT built) turn by the same angle
+    d = yaw_rad - yaw_old
+    c = math.cos(d)
+    s = math.sin(d)
+    a0 = k.ATT
+    a1 = k.ATT + 1
+    for j in range(n):
+        x = P[a0 * n + j]
+        y = P[a1 * n + j]
+        P[a0 * n + j] = c * x - s * y
+        P[a1 * n + j] = s * x + c * y
+    for j in range(n):
+        x = P[j * n + a0]
+        y = P[j * n + a1]
+        P[j * n + a0] = c * x - s * y
+        P[j * n + a1] = s * x + c * y
     a = k.ATT + 2
     for j in range(n):
         P[a * n + j] = 0.0
@@ -427,12 +446,16 @@ def align_static(fcfg, fs, nom, P, n, phi, fx, fy, fz, wx, wy, wz, n_samples, ra
     """Static alignment (Groves 5.6.1): roll and pitch by levelling the mean specific force, the gyro
     bias from the mean rate minus the Earth rate resolved in the levelled body frame with the
     current yaw (exact when the heading is known; otherwise the horizontal Earth rate, at most
-    7.3e-5 rad/s, is left in the bias uncertainty).  The tilt sigma becomes the accelerometer-bias
-    sigma over g, the gyro-bias sigma that of the mean of ``n_samples`` of white noise,
-    ``ARW sqrt(rate / n)`` (plus the unknown-heading Earth-rate term).  For the smoother a reset of
-    the tilt and gyro-bias rows (module docstring)."""
+    7.3e-5 rad/s, is left in the bias uncertainty).  The tilt error becomes the accelerometer-bias
+    error seen through gravity (below), the gyro-bias sigma that of the mean of ``n_samples`` of
+    white noise, ``ARW sqrt(rate / n)`` (plus the unknown-heading Earth-rate term).  For the
+    smoother a reset of the tilt and gyro-bias rows (module docstring) whose tilt rows follow the
+    accelerometer bias's."""
     history_reset_begin(fcfg, fs, P, n, nom, phi, hist)
-    roll, pitch = k.level_from_accel(fx - nom[k.NOM_BA], fy - nom[k.NOM_BA + 1], fz - nom[k.NOM_BA + 2])
+    ux = fx - nom[k.NOM_BA]
+    uy = fy - nom[k.NOM_BA + 1]
+    uz = fz - nom[k.NOM_BA + 2]
+    roll, pitch = k.level_from_accel(ux, uy, uz)
     _r, _p, yaw = euler_from_quat((nom[k.NOM_Q], nom[k.NOM_Q + 1], nom[k.NOM_Q + 2], nom[k.NOM_Q + 3]))
     q = _set_attitude(nom, roll, pitch, yaw)
     lat, _lon, _h = k.nominal_geodetic(nom)
@@ -442,18 +465,59 @@ def align_static(fcfg, fs, nom, P, n, phi, fx, fy, fz, wx, wy, wz, n_samples, ra
     nom[k.NOM_BG] = wx - (c[0] * w[0] + c[3] * w[1] + c[6] * w[2])
     nom[k.NOM_BG + 1] = wy - (c[1] * w[0] + c[4] * w[1] + c[7] * w[2])
     nom[k.NOM_BG + 2] = wz - (c[2] * w[0] + c[5] * w[1] + c[8] * w[2])
-    g = STANDARD_GRAVITY_MPS2
-    tilt_var = (max(fcfg[FC_BA_SIGMA0], SIGMA_FLOOR_1E9) / g) ** 2
+    g = max(math.sqrt(ux * ux + uy * uy + uz * uz), 1.0)  # the levelled specific force [m/s^2]
     bg_var = fcfg[FC_ARW] * fcfg[FC_ARW] * rate_hz / n_samples
     if fs[FS_HEADING] != 1.0:
         e = WGS84_OMEGA_IE_RADPS * math.cos(lat)
         bg_var += e * e
-    for i in range(2):
-        a = k.ATT + i
-        for j in range(n):
-            P[a * n + j] = 0.0
-            P[j * n + a] = 0.0
-        P[a * n + a] = tilt_var
+    # The levelled tilt error is the accelerometer-bias error seen through gravity: with
+    # C_true = (I - [psi x]) C_est and dba = true - est, levelling f - ba gives
+    #   psi_x = -(C_E . dba) / g,   psi_y = (C_N . dba) / g   (C_N, C_E the rows of C_nb, g the
+    #   magnitude of the levelled specific force),
+    # so the tilt rows become J times the bias rows (Cov(psi, x) = J Cov(ba, x), Var(psi) =
+    # J P_ba J^T plus the mean of the hold's white noise, VRW^2 rate / n / g^2, its own): levelling
+    # again adds no information the bias does not have.  Left uncorrelated (as before 2026-12-24)
+    # the levelling told the filter the tilt anew at every static sample while ZUPT saw only the
+    # sum of tilt and bias, so the bias sigma shrank to what nothing had measured: over-confident
+    # after the first turn, gate-rejected fixes, a diverged run (docs/results.md, Monte Carlo NEES).
+    j00 = -c[3] / g
+    j01 = -c[4] / g
+    j02 = -c[5] / g
+    j10 = c[0] / g
+    j11 = c[1] / g
+    j12 = c[2] / g
+    a0 = k.ATT
+    a1 = k.ATT + 1
+    b0 = k.BA
+    for j in range(n):
+        if j == a0 or j == a1:
+            continue
+        p0 = P[b0 * n + j]
+        p1 = P[(b0 + 1) * n + j]
+        p2 = P[(b0 + 2) * n + j]
+        v0 = j00 * p0 + j01 * p1 + j02 * p2
+        v1 = j10 * p0 + j11 * p1 + j12 * p2
+        P[a0 * n + j] = v0
+        P[j * n + a0] = v0
+        P[a1 * n + j] = v1
+        P[j * n + a1] = v1
+    # J P_ba J^T from the bias block
+    q00 = 0.0
+    q01 = 0.0
+    q11 = 0.0
+    for m in range(3):
+        u0 = j00 * P[(b0 + m) * n + b0] + j01 * P[(b0 + m) * n + b0 + 1] + j02 * P[(b0 + m) * n + b0 + 2]
+        u1 = j10 * P[(b0 + m) * n + b0] + j11 * P[(b0 + m) * n + b0 + 1] + j12 * P[(b0 + m) * n + b0 + 2]
+        jm0 = j00 if m == 0 else (j01 if m == 1 else j02)
+        jm1 = j10 if m == 0 else (j11 if m == 1 else j12)
+        q00 += jm0 * u0
+        q01 += jm0 * u1
+        q11 += jm1 * u1
+    own = max(fcfg[FC_VRW] * fcfg[FC_VRW] * rate_hz / n_samples, SIGMA_FLOOR_1E9 * SIGMA_FLOOR_1E9) / (g * g)
+    P[a0 * n + a0] = q00 + own
+    P[a1 * n + a1] = q11 + own
+    P[a0 * n + a1] = q01
+    P[a1 * n + a0] = q01
     for i in range(3):
         b = k.BG + i
         for j in range(n):
@@ -462,9 +526,17 @@ def align_static(fcfg, fs, nom, P, n, phi, fx, fy, fz, wx, wy, wz, n_samples, ra
         P[b * n + b] = max(bg_var, 1e-14)
     history_reset_rows(fcfg, fs, n, hist, k.ATT, 2)
     history_reset_rows(fcfg, fs, n, hist, k.BG, 3)
+    if fcfg[FC_SMOOTH] == 1.0:
+        # the reset's transition: the tilt rows are J times the bias rows (dpsi+ = J dba- + w)
+        h_phi = hist[4]
+        o = (int(fs[FS_HIST_COUNT]) - 1) * n * n
+        for j in range(n):
+            p0 = h_phi[o + b0 * n + j]
+            p1 = h_phi[o + (b0 + 1) * n + j]
+            p2 = h_phi[o + (b0 + 2) * n + j]
+            h_phi[o + a0 * n + j] = j00 * p0 + j01 * p1 + j02 * p2
+            h_phi[o + a1 * n + j] = j10 * p0 + j11 * p1 + j12 * p2
     history_reset_end(fcfg, fs, P, n, hist)
-    # the tilt error is the accelerometer bias seen through gravity; they are left uncorrelated
-    # (conservative), the tilt variance being the bias variance over g^2
 
 
 @jit

@@ -217,7 +217,7 @@ def filter_settings(config):
     fcfg[f.FC_SMOOTHER_INTERVAL_S] = _finite("smoother_interval_s", config.smoother_interval_s, positive=True)
     fcfg[f.FC_ARW] = s.gyro_arw_radps_rthz
     fcfg[f.FC_BG_INSTABILITY] = s.gyro_bias_instability_radps
-    fcfg[f.FC_BA_SIGMA0] = s.accel_bias_sigma0_mps2
+    fcfg[f.FC_VRW] = s.accel_vrw_mps2_rthz
     fcfg[f.FC_SMOOTH] = 1.0 if config.smooth else 0.0
     fcfg[f.FC_SIG_FLOOR_M] = _finite("fix_sigma_floor_m", config.fix_sigma_floor_m, positive=True)
     fcfg[f.FC_SIGV_FLOOR_MPS] = _finite("vel_sigma_floor_mps", config.vel_sigma_floor_mps, positive=True)

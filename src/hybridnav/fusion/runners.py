@@ -364,8 +364,11 @@ class Ins15Runner(Runner):
 
     def apply_parameters(self, parameters):
         """Vcov's factor scales the velocity process noise: the accelerometer white-noise density
-        (VRW) times the square root of the factor (its variance times the factor)."""
-        self.filter.prm[k15.PRM_ACC_VRW] = self.config.noise.accel_vrw_mps2_rthz * math.sqrt(parameters["vcov_scale"])
+        (VRW) times the square root of the factor (its variance times the factor), in the propagation
+        and in the levelling's own noise."""
+        vrw = self.config.noise.accel_vrw_mps2_rthz * math.sqrt(parameters["vcov_scale"])
+        self.filter.prm[k15.PRM_ACC_VRW] = vrw
+        self.filter.fcfg[f.FC_VRW] = vrw
 
     def scale_fix_noise(self, row, parameters):
         """Pcov's and Hcov's factors scale the GNSS position noise: the horizontal and the vertical
