@@ -9,13 +9,22 @@ loop comes back to Python only for the World Magnetic Model declination of the i
 fix and to grow a full smoother history.
 
 Late fixes (:meth:`Runner.add_fix`): a fix whose measurement time the filter has already passed
-is applied at its measurement time by rewinding: with ``history_s`` > 0 the runner keeps, for
-every sample row of the last ``history_s`` seconds, a snapshot of the whole state before it;
-it restores the snapshot of the first row at or after the fix's time, puts the fix in the
-table and runs the rows again.  The state is then exactly the one the run with the fix known
-from the start has (the same loop over the same rows and table); rows already emitted are not
-revised, and the next row emitted carries the update flag of any update the replay applied.
-A fix older than the history is counted ``too_late``.
+is applied at its measurement time by rewinding: with ``history_s`` > 0 the runner keeps the
+sample rows of the last ``history_s`` seconds (:class:`RewindHistory`) and a snapshot of the
+whole state before every :data:`SNAPSHOT_EVERY_ROWS`-th of them; it restores the last snapshot
+at or before the first row at or after the fix's time, puts the fix in the table and runs the
+rows from there again through the compiled loop, a block from one snapshot to the next (each
+snapshot after the fix's row taken again on the way).  The rows before the fix's row do not
+reach the fix (the loop applies a fix at the first sample at or after its time), so the state
+is then exactly the one the run with the fix known from the start has (the same loop over the
+same rows and table, and any cutting of the rows into blocks gives the same state); rows
+already emitted are not revised, and the next row emitted carries the update flag of any
+update the replay applied from the fix's row on.  A fix older than the history is counted
+``too_late``.  Why snapshots every few rows rather than before each: a snapshot per row cost a
+copy of every state buffer per sample and a compiled-loop call per row replayed, on every fix
+for every filter (the tail of the live latency, docs/performance.md); now a sample costs a
+tenth of a snapshot and a rewind a handful of calls, for at most ``SNAPSHOT_EVERY_ROWS - 1``
+rows replayed more.
 
 Run-time parameters (:class:`hybridnav.fusion.pipeline.Controls`, :data:`~hybridnav.fusion.pipeline.PARAMETERS`):
 once a parameter of the runner's IMU has changed, :meth:`Runner.run` cuts the rows at the change
@@ -27,7 +36,6 @@ controls).
 """
 
 import math
-from collections import deque
 
 import numpy as np
 
@@ -59,6 +67,117 @@ from hybridnav.fusion.filters import Ahrs9Filter
 from hybridnav.fusion.ins import Ins15Filter
 
 _NO_ROWS = np.zeros((0, ROW_SIZE))
+#: Rows of the rewind history between two snapshots of a runner's state (module docstring): at
+#: 100 Hz one snapshot each 0.1 s, and a rewind runs at most 9 rows more than the fix needs.
+SNAPSHOT_EVERY_ROWS = 10
+
+
+class RewindHistory:
+    """The sample rows a runner ran for late fixes, with a snapshot of its state before every
+    ``every``-th row: what a rewind restores and runs again (module docstring).
+
+    Rows are numbered from the first ever appended (``start <= live <= end``): rows from ``live``
+    on are inside the history window; the older ones from ``start`` are kept only as far back as
+    the snapshot that comes before ``live`` (a rewind to ``live`` starts there).  The rows sit in
+    one array, so any span of them is one contiguous block for the compiled loop.
+    """
+
+    def __init__(self, every=SNAPSHOT_EVERY_ROWS):
+        self.every = int(every)
+        self._rows = np.zeros((256, IM_SIZE))
+        self._t = np.zeros(256)  # each row's time, -inf for a NaN time (never a fix's row)
+        self._base = 0  # the number of the row at array position 0
+        self.start = 0
+        self.live = 0
+        self.end = 0
+        self._snapshots = []  # [row number, snapshot before that row], ascending; the first at ``start``
+        self.t_evicted = -math.inf  # the latest time of a row that has left the window
+
+    @property
+    def empty(self):
+        """No row inside the window."""
+        return self.live == self.end
+
+    def append(self, rows):
+        """Keep ``rows`` ``(N, IM_SIZE)`` (copied) as the next rows."""
+        n = len(rows)
+        if self.end + n - self._base > len(self._t):
+            self._make_room(n)
+        i = self.end - self._base
+        self._rows[i:i + n] = rows
+        t = rows[:, IM_T]
+        self._t[i:i + n] = np.where(np.isfinite(t), t, -math.inf)
+        self.end += n
+
+    def _make_room(self, n):
+        kept = self.end - self.start
+        cap = len(self._t)
+        if kept + n > cap // 2:  # more than half full once moved down: double
+            cap = 2 * max(cap, kept + n)
+        rows = np.zeros((cap, IM_SIZE))
+        t = np.zeros(cap)
+        i = self.start - self._base
+        rows[:kept] = self._rows[i:i + kept]
+        t[:kept] = self._t[i:i + kept]
+        self._rows, self._t, self._base = rows, t, self.start
+
+    def rows_between(self, a, b):
+        """Rows ``a <= k < b`` as one C-contiguous block (a view: valid until the next :meth:`append`)."""
+        return self._rows[a - self._base:b - self._base]
+
+    def snapshots_due(self, first):
+        """The row numbers from ``first`` to :attr:`end` before which a snapshot is due."""
+        due = self._snapshots[-1][0] + self.every if self._snapshots else first
+        return range(max(due, first), self.end, self.every)
+
+    def add_snapshot(self, k, snapshot):
+        """The runner's state before row ``k`` (after every snapshot kept)."""
+        self._snapshots.append([k, snapshot])
+
+    def evict(self, t_horizon):
+        """Rows before the first one not older than ``t_horizon`` leave the window; rows and snapshots
+        before the last snapshot at or before the window's first row go."""
+        i = self.live - self._base
+        j = self.end - self._base
+        while i < j and self._t[i] < t_horizon:
+            self.t_evicted = max(self.t_evicted, float(self._t[i]))
+            i += 1
+        self.live = i + self._base
+        drop = 0
+        while drop + 1 < len(self._snapshots) and self._snapshots[drop + 1][0] <= self.live:
+            drop += 1
+        if drop:
+            del self._snapshots[:drop]
+        if self._snapshots:
+            self.start = self._snapshots[0][0]
+
+    def clear(self, t_last):
+        """Forget every row (they can no longer be run again): fixes until ``t_last`` are too late."""
+        self.t_evicted = max(self.t_evicted, t_last)
+        self._snapshots = []
+        self.start = self.live = self._base = self.end
+
+    def first_at_or_after(self, t):
+        """Number of the first row in the window at or after time ``t`` (None: none is)."""
+        i = self.live - self._base
+        hits = np.flatnonzero(self._t[i:self.end - self._base] >= t)
+        return int(hits[0]) + self.live if len(hits) else None
+
+    def snapshot_at_or_before(self, k):
+        """``(row number, snapshot)`` of the last snapshot before a row at or before row ``k``."""
+        for entry in reversed(self._snapshots):
+            if entry[0] <= k:
+                return entry[0], entry[1]
+        raise RunnerError("rewind history: no snapshot before row %d (first row %d)" % (k, self.start))
+
+    def blocks(self, begin, cut):
+        """The rows from ``begin`` (a snapshot's row) to :attr:`end` as ``(a, b, snapshot slot)``
+        blocks, cut at every later snapshot and at row ``cut``; the slot (``[row number,
+        snapshot]``, to be filled with the state before row ``a``) is None where none is kept."""
+        later = [entry for entry in self._snapshots if begin < entry[0] < self.end]
+        edges = sorted({begin, self.end, *(e[0] for e in later), *([cut] if begin < cut < self.end else [])})
+        slots = {e[0]: e for e in later}
+        return [(a, b, slots.get(a)) for a, b in zip(edges[:-1], edges[1:])]
 
 
 class RunnerError(ValueError):
@@ -77,8 +196,7 @@ class Runner:
         self.fix = np.zeros(64 * FX_SIZE)
         self.nfix = 0
         self.counts = {}  # fixes not used, by reason (judged by the pipeline), and too_late / late_rewound
-        self._history = deque()  # [snapshot before the row, the row (IM_SIZE), its time or NaN]
-        self._t_evicted = -math.inf
+        self._history = RewindHistory()
         self._t_last = -math.inf  # the last finite sample time run
         self._pending_update = False
         self.controls = None  # the pipeline's Controls (run-time parameters), set by the pipeline
@@ -120,25 +238,26 @@ class Runner:
         if t > self._t_last:
             self._insert(row)
             return
-        if t <= self._t_evicted or not self._history:
+        history = self._history
+        if t <= history.t_evicted or history.empty:
             self.count("too_late")
             return
-        i = 0
-        for i, entry in enumerate(self._history):
-            if entry[2] >= t:
-                break
-        else:
+        at = history.first_at_or_after(t)
+        if at is None:
             self._insert(row)
             return
-        entries = list(self._history)[i:]
-        self.restore(entries[0][0])
+        begin, snap = history.snapshot_at_or_before(at)
+        self.restore(snap)
         self._insert(row)
         self.count("late_rewound")
         updated = False
-        for entry in entries:
-            entry[0] = self.snapshot()
-            out = self._run(entry[1].reshape(1, IM_SIZE))
-            if len(out) and out[-1, ROW_UPDATE] == 1.0:
+        # the rows again from the snapshot: a block to each later snapshot (taken again before it),
+        # cut at the fix's row too, whose block and those after it say whether an update was applied
+        for a, b, snapshot_slot in history.blocks(begin, at):
+            if snapshot_slot is not None:
+                snapshot_slot[1] = self.snapshot()
+            out = self._run(history.rows_between(a, b))
+            if a >= at and len(out) and np.any(out[:, ROW_UPDATE] == 1.0):
                 updated = True
         self._pending_update = self._pending_update or updated
 
@@ -166,27 +285,34 @@ class Runner:
     def run(self, imu_rows, keep_history=False):
         """Run IMU sample rows ``(N, IM_SIZE)``; returns the solution rows ``(M, ROW_SIZE)``.
 
-        ``keep_history``: remember a snapshot before each row for late fixes (a live source).
+        ``keep_history``: keep the rows, and a snapshot every :data:`SNAPSHOT_EVERY_ROWS` rows, for
+        late fixes (a live source).  Rows run without it cannot be run again, so the history kept
+        so far is dropped (a fix before them counts ``too_late``).
         """
         rows = np.ascontiguousarray(imu_rows, dtype=float).reshape(-1, IM_SIZE)
         if keep_history and self.history_s > 0.0:
+            history = self._history
+            first = history.end
+            history.append(rows)
             outs = []
-            for r in rows:
-                t = r[IM_T]
-                self._history.append([self.snapshot(), r.copy(), t if math.isfinite(t) else -math.inf])
-                outs.append(self._run(r.reshape(1, IM_SIZE)))
-            self._evict()
-            out = np.concatenate(outs) if outs else _NO_ROWS
+            a = first
+            for due in history.snapshots_due(first):
+                if due > a:
+                    outs.append(self._run(history.rows_between(a, due)))
+                history.add_snapshot(due, self.snapshot())
+                a = due
+            if a < history.end:
+                outs.append(self._run(history.rows_between(a, history.end)))
+            history.evict(self._t_last - self.history_s)
+            out = np.concatenate(outs) if len(outs) > 1 else (outs[0] if outs else _NO_ROWS)
         else:
             out = self._run(rows)
+            if len(rows) and self._history.end > self._history.start:
+                self._history.clear(self._t_last)
         if self._pending_update and len(out):
             out[0, ROW_UPDATE] = 1.0
             self._pending_update = False
         return out
-
-    def _evict(self):
-        while self._history and self._history[0][2] < self._t_last - self.history_s:
-            self._t_evicted = max(self._t_evicted, self._history.popleft()[2])
 
     def _run(self, rows):
         changes = [] if self.controls is None else self.controls.parameter_changes(self.imu_name)
