@@ -266,3 +266,82 @@ def test_a_paced_run_plays_both_imus_side_by_side_and_gives_the_unpaced_run_fold
         assert (tmp_path / "paced" / ("solution_%s.csv" % name)).read_bytes() == \
             (tmp_path / "plain" / ("solution_%s.csv" % name)).read_bytes()
     assert paced.warnings == [] and paced.stats["pipeline"]["inemo"]["imu"]["inemo"]["rejected_time_backwards"] == 0
+
+
+LIVE_TOML = """
+[run]
+name = "nmea_out_live"
+[[imu]]
+name = "mti"
+source = "tcp"
+port = "127.0.0.1:1"
+protocol = "xsens"
+rate_hz = 50.0
+euler_convention = "nwu"
+  [imu.filter]
+  models = ["corrected"]
+  convergence_s = 1.0
+  levelling_s = 1.0
+[gnss]
+source = "tcp"
+port = "127.0.0.1:2"
+protocol = "nmea"
+gnss_delay_s = 0.5
+[nmea_out]
+solution = "mti-corrected"
+rate_hz = 5.0
+tcp = "127.0.0.1:0"
+"""
+
+
+def test_a_live_sessions_gga_carries_the_satellites_and_hdop_of_the_latest_fix_as_received(tmp_path):
+    """The simulated receiver's NMEA bytes (satellites and HDOP varying; the first fixes' GGA
+    without them) and the MTi's MTData2 bytes, decoded and pushed as a live session does
+    (:class:`~hybridnav.live.session.SessionOutput`, which tells its sinks of each fix as it
+    arrives), with the session's NMEA out on TCP: each GGA a client reads carries the satellites
+    and HDOP of the last fix decoded at or before its epoch, empty while that fix has none."""
+    from hybridnav.live.device_sim import device_streams
+    from hybridnav.live.devices import DeviceDecoder, device_specs
+    from hybridnav.live.session import SessionOutput
+
+    sim = load_scenario(Path(__file__).resolve().parents[1] / "data" / "scenario_short_run.toml")
+    streams = {s.name: s for s in device_streams(sim) if s.name in ("gps", "mti")}
+    for k, fix in enumerate(streams["gps"].items):
+        fix.num_sats, fix.hdop = (None, None) if k < 12 else (4 + k % 9, round(0.6 + 0.1 * (k % 7), 1))
+    path = tmp_path / "live.toml"
+    path.write_text(LIVE_TOML)
+    scenario = load_scenario(path)
+    decoders = {s.name: DeviceDecoder(s) for s in device_specs(scenario)}
+    chunks = sorted((t, i, name, data) for name, s in streams.items() for i, (t, data) in enumerate(s.chunks())
+                    if t < 30.0)
+    received = bytearray()
+    fixes = []
+    with NmeaOut.from_scenario(scenario.nmea_out) as nmea:
+        client = _connect(nmea.tcp.port)
+        _wait(lambda: len(nmea.tcp.clients()) == 1, "the client")
+        (tmp_path / "session").mkdir()
+        output = SessionOutput(scenario, tmp_path / "session", sinks=[nmea])
+        for t, _i, name, data in chunks:
+            for record in decoders[name].feed(sim.run.t0_posix_s + t + 0.002, data):
+                if name == "gps":
+                    fixes.append(record)
+                output.push(record)
+        client.settimeout(5.0)
+        while received.count(b"$GPVTG") < nmea.epoch_count:
+            received += client.recv(65536)
+        client.close()
+    gga = [m for m in _parse(bytes(received)) if m.msgID == "GGA"]
+    gga = [m for m in gga if m.quality == 1]  # dead reckoning before the first update: the rule of its own test
+    assert len(gga) > 100
+    fix_t_s = np.array([f.t_s for f in fixes])
+    day_s = math.floor(fixes[0].t_s / 86400.0) * 86400.0
+    seen = set()
+    for m in gga:
+        t_s = day_s + m.time.hour * 3600 + m.time.minute * 60 + m.time.second + m.time.microsecond * 1e-6
+        last = fixes[int(np.searchsorted(fix_t_s, t_s + 5e-4, side="right")) - 1]  # GGA time: milliseconds
+        if last.num_sats is None:
+            assert (m.numSV, m.HDOP) == ("", "")
+        else:
+            assert (m.numSV, m.HDOP) == (last.num_sats, last.hdop)
+        seen.add((m.numSV, m.HDOP))
+    assert ("", "") in seen and len(seen) > 10  # empty while unknown, then the receiver's values as they change

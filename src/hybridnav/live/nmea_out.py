@@ -25,8 +25,11 @@ Dead reckoning
     dead-reckoning receivers write); quality 1 and mode ``A`` otherwise.  An outage window or
     GNSS updates switched off stops the updates, so both show as dead reckoning after that time.
 Satellites and HDOP
-    From the last GNSS fix given to :meth:`NmeaOut.add_fixes` at or before the row (while dead
-    reckoning: at or before the last update), empty when there is none.
+    From the last GNSS fix at or before the row (while dead reckoning: at or before the last
+    update) among those the sink has: a log's, all given at once (:meth:`NmeaOut.add_fixes`), or
+    a live session's, each as it arrives (:meth:`NmeaOut.fix_arrived`); the receiver's own
+    values (a GGA's satellites and HDOP as received), empty when there is no such fix or it
+    gives none.
 Transports (threads, not asyncio)
     The pipeline is synchronous and runs in the caller's thread; every output (each TCP client,
     the serial port) has a bounded queue of epochs and its own sending thread, so a slow or gone
@@ -329,6 +332,23 @@ class NmeaOut:
         timed = sorted((f.t_s, f.num_sats, f.hdop) for f in fixes if f.t_s is not None)
         self._fix_t_s = [t for t, _n, _h in timed]
         self._fix_sats_hdop = [(n, h) for _t, n, h in timed]
+
+    def fix_arrived(self, fix):
+        """One GNSS fix as it arrives (a live session, a paced run): its satellites and HDOP go out
+        with the epochs at and after its time.  Fixes older than the last one at or before the
+        last update are let go (no later epoch asks for them), so the table stays short."""
+        if fix.t_s is None:
+            return
+        k = bisect_right(self._fix_t_s, fix.t_s)
+        if k and self._fix_t_s[k - 1] == fix.t_s:  # already known (a paced run gives the log's fixes first too)
+            self._fix_sats_hdop[k - 1] = (fix.num_sats, fix.hdop)
+        else:
+            self._fix_t_s.insert(k, fix.t_s)
+            self._fix_sats_hdop.insert(k, (fix.num_sats, fix.hdop))
+        unused = bisect_right(self._fix_t_s, self._last_update_t_s) - 1
+        if unused > 0:
+            del self._fix_t_s[:unused]
+            del self._fix_sats_hdop[:unused]
 
     def _sats_hdop_before(self, t_s):
         k = bisect_right(self._fix_t_s, t_s)
