@@ -410,6 +410,12 @@ class Pipeline:
                 for sink in self.sinks:
                     sink.write(runner.name, out)
 
+    def load_compiled(self):
+        """Run every filter on no rows: numba loads each compiled loop from its cache now rather than
+        on the first sample (a live session calls it before its devices start).  Changes no state."""
+        for runner in self.runners():
+            runner.run(np.zeros((0, IM_SIZE)))
+
     def run(self, imu_blocks, fixes=()):
         """A whole run: ``fixes`` first (:meth:`add_fixes`), then ``imu_blocks`` (an iterable of
         ``(imu_name, rows)``), then :meth:`finish`; returns its stats."""

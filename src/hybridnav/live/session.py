@@ -37,7 +37,7 @@ from hybridnav.core.stream import ROW_SIZE, ROW_T, ROW_UPDATE
 from hybridnav.evaluation import SolutionSampler, metrics_dict
 from hybridnav.fusion.pipeline import Controls, Pipeline
 from hybridnav.fusion.rows import imu_rows_from_samples, solution_columns
-from hybridnav.io.csv_formats import read_solution_csv, write_atomic_text, write_gnss_csv
+from hybridnav.io.csv_formats import format_rows, read_solution_csv, write_atomic_text, write_gnss_csv
 from hybridnav.io.json_formats import write_json, write_metrics
 from hybridnav.io.records_columns import gnss_columns_from_fixes
 from hybridnav.io.run_folder import (GNSS_FILE, METRICS_FILE, RUN_INFO_FILE, RUN_INFO_FORMAT, SCENARIO_FILE,
@@ -197,6 +197,13 @@ class SessionOutput:
         self.last_fix = None
         self.t_first_s = None
         self.t_last_s = None
+
+    def load_compiled(self):
+        """Load the compiled filter loops and the CSV formatter from numba's cache before the first
+        record: loaded on first use they held up the rows of the first seconds (30-60 ms for the
+        formatter alone at the first write of the solution files, docs/performance.md)."""
+        self.pipeline.load_compiled()
+        format_rows(np.zeros((1, 1)), ["%.3f"])
 
     def push(self, record):
         if isinstance(record, GnssFix):
@@ -429,6 +436,7 @@ class LiveSession:
             self.hub = DeviceHub(self.specs, self._writers, **kw)
             controls = SessionControls(hub=self.hub, recorder=self._controls_writer)
             self.output = SessionOutput(self.scenario, self.path, self.extra_sinks, controls)
+            self.output.load_compiled()
         except BaseException:
             self._tx.abort()
             raise
