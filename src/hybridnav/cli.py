@@ -1007,11 +1007,20 @@ def replay_command(
                              "SESSION-replay)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing run folder at --out whole."),
     data_dir: Path = typer.Option(None, "--data-dir", metavar="DIR", help=_DATA_DIR_HELP),
+    dashboard: bool = typer.Option(False, "--dashboard", help="Serve the live dashboard while the replay goes (the "
+                                   "session's solutions, its recorded control changes in the log, the same "
+                                   "controls; docs/formats.md, 'Dashboard')."),
+    host: str = _HOST_OPTION,
+    port: int = _PORT_OPTION,
+    token: str = _TOKEN_OPTION,
+    start_from_page: bool = typer.Option(False, "--start-from-page", help="With --dashboard: wait for the page's "
+                                         "start button before the replay begins."),
 ):
     """Replay a live session's recordings.
 
     Through the same pipeline: the recorded bytes are decoded and pushed in the order and with the stamps the session used,
-    the control changes applied where they were: the solutions are the session's, byte for byte.
+    the control changes applied where they were: the solutions are the session's, byte for byte (with --dashboard,
+    unless a switch or parameter is changed on the page).
     """
     from hybridnav.io.run_folder import RunFolderError
     from hybridnav.live.recording import RecordingError
@@ -1024,16 +1033,29 @@ def replay_command(
         scenario_path = session_dir / manifest["scenario"]
     except (SessionError, RecordingError, OSError) as exc:
         _fail(exc)
+    if (host != "127.0.0.1" or port != 8765 or token is not None or start_from_page) and not dashboard:
+        _fail("--host, --port, --token and --start-from-page are options of --dashboard")
     scenario, _text = _load_for_run(scenario_path, data_dir or manifest.get("data_dir"), ())
     _choose_jit_live(scenario)
+    err = Console(stderr=True, highlight=False, soft_wrap=True)
+    board, live = None, {}
+    if dashboard:
+        from hybridnav.live.dashboard.provider import ReplayProvider
+
+        provider = ReplayProvider(scenario, session_dir, manifest, wait_for_start=start_from_page)
+        board = _start_dashboard(scenario, host, port, token, err, start_from_page, provider=provider)
+        live = {"sinks": [provider.feed, provider], "controls": provider.controls}
     try:
         info = replay_session(session_dir, out, speed=None if speed == ReplaySpeed.max else float(speed.value),
-                              overwrite=overwrite, data_dir=data_dir)
+                              overwrite=overwrite, data_dir=data_dir, **live)
     except (SessionError, RecordingError, RunFolderError, OSError) + _runner_errors() as exc:
         _fail(exc)
+    finally:
+        if board is not None:
+            board.provider.finish()
+            board.stop()
     rep = info["replay"]
     torn = {f: r["torn_tail_bytes"] for f, r in rep["recordings"].items() if r["torn_tail_bytes"]}
-    err = Console(stderr=True, highlight=False, soft_wrap=True)
     err.print("replayed %d chunks (%d dropped by the session), %d connections, %d control changes%s" % (
         rep["chunks"], rep["dropped_chunks"], rep["connections"], rep["controls"],
         "" if not torn else "; torn tails ignored: " + ", ".join("%s %d bytes" % kv for kv in sorted(torn.items()))),

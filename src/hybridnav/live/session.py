@@ -593,7 +593,7 @@ def read_session(folder):
     return manifest, recordings, controls, infos
 
 
-def replay_session(folder, out_dir, speed=None, overwrite=False, sinks=(), data_dir=None, finish=None):
+def replay_session(folder, out_dir, speed=None, overwrite=False, sinks=(), data_dir=None, finish=None, controls=None):
     """Feed a session's recordings through the same pipeline: the run folder ``out_dir``.
 
     The chunks are decoded by the same :class:`~hybridnav.live.devices.DeviceDecoder` s (reset at each
@@ -612,6 +612,15 @@ def replay_session(folder, out_dir, speed=None, overwrite=False, sinks=(), data_
         as it goes.
     data_dir : str or Path, optional
         Where the scenario's relative paths (calibration files) resolve (default: the session's).
+    controls : SessionControls, optional
+        The replay's controls (default: a fresh one): a dashboard's, which may change them too (then
+        the solutions are the session's with those changes; ``run.json`` ``replay.control_log`` lists
+        every change applied, the recorded ones and the page's).
+
+    The sinks may have the hooks of a dashboard (:class:`hybridnav.live.dashboard.provider.ReplayProvider`):
+    ``started(pipeline)`` before the first record (it may wait: the pacing starts after it),
+    ``control_replayed(change)`` for each recorded control change as it is applied and
+    ``device_event(device, t_rx_s, event)`` for each recorded ``connected`` / ``lost`` event.
 
     Returns
     -------
@@ -619,7 +628,7 @@ def replay_session(folder, out_dir, speed=None, overwrite=False, sinks=(), data_
         The replay's run.json.
     """
     folder = Path(folder)
-    manifest, recordings, controls, infos = read_session(folder)
+    manifest, recordings, recorded_controls, infos = read_session(folder)
     scenario = load_scenario(folder / manifest["scenario"], data_dir=data_dir or manifest.get("data_dir"),
                              check_files=True)
     specs = {s.name: s for s in device_specs(scenario)}
@@ -628,25 +637,34 @@ def replay_session(folder, out_dir, speed=None, overwrite=False, sinks=(), data_
         if dev["name"] not in specs:
             raise SessionError("%s: device %r is not in the session's scenario" % (folder, dev["name"]))
         decoders[dev["name"]] = DeviceDecoder(specs[dev["name"]])
-    control_by_seq = sorted(controls, key=lambda r: r.seq)
+    control_by_seq = sorted(recorded_controls, key=lambda r: r.seq)
     with RunFolderTransaction(out_dir, overwrite=overwrite, inputs=[("the session folder", folder)]) as tx:
         write_atomic_text(Path(tx.path) / SCENARIO_FILE, (folder / manifest["scenario"]).read_text(encoding="utf-8"))
-        output = SessionOutput(scenario, tx.path, sinks, SessionControls())
+        output = SessionOutput(scenario, tx.path, sinks, controls if controls is not None else SessionControls())
         events = merged(dict(recordings, **{CONTROLS_NAME: control_by_seq}))
+        for sink in sinks:
+            if hasattr(sink, "started"):
+                sink.started(output.pipeline)
+        control_hooks = [s.control_replayed for s in sinks if hasattr(s, "control_replayed")]
+        event_hooks = [s.device_event for s in sinks if hasattr(s, "device_event")]
         wall0 = time.monotonic()
         t_first = next((r.t_rx_s for r in events if r.kind == KIND_DATA), None)
         counts = {"chunks": 0, "dropped_chunks": 0, "connections": 0, "controls": 0}
         for rec in events:
             if rec.kind == KIND_CONTROL:
-                change = rec.json()
-                output.controls.apply(change)
+                done = output.controls.apply(rec.json())
                 counts["controls"] += 1
+                for hook in control_hooks:
+                    hook(done)
                 continue
             decoder = decoders[rec.device]
             if rec.kind == KIND_EVENT:
-                if rec.json().get("event") == "connected":
+                event = rec.json()
+                if event.get("event") == "connected":
                     decoder.reset()
                     counts["connections"] += 1
+                for hook in event_hooks:
+                    hook(rec.device, rec.t_rx_s, event)
                 continue
             if speed is not None and t_first is not None:
                 delay = (rec.t_rx_s - t_first) / speed - (time.monotonic() - wall0)
@@ -659,7 +677,8 @@ def replay_session(folder, out_dir, speed=None, overwrite=False, sinks=(), data_
                 continue
             for record in records:
                 output.push(record)
-        extra = {"replay": {"session": str(folder), "speed": speed, "recordings": infos, **counts}}
+        extra = {"replay": {"session": str(folder), "speed": speed, "recordings": infos, **counts,
+                            "control_log": [list(c) for c in output.controls.log]}}
         info = output.finish(extra, [Path(tx.path) / SCENARIO_FILE])
         tx.mark_complete()
         if finish is not None:

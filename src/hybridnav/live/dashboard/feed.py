@@ -246,10 +246,12 @@ class DashboardFeed:
                 out["dropped_rows"] = dropped
             return out
 
-    def recent_log(self):
-        """The kept log lines (a new page's history)."""
+    def recent_log(self, include_pending=True):
+        """The kept log lines; without ``include_pending`` only those already drained (a new page's
+        history: the pending ones come in the next update, and would show twice)."""
         with self._lock:
-            return list(self._log)
+            kept = list(self._log)
+            return kept if include_pending else kept[:max(0, len(kept) - len(self._log_pending))]
 
     def solution_readout(self, name, t_now_s):
         """``{lat_deg, lon_deg, alt_hae_m, vel_ned_mps, speed_mps, roll_deg, pitch_deg, yaw_deg,

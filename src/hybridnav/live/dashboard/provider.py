@@ -242,3 +242,75 @@ class LiveSessionProvider(PacedRunProvider):
         out["gnss"]["rejects"] = sum(d["rejects"] for d in gps)
         out["finished"] = self.session is not None and self.session.result is not None
         return out
+
+
+class ReplayProvider(PacedRunProvider):
+    """``hybridnav replay SESSION --dashboard``: a session's recordings replayed behind the page.
+
+    Give this object and :attr:`feed` to :func:`hybridnav.live.session.replay_session` as sinks,
+    with ``controls=`` :attr:`controls`: the replay calls :meth:`started` with its pipeline (with
+    ``wait_for_start`` it waits there for the page's start button), :meth:`control_replayed` for
+    each control change the session recorded (a line of the page's log) and :meth:`device_event`
+    for each recorded connection and loss (the devices' rows and "GPS lost", as the session
+    saw them).  The page's own switches and parameters act on the replay as on a paced run, from
+    the latest replayed sample on (then its solutions are the session's with those changes).
+    """
+
+    def __init__(self, scenario, session_dir, manifest, feed=None, clock=time.time, wait_for_start=False):
+        from hybridnav.live.session import SessionControls
+
+        super().__init__(scenario, SessionControls(), feed, clock, wait_for_start)
+        self.session_dir = Path(session_dir)
+        #: device -> ``{"kind", "state"}``: the recording's devices, their state as last replayed
+        self.device_states = {d["name"]: {"kind": d.get("kind", "imu"), "state": "not connected", "reconnects": 0}
+                              for d in manifest["devices"]}
+        self.feed.log("message", "replay of the session %s" % self.session_dir.name)
+
+    # ------------------------------------------------------------------ the replay's hooks
+    def control_replayed(self, change):
+        """A control change of the session, applied by the replay (the recorded ``{switch | parameter,
+        value, imu, t_s}``)."""
+        name = change.get("switch", change.get("parameter"))
+        self.feed.log("control", "replayed from the session: %s = %s%s from data time %.3f s" % (
+            name, change["value"], "" if change.get("imu") is None else " (imu %s)" % change["imu"], change["t_s"]))
+
+    def device_event(self, device, t_rx_s, event):
+        """A recorded ``connected`` or ``lost`` event of ``device``."""
+        entry = self.device_states.setdefault(device, {"kind": "imu", "state": "not connected", "reconnects": 0})
+        kind = event.get("event")
+        if kind == "connected":
+            if entry["state"] == "lost":
+                entry["reconnects"] += 1
+            entry["state"] = "connected"
+        elif kind == "lost":
+            entry["state"] = "lost"
+        self.feed.log("message", "replayed from the session: %s %s%s" % (
+            device, kind, "" if not event.get("error") else " (%s)" % event["error"]))
+
+    # ------------------------------------------------------------------ the interface
+    def request(self, control):
+        if isinstance(control, SetRecording):
+            raise ControlRefused("recording: a replay records nothing (the session's raw/ is its recording)")
+        if isinstance(control, (DeviceSettings, ChooseScenario)):
+            raise ControlRefused("%s: a replay reads the session's recordings with its scenario" % control.kind)
+        if isinstance(control, Session) and control.action != "start":
+            raise ControlRefused("session %s: a replay has no devices and stops at the end of the recordings"
+                                 % control.action)
+        return super().request(control)
+
+    def status(self):
+        out = super().status()
+        out["mode"] = "replay"
+        devices = {}
+        for name, d in self.device_states.items():
+            state = d["state"] if self.running() or d["state"] != "connected" else "idle"
+            if d["kind"] == "gnss":
+                records = out["gnss"]["fixes"]
+            else:
+                records = self.feed.imu_rows_seen.get(name, 0)
+            devices[name] = {"kind": d["kind"], "state": state, "records": records, "rejects": 0, "overflows": 0,
+                             "bytes": None, "reconnects": d["reconnects"]}
+        out["devices"] = devices
+        gps = [d for d in self.device_states.values() if d["kind"] == "gnss"]
+        out["gnss"]["lost"] = bool(gps) and gps[0]["state"] == "lost"
+        return out

@@ -199,7 +199,7 @@ class _Hub:
     def hello(self):
         p = self.provider
         return {"type": "hello", "root_id": ROOT_ID, "imus": p.imu_names(), "settings": p.settings(),
-                "status": p.status(), "log": p.feed.recent_log(),
+                "status": p.status(), "log": p.feed.recent_log(include_pending=False),
                 "limits": {"max_messages_per_s": MAX_MESSAGES_PER_S}}
 
     def ensure_started(self):
@@ -310,8 +310,22 @@ class DashboardServer:
             self.port = self.server.servers[0].sockets[0].getsockname()[1]
         return self
 
-    def stop(self):
-        """Stop serving (closes the pages' WebSockets)."""
+    def stop(self, flush_timeout_s=2.0):
+        """Stop serving (closes the pages' WebSockets), once the connected pages have had one more
+        ``update`` (what the feed holds now: the run's last rows and log lines), or after
+        ``flush_timeout_s``."""
+        hub = self.app.state.hub
+        if hub.clients and self._thread is not None and self._thread.is_alive():
+            sent = hub.seq
+            hub._poke()
+            deadline = time.monotonic() + flush_timeout_s
+            while hub.seq <= sent and hub.clients and time.monotonic() < deadline:
+                time.sleep(0.02)
+            # and written to the sockets: what stays in a transport's buffer is lost when the loop ends
+            while time.monotonic() < deadline and any(
+                    getattr(c, "transport", None) is not None and c.transport.get_write_buffer_size()
+                    for c in list(self.server.server_state.connections)):
+                time.sleep(0.02)
         self.server.should_exit = True
         if self._thread is not None:
             self._thread.join(timeout=10.0)
