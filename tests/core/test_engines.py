@@ -40,6 +40,7 @@ import numpy as np
 import pytest
 
 from hybridnav.core import _jit
+from hybridnav.core import ahrs9
 from hybridnav.core import engine_ahrs9 as ea
 from hybridnav.core import engine_ins15 as ei
 from hybridnav.core import ins15 as ik
@@ -71,6 +72,7 @@ from hybridnav.core.stream import (
     ROW_LAT,
     ROW_LON,
     ROW_SIG,
+    ROW_SIG_VEL,
     ROW_SIZE,
     ROW_T,
     ROW_UPDATE,
@@ -323,7 +325,11 @@ def run_ahrs9_host(config, imu, fix, nwu=False, held=None):
                 res = filt.update(GnssFix(fx[FX_LAT], fx[FX_LON], fx[FX_ALT], vel, sp, sv))
                 assert res.status == "ok", res
                 counts["update"] += 1
-        rows.append(_row_of(filt.solution()))
+        row = _row_of(filt.solution())
+        # the velocity sigmas from the covariance diagonal; the seed's filter has no attitude state
+        p_diag = np.diag(np.asarray(filt.P).reshape(ahrs9.N_STATE, ahrs9.N_STATE))
+        row[ROW_SIG_VEL:ROW_SIG_VEL + 3] = np.sqrt(p_diag[ahrs9.VEL0:ahrs9.VEL0 + 3])
+        rows.append(row)
     return filt, np.array(rows), counts, held
 
 

@@ -13,6 +13,7 @@ Skipped with a reason only when /usr/bin/chromium is absent outside CI; in CI (`
 missing browser is a failure.
 """
 
+import math
 import os
 import re
 import shutil
@@ -191,3 +192,65 @@ def test_dashboard_in_a_browser(browser, paced_run, tmp_path):
     assert not [c for c in console if c[0] in ("error", "pageerror")], console
     proc.wait(timeout=120)  # the run ends at the end of its data
     assert proc.returncode == 0
+
+
+def _band(page, plot, key):
+    """``(lower, line, upper)`` y values of a trace and its ±1σ band edges, at the times all three have."""
+    return page.evaluate("""([plot, key]) => {
+        const data = document.getElementById('plot-' + plot).data;
+        const y = (name) => data.find(d => d.name === name).y;
+        return [y(key + ' -1σ'), y(key), y(key + ' +1σ')]; }""", [plot, key])
+
+
+def test_the_velocity_and_attitude_plots_show_each_solutions_1_sigma(browser, tmp_path):  # noqa: F811
+    """A strapdown filter (ins15) beside the seed's on the same IMU: velocity bands for both,
+    roll / pitch / yaw bands for ins15, and the page says the seed's filter has none."""
+    cmd = [sys.executable, "-m", "hybridnav", "run", str(SCENARIO), "--out", str(tmp_path / "run"), "--realtime",
+           "--speed", "2", "--dashboard", "--port", "0", "--start-from-page",
+           "--set", 'imu[0].filter.models=["corrected", "ins15"]']
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+    lines, url = [], None
+    for line in proc.stderr:
+        lines.append(line)
+        found = re.search(r"dashboard: (http://\S+)", line)
+        if found:
+            url = found.group(1)
+            break
+    threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True).start()
+    try:
+        assert url is not None, "no dashboard address printed:\n" + "".join(lines)
+        page = browser.new_page(viewport={"width": 1366, "height": 768})
+        page.set_default_timeout(120_000)
+        page.goto(url)
+        page.wait_for_function("document.getElementById('log').textContent.includes('ready: press start')")
+        page.click("#ctl-start")
+        page.wait_for_function("() => { const d = document.getElementById('plot-att').data.find("
+                               "t => t.name === 'mti-ins15 roll +1σ'); return d && d.y.filter(v => v !== null)"
+                               ".length >= 40; }")
+        page.wait_for_timeout(1000)  # a redraw: the bands and the lines drawn to the same time
+        for plot, key, has_sigma in (("vel", "mti-ins15 vN", True), ("vel", "mti-ins15 vE", True),
+                                     ("vel", "mti-corrected vN", True), ("vel", "inemo-corrected vE", True),
+                                     ("att", "mti-ins15 roll", True), ("att", "mti-ins15 pitch", True),
+                                     ("yaw", "mti-ins15", True), ("att", "mti-corrected roll", False),
+                                     ("yaw", "inemo-corrected", False)):
+            lower, mid, upper = _band(page, plot, key)
+            assert len(lower) == len(mid) == len(upper) and len(mid) >= 40, (plot, key)
+            both = [(lo, m, up) for lo, m, up in zip(lower, mid, upper) if m is not None and lo is not None]
+            if not has_sigma:
+                assert not both and any(m is not None for m in mid), (plot, key)
+                continue
+            assert len(both) >= 40, (plot, key)
+            for lo, m, up in both:  # finite, around the line, symmetric (±1σ), not zero
+                assert math.isfinite(lo) and math.isfinite(up) and lo < m < up, (plot, key, lo, m, up)
+                assert abs((up - m) - (m - lo)) < 1e-6 * max(1.0, abs(m)), (plot, key)
+        note = page.evaluate("document.getElementById('plot-att').layout.annotations[0].text")
+        assert note.startswith("no σ:") and note.endswith("(AHRS)") and "mti-corrected" in note and "inemo-corrected" in note
+        assert "mti-ins15" not in note
+        panel = page.locator(".imu-panel[data-solution='mti-ins15']").inner_text()
+        assert re.search(r"1σ roll pitch yaw \[deg\]\s+\d+\.\d+ \d+\.\d+ \d+\.\d+", panel), panel
+        assert "none (AHRS)" in page.locator(".imu-panel[data-solution='mti-corrected']").inner_text()
+        _shot(page, tmp_path, "sigma", scroll_to=".grid")
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+        proc.wait(timeout=60)

@@ -81,6 +81,8 @@ from hybridnav.core.stream import (
     ROW_LAT,
     ROW_LON,
     ROW_SIG,
+    ROW_SIG_ATT,
+    ROW_SIG_VEL,
     ROW_SIZE,
     ROW_T,
     ROW_UPDATE,
@@ -497,7 +499,8 @@ def filter_row(cfg, icfg, x, P, fs, rows, r, t_s):
     """Solution row ``r`` (``ROW_*``) at ``t_s``: position of the IMU, velocity, attitude, sigmas
     north/east/down from the covariance (the faithful model's latitude and longitude variances
     through its own radii, as ``J P J^T`` with ``J = diag(R_ns + h, (R_ew + h) cos lat, -1)``),
-    and the update flag since the previous row (then cleared)."""
+    the velocity sigmas (m/s in both models), no attitude sigmas (NaN: the attitude is the
+    AHRS's), and the update flag since the previous row (then cleared)."""
     lat, lon, h = filter_geodetic(icfg, x, fs)
     o = r * ROW_SIZE
     rows[o + ROW_T] = t_s
@@ -524,6 +527,10 @@ def filter_row(cfg, icfg, x, P, fs, rows, r, t_s):
     rows[o + ROW_SIG + 2] = s_d
     rows[o + ROW_ACC] = fs[FS_ACC_N]
     rows[o + ROW_ACC + 1] = fs[FS_ACC_N + 1]
+    for i in range(3):
+        p_v = P[(k.VEL0 + i) * n + k.VEL0 + i]
+        rows[o + ROW_SIG_VEL + i] = math.sqrt(p_v) if p_v > 0.0 else 0.0
+        rows[o + ROW_SIG_ATT + i] = math.nan  # the attitude is the AHRS's, not a state of this filter
 
 
 @jit

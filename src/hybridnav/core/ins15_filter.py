@@ -59,7 +59,8 @@ from hybridnav.core.ekf import ekf_update
 from hybridnav.core.frames import curvilinear_offset_from_geodetic
 from hybridnav.core.rotation import dcm_from_quat, euler_from_quat, quat_from_euler
 from hybridnav.core.status import STATUS_GATE_REJECTED, STATUS_OK
-from hybridnav.core.stream import ROW_ACC, ROW_ALT, ROW_ATT, ROW_LAT, ROW_LON, ROW_SIG, ROW_SIZE, ROW_T, ROW_UPDATE, ROW_VEL
+from hybridnav.core.stream import (ROW_ACC, ROW_ALT, ROW_ATT, ROW_LAT, ROW_LON, ROW_SIG, ROW_SIG_ATT, ROW_SIG_VEL,
+                                   ROW_SIZE, ROW_T, ROW_UPDATE, ROW_VEL)
 
 # measurement kinds (last accepted time per kind in fs)
 KIND_POS = 0
@@ -480,11 +481,44 @@ def accepted(fs, rq, kind, t):
 
 
 @jit
+def euler_variances(P, n, roll, pitch, c_nb):
+    """Variances of the ZYX roll, pitch, yaw errors from the attitude-error covariance ``P_psi``
+    (the ``ATT`` block of ``P``, ``n`` states; ``psi`` in the navigation frame, module
+    :mod:`hybridnav.core.ins15`): ``J P_psi J^T`` with ``J = E^-1 C_bn``, ``E`` the Euler-rate
+    matrix (body rate = ``E`` times the Euler-angle rates; Groves 2013 section 2.2.1) and
+    ``c_nb`` the attitude's DCM (nine elements, row-major).  For a level vehicle ``J`` is the
+    heading rotation: roll takes the along-track tilt, pitch the cross-track tilt, yaw ``psi_D``."""
+    sr = math.sin(roll)
+    cr = math.cos(roll)
+    tp = math.tan(pitch)
+    cp = math.cos(pitch)
+    # E^-1 = [[1, sr tp, cr tp], [0, cr, -sr], [0, sr / cp, cr / cp]]
+    e0 = (1.0, sr * tp, cr * tp)
+    e1 = (0.0, cr, -sr)
+    e2 = (0.0, sr / cp, cr / cp)
+    a = k.ATT
+    out = [0.0, 0.0, 0.0]
+    for row in range(3):
+        e = e0 if row == 0 else (e1 if row == 1 else e2)
+        # J[row, j] = sum_b E^-1[row, b] C_bn[b, j] = sum_b E^-1[row, b] C_nb[j, b]
+        j0 = e[0] * c_nb[0] + e[1] * c_nb[1] + e[2] * c_nb[2]
+        j1 = e[0] * c_nb[3] + e[1] * c_nb[4] + e[2] * c_nb[5]
+        j2 = e[0] * c_nb[6] + e[1] * c_nb[7] + e[2] * c_nb[8]
+        jr = (j0, j1, j2)
+        v = 0.0
+        for i in range(3):  # J P_psi J^T, diagonal element
+            for j in range(3):
+                v += jr[i] * P[(a + i) * n + a + j] * jr[j]
+        out[row] = v
+    return out[0], out[1], out[2]
+
+
+@jit
 def filter_row(fs, nom, P, n, rows, r, t_s):
     """Solution row ``r`` (``ROW_*`` of :mod:`hybridnav.core.stream`): position of the IMU, NED
     velocity, ZYX attitude, the position-update flag since the previous row (then cleared), the
-    position sigmas (square roots of the covariance diagonal, 0 where not positive); no
-    navigation-frame acceleration (NaN)."""
+    position and velocity sigmas (square roots of the covariance diagonal, 0 where not positive),
+    the roll, pitch and yaw sigmas (:func:`euler_variances`); no navigation-frame acceleration (NaN)."""
     lat, lon, h = k.nominal_geodetic(nom)
     o = r * ROW_SIZE
     rows[o + ROW_T] = t_s
@@ -503,6 +537,14 @@ def filter_row(fs, nom, P, n, rows, r, t_s):
     fs[FS_UPDATED] = 0.0
     rows[o + ROW_ACC] = math.nan
     rows[o + ROW_ACC + 1] = math.nan
+    for i in range(3):
+        v = P[(k.VEL + i) * n + k.VEL + i]
+        rows[o + ROW_SIG_VEL + i] = math.sqrt(v) if v > 0.0 else 0.0
+    q = (nom[k.NOM_Q], nom[k.NOM_Q + 1], nom[k.NOM_Q + 2], nom[k.NOM_Q + 3])
+    v_roll, v_pitch, v_yaw = euler_variances(P, n, ro, pi, dcm_from_quat(q))
+    rows[o + ROW_SIG_ATT] = math.sqrt(v_roll) if v_roll > 0.0 else 0.0
+    rows[o + ROW_SIG_ATT + 1] = math.sqrt(v_pitch) if v_pitch > 0.0 else 0.0
+    rows[o + ROW_SIG_ATT + 2] = math.sqrt(v_yaw) if v_yaw > 0.0 else 0.0
 
 
 @jit

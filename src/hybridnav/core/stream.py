@@ -21,7 +21,9 @@ Solution rows (``ROW_*``, ``ROW_SIZE`` columns), one per IMU sample the filter p
     time; position of the IMU (lat, lon [deg], height [m]); NED velocity; attitude (ZYX roll,
     pitch, yaw [rad], true north); update flag (1.0: a GNSS position update was applied since
     the previous row); 1-sigma position errors north, east, down [m]; north and east
-    navigation-frame acceleration [m/s^2] (NaN when the filter has none).
+    navigation-frame acceleration [m/s^2] (NaN when the filter has none); 1-sigma velocity
+    errors north, east, down [m/s]; 1-sigma roll, pitch, yaw errors [rad] (NaN when the filter
+    has no attitude state: the seed's filter takes its attitude from the AHRS).
 
 Engine events (what a compiled run returns to the host) are ``EVENT_*``.  Portable (no imports).
 """
@@ -60,7 +62,9 @@ ROW_ATT = 7  # 3: roll, pitch, yaw [rad]
 ROW_UPDATE = 10  # 1.0 after a GNSS position update
 ROW_SIG = 11  # 3: 1-sigma north, east, down [m]
 ROW_ACC = 14  # 2: navigation-frame acceleration north, east [m/s^2] (NaN: none)
-ROW_SIZE = 16
+ROW_SIG_VEL = 16  # 3: 1-sigma velocity north, east, down [m/s]
+ROW_SIG_ATT = 19  # 3: 1-sigma roll, pitch, yaw [rad] (NaN: the filter has no attitude state)
+ROW_SIZE = 22
 
 # what a compiled run returns
 EVENT_DONE = 0  # every sample of the range was processed

@@ -2,13 +2,15 @@
 
 import numpy as np
 
-from hybridnav.core.stream import ROW_ACC, ROW_ALT, ROW_ATT, ROW_LAT, ROW_LON, ROW_SIG, ROW_SIZE, ROW_T, ROW_UPDATE, ROW_VEL
+from hybridnav.core.stream import (ROW_ACC, ROW_ALT, ROW_ATT, ROW_LAT, ROW_LON, ROW_SIG, ROW_SIG_ATT, ROW_SIG_VEL, ROW_SIZE,
+                                   ROW_T, ROW_UPDATE, ROW_VEL)
 
 
 def smoothed_rows(smoothed):
     """Rows of :meth:`hybridnav.fusion.ins.Ins15Filter.smooth`'s smoothed solution: one row per epoch
     time (updates at one time share an epoch; the last row of a time wins), ``update`` 0, no
-    navigation-frame acceleration."""
+    navigation-frame acceleration, no roll/pitch/yaw sigmas (NaN: they need the attitude
+    covariance's off-diagonal terms, which the smoother does not keep)."""
     t = smoothed["t_s"]
     ok = np.isfinite(t)
     t = t[ok]
@@ -25,4 +27,6 @@ def smoothed_rows(smoothed):
     rows[:, ROW_UPDATE] = 0.0
     rows[:, ROW_SIG:ROW_SIG + 3] = s["sigma_pos_ned_m"]
     rows[:, ROW_ACC:ROW_ACC + 2] = np.nan
+    rows[:, ROW_SIG_VEL:ROW_SIG_VEL + 3] = s["sigma_vel_ned_mps"]
+    rows[:, ROW_SIG_ATT:ROW_SIG_ATT + 3] = np.nan  # the smoother keeps only the covariance diagonals
     return rows

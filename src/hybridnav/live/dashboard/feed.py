@@ -34,6 +34,8 @@ from hybridnav.core.stream import (
     ROW_LAT,
     ROW_LON,
     ROW_SIG,
+    ROW_SIG_ATT,
+    ROW_SIG_VEL,
     ROW_T,
     ROW_UPDATE,
     ROW_VEL,
@@ -160,6 +162,10 @@ class DashboardFeed:
                     "yaw_deg": _num(rad_to_deg(r[ROW_ATT + 2])),
                     "sigma_north_m": _num(r[ROW_SIG]), "sigma_east_m": _num(r[ROW_SIG + 1]),
                     "sigma_down_m": _num(r[ROW_SIG + 2]),
+                    "sigma_vel_north_mps": _num(r[ROW_SIG_VEL]), "sigma_vel_east_mps": _num(r[ROW_SIG_VEL + 1]),
+                    "sigma_roll_deg": _num(rad_to_deg(r[ROW_SIG_ATT])),
+                    "sigma_pitch_deg": _num(rad_to_deg(r[ROW_SIG_ATT + 1])),
+                    "sigma_yaw_deg": _num(rad_to_deg(r[ROW_SIG_ATT + 2])),
                     "dist_from_fix_m": None if fix_en is None else math.hypot(east - fix_en[0], north - fix_en[1]),
                     "dead_reckoning": 1 if t - t_update > DEAD_RECKONING_AFTER_S else 0,
                 })
@@ -255,7 +261,7 @@ class DashboardFeed:
 
     def solution_readout(self, name, t_now_s):
         """``{lat_deg, lon_deg, alt_hae_m, vel_ned_mps, speed_mps, roll_deg, pitch_deg, yaw_deg,
-        sigma_ned_m, dist_from_fix_m, dead_reckoning_s}`` of the latest row of ``name`` (None before one)."""
+        sigma_ned_m, sigma_vel_ned_mps, sigma_att_deg, dist_from_fix_m, dead_reckoning_s}`` of the latest row of ``name`` (None before one)."""
         with self._lock:
             r = self.latest_row.get(name)
             if r is None:
@@ -274,6 +280,8 @@ class DashboardFeed:
                 "roll_deg": _num(rad_to_deg(r[ROW_ATT])), "pitch_deg": _num(rad_to_deg(r[ROW_ATT + 1])),
                 "yaw_deg": _num(rad_to_deg(r[ROW_ATT + 2])),
                 "sigma_ned_m": [_num(v) for v in r[ROW_SIG:ROW_SIG + 3]],
+                "sigma_vel_ned_mps": [_num(v) for v in r[ROW_SIG_VEL:ROW_SIG_VEL + 3]],
+                "sigma_att_deg": [_num(rad_to_deg(v)) for v in r[ROW_SIG_ATT:ROW_SIG_ATT + 3]],
                 "dist_from_fix_m": _num(dist),
                 "dead_reckoning_s": _num(max(t_row, t_now_s) - t_update) if t_update is not None else None,
             }

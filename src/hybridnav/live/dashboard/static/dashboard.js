@@ -12,19 +12,19 @@
   const FONT = {size: 12};
   const state = {
     ws: null, nextId: 1, t0: null, paused: false, windowS: 60, imus: [], solutions: [], colour: {},
-    traces: {}, status: null, rawImu: null, show: "", recording: false, pending: {},
+    traces: {}, status: null, rawImu: null, show: "", recording: false, pending: {}, noAttitudeSigma: [],
   };
   const $ = (id) => document.getElementById(id);
 
   // ------------------------------------------------------------------ plots
   const PLOTS = {
     map: {title: "Map (local grid, offline; ○ dead reckoning)", x: "east [m]", y: "north [m]", equal: true},
-    vel: {title: "Velocity north (solid) / east (dash)", x: "time [s]", y: "velocity [m/s]"},
+    vel: {title: "Velocity N (solid) / E (dash), ±1σ shaded", x: "time [s]", y: "velocity [m/s]"},
     acc: {title: "Acceleration north (solid) / east (dash)", x: "time [s]", y: "acceleration [m/s²]"},
     dist: {title: "Distance from the GPS fix", x: "time [s]", y: "distance [m]"},
     sigma: {title: "Position 1σ horizontal", x: "time [s]", y: "1σ [m]"},
-    att: {title: "Roll (solid) / pitch (dash)", x: "time [s]", y: "angle [deg]"},
-    yaw: {title: "Yaw", x: "time [s]", y: "yaw [deg]"},
+    att: {title: "Roll (solid) / pitch (dash), ±1σ shaded", x: "time [s]", y: "angle [deg]"},
+    yaw: {title: "Yaw, ±1σ shaded", x: "time [s]", y: "yaw [deg]"},
     raw: {title: "", x: "time [s]", y: "specific force [m/s²]", y2: "rate [deg/s]"},
   };
 
@@ -71,6 +71,8 @@
     state.traces[plot][key] = div.data.length - 1;
   }
 
+  const translucent = (hex) => "rgba(" + [1, 3, 5].map((i) => parseInt(hex.slice(i, i + 2), 16)).join(",") + ",0.18)";
+
   function ensureSolution(name) {
     if (state.solutions.includes(name)) return;
     const colour = COLOURS[state.solutions.length % COLOURS.length];
@@ -80,14 +82,25 @@
     addTrace("map", name, line("solid"));
     addTrace("map", name + " dead reckoning", {mode: "markers", marker: {color: colour, size: 6, symbol: "circle-open"},
                                                legendgroup: name, showlegend: false});
+    // a ±1σ band: the lower edge, then the upper edge filled down to it (drawn before the line)
+    const band = (plot, key) => {
+      const edge = {line: {width: 0, color: colour}, legendgroup: name, showlegend: false, hoverinfo: "skip"};
+      addTrace(plot, key + " -1σ", edge);
+      addTrace(plot, key + " +1σ", Object.assign({fill: "tonexty", fillcolor: translucent(colour)}, edge));
+    };
+    band("vel", name + " vN");
+    band("vel", name + " vE");
     addTrace("vel", name + " vN", line("solid"));
     addTrace("vel", name + " vE", line("dash"));
     addTrace("acc", name + " aN", line("solid"));
     addTrace("acc", name + " aE", line("dash"));
     addTrace("dist", name, line("solid"));
     addTrace("sigma", name, line("solid"));
+    band("att", name + " roll");
+    band("att", name + " pitch");
     addTrace("att", name + " roll", line("solid"));
     addTrace("att", name + " pitch", line("dash"));
+    band("yaw", name);
     addTrace("yaw", name, line("solid"));
     const key = document.createElement("span");
     key.className = "key";
@@ -141,14 +154,28 @@
     const dr = c.dead_reckoning.map((d, i) => (d ? c.east_m[i] : null));
     const drN = c.dead_reckoning.map((d, i) => (d ? c.north_m[i] : null));
     extend("map", {[name]: [c.east_m, c.north_m], [name + " dead reckoning"]: [dr, drN]});
-    extend("vel", {[name + " vN"]: [t, c.vel_north_mps], [name + " vE"]: [t, c.vel_east_mps]});
+    const lo = (v, sg) => v.map((x, i) => (x === null || sg[i] === null ? null : x - sg[i]));
+    const hi = (v, sg) => v.map((x, i) => (x === null || sg[i] === null ? null : x + sg[i]));
+    const withBand = (key, v, sg) => ({[key]: [t, v], [key + " -1σ"]: [t, lo(v, sg)], [key + " +1σ"]: [t, hi(v, sg)]});
+    extend("vel", Object.assign(withBand(name + " vN", c.vel_north_mps, c.sigma_vel_north_mps),
+                                withBand(name + " vE", c.vel_east_mps, c.sigma_vel_east_mps)));
     extend("acc", {[name + " aN"]: [t, c.acc_north_mps2], [name + " aE"]: [t, c.acc_east_mps2]});
     extend("dist", {[name]: [t, c.dist_from_fix_m]});
     const sig = c.sigma_north_m.map((s, i) => (s === null || c.sigma_east_m[i] === null ? null
       : Math.hypot(s, c.sigma_east_m[i])));
     extend("sigma", {[name]: [t, sig]});
-    extend("att", {[name + " roll"]: [t, c.roll_deg], [name + " pitch"]: [t, c.pitch_deg]});
-    extend("yaw", {[name]: [t, c.yaw_deg]});
+    extend("att", Object.assign(withBand(name + " roll", c.roll_deg, c.sigma_roll_deg),
+                                withBand(name + " pitch", c.pitch_deg, c.sigma_pitch_deg)));
+    extend("yaw", withBand(name, c.yaw_deg, c.sigma_yaw_deg));
+    if (c.sigma_yaw_deg.every((v) => v === null) && !state.noAttitudeSigma.includes(name)) noAttitudeSigma(name);
+  }
+
+  function noAttitudeSigma(name) {  // said on the attitude plots: this filter has no attitude state
+    state.noAttitudeSigma.push(name);
+    const text = "no σ: " + state.noAttitudeSigma.join(", ") + " (AHRS)";
+    const note = [{text: text, xref: "paper", yref: "paper", x: 0.01, y: 0.02, xanchor: "left", yanchor: "bottom",
+                   showarrow: false, font: {size: 10, color: "#444"}, bgcolor: "rgba(255,255,255,0.75)"}];
+    for (const plot of ["att", "yaw"]) Plotly.relayout("plot-" + plot, {annotations: note});
   }
 
   function drawRaw(imu, c) {
@@ -250,6 +277,8 @@
     $("imu-panels").innerHTML = sols.map(([name, s]) => {
       const v = s.vel_ned_mps || [null, null, null];
       const sg = s.sigma_ned_m || [null, null, null];
+      const sv = s.sigma_vel_ned_mps || [null, null, null];
+      const sa = s.sigma_att_deg || [null, null, null];
       return "<div class='panel imu-panel' data-solution='" + esc(name) + "'><h2 style='color:" +
         (state.colour[name] || "#000") + "'>" + esc(name) + "</h2><table>" + rows([
         ["status", phaseText(s) + (s.updates_enabled ? "" : ", updates off")],
@@ -258,6 +287,9 @@
         ["velocity N E D [m/s]", fmt(v[0], 2) + " " + fmt(v[1], 2) + " " + fmt(v[2], 2)],
         ["roll pitch yaw [deg]", fmt(s.roll_deg, 1) + " " + fmt(s.pitch_deg, 1) + " " + fmt(s.yaw_deg, 1)],
         ["1σ N E D [m]", fmt(sg[0], 2) + " " + fmt(sg[1], 2) + " " + fmt(sg[2], 2)],
+        ["1σ velocity N E D [m/s]", fmt(sv[0], 2) + " " + fmt(sv[1], 2) + " " + fmt(sv[2], 2)],
+        ["1σ roll pitch yaw [deg]", sa.every((x) => x === null) ? "none (AHRS)"
+          : fmt(sa[0], 2) + " " + fmt(sa[1], 2) + " " + fmt(sa[2], 2)],
         ["from the GPS fix [m]", fmt(s.dist_from_fix_m, 2)],
         ["since last update [s]", fmt(s.dead_reckoning_s, 1)],
       ]) + "</table></div>";
