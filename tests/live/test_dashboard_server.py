@@ -210,3 +210,36 @@ def test_a_real_uvicorn_checks_the_token_and_streams(provider):
         server.stop()
     with pytest.raises(httpx.ConnectError):
         httpx.get(server.url, timeout=1.0)
+
+
+def test_a_page_that_acknowledges_gets_at_most_two_updates_ahead_and_then_one_merged(provider):
+    import time
+
+    from hybridnav.live.dashboard.server import MAX_IN_FLIGHT
+
+    app = create_app(provider)
+    with TestClient(app).websocket_connect("/ws") as ws:
+        assert ws.receive_json()["type"] == "hello"
+        ws.send_text(json.dumps({"type": "ack", "seq": 0}, separators=(",", ":")))  # this page acknowledges
+        hub = app.state.hub
+        deadline = time.monotonic() + 10.0
+        while not hub.in_flight and time.monotonic() < deadline:
+            time.sleep(0.01)
+        lines = ["line %d" % k for k in range(12)]
+        for text in lines:  # a slow page: nothing acknowledged while these arrive
+            provider.feed.log("message", text)
+            time.sleep(0.08)
+        got = [ws.receive_json() for _ in range(MAX_IN_FLIGHT)]
+        while not hub.held and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert hub.in_flight and list(hub.in_flight.values()) == [MAX_IN_FLIGHT]
+        ws.send_text(json.dumps({"type": "ack", "seq": got[0]["seq"]}, separators=(",", ":")))
+        def ours(m):
+            return [line["text"] for line in m.get("log", []) if line["text"].startswith("line ")]
+
+        while sum(len(ours(m)) for m in got) < len(lines):
+            got.append(ws.receive_json())
+            ws.send_text(json.dumps({"type": "ack", "seq": got[-1]["seq"]}, separators=(",", ":")))
+        assert all(m["type"] == "update" for m in got)
+        assert [t for m in got for t in ours(m)] == lines  # every line once, in order
+        assert len(ours(got[MAX_IN_FLIGHT])) >= 3  # the held ones went out merged, at the acknowledgement

@@ -36,6 +36,10 @@ MAX_MESSAGES_PER_S = 25.0  # above the paced slices' 20 a second, so a message n
 COALESCE_S = 0.003  # after the feed wakes the sender: what arrives this soon after goes in the same message
 BURST_MESSAGES = 5  # the rate limit is a token bucket: this many may go back to back
 STATUS_EVERY_S = 0.5
+#: Updates a page that acknowledges them (``{"type": "ack", "seq": n}``) may have unacknowledged;
+#: beyond it the next ones are merged into one, sent at its next acknowledgement (a slow page
+#: draws less rather than queueing seconds of messages ahead of a control's reply).
+MAX_IN_FLIGHT = 2
 TOKEN_COOKIE = "hybridnav_token"
 ROOT_ID = "hybridnav-dashboard"
 DEFAULT_HOST = "127.0.0.1"
@@ -174,15 +178,45 @@ def create_app(provider, token=None):
         try:
             while True:
                 text = await ws.receive_text()
+                if hub.acknowledged(ws, text):
+                    continue
                 reply = dumps(hub.handle(text, parse_control, apply_control, ControlRefused))
                 async with lock:
                     await ws.send_text(reply)
         except WebSocketDisconnect:
             pass
         finally:
-            hub.clients.pop(ws, None)
+            hub.forget(ws)
 
     return app
+
+
+def _joined(old, new, limit):
+    """Two column dicts of one series, one after the other, the newest ``limit`` rows."""
+    if not old:
+        return new
+    if not new:
+        return old
+    return {k: (old.get(k, []) + new.get(k, []))[-limit:] for k in new}
+
+
+def merged_update(old, new):
+    """One ``update`` message holding what ``old`` and then ``new`` carry (the newer status and seq;
+    at most the feed's bound of rows of each series and its log length)."""
+    from hybridnav.live.dashboard.feed import LOG_LINES, MAX_PENDING
+
+    if old is None:
+        return new
+    out = dict(new)
+    for part in ("solutions", "imu"):
+        a, b = old.get(part, {}), new.get(part, {})
+        if a or b:
+            out[part] = {name: _joined(a.get(name), b.get(name), MAX_PENDING) for name in {**a, **b}}
+    if old.get("fixes") or new.get("fixes"):
+        out["fixes"] = _joined(old.get("fixes"), new.get("fixes"), MAX_PENDING)
+    if old.get("log") or new.get("log"):
+        out["log"] = (old.get("log", []) + new.get("log", []))[-LOG_LINES:]
+    return out
 
 
 class _Hub:
@@ -191,6 +225,8 @@ class _Hub:
     def __init__(self, provider):
         self.provider = provider
         self.clients = {}  # WebSocket -> the lock of its sends
+        self.in_flight = {}  # WebSocket of a page that acknowledges -> its updates not yet acknowledged
+        self.held = {}  # WebSocket -> the update merged for it while MAX_IN_FLIGHT were unacknowledged
         self.seq = 0
         self._task = None
         self._wake = None
@@ -208,6 +244,27 @@ class _Hub:
             self._wake = asyncio.Event()
             self.provider.feed.listeners.append(self._poke)
             self._task = self._loop.create_task(self._send_loop())
+
+    def acknowledged(self, ws, text):
+        """True when ``text`` is a page's ``{"type": "ack", "seq": n}`` (then counted; a held update
+        goes out at the sender's next turn)."""
+        if not text.startswith('{"type":"ack"'):
+            return False
+        try:
+            msg = json.loads(text)
+        except ValueError:
+            return False
+        if not isinstance(msg, dict) or msg.get("type") != "ack":
+            return False
+        self.in_flight[ws] = max(0, self.in_flight.get(ws, 1) - 1)
+        if ws in self.held:
+            self._poke()
+        return True
+
+    def forget(self, ws):
+        self.clients.pop(ws, None)
+        self.in_flight.pop(ws, None)
+        self.held.pop(ws, None)
 
     def _poke(self):
         loop, wake = self._loop, self._wake
@@ -243,11 +300,19 @@ class _Hub:
             message.update({"type": "update", "seq": self.seq, "status": self.provider.status()})
             text = dumps(message)
             for ws, lock in list(self.clients.items()):
+                out = text
+                if ws in self.in_flight:  # a page that acknowledges: at most MAX_IN_FLIGHT unacknowledged
+                    if self.in_flight[ws] >= MAX_IN_FLIGHT:
+                        self.held[ws] = merged_update(self.held.get(ws), message)
+                        continue
+                    if ws in self.held:
+                        out = dumps(merged_update(self.held.pop(ws), message))
+                    self.in_flight[ws] += 1
                 try:
                     async with lock:
-                        await ws.send_text(text)
+                        await ws.send_text(out)
                 except Exception:  # a page that went away: dropped, the others go on
-                    self.clients.pop(ws, None)
+                    self.forget(ws)
 
     def handle(self, text, parse_control, apply_control, ControlRefused):
         """The reply to one text message of a page."""

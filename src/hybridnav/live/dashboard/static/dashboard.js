@@ -386,6 +386,8 @@
       window.hybridnavLastStatus = msg.status;
     }
     document.body.dataset.seq = msg.seq;
+    // taken in: the server sends this page at most two updates ahead of its acknowledgements
+    if (state.ws && state.ws.readyState === WebSocket.OPEN) state.ws.send(JSON.stringify({type: "ack", seq: msg.seq}));
   }
 
   function connect() {
