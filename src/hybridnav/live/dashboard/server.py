@@ -375,16 +375,18 @@ class DashboardServer:
             self.port = self.server.servers[0].sockets[0].getsockname()[1]
         return self
 
-    def stop(self, flush_timeout_s=2.0):
+    def stop(self, flush_timeout_s=5.0):
         """Stop serving (closes the pages' WebSockets), once the connected pages have had one more
-        ``update`` (what the feed holds now: the run's last rows and log lines), or after
-        ``flush_timeout_s``."""
+        ``update`` (what the feed holds now: the run's last rows and log lines) and those that
+        acknowledge have taken in everything (nothing held back for them), or after ``flush_timeout_s``."""
         hub = self.app.state.hub
         if hub.clients and self._thread is not None and self._thread.is_alive():
             sent = hub.seq
             hub._poke()
             deadline = time.monotonic() + flush_timeout_s
-            while hub.seq <= sent and hub.clients and time.monotonic() < deadline:
+            # one more update, and nothing held for or unacknowledged by a page that acknowledges
+            while hub.clients and time.monotonic() < deadline and (
+                    hub.seq <= sent or hub.held or any(hub.in_flight.values())):
                 time.sleep(0.02)
             # and written to the sockets: what stays in a transport's buffer is lost when the loop ends
             while time.monotonic() < deadline and any(
