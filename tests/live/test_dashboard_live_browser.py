@@ -18,7 +18,7 @@ import threading
 
 import pytest
 from test_dashboard_browser import browser  # noqa: F401  (the Chromium fixture: fails in CI when missing)
-from test_live_e2e import _env, _hybridnav, _start_simulator, _stop_simulator
+from device_sim_helpers import hybridnav_env, hybridnav_process, start_device_simulator, stop_device_simulator
 
 from hybridnav.live.session import read_session
 
@@ -69,11 +69,11 @@ def _wait_text(page, selector, pattern, timeout_ms=60_000):
 @pytest.fixture()
 def live_dashboard(tmp_path):
     links = tmp_path / "links"
-    sim = _start_simulator(links, "--drop", "gps:%g:%g" % (DROP_AT_S, DROP_FOR_S))
+    sim, _ports = start_device_simulator(links, "--drop", "gps:%g:%g" % (DROP_AT_S, DROP_FOR_S))
     scenario = tmp_path / "live.toml"
     scenario.write_text(TOML.format(links=links))
     out = tmp_path / "session"
-    proc = _hybridnav("live", scenario, "--out", out, "--duration", LIVE_S, "--dashboard", "--port", "0",
+    proc = hybridnav_process("live", scenario, "--out", out, "--duration", LIVE_S, "--dashboard", "--port", "0",
                       stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     lines, url = [], None
     for line in proc.stderr:
@@ -90,7 +90,7 @@ def live_dashboard(tmp_path):
         if proc.poll() is None:
             proc.terminate()
         proc.wait(timeout=60)
-        _stop_simulator(sim)
+        stop_device_simulator(sim)
 
 
 def test_live_dashboard_shows_the_gps_lost_and_back_and_steers_the_session(browser, live_dashboard, tmp_path):  # noqa: F811
@@ -155,7 +155,7 @@ def test_live_dashboard_shows_the_gps_lost_and_back_and_steers_the_session(brows
         recorded
     assert any(c.get("switch") == "updates_enabled" and c["value"] is False for c in recorded), recorded
     replay = subprocess.run([sys.executable, "-m", "hybridnav", "replay", str(out), "--out", str(tmp_path / "replay")],
-                            env=_env(), capture_output=True, timeout=120)
+                            env=hybridnav_env(), capture_output=True, timeout=120)
     assert replay.returncode in (0, 3), replay.stderr.decode()
     for name in ("mti-corrected", "inemo-corrected"):
         a = (out / ("solution_%s.csv" % name)).read_bytes()

@@ -18,7 +18,6 @@ session's, after it the filter's sigma is the one of the new Vcov, and ``run.jso
 the session's recorded changes.
 """
 
-import json
 import re
 import subprocess
 import sys
@@ -28,7 +27,7 @@ import time
 import numpy as np
 import pytest
 from test_dashboard_browser import browser  # noqa: F401  (the Chromium fixture: fails in CI when missing)
-from test_live_e2e import ROOT, SIM_SCENARIO, _env
+from device_sim_helpers import ROOT, SIM_SCENARIO, hybridnav_env
 
 from hybridnav.live.device_sim import device_streams, open_ports, play
 from hybridnav.io.csv_formats import read_solution_csv
@@ -106,7 +105,7 @@ def recorded_session(tmp_path_factory):
 def _replay(session, out, *extra):
     """``hybridnav replay SESSION --dashboard`` as a user starts it; (process, address, stderr lines)."""
     proc = subprocess.Popen([sys.executable, "-m", "hybridnav", "replay", str(session), "--out", str(out),
-                             "--dashboard", "--port", "0", *extra], env=_env(), cwd=ROOT,
+                             "--dashboard", "--port", "0", *extra], env=hybridnav_env(), cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     lines, url = [], None
     for line in proc.stderr:

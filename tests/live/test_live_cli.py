@@ -7,14 +7,12 @@ it says each device speaks), the session folder a SIGTERM leaves (finished, in p
 
 import json
 import math
-import os
-import selectors
 import signal
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
+from device_sim_helpers import ROOT, hybridnav_env, start_device_simulator
 
 from hybridnav.io.run_folder import check_run_folder
 from hybridnav.live.devices import DEFAULT_LINE_FIELDS
@@ -23,8 +21,6 @@ from hybridnav.sensors.nmea import format_sentence
 from hybridnav.sensors.protocols import imu_lines, inemo, ubx, vectornav, xsens
 from hybridnav.sensors.records import ImuSample
 
-ROOT = Path(__file__).resolve().parents[2]
-SIM_SCENARIO = ROOT / "tests" / "data" / "scenario_short_run.toml"
 
 
 def _sample(k):
@@ -65,25 +61,9 @@ def test_identify_finds_nothing_in_noise():
     assert identify(noise) == {}
 
 
-def _env():
-    return dict(os.environ, PYTHONPATH=str(ROOT / "src"))
-
-
 @pytest.fixture(scope="module")
 def simulator(tmp_path_factory):
-    links = tmp_path_factory.mktemp("links")
-    proc = subprocess.Popen([sys.executable, "-m", "hybridnav", "simulate-devices", str(SIM_SCENARIO), "--now",
-                             "--loop", "--link-dir", str(links)], env=_env(), cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, bufsize=0)
-    sel = selectors.DefaultSelector()
-    sel.register(proc.stdout, selectors.EVENT_READ)
-    ports = {}
-    while len(ports) < 3:
-        assert sel.select(120), "simulate-devices printed no ports"
-        line = proc.stdout.readline().decode()
-        assert line, proc.stderr.read().decode()
-        name, _, rest = line.strip().partition(": ")
-        ports[name] = rest.split(" (")[0]
+    proc, ports = start_device_simulator(tmp_path_factory.mktemp("links"), "--loop")
     yield ports
     proc.send_signal(signal.SIGTERM)
     proc.wait(timeout=30)
@@ -92,7 +72,7 @@ def simulator(tmp_path_factory):
 def test_devices_probe_says_what_each_port_speaks(simulator):
     args = [sys.executable, "-m", "hybridnav", "devices", "--probe", "--seconds", "1.5",
             "--port", simulator["gps"], "--port", simulator["mti"]]
-    result = subprocess.run(args, env=_env(), cwd=ROOT, capture_output=True, timeout=120)
+    result = subprocess.run(args, env=hybridnav_env(), cwd=ROOT, capture_output=True, timeout=120)
     assert result.returncode == 0, result.stderr.decode()
     lines = {ln.split("\t")[0]: ln for ln in result.stdout.decode().splitlines()}
     assert "115200 baud: nmea " in lines[simulator["gps"]]
@@ -106,7 +86,7 @@ def test_sigterm_ends_a_session_cleanly(simulator, tmp_path):
                     'port = "%s"\nprotocol = "nmea"\ngnss_delay_s = 0.5\n' % (simulator["mti"], simulator["gps"]))
     out = tmp_path / "session"
     live = subprocess.Popen([sys.executable, "-m", "hybridnav", "live", str(toml), "--out", str(out), "--status-json",
-                             "--status-every", "0.25"], env=_env(), cwd=ROOT, stdout=subprocess.PIPE,
+                             "--status-every", "0.25"], env=hybridnav_env(), cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE)
     for line in live.stdout:
         status = json.loads(line)

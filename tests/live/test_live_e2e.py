@@ -17,23 +17,19 @@ Checked against the outside world, not against the code's own idea of it:
 """
 
 import json
-import os
-import selectors
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
+from device_sim_helpers import ROOT, hybridnav_env, hybridnav_process, start_device_simulator, stop_device_simulator
 
 from hybridnav.io.csv_formats import read_solution_csv
 from hybridnav.io.run_folder import RunFolderTransaction, check_run_folder
 from hybridnav.live.session import read_session
 
-ROOT = Path(__file__).resolve().parents[2]
-SIM_SCENARIO = ROOT / "tests" / "data" / "scenario_short_run.toml"
 RATE_HZ = 50.0
 DROP_AT_S, DROP_FOR_S = 12.0, 3.0
 LIVE_S = 20.0
@@ -76,49 +72,6 @@ gnss_delay_s = 0.5
 """
 
 
-def _env():
-    return dict(os.environ, PYTHONPATH=str(ROOT / "src"))
-
-
-def _hybridnav(*args, **kw):
-    return subprocess.Popen([sys.executable, "-m", "hybridnav", *map(str, args)], env=_env(), cwd=ROOT, **kw)
-
-
-def _start_simulator(links, *extra):
-    proc = _hybridnav("simulate-devices", SIM_SCENARIO, "--now", "--link-dir", links, *extra,
-                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0)
-    sel = selectors.DefaultSelector()
-    sel.register(proc.stdout, selectors.EVENT_READ)
-    lines = []
-    deadline = time.monotonic() + 120.0
-    while len(lines) < 3:
-        if not sel.select(max(0.0, deadline - time.monotonic())):
-            proc.kill()
-            pytest.fail("simulate-devices printed no ports")
-        line = proc.stdout.readline().decode()
-        if not line:
-            pytest.fail("simulate-devices ended: %s" % proc.stderr.read().decode())
-        lines.append(line)
-    return proc
-
-
-def _stop_simulator(proc):
-    """SIGTERM; its ``sent:`` line -> {device: items sent}."""
-    proc.send_signal(signal.SIGTERM)
-    try:
-        _out, err = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    sent_line = [ln for ln in err.decode().splitlines() if ln.startswith("sent: ")]
-    assert sent_line, err.decode()
-    out = {}
-    for part in sent_line[0][len("sent: "):].split(", "):
-        name, count = part.split()[:2]
-        out[name] = int(count)
-    return out
-
-
 def _scenario(tmp_path, links):
     path = tmp_path / "live.toml"
     path.write_text(LIVE_TOML.format(links=links))
@@ -130,19 +83,19 @@ def session(tmp_path_factory):
     """A 20 s live session with the GPS dropped for 3 s at 12 s (scenario time), and its replay."""
     tmp = tmp_path_factory.mktemp("live")
     links = tmp / "links"
-    sim = _start_simulator(links, "--drop", "gps:%g:%g" % (DROP_AT_S, DROP_FOR_S))
+    sim, _ports = start_device_simulator(links, "--drop", "gps:%g:%g" % (DROP_AT_S, DROP_FOR_S))
     try:
         scenario = _scenario(tmp, links)
         out = tmp / "session"
-        live = _hybridnav("live", scenario, "--out", out, "--duration", LIVE_S, "--status-json", "--status-every",
+        live = hybridnav_process("live", scenario, "--out", out, "--duration", LIVE_S, "--status-json", "--status-every",
                           "0.25", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         stdout, stderr = live.communicate(timeout=LIVE_S + 90)
     finally:
-        _stop_simulator(sim)
+        stop_device_simulator(sim)
     assert live.returncode == 0, stderr.decode()
     statuses = [json.loads(line) for line in stdout.decode().splitlines()]
     replay = subprocess.run([sys.executable, "-m", "hybridnav", "replay", str(out), "--out", str(tmp / "replay")],
-                            env=_env(), cwd=ROOT, capture_output=True, timeout=120)
+                            env=hybridnav_env(), cwd=ROOT, capture_output=True, timeout=120)
     assert replay.returncode == 0, replay.stderr.decode()
     return {"out": out, "replay": tmp / "replay", "statuses": statuses, "stderr": stderr.decode()}
 
@@ -196,11 +149,11 @@ def test_replay_gives_the_same_solution_files_byte_for_byte(session):
 
 def test_kill_9_loses_at_most_the_last_second(tmp_path):
     links = tmp_path / "links"
-    sim = _start_simulator(links)
+    sim, _ports = start_device_simulator(links)
     scenario = _scenario(tmp_path, links)
     out = tmp_path / "session"
     try:
-        live = _hybridnav("live", scenario, "--out", out, "--status-json", "--status-every", "0.25",
+        live = hybridnav_process("live", scenario, "--out", out, "--status-json", "--status-every", "0.25",
                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
         seen = 0
         for line in live.stdout:
@@ -215,7 +168,7 @@ def test_kill_9_loses_at_most_the_last_second(tmp_path):
         live.stdout.close()
         time.sleep(0.3)  # the simulator sees the hang-up and stops sending
     finally:
-        sent = _stop_simulator(sim)
+        sent = stop_device_simulator(sim)
     assert not out.exists()  # the session was never finished
     hidden = [p for p in tmp_path.iterdir() if p.name.startswith(".session.hybridnav-tmp-")]
     assert len(hidden) == 1
@@ -223,7 +176,7 @@ def test_kill_9_loses_at_most_the_last_second(tmp_path):
     for device, rate_hz in (("mti", RATE_HZ), ("inemo", RATE_HZ), ("gps", 1.0)):
         assert recordings[device][-1].t_rx_s > killed_s - 1.0, device
     replay = subprocess.run([sys.executable, "-m", "hybridnav", "replay", str(hidden[0]), "--out",
-                             str(tmp_path / "replay")], env=_env(), cwd=ROOT, capture_output=True, timeout=120)
+                             str(tmp_path / "replay")], env=hybridnav_env(), cwd=ROOT, capture_output=True, timeout=120)
     assert replay.returncode == 0, replay.stderr.decode()
     info = json.loads((tmp_path / "replay" / "run.json").read_text())
     samples = {imu: entry["imu"][imu]["pushed"] for imu, entry in info["stats"]["pipeline"].items()}
