@@ -242,7 +242,7 @@ class _Hub:
         if self._task is None:
             self._loop = asyncio.get_running_loop()
             self._wake = asyncio.Event()
-            self.provider.feed.listeners.append(self._poke)
+            self.provider.feed.listeners.append(self.poke)
             self._task = self._loop.create_task(self._send_loop())
 
     def acknowledged(self, ws, text):
@@ -258,7 +258,7 @@ class _Hub:
             return False
         self.in_flight[ws] = max(0, self.in_flight.get(ws, 1) - 1)
         if ws in self.held:
-            self._poke()
+            self.poke()
         return True
 
     def forget(self, ws):
@@ -266,7 +266,8 @@ class _Hub:
         self.in_flight.pop(ws, None)
         self.held.pop(ws, None)
 
-    def _poke(self):
+    def poke(self):
+        """Wake the sender (from any thread: the feed's writers, an acknowledgement, the server's stop)."""
         loop, wake = self._loop, self._wake
         if loop is not None and not loop.is_closed():
             try:
@@ -382,7 +383,7 @@ class DashboardServer:
         hub = self.app.state.hub
         if hub.clients and self._thread is not None and self._thread.is_alive():
             sent = hub.seq
-            hub._poke()
+            hub.poke()
             deadline = time.monotonic() + flush_timeout_s
             # one more update, and nothing held for or unacknowledged by a page that acknowledges
             while hub.clients and time.monotonic() < deadline and (
