@@ -10,6 +10,8 @@ from hybridnav.core.stream import (
     ROW_LON,
     ROW_SEGMENT,
     ROW_SIG,
+    ROW_SIG_ATT,
+    ROW_SIG_VEL,
     ROW_SIZE,
     ROW_T,
     ROW_UPDATE,
@@ -20,7 +22,9 @@ from hybridnav.core.stream import (
 def smoothed_rows(smoothed, segment=0):
     """Rows of :meth:`hybridnav.fusion.ins.Ins15Filter.smooth`'s smoothed solution: one row per epoch
     time (updates at one time share an epoch; the last row of a time wins), ``update`` 0, no
-    navigation-frame acceleration, ``segment`` (``ROW_SEGMENT``) the filter's segment."""
+    navigation-frame acceleration, no roll/pitch/yaw sigmas (NaN: they need the attitude
+    covariance's off-diagonal terms, which the smoother does not keep), ``segment``
+    (``ROW_SEGMENT``) the filter's segment."""
     t = smoothed["t_s"]
     ok = np.isfinite(t)
     t = t[ok]
@@ -37,5 +41,7 @@ def smoothed_rows(smoothed, segment=0):
     rows[:, ROW_UPDATE] = 0.0
     rows[:, ROW_SIG:ROW_SIG + 3] = s["sigma_pos_ned_m"]
     rows[:, ROW_ACC:ROW_ACC + 2] = np.nan
+    rows[:, ROW_SIG_VEL:ROW_SIG_VEL + 3] = s["sigma_vel_ned_mps"]
+    rows[:, ROW_SIG_ATT:ROW_SIG_ATT + 3] = np.nan  # the smoother keeps only the covariance diagonals
     rows[:, ROW_SEGMENT] = segment
     return rows
