@@ -1,5 +1,8 @@
-"""Shared by the dashboard tests: the short two-IMU scenario and a paced-run provider over a real pipeline."""
+"""Shared by the dashboard tests: the short two-IMU scenario, a paced-run provider over a real pipeline,
+and the address a ``hybridnav ... --dashboard`` process prints."""
 
+import re
+import threading
 from pathlib import Path
 
 from hybridnav.fusion.pipeline import Controls, Pipeline
@@ -18,3 +21,19 @@ def provider_with_pipeline():
     pipe = Pipeline(pipeline_config(scenario, T0_S), [provider.feed, provider], controls=controls)
     provider.started(pipe)
     return provider, pipe
+
+
+def dashboard_address(proc):
+    """The ``http://...`` address ``proc`` (a ``hybridnav ... --dashboard`` process with its stderr a
+    text pipe) prints, read from its stderr, and the stderr lines so far, which a thread goes on
+    collecting; ``(None, lines)`` when the process ends without printing one."""
+    lines = []
+    url = None
+    for line in proc.stderr:
+        lines.append(line)
+        found = re.search(r"dashboard: (http://\S+)", line)
+        if found:
+            url = found.group(1)
+            break
+    threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True).start()
+    return url, lines

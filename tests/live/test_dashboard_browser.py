@@ -19,11 +19,10 @@ import re
 import shutil
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import pytest
-from dashboard_helpers import SCENARIO
+from dashboard_helpers import SCENARIO, dashboard_address
 
 CHROMIUM = Path("/usr/bin/chromium")
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
@@ -51,16 +50,7 @@ def paced_run(tmp_path):
     cmd = [sys.executable, "-m", "hybridnav", "run", str(SCENARIO), "--out", str(tmp_path / "run"), "--realtime",
            "--speed", str(SPEED), "--dashboard", "--port", "0", "--start-from-page"]
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
-    lines = []
-    url = None
-    for line in proc.stderr:
-        lines.append(line)
-        found = re.search(r"dashboard: (http://\S+)", line)
-        if found:
-            url = found.group(1)
-            break
-    drain = threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True)
-    drain.start()
+    url, lines = dashboard_address(proc)
     try:
         assert url is not None, "no dashboard address printed:\n" + "".join(lines)
         yield url, proc, tmp_path / "run"
@@ -209,14 +199,7 @@ def test_the_velocity_and_attitude_plots_show_each_solutions_1_sigma(browser, tm
            "--speed", "2", "--dashboard", "--port", "0", "--start-from-page",
            "--set", 'imu[0].filter.models=["corrected", "ins15"]']
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
-    lines, url = [], None
-    for line in proc.stderr:
-        lines.append(line)
-        found = re.search(r"dashboard: (http://\S+)", line)
-        if found:
-            url = found.group(1)
-            break
-    threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True).start()
+    url, lines = dashboard_address(proc)
     try:
         assert url is not None, "no dashboard address printed:\n" + "".join(lines)
         page = browser.new_page(viewport={"width": 1366, "height": 768})

@@ -11,12 +11,11 @@ session's controls are recorded in ``raw/controls.hnraw``: its replay gives the 
 files byte for byte (the page's changes included).
 """
 
-import re
 import subprocess
 import sys
-import threading
 
 import pytest
+from dashboard_helpers import dashboard_address
 from test_dashboard_browser import browser  # noqa: F401  (the Chromium fixture: fails in CI when missing)
 from device_sim_helpers import hybridnav_env, hybridnav_process, start_device_simulator, stop_device_simulator
 
@@ -75,14 +74,7 @@ def live_dashboard(tmp_path):
     out = tmp_path / "session"
     proc = hybridnav_process("live", scenario, "--out", out, "--duration", LIVE_S, "--dashboard", "--port", "0",
                       stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    lines, url = [], None
-    for line in proc.stderr:
-        lines.append(line)
-        found = re.search(r"dashboard: (http://\S+)", line)
-        if found:
-            url = found.group(1)
-            break
-    threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True).start()
+    url, lines = dashboard_address(proc)
     try:
         assert url is not None, "no dashboard address printed:\n" + "".join(lines)
         yield url, proc, out, lines

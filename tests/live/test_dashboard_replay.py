@@ -18,7 +18,6 @@ session's, after it the filter's sigma is the one of the new Vcov, and ``run.jso
 the session's recorded changes.
 """
 
-import re
 import subprocess
 import sys
 import threading
@@ -26,6 +25,7 @@ import time
 
 import numpy as np
 import pytest
+from dashboard_helpers import dashboard_address
 from test_dashboard_browser import browser  # noqa: F401  (the Chromium fixture: fails in CI when missing)
 from device_sim_helpers import ROOT, SIM_SCENARIO, hybridnav_env
 
@@ -107,14 +107,7 @@ def _replay(session, out, *extra):
     proc = subprocess.Popen([sys.executable, "-m", "hybridnav", "replay", str(session), "--out", str(out),
                              "--dashboard", "--port", "0", *extra], env=hybridnav_env(), cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    lines, url = [], None
-    for line in proc.stderr:
-        lines.append(line)
-        found = re.search(r"dashboard: (http://\S+)", line)
-        if found:
-            url = found.group(1)
-            break
-    threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True).start()
+    url, lines = dashboard_address(proc)
     if url is None:
         proc.kill()
         pytest.fail("no dashboard address printed:\n" + "".join(lines))
