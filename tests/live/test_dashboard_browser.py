@@ -237,3 +237,34 @@ def test_the_velocity_and_attitude_plots_show_each_solutions_1_sigma(browser, tm
         if proc.poll() is None:
             proc.terminate()
         proc.wait(timeout=60)
+
+
+def test_the_map_keeps_the_whole_track_thinned_while_the_time_plots_scroll(browser, tmp_path):  # noqa: F811
+    """With the bound set low (``?max_points=40``) over a paced run: the map's track still starts at
+    its first point (older points thinned, never the start dropped) and stays within the bound;
+    a time plot keeps only its newest points."""
+    cmd = [sys.executable, "-m", "hybridnav", "run", str(SCENARIO), "--out", str(tmp_path / "run"), "--realtime",
+           "--speed", "4", "--dashboard", "--port", "0"]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+    url, lines = dashboard_address(proc)
+    try:
+        assert url is not None, "no dashboard address printed:\n" + "".join(lines)
+        page = browser.new_page(viewport={"width": 1366, "height": 768})
+        page.set_default_timeout(120_000)
+        page.goto(url + ("&" if "?" in url else "?") + "max_points=40")
+        track = "document.getElementById('plot-map').data.find(d => d.name === 'mti-corrected')"
+        page.wait_for_function(track + ".x.length >= 5")
+        first = page.evaluate("[%s.x[0], %s.y[0]]" % (track, track))
+        vel_first_t = page.evaluate("document.getElementById('plot-vel').data.find(d => d.name === "
+                                    "'mti-corrected vN').x[0]")
+        page.wait_for_function("document.getElementById('log').textContent.includes('run finished')", timeout=300_000)
+        page.wait_for_timeout(1000)  # the last draw
+        xs, ys = page.evaluate("[%s.x, %s.y]" % (track, track))
+        assert 20 <= len(xs) <= 40  # thinned to the bound, not emptied
+        assert [xs[0], ys[0]] == first  # the track still begins where it began
+        vel_t = page.evaluate("document.getElementById('plot-vel').data.find(d => d.name === 'mti-corrected vN').x")
+        assert len(vel_t) <= 40 and vel_t[0] > vel_first_t  # the time plot scrolled: its oldest points dropped
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+        proc.wait(timeout=60)

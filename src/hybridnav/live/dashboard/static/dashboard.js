@@ -1,11 +1,15 @@
 // hybridnav dashboard: the WebSocket /ws stream drawn with plotly.js (scatter traces, no WebGL).
-// Messages and controls: docs/formats.md, "Dashboard".  Memory is bounded: every trace keeps at
-// most MAX_POINTS points (Plotly.extendTraces maxPoints), the log at most LOG_LINES lines.  The
+// Messages and controls: docs/formats.md, "Dashboard".  Memory is bounded: every time plot's trace
+// keeps its newest MAX_POINTS points (Plotly.extendTraces maxPoints); the map keeps the whole
+// track, every other point of a trace dropped each time it passes MAX_POINTS (so the older track
+// is the coarser; its breaks and its newest point kept); the log at most LOG_LINES lines.  The
 // messages' points are gathered and drawn every DRAW_EVERY_MS (one redraw per plot), so a slow
 // machine draws less often rather than falling behind the stream.
 "use strict";
 (function () {
-  const MAX_POINTS = 3000;
+  // ?max_points=N (a positive integer) sets MAX_POINTS, for a test that wants the bound reached soon
+  const ASKED_POINTS = Math.floor(Number(new URLSearchParams(location.search).get("max_points")));
+  const MAX_POINTS = ASKED_POINTS > 0 ? ASKED_POINTS : 3000;
   const DRAW_EVERY_MS = 400;
   const LOG_LINES = 400;
   const COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2"];
@@ -134,13 +138,48 @@
         div.layout.xaxis.autorange = false;
         div.layout.yaxis.autorange = true;
       }
-      if (idx.length) Plotly.extendTraces(div, {x: xs, y: ys}, idx, MAX_POINTS);
+      if (!idx.length) continue;
+      if (plot !== "map") {
+        Plotly.extendTraces(div, {x: xs, y: ys}, idx, MAX_POINTS);
+        continue;
+      }
+      Plotly.extendTraces(div, {x: xs, y: ys}, idx);
+      for (const i of idx) {
+        const d = div.data[i];
+        if (d.x.length > MAX_POINTS) {
+          let [kx, ky] = [d.x, d.y];
+          while (kx.length > MAX_POINTS) {  // a burst (a page opened late) may need several halvings
+            let [tx, ty] = thin(kx, ky);
+            if (tx.length >= kx.length) {  // nothing left to thin (all breaks): the newest points
+              [tx, ty] = [kx.slice(-MAX_POINTS), ky.slice(-MAX_POINTS)];
+            }
+            [kx, ky] = [tx, ty];
+          }
+          Plotly.restyle(div, {x: [kx], y: [ky]}, [i]);
+        }
+      }
     }
     state.pending = {};
     if (state.statusPending) {
       showStatus(state.statusPending);
       state.statusPending = null;
     }
+  }
+
+  function thin(xs, ys) {  // a map track with every other point dropped: its ends, breaks (one null) kept
+    const kx = [], ky = [], n = xs.length;
+    const gap = (i) => i < 0 || i >= n || xs[i] === null || ys[i] === null;
+    for (let i = 0; i < n; i++) {
+      if (gap(i)) {
+        if (ky.length && ky[ky.length - 1] === null) continue;
+        kx.push(null);
+        ky.push(null);
+      } else if (i % 2 === 0 || gap(i - 1) || gap(i + 1)) {
+        kx.push(xs[i]);
+        ky.push(ys[i]);
+      }
+    }
+    return [kx, ky];
   }
 
   function rel(ts) {
