@@ -18,6 +18,31 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 SIM_SCENARIO = ROOT / "tests" / "data" / "scenario_short_run.toml"
+#: A device scenario reading the simulator's MTi (MTData2) and GPS (NMEA) over TCP, the MTi's corrected
+#: filter at 50 Hz and a 0.5 s GNSS delay: ``.format(name=..., mti="host:port", gps="host:port")``;
+#: a test appends its own tables (``[nmea_out]``, ...).
+TCP_MTI_GPS_TOML = """
+[run]
+name = "{name}"
+
+[[imu]]
+name = "mti"
+source = "tcp"
+port = "{mti}"
+protocol = "xsens"
+rate_hz = 50.0
+euler_convention = "nwu"
+  [imu.filter]
+  models = ["corrected"]
+  convergence_s = 1.0
+  levelling_s = 1.0
+
+[gnss]
+source = "tcp"
+port = "{gps}"
+protocol = "nmea"
+gnss_delay_s = 0.5
+"""
 
 
 def hybridnav_env():

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 from dashboard_helpers import dashboard_address
 from test_dashboard_browser import browser  # noqa: F401  (the Chromium fixture: fails in CI when missing)
-from device_sim_helpers import ROOT, SIM_SCENARIO, hybridnav_env
+from device_sim_helpers import ROOT, SIM_SCENARIO, TCP_MTI_GPS_TOML, hybridnav_env
 
 from hybridnav.live.device_sim import device_streams, open_ports, play
 from hybridnav.io.csv_formats import read_solution_csv
@@ -42,28 +42,6 @@ SESSION_S = 16.0
 VCOV_AT_S, UPDATES_OFF_AT_S = 6.0, 10.0  # wall seconds into the session
 GPS_DROP_AT_S, GPS_DROP_FOR_S = 12.0, 2.0  # scenario seconds
 
-TOML = """
-[run]
-name = "replay_dashboard"
-
-[[imu]]
-name = "mti"
-source = "tcp"
-port = "{mti}"
-protocol = "xsens"
-rate_hz = 50.0
-euler_convention = "nwu"
-  [imu.filter]
-  models = ["corrected"]
-  convergence_s = 1.0
-  levelling_s = 1.0
-
-[gnss]
-source = "tcp"
-port = "{gps}"
-protocol = "nmea"
-gnss_delay_s = 0.5
-"""
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +55,7 @@ def recorded_session(tmp_path_factory):
         "stop": lambda: bool(stop), "clock_now": True, "drops": [("gps", GPS_DROP_AT_S, GPS_DROP_FOR_S)]})
     player.start()
     path = tmp / "live.toml"
-    path.write_text(TOML.format(**{s.name: p.name for s, p in zip(streams, ports)}))
+    path.write_text(TCP_MTI_GPS_TOML.format(name="replay_dashboard", **{s.name: p.name for s, p in zip(streams, ports)}))
     session = LiveSession(load_scenario(path), tmp / "session", duration_s=SESSION_S)
     try:
         session.start()

@@ -9,41 +9,16 @@ replay's files byte for byte.
 """
 
 import threading
-from pathlib import Path
 
 import numpy as np
 import pytest
+from device_sim_helpers import SIM_SCENARIO, TCP_MTI_GPS_TOML
 
 from hybridnav.io.csv_formats import read_solution_csv
 from hybridnav.live.device_sim import device_streams, open_ports, play
 from hybridnav.live.session import LiveSession, read_session, replay_session
 from hybridnav.scenario import load_scenario
 
-ROOT = Path(__file__).resolve().parents[2]
-SIM_SCENARIO = ROOT / "tests" / "data" / "scenario_short_run.toml"
-
-TOML = """
-[run]
-name = "live_tcp"
-
-[[imu]]
-name = "mti"
-source = "tcp"
-port = "{mti}"
-protocol = "xsens"
-rate_hz = 50.0
-euler_convention = "nwu"
-  [imu.filter]
-  models = ["corrected"]
-  convergence_s = 1.0
-  levelling_s = 1.0
-
-[gnss]
-source = "tcp"
-port = "{gps}"
-protocol = "nmea"
-gnss_delay_s = 0.5
-"""
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +32,7 @@ def steered(tmp_path_factory):
                               kwargs={"stop": lambda: bool(stop), "clock_now": True})
     player.start()
     path = tmp / "live.toml"
-    path.write_text(TOML.format(**{s.name: p.name for s, p in zip(streams, ports)}))
+    path.write_text(TCP_MTI_GPS_TOML.format(name="live_tcp", **{s.name: p.name for s, p in zip(streams, ports)}))
     scenario = load_scenario(path)
     session = LiveSession(scenario, tmp / "session", duration_s=12.0)
     try:

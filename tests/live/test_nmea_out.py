@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from device_sim_helpers import TCP_MTI_GPS_TOML
 from pynmeagps import NMEAReader
 
 from hybridnav.core.stream import ROW_ALT, ROW_LAT, ROW_LON, ROW_SIZE, ROW_T, ROW_UPDATE, ROW_VEL
@@ -268,29 +269,14 @@ def test_a_paced_run_plays_both_imus_side_by_side_and_gives_the_unpaced_run_fold
     assert paced.warnings == [] and paced.stats["pipeline"]["inemo"]["imu"]["inemo"]["rejected_time_backwards"] == 0
 
 
-LIVE_TOML = """
-[run]
-name = "nmea_out_live"
-[[imu]]
-name = "mti"
-source = "tcp"
-port = "127.0.0.1:1"
-protocol = "xsens"
-rate_hz = 50.0
-euler_convention = "nwu"
-  [imu.filter]
-  models = ["corrected"]
-  convergence_s = 1.0
-  levelling_s = 1.0
-[gnss]
-source = "tcp"
-port = "127.0.0.1:2"
-protocol = "nmea"
-gnss_delay_s = 0.5
+LIVE_TOML = TCP_MTI_GPS_TOML.format(name="nmea_out_live", mti="127.0.0.1:1", gps="127.0.0.1:2") + """
 [nmea_out]
 solution = "mti-corrected"
 rate_hz = 5.0
 tcp = "127.0.0.1:0"
+# the test pushes 30 s of data at once, far faster than real time: with the default 50 epochs a
+# client's queue may fill before it is read and the epochs beyond it are dropped for it (counted)
+queue_epochs = 1000
 """
 
 
