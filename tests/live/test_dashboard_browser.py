@@ -207,15 +207,17 @@ def test_the_velocity_and_attitude_plots_show_each_solutions_1_sigma(browser, tm
         page.goto(url)
         page.wait_for_function("document.getElementById('log').textContent.includes('ready: press start')")
         page.click("#ctl-start")
-        page.wait_for_function("() => { const d = document.getElementById('plot-att').data.find("
-                               "t => t.name === 'mti-ins15 roll +1σ'); return d && d.y.filter(v => v !== null)"
-                               ".length >= 40; }")
+        checked = (("vel", "mti-ins15 vN", True), ("vel", "mti-ins15 vE", True),
+                   ("vel", "mti-corrected vN", True), ("vel", "inemo-corrected vE", True),
+                   ("att", "mti-ins15 roll", True), ("att", "mti-ins15 pitch", True),
+                   ("yaw", "mti-ins15", True), ("att", "mti-corrected roll", False),
+                   ("yaw", "inemo-corrected", False))
+        # every checked line has 40 points drawn (the seed's filters start after their convergence wait)
+        page.wait_for_function("""(checked) => checked.every(([plot, key]) => {
+            const d = document.getElementById('plot-' + plot).data.find(t => t.name === key);
+            return d && d.y.filter(v => v !== null).length >= 40; })""", arg=[[p, k] for p, k, _ in checked])
         page.wait_for_timeout(1000)  # a redraw: the bands and the lines drawn to the same time
-        for plot, key, has_sigma in (("vel", "mti-ins15 vN", True), ("vel", "mti-ins15 vE", True),
-                                     ("vel", "mti-corrected vN", True), ("vel", "inemo-corrected vE", True),
-                                     ("att", "mti-ins15 roll", True), ("att", "mti-ins15 pitch", True),
-                                     ("yaw", "mti-ins15", True), ("att", "mti-corrected roll", False),
-                                     ("yaw", "inemo-corrected", False)):
+        for plot, key, has_sigma in checked:
             lower, mid, upper = _band(page, plot, key)
             assert len(lower) == len(mid) == len(upper) and len(mid) >= 40, (plot, key)
             both = [(lo, m, up) for lo, m, up in zip(lower, mid, upper) if m is not None and lo is not None]
