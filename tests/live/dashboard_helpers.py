@@ -1,5 +1,6 @@
 """Shared by the dashboard tests: the short two-IMU scenario, a paced-run provider over a real pipeline,
-and the address a ``hybridnav ... --dashboard`` process prints."""
+the address a ``hybridnav ... --dashboard`` process prints, and a wait on the page that lets it
+finish building what the wait reads."""
 
 import re
 import threading
@@ -37,3 +38,18 @@ def dashboard_address(proc):
             break
     threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True).start()
     return url, lines
+
+
+_ARROW_FUNCTION = re.compile(r"^\s*(\([^()]*\)|[A-Za-z_$][\w$]*)\s*=>")
+
+
+def wait_js(page, predicate, arg=None, timeout=None):
+    """``page.wait_for_function(predicate, arg=arg, timeout=timeout)``, except that a ``TypeError``
+    while the page is still building what ``predicate`` reads (a plot whose trace is not drawn yet, no
+    status received yet) counts as "not yet" instead of failing the wait at once; any other error in
+    the predicate (a typo: ``ReferenceError``, ``SyntaxError``) still fails it.  ``predicate`` is a
+    JavaScript expression or an arrow function of ``arg``."""
+    call = "(%s)(arg)" % predicate if _ARROW_FUNCTION.match(predicate) else "(%s)" % predicate
+    guarded = ("(arg) => { try { return %s; } catch (e) { if (e instanceof TypeError) return false; throw e; } }"
+               % call)
+    return page.wait_for_function(guarded, arg=arg, timeout=timeout)

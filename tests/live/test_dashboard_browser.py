@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from dashboard_helpers import SCENARIO, dashboard_address
+from dashboard_helpers import SCENARIO, dashboard_address, wait_js
 
 CHROMIUM = Path("/usr/bin/chromium")
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
@@ -86,7 +86,7 @@ def _sigma(page, solution, n=40):
 
 def _wait_message(page, text, timeout_ms=60_000):
     try:
-        page.wait_for_function("(t) => document.getElementById('message').textContent.includes(t)", arg=text,
+        wait_js(page, "(t) => document.getElementById('message').textContent.includes(t)", arg=text,
                                timeout=timeout_ms)
     except Exception:
         got = page.locator("#message").inner_text()
@@ -104,17 +104,17 @@ def test_dashboard_in_a_browser(browser, paced_run, tmp_path):
     page.on("pageerror", lambda e: console.append(("pageerror", str(e))))
     page.goto(url)
     page.wait_for_selector("#hybridnav-dashboard")
-    page.wait_for_function("document.getElementById('connection').textContent === 'connected'")
+    wait_js(page, "document.getElementById('connection').textContent === 'connected'")
     # the run is set up (the scenario simulated) and waits
-    page.wait_for_function("document.getElementById('log').textContent.includes('ready: press start')")
+    wait_js(page, "document.getElementById('log').textContent.includes('ready: press start')")
     assert page.evaluate("window.hybridnavLastStatus.waiting_for_start") is True
     page.click("#ctl-start")  # the run waits for the page (--start-from-page)
-    page.wait_for_function("document.getElementById('message').textContent.includes('the paced run starts')")
+    wait_js(page, "document.getElementById('message').textContent.includes('the paced run starts')")
 
     # the filters run: the sigmas of the two IMUs agree (the same filter on the same drive)
-    page.wait_for_function("() => { const s = window.hybridnavLastStatus.solutions; return s['mti-corrected'] && "
+    wait_js(page, "() => { const s = window.hybridnavLastStatus.solutions; return s['mti-corrected'] && "
                            "s['mti-corrected'].phase === 'running' && s['inemo-corrected'].phase === 'running'; }")
-    page.wait_for_function("document.getElementById('plot-sigma').data.every(d => d.y.length >= 40)")
+    wait_js(page, "document.getElementById('plot-sigma').data.every(d => d.y.length >= 40)")
     before = (_sigma(page, "mti-corrected"), _sigma(page, "inemo-corrected"))
     assert abs(before[0] - before[1]) < 0.05 * before[1], before
 
@@ -153,18 +153,18 @@ def test_dashboard_in_a_browser(browser, paced_run, tmp_path):
 
     # GNSS updates off: dead reckoning in the status, the panels and on the map
     page.uncheck("#ctl-updates")
-    page.wait_for_function("document.getElementById('status-updates').textContent.includes('dead reckoning')")
-    page.wait_for_function("() => /dead reckoning [3-9]\\.\\d s/"
+    wait_js(page, "document.getElementById('status-updates').textContent.includes('dead reckoning')")
+    wait_js(page, "() => /dead reckoning [3-9]\\.\\d s/"
                            ".test(document.getElementById('status-dr').textContent)")
     assert "updates off" in page.locator(".imu-panel").first.inner_text()
-    page.wait_for_function("document.getElementById('plot-map').data.find(d => d.name === "
+    wait_js(page, "document.getElementById('plot-map').data.find(d => d.name === "
                            "'mti-corrected dead reckoning').x.some(v => v !== null)")
     _shot(page, tmp_path, "dead-reckoning")
     _shot(page, tmp_path, "panels", scroll_to="#panels")
 
     # the page's own controls: the IMU selector, save figures (PNG downloads), clear graphs
     page.select_option("#ctl-show", "inemo")
-    page.wait_for_function("document.getElementById('plot-vel').data.filter(d => d.name.startsWith('mti-'))"
+    wait_js(page, "document.getElementById('plot-vel').data.filter(d => d.name.startsWith('mti-'))"
                            ".every(d => d.visible === false)")
     assert page.evaluate("document.getElementById('plot-vel').data.filter(d => d.name.startsWith('inemo-'))"
                          ".every(d => d.visible !== false)")
@@ -205,7 +205,7 @@ def test_the_velocity_and_attitude_plots_show_each_solutions_1_sigma(browser, tm
         page = browser.new_page(viewport={"width": 1366, "height": 768})
         page.set_default_timeout(120_000)
         page.goto(url)
-        page.wait_for_function("document.getElementById('log').textContent.includes('ready: press start')")
+        wait_js(page, "document.getElementById('log').textContent.includes('ready: press start')")
         page.click("#ctl-start")
         checked = (("vel", "mti-ins15 vN", True), ("vel", "mti-ins15 vE", True),
                    ("vel", "mti-corrected vN", True), ("vel", "inemo-corrected vE", True),
@@ -213,7 +213,7 @@ def test_the_velocity_and_attitude_plots_show_each_solutions_1_sigma(browser, tm
                    ("yaw", "mti-ins15", True), ("att", "mti-corrected roll", False),
                    ("yaw", "inemo-corrected", False))
         # every checked line has 40 points drawn (the seed's filters start after their convergence wait)
-        page.wait_for_function("""(checked) => checked.every(([plot, key]) => {
+        wait_js(page, """(checked) => checked.every(([plot, key]) => {
             const d = document.getElementById('plot-' + plot).data.find(t => t.name === key);
             return d && d.y.filter(v => v !== null).length >= 40; })""", arg=[[p, k] for p, k, _ in checked])
         page.wait_for_timeout(1000)  # a redraw: the bands and the lines drawn to the same time
@@ -255,11 +255,11 @@ def test_the_map_keeps_the_whole_track_thinned_while_the_time_plots_scroll(brows
         page.set_default_timeout(120_000)
         page.goto(url + ("&" if "?" in url else "?") + "max_points=40")
         track = "document.getElementById('plot-map').data.find(d => d.name === 'mti-corrected')"
-        page.wait_for_function(track + ".x.length >= 5")
+        wait_js(page, track + ".x.length >= 5")
         first = page.evaluate("[%s.x[0], %s.y[0]]" % (track, track))
         vel_first_t = page.evaluate("document.getElementById('plot-vel').data.find(d => d.name === "
                                     "'mti-corrected vN').x[0]")
-        page.wait_for_function("document.getElementById('log').textContent.includes('run finished')", timeout=300_000)
+        wait_js(page, "document.getElementById('log').textContent.includes('run finished')", timeout=300_000)
         page.wait_for_timeout(1000)  # the last draw
         xs, ys = page.evaluate("[%s.x, %s.y]" % (track, track))
         assert 20 <= len(xs) <= 40  # thinned to the bound, not emptied

@@ -15,7 +15,7 @@ import subprocess
 import sys
 
 import pytest
-from dashboard_helpers import dashboard_address
+from dashboard_helpers import dashboard_address, wait_js
 from test_dashboard_browser import browser  # noqa: F401  (the Chromium fixture: fails in CI when missing)
 from device_sim_helpers import hybridnav_env, hybridnav_process, start_device_simulator, stop_device_simulator
 
@@ -61,7 +61,7 @@ gnss_delay_s = 0.5
 
 
 def _wait_text(page, selector, pattern, timeout_ms=60_000):
-    page.wait_for_function("([s, p]) => new RegExp(p).test(document.querySelector(s).textContent)",
+    wait_js(page, "([s, p]) => new RegExp(p).test(document.querySelector(s).textContent)",
                            arg=[selector, pattern], timeout=timeout_ms)
 
 
@@ -96,11 +96,11 @@ def test_live_dashboard_shows_the_gps_lost_and_back_and_steers_the_session(brows
     page.on("pageerror", lambda e: console.append(("pageerror", str(e))))
     page.goto(url)
     page.wait_for_selector("#hybridnav-dashboard")
-    page.wait_for_function("document.getElementById('connection').textContent === 'connected'")
+    wait_js(page, "document.getElementById('connection').textContent === 'connected'")
     assert page.evaluate("window.hybridnavLastStatus.mode") == "live"
 
     # the filters run on the devices; the GPS is received
-    page.wait_for_function("() => { const s = window.hybridnavLastStatus.solutions; return s['mti-corrected'] && "
+    wait_js(page, "() => { const s = window.hybridnavLastStatus.solutions; return s['mti-corrected'] && "
                            "s['mti-corrected'].phase === 'running'; }")
     _wait_text(page, "#status-gps", "GPS q")
     first = page.evaluate("document.getElementById('plot-map').data.reduce((n, d) => n + d.x.length, 0)")
@@ -109,30 +109,30 @@ def test_live_dashboard_shows_the_gps_lost_and_back_and_steers_the_session(brows
     page.select_option("#ctl-imu-param", "mti")
     page.fill("#ctl-vcov", "0.01")
     page.click("#ctl-vcov-set")
-    page.wait_for_function("document.getElementById('message').textContent.includes('vcov_scale = 0.01')")
-    page.wait_for_function("window.hybridnavLastStatus.parameters.vcov_scale.mti === 0.01")
+    wait_js(page, "document.getElementById('message').textContent.includes('vcov_scale = 0.01')")
+    wait_js(page, "window.hybridnavLastStatus.parameters.vcov_scale.mti === 0.01")
     # a malformed and an out-of-range control: refused, nothing changed
     page.evaluate("window.hybridnavSendRaw('{\"type\": \"control\", \"control\": ')")
-    page.wait_for_function("document.getElementById('message').textContent.includes('refused: not JSON')")
+    wait_js(page, "document.getElementById('message').textContent.includes('refused: not JSON')")
     page.fill("#ctl-vcov", "1e9")
     page.click("#ctl-vcov-set")
-    page.wait_for_function("document.getElementById('message').textContent.includes('must be within')")
+    wait_js(page, "document.getElementById('message').textContent.includes('must be within')")
     assert page.evaluate("window.hybridnavLastStatus.parameters.vcov_scale.mti") == 0.01
 
     # the GPS pty closes: "GPS lost" on the page, the solutions go on; then it is back
-    page.wait_for_function("window.hybridnavLastStatus.gnss.lost === true", timeout=60_000)
+    wait_js(page, "window.hybridnavLastStatus.gnss.lost === true", timeout=60_000)
     assert page.evaluate("window.hybridnavLastStatus.devices.gps.state") == "lost"
     _wait_text(page, "#status-gps", "GPS lost")
     rows_lost = page.evaluate("document.getElementById('plot-vel').data.reduce((n, d) => n + d.x.length, 0)")
-    page.wait_for_function("window.hybridnavLastStatus.gnss.lost === false", timeout=60_000)
+    wait_js(page, "window.hybridnavLastStatus.gnss.lost === false", timeout=60_000)
     assert page.evaluate("window.hybridnavLastStatus.devices.gps.reconnects") >= 1
     assert page.evaluate("document.getElementById('plot-vel').data.reduce((n, d) => n + d.x.length, 0)") > rows_lost
     assert page.evaluate("document.getElementById('plot-map').data.reduce((n, d) => n + d.x.length, 0)") > first
 
     # GNSS updates off on the page: dead reckoning in the status
     page.click("#ctl-updates")  # off (one click: the session applies it between two device chunks)
-    page.wait_for_function("document.getElementById('status-updates').textContent.includes('dead reckoning')")
-    page.wait_for_function("() => /dead reckoning [2-9]\\.\\d s/.test(document.getElementById('status-dr').textContent)")
+    wait_js(page, "document.getElementById('status-updates').textContent.includes('dead reckoning')")
+    wait_js(page, "() => /dead reckoning [2-9]\\.\\d s/.test(document.getElementById('status-dr').textContent)")
 
     ours = (origin, "blob:" + origin)
     assert all(r.startswith(ours) for r in requests), [r for r in requests if not r.startswith(ours)]

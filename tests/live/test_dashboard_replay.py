@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 import pytest
-from dashboard_helpers import dashboard_address
+from dashboard_helpers import dashboard_address, wait_js
 from test_dashboard_browser import browser  # noqa: F401  (the Chromium fixture: fails in CI when missing)
 from device_sim_helpers import ROOT, SIM_SCENARIO, TCP_MTI_GPS_TOML, hybridnav_env
 
@@ -105,8 +105,8 @@ def _open(browser, url):  # noqa: F811
     page.on("pageerror", lambda e: console.append(("pageerror", str(e))))
     page.goto(url)
     page.wait_for_selector("#hybridnav-dashboard")
-    page.wait_for_function("document.getElementById('connection').textContent === 'connected'")
-    page.wait_for_function("document.getElementById('log').textContent.includes('ready: press start')")
+    wait_js(page, "document.getElementById('connection').textContent === 'connected'")
+    wait_js(page, "document.getElementById('log').textContent.includes('ready: press start')")
     assert page.evaluate("window.hybridnavLastStatus.mode") == "replay"
     assert page.evaluate("window.hybridnavLastStatus.waiting_for_start") is True
     return page, console
@@ -119,17 +119,17 @@ def test_replay_at_max_speed_shows_the_sessions_solutions_and_recorded_controls(
         page, console = _open(browser, url)
         # the same controls: a malformed, an out-of-range and a recording control refused on the page
         page.evaluate("window.hybridnavSendRaw('{\"type\": \"control\", \"control\": ')")
-        page.wait_for_function("document.getElementById('message').textContent.includes('refused: not JSON')")
+        wait_js(page, "document.getElementById('message').textContent.includes('refused: not JSON')")
         page.fill("#ctl-vcov", "1e9")
         page.click("#ctl-vcov-set")
-        page.wait_for_function("document.getElementById('message').textContent.includes('must be within')")
+        wait_js(page, "document.getElementById('message').textContent.includes('must be within')")
         page.click("#ctl-record")
-        page.wait_for_function("document.getElementById('message').textContent.includes('a replay records nothing')")
+        wait_js(page, "document.getElementById('message').textContent.includes('a replay records nothing')")
         page.click("#ctl-start")
         proc.wait(timeout=120)  # --speed max: over in a moment; the page keeps what it was sent
         assert proc.returncode in (0, 3), "".join(lines)
         # the page may still be working through what it was sent: wait for the last line
-        page.wait_for_function("document.getElementById('log').textContent.includes('run finished')", timeout=60_000)
+        wait_js(page, "document.getElementById('log').textContent.includes('run finished')", timeout=60_000)
         log = page.locator("#log").inner_text()
         assert not [c for c in console if c[0] in ("error", "pageerror")], console
         assert "replayed from the session: vcov_scale = 0.01 (imu mti)" in log, log
@@ -140,7 +140,7 @@ def test_replay_at_max_speed_shows_the_sessions_solutions_and_recorded_controls(
         for event in ("connected", "lost"):
             assert log.count("replayed from the session: gps %s" % event) == gps_events.count(event), log
         assert _count(page, "map") > 50 and _count(page, "vel") > 50
-        page.wait_for_function("window.hybridnavLastStatus.finished === true")
+        wait_js(page, "window.hybridnavLastStatus.finished === true")
         status = page.evaluate("window.hybridnavLastStatus")
         assert status["finished"] is True and status["updates_enabled"] is False
         assert status["parameters"]["vcov_scale"] == {"mti": 0.01}

@@ -91,9 +91,17 @@ def _feed(decoder, chunks):
     return [(t, rec) for t, data in chunks for rec in decoder.feed(data)]
 
 
-def _rate_slope(arrival_s, scenario_s):
-    """Scenario seconds per wall second, fitted over the arrivals."""
-    return np.polyfit(np.asarray(arrival_s) - arrival_s[0], np.asarray(scenario_s), 1)[0]
+def _rate_slope(arrival_s, scenario_s, stretches=5):
+    """Scenario seconds per wall second, fitted through the least-delayed arrival of each of
+    ``stretches`` equal runs of arrivals.  A sample can arrive late (a loaded machine holds up the
+    simulator or this reader, and the simulator then catches up on its own clock) but never before
+    its time, so the earliest arrivals trace the pacing itself; a fit over all of them is pulled
+    down by one stall.  Through a steady stream of any speed the picks lie on its line."""
+    wall_s = np.asarray(arrival_s, dtype=float) - arrival_s[0]
+    sent_s = np.asarray(scenario_s, dtype=float)
+    lag_s = wall_s - sent_s / SPEED
+    picks = [run[np.argmin(lag_s[run])] for run in np.array_split(np.arange(len(wall_s)), stretches)]
+    return np.polyfit(wall_s[picks], sent_s[picks], 1)[0]
 
 
 def _f32(v):
