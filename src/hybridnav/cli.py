@@ -332,6 +332,10 @@ _PORT_OPTION = typer.Option(8765, "--port", metavar="P", min=0, max=65535, help=
                             "(0: any free one).")
 _TOKEN_OPTION = typer.Option(None, "--token", metavar="T", help="With --dashboard: every request must carry this "
                              "token (open the printed address, which includes it).")
+_TILES_OPTION = typer.Option(None, "--tiles", metavar="URL", help="With --dashboard: the raster map tiles under "
+                             "the map, a URL template with {z}, {x} and {y} (default: CARTO's light OpenStreetMap "
+                             "basemap), fetched by the dashboard's server; offline, or with 'none', the map is "
+                             "the east/north metre grid.")
 _DATA_DIR_HELP = "Folder for relative input paths (overrides run.data_dir)."
 
 
@@ -469,10 +473,10 @@ def _choose_jit(scenario):
         % (pid, os.path.join(cache_folder(), warm.LOG_FILE))), markup=False)
 
 
-def _start_dashboard(scenario, host, port, token, err, start_from_page=False, provider=None):
+def _start_dashboard(scenario, host, port, token, tiles, err, start_from_page=False, provider=None):
     """Serve the dashboard of a paced run, or of ``provider`` (a live session's), exit 2 at once when
     it cannot be; prints its address (with ``start_from_page`` the run, once set up, waits for the
-    page's start button)."""
+    page's start button).  ``tiles``: the ``--tiles`` value (None: the default tiles, "none": no tiles)."""
     try:
         from hybridnav.live.dashboard.server import DashboardError, check_bind
     except ImportError as exc:
@@ -485,7 +489,10 @@ def _start_dashboard(scenario, host, port, token, err, start_from_page=False, pr
 
         if provider is None:
             provider = PacedRunProvider(scenario, Controls(), wait_for_start=start_from_page)
-        board = serve_dashboard(provider, host, port, token)
+        from hybridnav.io.map_tiles import TILE_URL
+
+        tile_url = TILE_URL if tiles is None else None if tiles.strip().lower() == "none" else tiles
+        board = serve_dashboard(provider, host, port, token, tile_url)
     except DashboardError as exc:
         _fail(exc)
     err.print("dashboard: %s" % board.url, markup=False)
@@ -572,6 +579,7 @@ def run_command(
     host: str = _HOST_OPTION,
     port: int = _PORT_OPTION,
     token: str = _TOKEN_OPTION,
+    tiles: str = _TILES_OPTION,
     start_from_page: bool = typer.Option(False, "--start-from-page", help="With --dashboard: wait for the page's "
                                          "start button before the run begins."),
 ):
@@ -619,13 +627,13 @@ def run_command(
         _fail("--speed needs --realtime")
     if speed is not None and not speed > 0:
         _fail("--speed: %r, expected a number > 0" % speed)
-    if (host != "127.0.0.1" or port != 8765 or token is not None or start_from_page) and not dashboard:
-        _fail("--host, --port, --token and --start-from-page are options of --dashboard")
+    if (host != "127.0.0.1" or port != 8765 or token is not None or tiles is not None or start_from_page) and not dashboard:
+        _fail("--host, --port, --token, --tiles and --start-from-page are options of --dashboard")
     if dashboard and not realtime:
         _fail("--dashboard needs --realtime (the run is paced on the wall clock while the page shows it)")
     board = None
     if dashboard:
-        board = _start_dashboard(scenario, host, port, token, err, start_from_page)
+        board = _start_dashboard(scenario, host, port, token, tiles, err, start_from_page)
     nmea_out = None
     if realtime and scenario.nmea_out is not None:
         from hybridnav.live.nmea_out import NmeaOut, NmeaOutError
@@ -857,6 +865,7 @@ def live_command(
     host: str = _HOST_OPTION,
     port: int = _PORT_OPTION,
     token: str = _TOKEN_OPTION,
+    tiles: str = _TILES_OPTION,
     data_dir: Path = typer.Option(None, "--data-dir", metavar="DIR", help=_DATA_DIR_HELP),
     overrides: list[str] = typer.Option(None, "--set", metavar="KEY=VALUE", help=_SET_HELP),
 ):
@@ -888,8 +897,8 @@ def live_command(
     from hybridnav.live.devices import DeviceError
     from hybridnav.live.session import LiveSession, SessionError
 
-    if (host != "127.0.0.1" or port != 8765 or token is not None) and not dashboard:
-        _fail("--host, --port and --token are options of --dashboard")
+    if (host != "127.0.0.1" or port != 8765 or token is not None or tiles is not None) and not dashboard:
+        _fail("--host, --port, --token and --tiles are options of --dashboard")
     sinks = []
     provider = None
     if dashboard:
@@ -924,7 +933,7 @@ def live_command(
     board = None
     if provider is not None:
         provider.attach(session)
-        board = _start_dashboard(scenario, host, port, token, err, provider=provider)
+        board = _start_dashboard(scenario, host, port, token, tiles, err, provider=provider)
     console = Console(highlight=False, soft_wrap=True)
     keys = _Keys() if (sys.stdin.isatty() and not status_json) else None
     live = None
@@ -1013,6 +1022,7 @@ def replay_command(
     host: str = _HOST_OPTION,
     port: int = _PORT_OPTION,
     token: str = _TOKEN_OPTION,
+    tiles: str = _TILES_OPTION,
     start_from_page: bool = typer.Option(False, "--start-from-page", help="With --dashboard: wait for the page's "
                                          "start button before the replay begins."),
 ):
@@ -1033,8 +1043,8 @@ def replay_command(
         scenario_path = session_dir / manifest["scenario"]
     except (SessionError, RecordingError, OSError) as exc:
         _fail(exc)
-    if (host != "127.0.0.1" or port != 8765 or token is not None or start_from_page) and not dashboard:
-        _fail("--host, --port, --token and --start-from-page are options of --dashboard")
+    if (host != "127.0.0.1" or port != 8765 or token is not None or tiles is not None or start_from_page) and not dashboard:
+        _fail("--host, --port, --token, --tiles and --start-from-page are options of --dashboard")
     scenario, _text = _load_for_run(scenario_path, data_dir or manifest.get("data_dir"), ())
     _choose_jit_live(scenario)
     err = Console(stderr=True, highlight=False, soft_wrap=True)
@@ -1043,7 +1053,7 @@ def replay_command(
         from hybridnav.live.dashboard.provider import ReplayProvider
 
         provider = ReplayProvider(scenario, session_dir, manifest, wait_for_start=start_from_page)
-        board = _start_dashboard(scenario, host, port, token, err, start_from_page, provider=provider)
+        board = _start_dashboard(scenario, host, port, token, tiles, err, start_from_page, provider=provider)
         live = {"sinks": [provider.feed, provider], "controls": provider.controls}
     try:
         info = replay_session(session_dir, out, speed=None if speed == ReplaySpeed.max else float(speed.value),

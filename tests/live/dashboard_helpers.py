@@ -53,3 +53,62 @@ def wait_js(page, predicate, arg=None, timeout=None):
     guarded = ("(arg) => { try { return %s; } catch (e) { if (e instanceof TypeError) return false; throw e; } }"
                % call)
     return page.wait_for_function(guarded, arg=arg, timeout=timeout)
+
+
+class TileServer:
+    """A raster tile server on 127.0.0.1 for the tests (the machine has no internet): ``GET
+    /{z}/{x}/{y}.png`` answers a 256 x 256 PNG, a pale square with its border and its address
+    written in it (so a screenshot shows where each tile went); ``requested`` lists the
+    ``(z, x, y)`` asked for.  ``url`` is its template; :meth:`stop` ends it."""
+
+    def __init__(self):
+        import http.server
+        import io
+
+        from PIL import Image, ImageDraw
+
+        self.requested = []
+        server_self = self
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            def do_GET(self):  # noqa: N802 (the http.server interface)
+                found = re.fullmatch(r"/(\d+)/(\d+)/(\d+)\.png", self.path)
+                if not found:
+                    self.send_error(404)
+                    return
+                z, x, y = (int(v) for v in found.groups())
+                server_self.requested.append((z, x, y))
+                image = Image.new("RGB", (256, 256), (232, 240, 226) if (x + y) % 2 else (222, 232, 242))
+                draw = ImageDraw.Draw(image)
+                draw.rectangle([0, 0, 255, 255], outline=(150, 150, 150))
+                draw.text((8, 8), "test tile %d/%d/%d" % (z, x, y), fill=(90, 90, 90))
+                data = io.BytesIO()
+                image.save(data, format="PNG")
+                body = data.getvalue()
+                self.send_response(200)
+                self.send_header("Content-Type", "image/png")
+                self.send_header("Content-Length", str(len(body)))
+                self.end_headers()
+                self.wfile.write(body)
+
+            def log_message(self, *args):
+                pass
+
+        self._server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.url = "http://127.0.0.1:%d/{z}/{x}/{y}.png" % self._server.server_address[1]
+        self._thread = threading.Thread(target=self._server.serve_forever, daemon=True)
+        self._thread.start()
+
+    def stop(self):
+        self._server.shutdown()
+        self._server.server_close()
+
+
+def closed_port_tile_url():
+    """A tile URL template on a local port nothing listens on (a tile server out of reach)."""
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    return "http://127.0.0.1:%d/{z}/{x}/{y}.png" % port

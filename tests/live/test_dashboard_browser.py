@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from dashboard_helpers import SCENARIO, dashboard_address, wait_js
+from dashboard_helpers import SCENARIO, TileServer, closed_port_tile_url, dashboard_address, wait_js
 
 CHROMIUM = Path("/usr/bin/chromium")
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
@@ -48,7 +48,8 @@ def browser():
 def paced_run(tmp_path):
     """``hybridnav run --realtime --dashboard`` as a user starts it; yields the printed address."""
     cmd = [sys.executable, "-m", "hybridnav", "run", str(SCENARIO), "--out", str(tmp_path / "run"), "--realtime",
-           "--speed", str(SPEED), "--dashboard", "--port", "0", "--start-from-page"]
+           "--speed", str(SPEED), "--dashboard", "--port", "0", "--start-from-page",
+           "--tiles", closed_port_tile_url()]  # offline, as this machine is for the default tile server
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
     url, lines = dashboard_address(proc)
     try:
@@ -149,6 +150,9 @@ def test_dashboard_in_a_browser(browser, paced_run, tmp_path):
     assert _points(page, "map", "mti-corrected")[0] > first
     assert _points(page, "map", "GPS fixes")[0] > fixes
     assert _points(page, "vel", "inemo-corrected vN")[0] > vel
+    # no tile server within reach: the map is the metre grid and says so
+    wait_js(page, "document.getElementById('plot-map').layout.title.text.includes('no map tiles, offline')")
+    assert page.evaluate("(document.getElementById('plot-map').layout.images || []).length") == 0
     _shot(page, tmp_path, "running")
 
     # GNSS updates off: dead reckoning in the status, the panels and on the map
@@ -246,7 +250,7 @@ def test_the_map_keeps_the_whole_track_thinned_while_the_time_plots_scroll(brows
     its first point (older points thinned, never the start dropped) and stays within the bound;
     a time plot keeps only its newest points."""
     cmd = [sys.executable, "-m", "hybridnav", "run", str(SCENARIO), "--out", str(tmp_path / "run"), "--realtime",
-           "--speed", "4", "--dashboard", "--port", "0"]
+           "--speed", "4", "--dashboard", "--port", "0", "--tiles", "none"]
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
     url, lines = dashboard_address(proc)
     try:
@@ -267,6 +271,59 @@ def test_the_map_keeps_the_whole_track_thinned_while_the_time_plots_scroll(brows
         vel_t = page.evaluate("document.getElementById('plot-vel').data.find(d => d.name === 'mti-corrected vN').x")
         assert len(vel_t) <= 40 and vel_t[0] > vel_first_t  # the time plot scrolled: its oldest points dropped
     finally:
+        if proc.poll() is None:
+            proc.terminate()
+        proc.wait(timeout=60)
+
+
+def test_the_map_lays_the_tiles_under_the_track_when_a_tile_server_answers(browser, tmp_path):  # noqa: F811
+    """A tile server within reach (a local one: this machine has no internet): the map's title names
+    it, its tiles lie under the track (the tile of the solution's position, by the slippy-map
+    formula, is among those the page shows and the tile server was asked for), the page loads
+    nothing from another origin, and a zoom asks for the tiles of the new view."""
+    tile_server = TileServer()
+    cmd = [sys.executable, "-m", "hybridnav", "run", str(SCENARIO), "--out", str(tmp_path / "run"), "--realtime",
+           "--speed", "2", "--dashboard", "--port", "0", "--tiles", tile_server.url]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+    url, lines = dashboard_address(proc)
+    try:
+        assert url is not None, "no dashboard address printed:\n" + "".join(lines)
+        origin = url.split("/?")[0].rstrip("/")
+        page = browser.new_page(viewport={"width": 1366, "height": 768})
+        page.set_default_timeout(120_000)
+        requests, console = [], []
+        page.on("request", lambda r: requests.append(r.url))
+        page.on("console", lambda m: console.append((m.type, m.text)))
+        page.goto(url)
+        wait_js(page, "document.getElementById('plot-map').layout.title.text.includes('tiles from 127.0.0.1')")
+        wait_js(page, "document.querySelectorAll('#plot-map svg image').length > 0")
+        sources = page.evaluate("document.getElementById('plot-map').layout.images.map(i => i.source)")
+        assert sources and all(s.startswith("map/tile/") for s in sources)
+        wait_js(page, "() => { const s = window.hybridnavLastStatus.solutions['mti-corrected']; "
+                      "return s && s.lat_deg !== null; }")
+        lat, lon = page.evaluate("[window.hybridnavLastStatus.solutions['mti-corrected'].lat_deg, "
+                                 "window.hybridnavLastStatus.solutions['mti-corrected'].lon_deg]")
+        z = int(sources[0].split("/")[2])
+        n = 2 ** z  # https://wiki.openstreetmap.org/wiki/Slippy_map_tilenames
+        tile = (z, int((lon + 180.0) / 360.0 * n),
+                int((1.0 - math.asinh(math.tan(math.radians(lat))) / math.pi) / 2.0 * n))
+        assert "map/tile/%d/%d/%d.png" % tile in sources
+        assert tile in tile_server.requested
+        # zoom out to 10 km around the view (the plot's own relayout, as the mouse wheel does): the
+        # tiles of the wider view are asked for, coarser ones (the short track's own are at zoom 18)
+        page.evaluate("""() => { const d = document.getElementById('plot-map'), x = d.layout.xaxis.range,
+                                       y = d.layout.yaxis.range, cx = (x[0] + x[1]) / 2, cy = (y[0] + y[1]) / 2;
+                                 return Plotly.relayout(d, {'xaxis.range': [cx - 5000, cx + 5000],
+                                                            'yaxis.range': [cy - 5000, cy + 5000]}); }""")
+        wait_js(page, "(z) => document.getElementById('plot-map').layout.images.every("
+                      "i => Number(i.source.split('/')[2]) < z)", arg=z)
+        assert any(t[0] < z for t in tile_server.requested)
+        page.wait_for_timeout(1500)  # the images drawn
+        _shot(page, tmp_path, "map-tiles", scroll_to="#plot-map")
+        assert all(r.startswith(origin) for r in requests), [r for r in requests if not r.startswith(origin)]
+        assert not [c for c in console if c[0] in ("error", "pageerror")], console
+    finally:
+        tile_server.stop()
         if proc.poll() is None:
             proc.terminate()
         proc.wait(timeout=60)

@@ -1,10 +1,12 @@
-"""The dashboard feed: positions on the local grid (against pymap3d), rows thinned and bounded whatever
+"""The dashboard feed: positions in local Web Mercator metres (against pyproj), the distance from the
+fix geodetic (against pymap3d), the map's tiles under the positions (the OSM tile formula), rows thinned and bounded whatever
 the input rate, dead reckoning flagged after the last update, distance from the fix."""
 
 import math
 
 import numpy as np
 import pymap3d
+import pyproj
 
 from hybridnav.core.stream import ROW_LAT, ROW_LON, ROW_ALT, ROW_SIZE, ROW_T, ROW_UPDATE
 from hybridnav.live.dashboard.feed import DEAD_RECKONING_AFTER_S, MAX_PENDING, MIN_DT_S, DashboardFeed
@@ -29,13 +31,55 @@ def test_positions_are_east_north_metres_about_the_first_fix():
     feed.fix_arrived(GnssFix(t_s=T0, lat_deg=LAT0, lon_deg=LON0, alt_hae_m=H0, fix_quality=1, num_sats=9, hdop=0.9))
     north = np.array([0.0, 120.0, -300.0, 450.0])
     east = np.array([0.0, -80.0, 250.0, 600.0])
-    feed.write("a-corrected", _rows(T0 + np.arange(4.0), north, east))
+    rows = _rows(T0 + np.arange(4.0), north, east)
+    feed.write("a-corrected", rows)
     cols = feed.drain()["solutions"]["a-corrected"]
-    # the curvilinear grid departs from the tangent plane by about 5e-5 of the distance at a km
-    np.testing.assert_allclose(cols["east_m"], east, rtol=1e-4, atol=0.01)
-    np.testing.assert_allclose(cols["north_m"], north, rtol=1e-4, atol=0.01)
+    # the map: Web Mercator (EPSG:3857) about the first position, scaled by cos(lat0)
+    mercator = pyproj.Transformer.from_crs("EPSG:4326", "EPSG:3857", always_xy=True)
+    x0, y0 = mercator.transform(LON0, LAT0)
+    x, y = mercator.transform(rows[:, ROW_LON], rows[:, ROW_LAT])
+    scale = math.cos(math.radians(LAT0))
+    np.testing.assert_allclose(cols["east_m"], (x - x0) * scale, rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(cols["north_m"], (y - y0) * scale, rtol=1e-9, atol=1e-6)
+    # ... whose metre is a metre on the ground near the origin (within 0.5 % here, 750 m out)
+    np.testing.assert_allclose(cols["east_m"], east, rtol=5e-3, atol=0.01)
+    np.testing.assert_allclose(cols["north_m"], north, rtol=5e-3, atol=0.01)
+    # the distance from the fix is geodetic, not measured on the map
     np.testing.assert_allclose(cols["dist_from_fix_m"], np.hypot(north, east), rtol=1e-4, atol=0.01)
     assert feed.drain() == {}  # drained
+
+
+def test_the_map_tiles_lie_under_the_positions_they_cover():
+    """Each position falls inside the tile image whose slippy-map index the OSM formula gives for it,
+    and the tiles asked for cover the extent asked, no more than the bound."""
+    feed = DashboardFeed()
+    assert feed.map_tiles(-10, 10, -10, 10, "tiles/{z}/{x}/{y}.png", 36) == []  # no position yet
+    north = np.array([0.0, 120.0, -300.0, 450.0, 20.0])
+    east = np.array([0.0, -80.0, 250.0, 600.0, -400.0])
+    rows = _rows(T0 + np.arange(5.0), north, east)
+    feed.write("a-corrected", rows)
+    cols = feed.drain()["solutions"]["a-corrected"]
+    e, n = np.array(cols["east_m"]), np.array(cols["north_m"])
+    images = feed.map_tiles(e.min(), e.max(), n.min(), n.max(), "tiles/{z}/{x}/{y}.png", 36)
+    assert 1 <= len(images) <= 36
+    zooms = {int(img["source"].split("/")[1]) for img in images}
+    assert len(zooms) == 1
+    z = zooms.pop()
+    by_tile = {tuple(int(v) for v in img["source"].rsplit(".", 1)[0].split("/")[2:]): img for img in images}
+
+    def index(lat, lon, zoom):  # https://wiki.openstreetmap.org/wiki/Slippy_map_tilenames
+        count = 2 ** zoom
+        return (int((lon + 180.0) / 360.0 * count),
+                int((1.0 - math.asinh(math.tan(math.radians(lat))) / math.pi) / 2.0 * count))
+
+    for lat, lon, x, y in zip(rows[:, ROW_LAT], rows[:, ROW_LON], e, n):
+        img = by_tile[index(lat, lon, z)]
+        assert img["x"] <= x <= img["x"] + img["sizex"]
+        assert img["y"] - img["sizey"] <= y <= img["y"]
+    # the finest zoom within the bound: one level finer, the positions' extent takes more tiles than that
+    (x_lo, y_hi), (x_hi, y_lo) = (index(rows[:, ROW_LAT].min(), rows[:, ROW_LON].min(), z + 1),
+                                  index(rows[:, ROW_LAT].max(), rows[:, ROW_LON].max(), z + 1))
+    assert (x_hi - x_lo + 1) * (y_hi - y_lo + 1) > 36
 
 
 def test_rows_are_thinned_to_the_data_rate_and_bounded_between_drains():

@@ -1,6 +1,7 @@
 """The dashboard server: the page and its assets (no CDN), the token on HTTP and on the WebSocket, the
 same-origin check, control validation (refused with nothing changed; accepted ones logged with their
-time), and the same over a real uvicorn on a socket."""
+time), the map tiles passed on from a tile server (and the metre grid when it is out of reach), and the
+same over a real uvicorn on a socket."""
 
 import json
 import socket
@@ -8,14 +9,16 @@ import socket
 import httpx
 import numpy as np
 import pytest
-from dashboard_helpers import SCENARIO, T0_S, provider_with_pipeline
+from dashboard_helpers import SCENARIO, T0_S, TileServer, closed_port_tile_url, provider_with_pipeline
 from fastapi.testclient import TestClient
 from starlette.testclient import WebSocketDenialResponse
 from typer.testing import CliRunner
 
 from hybridnav.cli import app as cli_app
+from hybridnav.core.stream import ROW_ALT, ROW_LAT, ROW_LON, ROW_SIZE, ROW_T
 from hybridnav.fusion.rows import imu_rows_from_columns
-from hybridnav.live.dashboard.server import DashboardError, check_bind, create_app, plotly_js_path, serve_dashboard
+from hybridnav.live.dashboard.server import (TILE_RETRY_S, DashboardError, check_bind, create_app, plotly_js_path,
+                                             serve_dashboard)
 
 TOKEN = "s3cret-token"
 
@@ -243,3 +246,93 @@ def test_a_page_that_acknowledges_gets_at_most_two_updates_ahead_and_then_one_me
         assert all(m["type"] == "update" for m in got)
         assert [t for m in got for t in ours(m)] == lines  # every line once, in order
         assert len(ours(got[MAX_IN_FLIGHT])) >= 3  # the held ones went out merged, at the acknowledgement
+
+
+def _positions(provider, lat_deg=43.7200, lon_deg=10.4000):
+    """Two solution rows 300 m apart written to the provider's feed: the map has an origin and an extent."""
+    rows = np.zeros((2, ROW_SIZE))
+    rows[:, ROW_T] = T0_S + np.array([0.0, 1.0])
+    rows[:, ROW_LAT] = [lat_deg, lat_deg + 0.0027]
+    rows[:, ROW_LON] = lon_deg
+    rows[:, ROW_ALT] = 10.0
+    provider.feed.write("mti-corrected", rows)
+    return provider.feed.drain()["solutions"]["mti-corrected"]
+
+
+def test_the_map_tiles_come_through_the_server_from_the_tile_server(provider):
+    tile_server = TileServer()
+    try:
+        client = TestClient(create_app(provider, tile_url=tile_server.url))
+        extent = {"east_min_m": -50.0, "east_max_m": 50.0, "north_min_m": -10.0, "north_max_m": 310.0}
+        assert client.get("/map/tiles", params=extent).json()["images"] == []  # no position yet
+        cols = _positions(provider)
+        answer = client.get("/map/tiles", params=extent).json()
+        assert answer["attribution"] == "from 127.0.0.1" and answer["offline"] is False
+        images = answer["images"]
+        assert 1 <= len(images) <= 36 and all(img["source"].startswith("map/tile/") for img in images)
+        first = tuple(int(v) for v in images[0]["source"][:-4].split("/")[-3:])
+        assert tile_server.requested == [first]  # offered once the tile server answered
+        # each position lies in its tile (the slippy-map formula), and that tile is served
+        for lat, east, north in zip((43.7200, 43.7227), cols["east_m"], cols["north_m"]):
+            z = int(images[0]["source"].split("/")[2])
+            n = 2 ** z
+            tx, ty = int((10.4 + 180.0) / 360.0 * n), int((1.0 - np.arcsinh(np.tan(np.radians(lat))) / np.pi) / 2.0 * n)
+            img = [i for i in images if i["source"] == "map/tile/%d/%d/%d.png" % (z, tx, ty)][0]
+            assert img["x"] <= east <= img["x"] + img["sizex"] and img["y"] - img["sizey"] <= north <= img["y"]
+        got = client.get("/" + img["source"])
+        assert got.status_code == 200 and got.headers["content-type"] == "image/png"
+        assert got.content[:8] == b"\x89PNG\r\n\x1a\n"
+        assert got.headers["cache-control"].startswith("private")
+        assert client.get("/" + img["source"]).content == got.content
+        fetched = [first] + ([] if (z, tx, ty) == first else [(z, tx, ty)])
+        assert tile_server.requested == fetched  # each tile fetched once: again, from the server's memory
+        for bad in ("/map/tile/25/0/0.png", "/map/tile/3/8/0.png", "/map/tile/3/0/-1.png"):
+            refused = client.get(bad)
+            assert refused.status_code == 400 and "expected" in refused.text
+        assert client.get("/map/tiles", params=dict(extent, east_min_m="nan")).status_code == 400
+        assert tile_server.requested == fetched
+    finally:
+        tile_server.stop()
+
+
+def test_an_unreachable_tile_server_means_no_tiles_offered_and_a_502_naming_it(provider):
+    url = closed_port_tile_url()
+    client = TestClient(create_app(provider, tile_url=url))
+    _positions(provider)
+    answer = client.get("/map/tiles", params={"east_min_m": -50, "east_max_m": 50, "north_min_m": -10,
+                                              "north_max_m": 310}).json()
+    assert answer["images"] == [] and answer["offline"] is True
+    assert url.split("/{z}")[0] in answer["reason"]  # names the tile server it could not reach
+    failed = client.get("/map/tile/15/17330/11975.png")
+    assert failed.status_code == 502 and ("not tried again for %g s" % TILE_RETRY_S) in failed.text
+
+
+def test_tiles_off_the_map_says_so_and_no_tile_is_served(provider):
+    client = TestClient(create_app(provider, tile_url=None))
+    _positions(provider)
+    answer = client.get("/map/tiles", params={"east_min_m": 0, "east_max_m": 1, "north_min_m": 0, "north_max_m": 1})
+    assert answer.json()["images"] == [] and "off" in answer.json()["reason"]
+    assert client.get("/map/tile/3/0/0.png").status_code == 404
+
+
+def test_the_tiles_need_the_token_too(provider):
+    client = TestClient(create_app(provider, token=TOKEN, tile_url=closed_port_tile_url()))
+    assert client.get("/map/tile/3/0/0.png").status_code == 401
+    assert client.get("/map/tiles", params={"east_min_m": 0, "east_max_m": 1, "north_min_m": 0,
+                                            "north_max_m": 1, "token": "wrong"}).status_code == 403
+
+
+@pytest.mark.parametrize("tiles, expected", [("ftp://tiles.example/{z}/{x}/{y}.png", "http:// or https://"),
+                                             ("https://tiles.example/{z}/{x}.png", "missing {y}")])
+def test_the_command_refuses_a_tile_url_that_is_not_a_template(tmp_path, tiles, expected):
+    out = tmp_path / "run"
+    result = CliRunner().invoke(cli_app, ["run", str(SCENARIO), "--out", str(out), "--realtime", "--dashboard",
+                                          "--port", "0", "--tiles", tiles])
+    assert result.exit_code == 2
+    assert "--tiles" in result.stderr and expected in result.stderr
+    assert not out.exists()
+
+
+def test_tiles_is_an_option_of_the_dashboard(tmp_path):
+    result = CliRunner().invoke(cli_app, ["run", str(SCENARIO), "--out", str(tmp_path / "run"), "--tiles", "none"])
+    assert result.exit_code == 2 and "options of --dashboard" in result.stderr

@@ -21,7 +21,8 @@ import pytest
 
 from hybridnav.report.html import flatten_settings
 from hybridnav.report.run_data import load_run
-from hybridnav.report.map import MAP_DIV_ID, TILE_HOST
+from hybridnav.io.map_tiles import TILE_HOST
+from hybridnav.report.map import MAP_DIV_ID
 from synthetic_run import built_report, synthetic_run  # noqa: F401 (fixtures)
 
 CHROMIUM = Path("/usr/bin/chromium")

@@ -22,7 +22,8 @@ from hybridnav.cli import app
 from hybridnav.io.csv_formats import FormatError, read_solution_csv
 from hybridnav.report import figures, html as report_html
 from hybridnav.report.html import build_report, flatten_settings
-from hybridnav.report.map import TILE_HOST, map_figure
+from hybridnav.io.map_tiles import TILE_HOST
+from hybridnav.report.map import map_figure
 from hybridnav.report.run_data import RunFolderError, load_run
 
 from synthetic_run import OUTAGE, T0_S, built_report, synthetic_run  # noqa: F401 (fixtures)

@@ -164,33 +164,7 @@ def gnss_velocity(nom, n, vel_north_mps, vel_east_mps, vel_down_mps, sigma_north
     for a in range(3):
         H[a * n + VEL + a] = 1.0
     _put_skew(H, n, 0, ATT, onx, ony, onz, 1.0)
-    # H_bg = C [l x]: entry (a, j) = sum_k C[a, k] [l x]_kj
-    lx = lever_x_m
-    ly = lever_y_m
-    lz = lever_z_m
-    s0 = 0.0
-    s1 = 0.0
-    s2 = 0.0
-    if n == N_STATE_SF:
-        s0 = nom[NOM_SG]
-        s1 = nom[NOM_SG + 1]
-        s2 = nom[NOM_SG + 2]
-    for a in range(3):
-        c0 = c[3 * a]
-        c1 = c[3 * a + 1]
-        c2 = c[3 * a + 2]
-        # [l x] = [[0,-lz,ly],[lz,0,-lx],[-ly,lx,0]]
-        h0 = c1 * lz - c2 * ly
-        h1 = -c0 * lz + c2 * lx
-        h2 = c0 * ly - c1 * lx
-        # d(omega)/d(b) = -1/(1+s), d(omega)/d(s) = -omega/(1+s) per axis
-        H[a * n + BG + 0] = h0 / (1.0 + s0)
-        H[a * n + BG + 1] = h1 / (1.0 + s1)
-        H[a * n + BG + 2] = h2 / (1.0 + s2)
-        if n == N_STATE_SF:
-            H[a * n + SG + 0] = h0 * wx / (1.0 + s0)
-            H[a * n + SG + 1] = h1 * wy / (1.0 + s1)
-            H[a * n + SG + 2] = h2 * wz / (1.0 + s2)
+    _gyro_lever_columns(nom, n, c, 0, 3, lever_x_m, lever_y_m, lever_z_m, wx, wy, wz, H)
     R[0] = sigma_north_mps * sigma_north_mps
     R[4] = sigma_east_mps * sigma_east_mps
     R[8] = sigma_down_mps * sigma_down_mps
@@ -221,19 +195,15 @@ def _vehicle_velocity_rows(nom, n, c_vb, rows0, nrows, z, H):
 
 
 @jit
-def _lever_arm_rows(nom, n, c_vb, rows0, nrows, lever_x_m, lever_y_m, lever_z_m, gyro_x_radps, gyro_y_radps,
-                    gyro_z_radps, z, H):
-    """``z[a] -= (C_vb (omega x l_b))[rows0 + a]`` and its gyro-bias (and scale-factor) Jacobian columns,
-    ``omega`` the raw gyro corrected with the nominal bias (and scale factor): ``H_bg = C_vb [l_b x] / (1 + s)``,
-    ``H_sg = H_bg diag(omega)``, as :func:`gnss_velocity`'s lever arm."""
-    wx, wy, wz = corrected_gyro(nom, n, gyro_x_radps, gyro_y_radps, gyro_z_radps)
+def _gyro_lever_columns(nom, n, rot, rows0, nrows, lever_x_m, lever_y_m, lever_z_m, wx, wy, wz, H):
+    """Rows ``a < nrows`` of ``H``: the gyro-bias (and scale-factor) columns of ``rot (omega x l_b)``,
+    ``rot`` (9, row-major; its rows from ``rows0``) a rotation out of the body frame (``C_nb`` for
+    the GNSS antenna, ``C_vb`` for the NHC point), ``omega`` the corrected gyro ``wx, wy, wz``:
+    ``H_bg = rot [l_b x] / (1 + s)``, ``H_sg = H_bg diag(omega)`` (d(omega)/d(b) = -1/(1+s),
+    d(omega)/d(s) = -omega/(1+s) per axis, and ``omega x l = -[l x] omega``)."""
     lx = lever_x_m
     ly = lever_y_m
     lz = lever_z_m
-    # omega x l
-    ox = wy * lz - wz * ly
-    oy = wz * lx - wx * lz
-    oz = wx * ly - wy * lx
     s0 = 0.0
     s1 = 0.0
     s2 = 0.0
@@ -243,11 +213,10 @@ def _lever_arm_rows(nom, n, c_vb, rows0, nrows, lever_x_m, lever_y_m, lever_z_m,
         s2 = nom[NOM_SG + 2]
     for a in range(nrows):
         r = rows0 + a
-        c0 = c_vb[3 * r]
-        c1 = c_vb[3 * r + 1]
-        c2 = c_vb[3 * r + 2]
-        z[a] -= c0 * ox + c1 * oy + c2 * oz
-        # row r of C_vb [l x], [l x] = [[0,-lz,ly],[lz,0,-lx],[-ly,lx,0]]
+        c0 = rot[3 * r]
+        c1 = rot[3 * r + 1]
+        c2 = rot[3 * r + 2]
+        # row r of rot [l x], [l x] = [[0,-lz,ly],[lz,0,-lx],[-ly,lx,0]]
         h0 = c1 * lz - c2 * ly
         h1 = -c0 * lz + c2 * lx
         h2 = c0 * ly - c1 * lx
@@ -258,6 +227,26 @@ def _lever_arm_rows(nom, n, c_vb, rows0, nrows, lever_x_m, lever_y_m, lever_z_m,
             H[a * n + SG + 0] = h0 * wx / (1.0 + s0)
             H[a * n + SG + 1] = h1 * wy / (1.0 + s1)
             H[a * n + SG + 2] = h2 * wz / (1.0 + s2)
+
+
+@jit
+def _lever_arm_rows(nom, n, c_vb, rows0, nrows, lever_x_m, lever_y_m, lever_z_m, gyro_x_radps, gyro_y_radps,
+                    gyro_z_radps, z, H):
+    """``z[a] -= (C_vb (omega x l_b))[rows0 + a]`` and its gyro-bias (and scale-factor) Jacobian columns
+    (:func:`_gyro_lever_columns`), ``omega`` the raw gyro corrected with the nominal bias (and scale
+    factor), as :func:`gnss_velocity`'s lever arm."""
+    wx, wy, wz = corrected_gyro(nom, n, gyro_x_radps, gyro_y_radps, gyro_z_radps)
+    lx = lever_x_m
+    ly = lever_y_m
+    lz = lever_z_m
+    # omega x l
+    ox = wy * lz - wz * ly
+    oy = wz * lx - wx * lz
+    oz = wx * ly - wy * lx
+    for a in range(nrows):
+        r = rows0 + a
+        z[a] -= c_vb[3 * r] * ox + c_vb[3 * r + 1] * oy + c_vb[3 * r + 2] * oz
+    _gyro_lever_columns(nom, n, c_vb, rows0, nrows, lever_x_m, lever_y_m, lever_z_m, wx, wy, wz, H)
 
 
 @jit

@@ -7,7 +7,7 @@ opened from a file (``file://``, an opaque origin), so a map saved to disk draws
 tracks are therefore ordinary scatter traces (SVG) in local Web Mercator metres, east and north
 of the map origin (the Mercator scale at the origin removed, so the axes read as metres), with
 equal axis scales.  Under them, one layout image per map tile (``{z}/{x}/{y}`` raster tiles,
-the OpenStreetMap slippy-map scheme, in the same coordinates): online the tiles show, offline
+the OpenStreetMap slippy-map scheme, in the same coordinates: :mod:`hybridnav.io.map_tiles`): online the tiles show, offline
 their requests fail and the tracks still draw on the plain background.  A button switches the
 tiles off.  Colours are the report's (:mod:`hybridnav.report.run_data`).  The tracks drawn are
 :meth:`hybridnav.report.run_data.RunData.tracks`: each within 0.5 m of every sample of its file
@@ -15,81 +15,14 @@ tiles off.  Colours are the report's (:mod:`hybridnav.report.run_data`).  The tr
 kind's shade, named in the legend.
 """
 
-import math
-
 import numpy as np
 import plotly.graph_objects as go
 
 from hybridnav.io.csv_formats import write_atomic_text
+from hybridnav.io.map_tiles import TILE_ATTRIBUTION, LocalMercator, tile_images
 from hybridnav.report.run_data import OUTAGE_COLOR
 
-#: Raster tiles shown under the tracks when online (CARTO's light basemap of OpenStreetMap data).
-TILE_URL = "https://basemaps.cartocdn.com/light_all/{z}/{x}/{y}.png"
-TILE_HOST = "basemaps.cartocdn.com"
-TILE_ATTRIBUTION = "© OpenStreetMap contributors © CARTO"
-#: Most tiles laid under the tracks (the zoom level is the finest that fits within this).
-MAX_TILES = 64
 MAP_DIV_ID = "hybridnav-map"
-#: Web Mercator sphere radius [m] (EPSG:3857 uses the WGS84 semi-major axis).
-MERCATOR_RADIUS_M = 6378137.0
-
-
-def mercator_xy(lat_deg, lon_deg):
-    """Web Mercator x, y [m] (EPSG:3857) of WGS84 latitude/longitude in degrees."""
-    lat = np.radians(np.asarray(lat_deg, dtype=float))
-    lon = np.radians(np.asarray(lon_deg, dtype=float))
-    return MERCATOR_RADIUS_M * lon, MERCATOR_RADIUS_M * np.log(np.tan(math.pi / 4 + lat / 2))
-
-
-class LocalMercator:
-    """Local map coordinates: Web Mercator about an origin, scaled by cos(lat0) so units are metres."""
-
-    def __init__(self, lat0_deg, lon0_deg):
-        self.lat0_deg = float(lat0_deg)
-        self.lon0_deg = float(lon0_deg)
-        self.scale = math.cos(math.radians(self.lat0_deg))
-        self.x0, self.y0 = mercator_xy(self.lat0_deg, self.lon0_deg)
-
-    def east_north(self, lat_deg, lon_deg):
-        x, y = mercator_xy(lat_deg, lon_deg)
-        return (x - self.x0) * self.scale, (y - self.y0) * self.scale
-
-    def from_mercator(self, x, y):
-        return (x - self.x0) * self.scale, (y - self.y0) * self.scale
-
-
-def tile_images(proj, east_m, north_m, max_tiles=MAX_TILES):
-    """Layout images for the raster tiles covering the extent (with a margin), finest zoom that fits.
-
-    Tile (z, x, y) of the slippy-map scheme spans Web Mercator x from ``-πR + x·w`` to
-    ``-πR + (x+1)·w`` and y from ``πR - y·w`` down to ``πR - (y+1)·w``, ``w = 2πR / 2^z``.
-    """
-    east = np.asarray(east_m, dtype=float)
-    north = np.asarray(north_m, dtype=float)
-    east, north = east[np.isfinite(east)], north[np.isfinite(north)]
-    if not len(east):
-        return []
-    span = max(east.max() - east.min(), north.max() - north.min(), 50.0)
-    lo_e, hi_e = east.min() - 0.15 * span, east.max() + 0.15 * span
-    lo_n, hi_n = north.min() - 0.15 * span, north.max() + 0.15 * span
-    # Back to absolute Web Mercator metres.
-    mx = (np.array([lo_e, hi_e]) / proj.scale) + proj.x0
-    my = (np.array([lo_n, hi_n]) / proj.scale) + proj.y0
-    half = math.pi * MERCATOR_RADIUS_M
-    for z in range(18, 0, -1):
-        w = 2 * half / 2 ** z
-        x_tiles = range(int((mx[0] + half) // w), int((mx[1] + half) // w) + 1)
-        y_tiles = range(int((half - my[1]) // w), int((half - my[0]) // w) + 1)
-        if len(x_tiles) * len(y_tiles) <= max_tiles:
-            break
-    images = []
-    for tx in x_tiles:
-        for ty in y_tiles:
-            left, top = proj.from_mercator(-half + tx * w, half - ty * w)
-            images.append(dict(source=TILE_URL.format(z=z, x=tx, y=ty), xref="x", yref="y", x=left, y=top,
-                               sizex=w * proj.scale, sizey=w * proj.scale, sizing="stretch", layer="below",
-                               xanchor="left", yanchor="top", opacity=1.0))
-    return images
 
 
 def _hover(run, t):

@@ -9,9 +9,12 @@ server's (:meth:`DashboardFeed.drain`), under one lock.
 Bounded whatever the input rate (a ``--speed max`` run): of each solution and each IMU it keeps
 the first row of each :data:`MIN_DT_S` slot of data time (20 Hz of data), and between two drains
 at most :data:`MAX_PENDING` rows (the oldest are dropped and counted); the log keeps its last
-:data:`LOG_LINES` lines.  Positions go out as east/north metres on a local grid about the
-first position seen (:func:`hybridnav.core.frames.curvilinear_offset_from_geodetic`), so the page
-needs no geodesy and no map tiles.  Columns and units: docs/formats.md, "Dashboard".
+:data:`LOG_LINES` lines.  Positions go out as east/north metres on the map: local Web Mercator
+metres about the first position seen (:class:`hybridnav.io.map_tiles.LocalMercator`, the report
+map's coordinates), so the page needs no geodesy and the map tiles lie in the same coordinates
+(:meth:`DashboardFeed.map_tiles`).  The distance from the GPS fix is geodetic (the curvilinear
+offset on WGS84 about the fix, :func:`hybridnav.core.frames.curvilinear_offset_from_geodetic`), not
+measured on the map.  Columns and units: docs/formats.md, "Dashboard".
 """
 
 import math
@@ -40,6 +43,7 @@ from hybridnav.core.stream import (
     ROW_UPDATE,
     ROW_VEL,
 )
+from hybridnav.io.map_tiles import LocalMercator, tile_images
 
 MIN_DT_S = 0.05  # data time between two kept rows of one solution or IMU (20 Hz of data)
 MAX_PENDING = 400  # rows of one solution or IMU held between two drains
@@ -102,7 +106,7 @@ class DashboardFeed:
         self._fixes = _Series()
         self._log = deque(maxlen=LOG_LINES)
         self._log_pending = []
-        self.origin_rad_m = None  # (lat0_rad, lon0_rad, alt0_hae_m) of the local grid
+        self.map_projection = None  # LocalMercator about the first position seen: the map's coordinates
         self.latest_row = {}  # solution -> its last row (ROW_*)
         self.latest_update_t_s = {}  # solution -> data time of its last GNSS update
         self.latest_fix = None
@@ -114,20 +118,32 @@ class DashboardFeed:
         self.listeners = []  # callables told (from the writing thread) that something new is pending
         self.wall_of_arrival = None  # optional: called with (imu_name, rows) for the latency benchmark
 
-    # ------------------------------------------------------------------ the local grid
-    def _grid(self, lat_deg, lon_deg, alt_m):
-        if self.origin_rad_m is None:
-            self.origin_rad_m = (deg_to_rad(lat_deg), deg_to_rad(lon_deg), alt_m if math.isfinite(alt_m) else 0.0)
-        lat0, lon0, alt0 = self.origin_rad_m
-        north, east, _down = curvilinear_offset_from_geodetic(deg_to_rad(lat_deg), deg_to_rad(lon_deg), alt0,
-                                                              lat0, lon0, alt0)
-        return east, north
+    # ------------------------------------------------------------------ the map's coordinates
+    def _map_xy(self, lat_deg, lon_deg):
+        """East, north [m] on the map (local Web Mercator metres about the first position seen)."""
+        if self.map_projection is None:
+            self.map_projection = LocalMercator(lat_deg, lon_deg)
+        east, north = self.map_projection.east_north(lat_deg, lon_deg)
+        return float(east), float(north)
 
-    def _fix_grid(self):
+    def _from_fix_m(self, lat_deg, lon_deg):
+        """Horizontal distance [m] of a position from the latest fix (None without one)."""
         f = self.latest_fix
         if f is None or f.lat_deg is None or f.lon_deg is None:
             return None
-        return self._grid(f.lat_deg, f.lon_deg, f.alt_hae_m if f.alt_hae_m is not None else math.nan)
+        north, east, _down = curvilinear_offset_from_geodetic(deg_to_rad(lat_deg), deg_to_rad(lon_deg), 0.0,
+                                                              deg_to_rad(f.lat_deg), deg_to_rad(f.lon_deg), 0.0)
+        return math.hypot(north, east)
+
+    def map_tiles(self, east_min_m, east_max_m, north_min_m, north_max_m, url_template, max_tiles):
+        """Layout images of the tiles covering that extent of the map (local metres), their sources
+        ``url_template`` with ``{z}``, ``{x}``, ``{y}``; ``[]`` before the first position."""
+        with self._lock:
+            proj = self.map_projection
+        if proj is None:
+            return []
+        return tile_images(proj, [east_min_m, east_max_m], [north_min_m, north_max_m], url_template=url_template,
+                           max_tiles=max_tiles, margin=0.0)
 
     def _tell(self):
         for listener in list(self.listeners):
@@ -145,13 +161,12 @@ class DashboardFeed:
             if len(updated):
                 self.latest_update_t_s[solution_name] = float(rows[updated[-1], ROW_T])
             self.latest_row[solution_name] = rows[-1].copy()
-            fix_en = self._fix_grid()
             for i in series.kept(rows[:, ROW_T]):
                 r = rows[i]
                 t = float(r[ROW_T])
                 if not (math.isfinite(r[ROW_LAT]) and math.isfinite(r[ROW_LON])):
                     continue
-                east, north = self._grid(float(r[ROW_LAT]), float(r[ROW_LON]), float(r[ROW_ALT]))
+                east, north = self._map_xy(float(r[ROW_LAT]), float(r[ROW_LON]))
                 t_update = self.latest_update_t_s.get(solution_name, -math.inf)
                 series.add({
                     "t_s": t, "east_m": east, "north_m": north, "alt_hae_m": _num(r[ROW_ALT]),
@@ -166,7 +181,7 @@ class DashboardFeed:
                     "sigma_roll_deg": _num(rad_to_deg(r[ROW_SIG_ATT])),
                     "sigma_pitch_deg": _num(rad_to_deg(r[ROW_SIG_ATT + 1])),
                     "sigma_yaw_deg": _num(rad_to_deg(r[ROW_SIG_ATT + 2])),
-                    "dist_from_fix_m": None if fix_en is None else math.hypot(east - fix_en[0], north - fix_en[1]),
+                    "dist_from_fix_m": self._from_fix_m(float(r[ROW_LAT]), float(r[ROW_LON])),
                     "dead_reckoning": 1 if t - t_update > DEAD_RECKONING_AFTER_S else 0,
                 })
         self._tell()
@@ -178,7 +193,7 @@ class DashboardFeed:
             self.latest_fix = fix
             self.latest_fix_wall_s = self._clock()
             if fix.lat_deg is not None and fix.lon_deg is not None and fix.t_s is not None:
-                east, north = self._fix_grid()
+                east, north = self._map_xy(fix.lat_deg, fix.lon_deg)
                 self._fixes.add({"t_s": float(fix.t_s), "east_m": east, "north_m": north,
                                  "quality": fix.fix_quality, "satellites": fix.num_sats, "hdop": _num(fix.hdop)})
             self._add_log("gps", "fix t=%.2f lat=%.7f lon=%.7f alt=%s q=%s sats=%s hdop=%s%s" % (
@@ -266,11 +281,9 @@ class DashboardFeed:
             r = self.latest_row.get(name)
             if r is None:
                 return None
-            fix_en = self._fix_grid()
             dist = None
-            if fix_en is not None and math.isfinite(r[ROW_LAT]):
-                east, north = self._grid(float(r[ROW_LAT]), float(r[ROW_LON]), float(r[ROW_ALT]))
-                dist = math.hypot(east - fix_en[0], north - fix_en[1])
+            if math.isfinite(r[ROW_LAT]) and math.isfinite(r[ROW_LON]):
+                dist = self._from_fix_m(float(r[ROW_LAT]), float(r[ROW_LON]))
             t_update = self.latest_update_t_s.get(name)
             t_row = float(r[ROW_T])
             return {

@@ -7,8 +7,16 @@ TestClient).
 
 Endpoints: ``/`` the page, ``/static/dashboard.js``, ``/static/dashboard.css`` (package data),
 ``/static/plotly.min.js`` (read from the installed plotly package), ``/ws`` the push stream and
-the controls.  Nothing else is served: no endpoint takes a path, reads or writes a file of the
-session (figures are saved by the browser itself).
+the controls, and the map's tiles: ``/map/tiles?east_min_m=&east_max_m=&north_min_m=&north_max_m=``
+(the layout images of the tiles covering that extent of the map, :meth:`DashboardFeed.map_tiles`,
+offered only once the first of them could be fetched: otherwise none, ``offline`` and the reason)
+and ``/map/tile/{z}/{x}/{y}.png``, each tile fetched by this server from the tile server of
+``tile_url`` (default :data:`hybridnav.io.map_tiles.TILE_URL`) and kept in memory
+(:data:`TILE_CACHE`), so that the page loads nothing from another origin and works behind the
+token; offline the fetch fails (502, the reason in the body; after a failure the server does not
+try again for :data:`TILE_RETRY_S`) and the page keeps its east/north metre grid.  Nothing else is
+served: no endpoint takes a path, reads or writes a file of the session (figures are saved by
+the browser itself).
 
 Security: the default bind is 127.0.0.1; a non-loopback host needs a token
 (:func:`check_bind`).  With a token every request carries it (``?token=``, the ``hybridnav_token``
@@ -29,8 +37,12 @@ import json
 import math
 import threading
 import time
+from collections import OrderedDict
 from importlib.resources import files
 from pathlib import Path
+from urllib.parse import urlsplit
+
+from hybridnav.io.map_tiles import TILE_ATTRIBUTION, TILE_URL, TileError, check_tile_url, fetch_tile, tile_address
 
 MAX_MESSAGES_PER_S = 25.0  # above the paced slices' 20 a second, so a message never waits for the next slot
 COALESCE_S = 0.003  # after the feed wakes the sender: what arrives this soon after goes in the same message
@@ -44,6 +56,9 @@ TOKEN_COOKIE = "hybridnav_token"
 ROOT_ID = "hybridnav-dashboard"
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
+TILE_CACHE = 512  # tiles kept in memory (a raster tile is 5-40 kB)
+TILE_RETRY_S = 10.0  # after a failed tile fetch, tiles are refused this long without trying
+MAP_MAX_TILES = 36  # most tiles under the map's view
 
 
 class DashboardError(ValueError):
@@ -105,10 +120,47 @@ def dumps(message):
     return json.dumps(_clean(message), default=_json_default, separators=(",", ":"), allow_nan=False)
 
 
-def create_app(provider, token=None):
-    """The FastAPI app of the dashboard of ``provider`` (module docstring)."""
+class _TileRelay:
+    """The tiles of one tile server, fetched on demand and kept (the newest :data:`TILE_CACHE`)."""
+
+    def __init__(self, url_template):
+        from hybridnav import __version__
+
+        self.url_template = url_template
+        self.user_agent = "hybridnav/%s (dashboard)" % __version__
+        self._cache = OrderedDict()
+        self._lock = threading.Lock()
+        self._failed_at = None
+        self._failure = None
+
+    def tile(self, z, x, y):
+        """``(bytes, content type)`` of tile ``z/x/y``; raises :class:`TileError` when it cannot be had."""
+        key = tile_address(z, x, y)
+        with self._lock:
+            if key in self._cache:
+                self._cache.move_to_end(key)
+                return self._cache[key]
+            if self._failed_at is not None and time.monotonic() - self._failed_at < TILE_RETRY_S:
+                raise TileError("%s (not tried again for %g s)" % (self._failure, TILE_RETRY_S))
+        try:
+            got = fetch_tile(self.url_template, *key, user_agent=self.user_agent)
+        except TileError as exc:
+            with self._lock:
+                self._failed_at, self._failure = time.monotonic(), str(exc)
+            raise
+        with self._lock:
+            self._failed_at = None
+            self._cache[key] = got
+            while len(self._cache) > TILE_CACHE:
+                self._cache.popitem(last=False)
+        return got
+
+
+def create_app(provider, token=None, tile_url=TILE_URL):
+    """The FastAPI app of the dashboard of ``provider`` (module docstring); ``tile_url`` the map
+    tiles' URL template (``{z}``, ``{x}``, ``{y}``), None for no tiles."""
     from fastapi import FastAPI, Request, WebSocket, WebSocketDisconnect
-    from fastapi.responses import FileResponse, HTMLResponse, PlainTextResponse, Response
+    from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, PlainTextResponse, Response
 
     from hybridnav.live.dashboard.controls import ControlRefused, apply_control, parse_control
 
@@ -116,6 +168,8 @@ def create_app(provider, token=None):
     hub = _Hub(provider)
     app.state.hub = hub
     plotly_path = plotly_js_path()
+    relay = None if tile_url is None else _TileRelay(check_tile_url(tile_url))
+    hub.map_tiles = relay is not None
 
     def token_problem(query, cookies, headers):
         """None when the token is right (or none is needed), else (status, reason)."""
@@ -139,7 +193,9 @@ def create_app(provider, token=None):
         response = await call_next(request)
         if token and request.query_params.get("token"):
             response.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict")
-        response.headers["Cache-Control"] = "no-store"
+        # a tile stays the same: the browser may keep it (private: it came through the token)
+        tile = request.url.path.startswith("/map/tile/") and response.status_code == 200
+        response.headers["Cache-Control"] = "private, max-age=86400" if tile else "no-store"
         response.headers["X-Content-Type-Options"] = "nosniff"
         return response
 
@@ -158,6 +214,41 @@ def create_app(provider, token=None):
     @app.get("/static/plotly.min.js")
     def plotly_js():
         return FileResponse(plotly_path, media_type="text/javascript")
+
+    @app.get("/map/tiles")
+    def map_tiles(east_min_m: float, east_max_m: float, north_min_m: float, north_max_m: float):
+        if relay is None:
+            return JSONResponse({"images": [], "attribution": None, "offline": False,
+                                 "reason": "map tiles are off (--tiles none)"})
+        extent = (east_min_m, east_max_m, north_min_m, north_max_m)
+        if not all(math.isfinite(v) for v in extent) or east_min_m > east_max_m or north_min_m > north_max_m:
+            return PlainTextResponse("map extent %r: expected finite east_min_m <= east_max_m and north_min_m <= "
+                                     "north_max_m [m]" % (extent,), status_code=400)
+        images = provider.feed.map_tiles(*extent, url_template="map/tile/{z}/{x}/{y}.png", max_tiles=MAP_MAX_TILES)
+        attribution = (TILE_ATTRIBUTION if relay.url_template == TILE_URL
+                       else "from %s" % urlsplit(relay.url_template).hostname)
+        if images:  # offered only when the tile server answers (its first tile, kept for the page)
+            z, x, y = (int(v) for v in images[0]["source"][:-len(".png")].split("/")[-3:])
+            try:
+                relay.tile(z, x, y)
+            except TileError as exc:
+                return JSONResponse({"images": [], "attribution": attribution, "offline": True,
+                                     "reason": "no map tiles, offline (%s)" % exc})
+        return JSONResponse({"images": images, "attribution": attribution, "offline": False, "reason": None})
+
+    @app.get("/map/tile/{z}/{x}/{y}.png")
+    def map_tile(z: int, x: int, y: int):
+        if relay is None:
+            return PlainTextResponse("map tiles are off (--tiles none)", status_code=404)
+        try:
+            tile_address(z, x, y)
+        except TileError as exc:
+            return PlainTextResponse(str(exc), status_code=400)
+        try:
+            data, content_type = relay.tile(z, x, y)
+        except TileError as exc:  # offline, or the tile server refused
+            return PlainTextResponse(str(exc), status_code=502)
+        return Response(data, media_type=content_type)
 
     @app.websocket("/ws")
     async def stream(ws: WebSocket):
@@ -228,6 +319,7 @@ class _Hub:
         self.in_flight = {}  # WebSocket of a page that acknowledges -> its updates not yet acknowledged
         self.held = {}  # WebSocket -> the update merged for it while MAX_IN_FLIGHT were unacknowledged
         self.seq = 0
+        self.map_tiles = False  # the page may ask for map tiles (create_app: a tile server is set)
         self._task = None
         self._wake = None
         self._loop = None
@@ -236,7 +328,7 @@ class _Hub:
         p = self.provider
         return {"type": "hello", "root_id": ROOT_ID, "imus": p.imu_names(), "settings": p.settings(),
                 "status": p.status(), "log": p.feed.recent_log(include_pending=False),
-                "limits": {"max_messages_per_s": MAX_MESSAGES_PER_S}}
+                "limits": {"max_messages_per_s": MAX_MESSAGES_PER_S}, "map_tiles": self.map_tiles}
 
     def ensure_started(self):
         if self._task is None:
@@ -341,13 +433,16 @@ class _Hub:
 class DashboardServer:
     """A running dashboard: ``url``, ``host``, ``port``; :meth:`stop` ends it."""
 
-    def __init__(self, provider, host=DEFAULT_HOST, port=DEFAULT_PORT, token=None):
+    def __init__(self, provider, host=DEFAULT_HOST, port=DEFAULT_PORT, token=None, tile_url=TILE_URL):
         import uvicorn
 
         check_bind(host, token)
         self.provider = provider
         self.token = token
-        self.app = create_app(provider, token)
+        try:
+            self.app = create_app(provider, token, tile_url)
+        except TileError as exc:
+            raise DashboardError("--tiles: %s" % exc) from None
         self.config = uvicorn.Config(self.app, host=host, port=int(port), log_level="warning", access_log=False,
                                      ws="websockets-sansio", lifespan="off")
         self.server = uvicorn.Server(self.config)
@@ -399,8 +494,10 @@ class DashboardServer:
             self._thread.join(timeout=10.0)
 
 
-def serve_dashboard(provider, host=DEFAULT_HOST, port=DEFAULT_PORT, token=None):
+def serve_dashboard(provider, host=DEFAULT_HOST, port=DEFAULT_PORT, token=None, tile_url=TILE_URL):
     """Start the dashboard of ``provider`` on ``host:port`` (a thread); returns the :class:`DashboardServer`.
+    ``tile_url``: the map tiles' URL template, None for none (module docstring).
 
-    Raises :class:`DashboardError` for a non-loopback host without a token, or a port in use."""
-    return DashboardServer(provider, host, port, token).start()
+    Raises :class:`DashboardError` for a non-loopback host without a token, a port in use, or a
+    tile URL that is not an http(s) template with ``{z}``, ``{x}``, ``{y}``."""
+    return DashboardServer(provider, host, port, token, tile_url).start()

@@ -22,7 +22,7 @@
 
   // ------------------------------------------------------------------ plots
   const PLOTS = {
-    map: {title: "Map (local grid, offline; ○ dead reckoning)", x: "east [m]", y: "north [m]", equal: true},
+    map: {title: "Map (east/north grid; ○ dead reckoning)", x: "east [m]", y: "north [m]", equal: true},
     vel: {title: "Velocity N (solid) / E (dash), ±1σ shaded", x: "time [s]", y: "velocity [m/s]"},
     acc: {title: "Acceleration north (solid) / east (dash)", x: "time [s]", y: "acceleration [m/s²]"},
     dist: {title: "Distance from the GPS fix", x: "time [s]", y: "distance [m]"},
@@ -159,11 +159,60 @@
         }
       }
     }
+    if (state.pending.map) refreshTiles();
     state.pending = {};
     if (state.statusPending) {
       showStatus(state.statusPending);
       state.statusPending = null;
     }
+  }
+
+  // ------------------------------------------------------------------ map tiles
+  // After the map is drawn, and after a zoom or pan, the page asks the server for the tiles under
+  // its view (/map/tiles: layout images whose sources are the server's /map/tile/z/x/y.png, offered
+  // only when the server could fetch the first of them).  Offline the map stays the east/north
+  // metre grid and its title says so; the page asks again TILE_RETRY_MS later, whatever the view
+  // does meanwhile.  The view is asked for in steps of a quarter of its span, so that the growing
+  // track does not ask at every redraw.  With no tile server (--tiles none) the page never asks.
+  const TILE_RETRY_MS = 30000;
+  const tiles = {on: false, key: null, busy: false, again: false, triedAt: 0, shown: false};
+  const mapTitle = (what) => "Map (" + what + "; ○ dead reckoning)";
+
+  function refreshTiles() {
+    const div = $("plot-map");
+    const xr = div.layout.xaxis.range, yr = div.layout.yaxis.range;
+    if (!tiles.on) return;
+    if (tiles.busy) { tiles.again = true; return; }  // asked again once the answer is in
+    if (!xr || !yr || !div.data.some((d) => d.x.length)) return;
+    if (!state.ws || state.ws.readyState !== WebSocket.OPEN) return;  // the server is gone (a run's end)
+    const step = Math.max(xr[1] - xr[0], yr[1] - yr[0], 1) / 4;
+    const q = (v) => Math.round(v / step);
+    const key = [xr[0], xr[1], yr[0], yr[1]].map(q).join(",") + "@" + Math.round(Math.log2(step));
+    if (key === tiles.key && tiles.shown) return;
+    if (!tiles.shown && tiles.key !== null && Date.now() - tiles.triedAt < TILE_RETRY_MS) return;  // offline
+    tiles.busy = true;
+    const query = new URLSearchParams({east_min_m: xr[0], east_max_m: xr[1], north_min_m: yr[0], north_max_m: yr[1]});
+    const done = () => {
+      tiles.busy = false;
+      tiles.key = key;
+      tiles.triedAt = Date.now();
+      if (tiles.again) { tiles.again = false; setTimeout(refreshTiles, 0); }  // the view changed meanwhile
+    };
+    fetch("map/tiles?" + query.toString(), {credentials: "same-origin"})
+      .then((r) => (r.ok ? r.json() : Promise.reject(new Error("HTTP " + r.status))))
+      .then((answer) => {
+        done();
+        if (answer.images.length) {
+          tiles.shown = true;
+          Plotly.relayout(div, {images: answer.images, "title.text": mapTitle("tiles " + answer.attribution)});
+        } else if (answer.reason) {
+          tiles.shown = false;
+          const what = answer.offline ? "no map tiles, offline" : answer.reason;
+          Plotly.relayout(div, {images: [], "title.text": mapTitle("east/north grid: " + what)});
+          if (answer.offline) console.info("hybridnav map: " + answer.reason);
+        }
+      })
+      .catch(done);
   }
 
   function thin(xs, ys) {  // a map track with every other point dropped: its ends, breaks (one null) kept
@@ -404,6 +453,7 @@
       $("ctl-show").innerHTML = "<option value=''>all IMUs</option>" +
         msg.imus.map((i) => "<option>" + esc(i) + "</option>").join("");
       state.rawImu = msg.imus[0] || null;
+      tiles.on = msg.map_tiles === true;
       settingsForm(msg.settings);
       addLog(msg.log || []);
       showStatus(msg.status);
@@ -496,6 +546,9 @@
   }
 
   initPlots();
+  $("plot-map").on("plotly_relayout", (change) => {  // a zoom or pan (not the tiles' own relayout)
+    if (Object.keys(change).some((k) => k.startsWith("xaxis") || k.startsWith("yaxis"))) refreshTiles();
+  });
   wire();
   connect();
   setInterval(draw, DRAW_EVERY_MS);
