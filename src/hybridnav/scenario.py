@@ -251,7 +251,11 @@ class Ins15Settings(_Strict):
     bias_tau_s: Optional[Positive] = Field(None, description="bias Gauss-Markov correlation time [s]")
     gyro_bias_sigma0_degps: Optional[Positive] = Field(None, description="turn-on gyro bias sigma [deg/s] (0.5)")
     accel_bias_sigma0_mg: Optional[Positive] = Field(None, description="turn-on accelerometer bias sigma [mg] (20)")
-    nhc_sigma_mps: Positive = Field(0.3, description="NHC 1-sigma lateral and vertical velocity [m/s]")
+    nhc_sigma_mps: Positive = Field(0.3, description="NHC 1-sigma lateral (and, by default, vertical) velocity [m/s]")
+    nhc_vertical_sigma_mps: Optional[Positive] = Field(
+        None, description="NHC 1-sigma vertical velocity [m/s] (default: nhc_sigma_mps); at speed it is the pitch's "
+                          "constraint (a vertical body velocity of v dpitch), where the lateral one carries the turns' "
+                          "sideslip")
     nhc_lever_arm_b_m: Vector3 = Field(
         (0.0, 0.0, 0.0), description="from the IMU to the point where the NHC holds (a car: the middle of the rear "
                                      "axle, on the ground), body axes (x forward, y right, z down) [m]: that "
@@ -1292,7 +1296,9 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
         sigma_horizontal_default_m=st.sigma_horizontal_default_m, sigma_down_default_m=st.sigma_down_default_m,
         heading_speed_mps=st.heading_speed_mps, heading_sigmas=st.heading_sigmas,
         heading_window_s=st.heading_window_s, heading_offset_deg=st.heading_offset_deg,
-        constraint_interval_s=st.constraint_interval_s, nhc_sigma_mps=(st.nhc_sigma_mps, st.nhc_sigma_mps),
+        constraint_interval_s=st.constraint_interval_s,
+        nhc_sigma_mps=(st.nhc_sigma_mps,
+                       st.nhc_sigma_mps if st.nhc_vertical_sigma_mps is None else st.nhc_vertical_sigma_mps),
         nhc_lever_arm_b_m=tuple(float(v) for v in st.nhc_lever_arm_b_m),
         zupt_sigma_mps=st.zupt_sigma_mps,
         zaru_sigma_radps=None if st.zaru_sigma_degps is None else degps_to_radps(st.zaru_sigma_degps),

@@ -552,6 +552,21 @@ def test_ins15_loop_matches_the_host_filter_on_a_drive(scale_factors, interval_s
     assert math.hypot(dn, de) < 5.0
 
 
+def test_ins15_nhc_vertical_sigma_is_its_own_key():
+    """``nhc_vertical_sigma_mps`` sets the NHC's vertical row alone (default: ``nhc_sigma_mps``): the
+    loop reads it as the host filter's ``NonHolonomic((lateral, vertical))`` does, and it changes the run."""
+    assert ins15_settings(nhc_sigma_mps=0.5).nhc_sigma_mps == (0.5, 0.5)
+    config = ins15_settings(nhc_sigma_mps=0.5, nhc_vertical_sigma_mps=0.05)
+    assert config.nhc_sigma_mps == (0.5, 0.05)
+    imu = imu_rows(seed=5)
+    fix = fix_rows(seed=6, outlier=9)
+    runner, _rows = run_ins15_runner(config, imu, fix)
+    host, _ref, _counts = run_ins15_host(config, imu, fix)
+    assert np.array_equal(runner.filter.nom, host.nom) and np.array_equal(runner.filter.P, host.P)
+    same_both, _rows = run_ins15_runner(ins15_settings(nhc_sigma_mps=0.5), imu, fix)
+    assert not np.array_equal(runner.filter.P, same_both.filter.P)
+
+
 # ---------------------------------------------------------------------------
 # (c) JIT vs no JIT
 # ---------------------------------------------------------------------------
