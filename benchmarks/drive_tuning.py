@@ -59,6 +59,15 @@ TRIED = [
     ("+ accelerometer noise 2800 ug/rtHz", [P + "accel_vrw_ug_rthz=2800"]),
     ("+ stationary detector: mean rate below 0.1 rad/s, specific force within 0.6 m/s^2 of g", [P + "static_gyro_mean_max_radps=0.1",
                                                                    P + "static_acc_tol_mps2=0.6"]),
+    # 2026-12-24, after the levelling fix (docs/results.md, "The first 15 s outage after the levelling fix")
+    ("+ accelerometer turn-on bias sigma 10 mg (the upstream configuration's 0.1 m/s^2)",
+     [P + "accel_bias_sigma0_mg=10"]),
+    # the Gauss-Markov biases (0.5 mg and 10 deg/h over 300 s) as random walks of the same driving
+    # noise (2 sigma^2 / tau): tau 1e6 s, sigma x sqrt(1e6 / 300); the turn-on uncertainty no longer decays
+    ("+ biases as random walks (tau 1e6 s, the same driving noise)",
+     [P + "bias_tau_s=1e6", P + "accel_bias_instability_ug=28868", P + "gyro_bias_instability_degph=577.4"]),
+    ("+ NHC vertical sigma 0.4 m/s (the vertical body velocity's white equivalent)",
+     [P + "nhc_vertical_sigma_mps=0.4"]),
 ]
 
 #: NHC lever arms (``--nhc-lever``): IMU -> the middle of the rear axle, body axes (forward, right,

@@ -10,7 +10,9 @@ chi-square with ``2 M`` degrees of freedom, so the two-sided 95 % band of the av
 epochs whose run-average lies inside the band (95 % expected), below and above it, with GNSS
 and inside the outage, for the forward filter and the RTS smoother.
 
-Usage: ``.venv/bin/python benchmarks/nees_monte_carlo.py [--runs N] [--scale-factors]``
+Usage: ``.venv/bin/python benchmarks/nees_monte_carlo.py [--runs N] [--scale-factors] [--set KEY=VALUE ...]``
+(``--set``: ``hybridnav run --set`` overrides of the scenario below, e.g.
+``imu.filter.ins15.bias_tau_s=1e6``)
 """
 
 import argparse
@@ -76,12 +78,12 @@ reference = "sim"
 """
 
 
-def one_run(seed, work, scale_factors=False):
+def one_run(seed, work, scale_factors=False, overrides=()):
     """Per solution: (reference epoch times, horizontal NEES at them, in-outage flags)."""
     path = work / "mc.toml"
     path.write_text(SCENARIO.format(seed=seed, scale_factors="true" if scale_factors else "false"))
-    scenario, text = load_scenario_for_run(path)
-    result = run_scenario(scenario, work / "run", scenario_text=text, overwrite=True)
+    scenario, text = load_scenario_for_run(path, overrides=overrides)
+    result = run_scenario(scenario, work / "run", scenario_text=text, overrides=overrides, overwrite=True)
     ref = dict(read_reference_csv(result.out_dir / "reference.csv").columns)
     # the reference at 1 Hz (every 100th truth sample): the GNSS epochs' rate
     keep = np.arange(0, len(ref["t_s"]), 100)
@@ -103,11 +105,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=50)
     ap.add_argument("--scale-factors", action="store_true", help="the 21-state filter (scale-factor states)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override (repeatable)")
     args = ap.parse_args(argv)
     per = {}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.runs):
-            for name, (t, q, inside) in one_run(500 + r, Path(tmp), args.scale_factors).items():
+            for name, (t, q, inside) in one_run(500 + r, Path(tmp), args.scale_factors, args.set).items():
                 per.setdefault(name, []).append((t, q, inside))
     lo, hi = (chi2_quantile_int(p, 2 * args.runs) / args.runs for p in (0.025, 0.975))
     print("%d runs; 95 %% band of the run-average NEES: %.2f .. %.2f (2 dof)" % (args.runs, lo, hi))

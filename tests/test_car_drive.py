@@ -43,8 +43,10 @@ def test_15s_outages_with_nhc_meet_the_median_target(drive_15s):
     assert len(res.windows) == 11 and len(e) == 11  # no outage excluded, the first one included
     # issue 12's targets: median < 2.0 m (met: 1.99 m measured) and max < 5 m (NOT met since the
     # levelling's tilt follows the accelerometer bias, 2026-12-24: 6.92 m, outage #1, along-track;
-    # it was 4.17 m with the uncorrelated levelling that diverged in the seeded Monte Carlo;
-    # docs/results.md).  Asserted: the median target and the max we reach.
+    # it was 4.17 m with the uncorrelated levelling that diverged in the seeded Monte Carlo, whose
+    # worse forward-bias estimate happened to cancel part of the same pitch error at the outage's
+    # start; docs/results.md, "The first 15 s outage after the levelling fix").  Asserted: the
+    # median target and the max we reach.
     assert np.median(e) < 2.0
     assert np.max(e) < 7.5
     # the upstream filter (15 states, ZUPT + NHC): median 5.1 m, max 10.3 m
