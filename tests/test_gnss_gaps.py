@@ -3,8 +3,10 @@ NMEA log (a tunnel) is a window in run.json, the drift table and metrics.json, l
 outage; a GNSS reference is called what it is."""
 
 import json
+import re
 import shutil
 from functools import reduce
+from html.parser import HTMLParser
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +17,8 @@ from typer.testing import CliRunner
 
 from hybridnav.cli import app
 from hybridnav.io.csv_formats import read_reference_csv, read_solution_csv
+from hybridnav.report import figures
+from hybridnav.report.run_data import load_run
 from hybridnav.runner import drift_table, run_scenario
 from hybridnav.runner.run import gnss_gap_windows, usable_fix_times
 from hybridnav.scenario import load_scenario
@@ -140,3 +144,128 @@ def test_the_drift_at_the_end_of_a_tunnel_is_the_one_before_its_first_fix_is_use
     n_after, e_after, _ = pymap3d.geodetic2ned(sol["lat_deg"][k + 1], sol["lon_deg"][k + 1], sol["alt_hae_m"][k + 1], *fix)
     assert sol["t_s"][k + 1] == pytest.approx(t_fix, abs=1e-6) and sol["update"][k + 1] == 1
     assert np.hypot(north, east) > 0.5 and np.hypot(n_after, e_after) < 0.5 * np.hypot(north, east)
+
+
+# ------------------------------------------------------------------ the before-update marker in the tables
+
+BOX = re.compile(r"[│┃]")
+LEGEND = "* measured on the solution just before the update at the first fix after the gap, carried over one IMU period"
+
+
+class _DriftTable(HTMLParser):
+    """The text of each cell of report.html's ``<table id="drift">`` (``<sup>`` text included), and
+    the text of every paragraph."""
+
+    def __init__(self):
+        super().__init__()
+        self.rows, self.paragraphs, self._in, self._p = [], [], False, None
+
+    def handle_starttag(self, tag, attrs):
+        if tag == "table":
+            self._in = dict(attrs).get("id") == "drift"
+        elif tag == "tr" and self._in:
+            self.rows.append([])
+        elif tag == "td" and self._in:
+            self.rows[-1].append("")
+        elif tag == "p":
+            self._p = ""
+
+    def handle_endtag(self, tag):
+        if tag == "table":
+            self._in = False
+        elif tag == "p" and self._p is not None:
+            self.paragraphs.append(self._p)
+            self._p = None
+
+    def handle_data(self, data):
+        if self._in and self.rows and self.rows[-1]:
+            self.rows[-1][-1] += data
+        if self._p is not None:
+            self._p += data
+
+
+def _run_and_report(scenario_path, out):
+    """``hybridnav run`` then ``hybridnav report`` as a user types them: (stdout, metrics, run.json, page)."""
+    runner = CliRunner()
+    result = runner.invoke(app, ["run", str(scenario_path), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    report = runner.invoke(app, ["report", str(out)])
+    assert report.exit_code == 0, report.output
+    page = _DriftTable()
+    page.feed((out / "report" / "report.html").read_text(encoding="utf-8"))
+    return (result.stdout, json.loads((out / "metrics.json").read_text()), json.loads((out / "run.json").read_text()),
+            page)
+
+
+def _terminal_drift(stdout):
+    """The body rows of the printed drift table and the lines after it, up to the whole-run table."""
+    lines = stdout.splitlines()
+    (start,) = [i for i, line in enumerate(lines) if ": drift in dead reckoning" in line]
+    (stop,) = [i for i, line in enumerate(lines) if ": over the whole run" in line]
+    table = [line for line in lines[start + 1:stop] if BOX.search(line)]
+    after = [line for line in lines[start + 1:stop] if not BOX.search(line) and line[:1] not in "┏┡└"]
+    return [[c.strip() for c in BOX.split(line)[1:-1]] for line in table][1:], after
+
+
+def test_the_drift_at_a_windows_end_is_marked_in_the_terminal_and_the_report(tunnel_logs, tmp_path):
+    """Checkpoints at 4, 8, 12 and 16 s: the tunnel lasts 16 s and the scheduled outage 12 s, so the
+    16 s one of the tunnel and the 12 s one of the outage are at their window's end (the first fix
+    after it) and only they carry the marker, in both tables, for both solutions; the legend once."""
+    path = tmp_path / "marks.toml"
+    text = short_log_scenario_toml("marks", (("mti", ("faithful", "corrected")),))
+    path.write_text(text.replace("checkpoints_s = [4.0, 8.0]", "checkpoints_s = [4.0, 8.0, 12.0, 16.0]"))
+    for name in ("imu_mti.csv", "gnss.nmea", "reference.csv"):
+        shutil.copyfile(tunnel_logs / name, tmp_path / name)
+    stdout, metrics, info, page = _run_and_report(path, tmp_path / "run")
+
+    # the checkpoints at a window's end, from the windows' lengths in run.json
+    lengths = [w["end_s"] - w["start_s"] for w in info["outages"]]
+    assert [w["kind"] for w in info["outages"]] == ["gnss gap", "outage"] and lengths == pytest.approx([16.0, 12.0])
+    at_end = {(c["imu"], c["outage_index"], c["t_into_outage_s"]) for c in metrics["checkpoints"]
+              if c["t_into_outage_s"] == pytest.approx(lengths[c["outage_index"]])}
+    assert at_end == {(n, k, t) for n in ("mti-faithful", "mti-corrected") for k, t in ((0, 16.0), (1, 12.0))}
+    assert {(c["imu"], c["outage_index"], c["t_into_outage_s"]) for c in metrics["checkpoints"]
+            if c.get("before_update")} == at_end
+
+    # the terminal: the cell of each checkpoint, marked exactly where it is at the end; the legend once
+    rows, after = _terminal_drift(stdout)
+    assert len(rows) == 4
+    found = {}
+    for c in metrics["checkpoints"]:
+        row = next(r for r in rows if r[0] == c["imu"] and r[1].startswith("#%d " % c["outage_index"]))
+        found[(c["imu"], c["outage_index"], c["t_into_outage_s"])] = row[2 + [4.0, 8.0, 12.0, 16.0].index(c["t_into_outage_s"])]
+    for key, cell in found.items():
+        value = "%+.2f / %+.2f / %.2f" % next((c["along_track_m"], c["cross_track_m"], c["horizontal_m"])
+                                              for c in metrics["checkpoints"] if (c["imu"], c["outage_index"], c["t_into_outage_s"]) == key)
+        assert cell == value + ("*" if key in at_end else ""), key
+    assert sum(cell.count("*") for row in rows for cell in row) == len(at_end) == 4
+    assert after == [LEGEND] and stdout.count(LEGEND) == 1
+
+    # the report: the time of each checkpoint measured before the update has the marker; the legend once
+    body = page.rows[1:]
+    assert len(body) == len(metrics["checkpoints"]) == 14
+    marked = {(r[0], int(r[1]) - 1, float(r[2].rstrip("*"))) for r in body if r[2].endswith("*")}
+    assert marked == at_end
+    assert all("*" not in cell for r in body for cell in (r[:2] + r[3:]))
+    assert [p for p in page.paragraphs if "measured on the solution just before the update" in p] == [LEGEND]
+
+    # the drift figure: the labels of those checkpoints, and its axis label says what the marker means
+    fig = figures.drift_bars(load_run(tmp_path / "run"))
+    labels = [t.get_text() for t in fig.axes[-1].get_xticklabels()]
+    assert [label for label in labels if label.endswith("*")] == ["outage 1\n+16 s*", "outage 2\n+12 s*"]
+    assert fig.axes[-1].get_xlabel().splitlines()[-1] == LEGEND
+
+
+def test_a_run_without_a_checkpoint_at_a_windows_end_shows_no_marker(tmp_path):
+    """The short simulated run (no GNSS gap; its 12 s outage checked at 4 and 8 s): no marker, no legend."""
+    stdout, metrics, _info, page = _run_and_report(DATA / "scenario_short_run.toml", tmp_path / "run")
+    assert metrics["checkpoints"] and not any("before_update" in c for c in metrics["checkpoints"])
+    rows, after = _terminal_drift(stdout)
+    assert rows and after == [] and "*" not in stdout and "measured on the solution" not in stdout
+    assert len(page.rows) - 1 == len(metrics["checkpoints"])
+    assert not any("*" in cell for r in page.rows for cell in r)
+    assert not [p for p in page.paragraphs if "measured on the solution" in p]
+    text = (tmp_path / "run" / "report" / "report.html").read_text(encoding="utf-8")
+    assert "<sup>" not in text
+    labels = [t.get_text() for t in figures.drift_bars(load_run(tmp_path / "run")).axes[-1].get_xticklabels()]
+    assert labels and not any("*" in label for label in labels)

@@ -416,9 +416,9 @@ def _moved(report, run_dir):
 
 def print_drift_table(result, console=None):
     """A run's tables on stdout, printed in full (:func:`_print_in_full`): the drift at the
-    checkpoints of every dead-reckoning window, then each solution's whole-run RMS and max;
-    rejections and notes on stderr."""
-    from hybridnav.runner import drift_table, run_summary_table
+    checkpoints of every dead-reckoning window (with the legend of its before-update marker when a
+    cell has it), then each solution's whole-run RMS and max; rejections and notes on stderr."""
+    from hybridnav.runner import drift_table, drift_table_legend, run_summary_table
 
     console = console or Console()
     scenario = result.scenario
@@ -429,6 +429,8 @@ def print_drift_table(result, console=None):
         if rows:
             _print_in_full("%s: drift in dead reckoning (error = solution - %s; + ahead / + right)" % (
                 scenario.run.name, scenario.evaluation.reference), _text_table(header, rows, 2), console)
+            for line in drift_table_legend(result):
+                console.print(line, markup=False, highlight=False, soft_wrap=not console.is_terminal)
         else:
             console.print("no dead-reckoning window: no drift table (outage, outage_schedule, event)", markup=False)
         header, rows = run_summary_table(result)

@@ -432,6 +432,13 @@ def _rotate_lever_arm(roll_rad, pitch_rad, yaw_rad, lx, ly, lz, out):
         out[i, 2] = c[6] * lx + c[7] * ly + c[8] * lz
 
 
+#: The footnote marker of a checkpoint measured before the update (``"before_update": true``) in the
+#: drift tables (``hybridnav run``'s and the report's) and the drift figure, and its legend line.
+BEFORE_UPDATE_MARK = "*"
+BEFORE_UPDATE_LEGEND = ("%s measured on the solution just before the update at the first fix after the gap, "
+                        "carried over one IMU period" % BEFORE_UPDATE_MARK)
+
+
 def checkpoint_errors(errors, name, outages, checkpoints_s, tolerance_s):
     """Errors at each outage's checkpoints (``t_into_outage_s`` after its start).
 

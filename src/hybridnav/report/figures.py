@@ -23,7 +23,7 @@ from matplotlib.figure import Figure
 
 from hybridnav.core.constants import rad_to_deg
 from hybridnav.core.rotation import EULER_CODES, euler_series_to_ned
-from hybridnav.evaluation import ned_offsets
+from hybridnav.evaluation import BEFORE_UPDATE_LEGEND, BEFORE_UPDATE_MARK, ned_offsets
 from hybridnav.report.run_data import OUTAGE_COLOR, WINDOW_COLORS, gnss_delay_s
 from hybridnav.sim.imu_errors import get_model
 
@@ -380,13 +380,20 @@ def checkpoint_rows(run):
 
 
 def drift_bars(run):
-    """Along- and cross-track drift at the outage checkpoints, grouped by checkpoint, one bar per solution."""
+    """Along- and cross-track drift at the outage checkpoints, grouped by checkpoint, one bar per solution.
+
+    A checkpoint measured before the update (``before_update``, for any solution) has the
+    footnote marker on its label, and the axis label a second line, its legend.
+    """
     rows = checkpoint_rows(run)
     groups = []
+    marked = set()
     for r in rows:
         key = (r["outage_index"], r["t_into_outage_s"])
         if key not in groups:
             groups.append(key)
+        if r.get("before_update"):
+            marked.add(key)
     names = [n for n in run.solutions if any(r["imu"] == n for r in rows)]
     names += sorted({r["imu"] for r in rows} - set(names))
     fig, axes = _subplots(2, 1, figsize=(9.5, 6.8), sharex=True)
@@ -403,8 +410,9 @@ def drift_bars(run):
         ax.axhline(0.0, color="black", lw=0.8)
         ax.set_ylabel(label)
     axes[-1].set_xticks(x)
-    axes[-1].set_xticklabels(["outage %d\n+%g s" % (o + 1, t) for o, t in groups])
-    axes[-1].set_xlabel("checkpoint (outage, time into it)")
+    axes[-1].set_xticklabels(["outage %d\n+%g s%s" % (o + 1, t, BEFORE_UPDATE_MARK if (o, t) in marked else "")
+                              for o, t in groups])
+    axes[-1].set_xlabel("checkpoint (outage, time into it)" + ("\n" + BEFORE_UPDATE_LEGEND if marked else ""))
     axes[0].set_title("Dead-reckoning drift at the outage checkpoints")
     _legend_below(fig, axes[0])
     return fig

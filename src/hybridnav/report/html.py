@@ -7,7 +7,8 @@ flattened settings (every key, from the file or the default), so the run can be 
 from the report alone.  At the top, in a warnings box, ``run.json`` ``warnings`` and the
 report's own: a solution compared with the GNSS fixes it was updated with, outside every
 dead-reckoning window (:func:`self_comparison`).  ``run.json`` ``stats.data_quality`` becomes
-the input data-quality table.  Every key is optional: an older run folder reads as before.
+the input data-quality table.  A drift-table checkpoint measured before the update
+(``metrics.json`` ``before_update``) has a footnote marker on its time, its legend under the table.  Every key is optional: an older run folder reads as before.
 """
 
 import html
@@ -20,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from hybridnav import __version__
+from hybridnav.evaluation import BEFORE_UPDATE_LEGEND, BEFORE_UPDATE_MARK
 from hybridnav.io.csv_formats import write_atomic_bytes, write_atomic_text
 from hybridnav.io.run_folder import solution_names_in
 from hybridnav.report import figures
@@ -51,6 +53,10 @@ pre { background: #f7f7f7; border: 1px solid #ddd; padding: 0.8em; overflow-x: a
 
 def _esc(value):
     return html.escape(str(value), quote=True)
+
+
+#: the marker of a drift-table row measured before the update (``before_update``), as a footnote
+_BEFORE_UPDATE_SUP = "<sup>%s</sup>" % _esc(BEFORE_UPDATE_MARK)
 
 
 def flatten_settings(document, prefix=""):
@@ -258,11 +264,14 @@ def report_html(run, figure_pngs, missing_figures=()):
     parts.append("<h2>Drift at the outage checkpoints</h2>")
     cps = figures.checkpoint_rows(run)
     if cps:
-        rows = [(_swatch(run.color(r["imu"]), r["imu"]), "%d" % (r["outage_index"] + 1), "%g" % r["t_into_outage_s"],
+        rows = [(_swatch(run.color(r["imu"]), r["imu"]), "%d" % (r["outage_index"] + 1),
+                 "%g%s" % (r["t_into_outage_s"], _BEFORE_UPDATE_SUP if r.get("before_update") else ""),
                  _fmt(r["horizontal_m"]), _fmt(r["along_track_m"]), _fmt(r["cross_track_m"]), _fmt(r["vertical_m"]))
                 for r in cps]
         parts.append(_table(("solution", "outage", "time into outage [s]", "horizontal [m]", "along-track [m] (+ ahead)",
                              "cross-track [m] (+ right)", "vertical [m] (+ up)"), rows, "drift", numeric=(1, 2, 3, 4, 5, 6)))
+        if any(r.get("before_update") for r in cps):
+            parts.append('<p id="drift-legend">%s</p>' % _esc(BEFORE_UPDATE_LEGEND))
         skipped = (run.metrics or {}).get("skipped_checkpoints", [])
         if skipped:
             parts.append("<p>Checkpoints not evaluated: %s.</p>" % _esc("; ".join(

@@ -13,8 +13,8 @@ import importlib
 _HOMES = {
     "apply_overrides": "overrides", "load_scenario_for_run": "overrides",
     "RUN_INFO_FORMAT": "run", "RunResult": "run", "dead_reckoning_windows": "run", "drift_table": "run",
-    "outage_schedule": "run", "run_scenario": "run", "run_summary_table": "run", "simulate_scenario": "run",
-    "simulated_inputs": "run",
+    "drift_table_legend": "run", "outage_schedule": "run", "run_scenario": "run", "run_summary_table": "run",
+    "simulate_scenario": "run", "simulated_inputs": "run",
     "RunError": "sources",
 }
 

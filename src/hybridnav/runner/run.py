@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridnav.evaluation import metrics_dict
+from hybridnav.evaluation import BEFORE_UPDATE_LEGEND, BEFORE_UPDATE_MARK, metrics_dict
 from hybridnav.core._jit import mark_warm
 from hybridnav.core.stream import FX_SIZE, FX_T, FX_USE, IM_T, USE_INIT
 from hybridnav.fusion.pipeline import Pipeline, PipelineError
@@ -772,7 +772,9 @@ def drift_table(result):
 
     One row per solution and dead-reckoning window: the solution, the window (index, start and
     length in seconds from the run start), then at each checkpoint ``along / cross / horizontal``
-    error [m] (``-`` when skipped: see ``metrics.json`` ``skipped_checkpoints``).  No rows
+    error [m] (``-`` when skipped: see ``metrics.json`` ``skipped_checkpoints``), followed by
+    :data:`~hybridnav.evaluation.BEFORE_UPDATE_MARK` when the checkpoint was measured before the
+    update (``before_update``; :func:`drift_table_legend` says what that means).  No rows
     without a reference or without windows; the whole-run figures are :func:`run_summary_table`'s.
     """
     scenario = result.scenario
@@ -788,10 +790,19 @@ def drift_table(result):
             cells = []
             for c in checkpoints:
                 rec = found.get((name, k, float(c)))
-                cells.append("-" if rec is None else "%+.2f / %+.2f / %.2f"
-                             % (rec["along_track_m"], rec["cross_track_m"], rec["horizontal_m"]))
+                cells.append("-" if rec is None else "%+.2f / %+.2f / %.2f%s"
+                             % (rec["along_track_m"], rec["cross_track_m"], rec["horizontal_m"],
+                                BEFORE_UPDATE_MARK if rec.get("before_update") else ""))
             rows.append([name, label] + cells)
     return header, rows
+
+
+def drift_table_legend(result):
+    """The lines to print under :func:`drift_table`: the meaning of its before-update marker when a
+    checkpoint carries it (``metrics.json`` ``before_update``), else none (list of str)."""
+    if result.metrics is None or not any(c.get("before_update") for c in result.metrics["checkpoints"]):
+        return []
+    return [BEFORE_UPDATE_LEGEND]
 
 
 def run_summary_table(result):
