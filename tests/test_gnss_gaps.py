@@ -1,6 +1,7 @@
 """GNSS gaps in the data are dead-reckoning windows (issue 11): a span of no-fix sentences in an
 NMEA log (a tunnel) is a window in run.json, the drift table and metrics.json, like a scheduled
-outage; a GNSS reference is called what it is."""
+outage; a GNSS reference is called what it is; a checkpoint at a window's end, measured before the
+update at the first fix after it, is marked in the printed and the report's drift tables."""
 
 import json
 import re
@@ -230,13 +231,11 @@ def test_the_drift_at_a_windows_end_is_marked_in_the_terminal_and_the_report(tun
     # the terminal: the cell of each checkpoint, marked exactly where it is at the end; the legend once
     rows, after = _terminal_drift(stdout)
     assert len(rows) == 4
-    found = {}
     for c in metrics["checkpoints"]:
+        key = (c["imu"], c["outage_index"], c["t_into_outage_s"])
         row = next(r for r in rows if r[0] == c["imu"] and r[1].startswith("#%d " % c["outage_index"]))
-        found[(c["imu"], c["outage_index"], c["t_into_outage_s"])] = row[2 + [4.0, 8.0, 12.0, 16.0].index(c["t_into_outage_s"])]
-    for key, cell in found.items():
-        value = "%+.2f / %+.2f / %.2f" % next((c["along_track_m"], c["cross_track_m"], c["horizontal_m"])
-                                              for c in metrics["checkpoints"] if (c["imu"], c["outage_index"], c["t_into_outage_s"]) == key)
+        cell = row[2 + [4.0, 8.0, 12.0, 16.0].index(c["t_into_outage_s"])]
+        value = "%+.2f / %+.2f / %.2f" % (c["along_track_m"], c["cross_track_m"], c["horizontal_m"])
         assert cell == value + ("*" if key in at_end else ""), key
     assert sum(cell.count("*") for row in rows for cell in row) == len(at_end) == 4
     assert after == [LEGEND] and stdout.count(LEGEND) == 1
