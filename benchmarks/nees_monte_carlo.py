@@ -8,9 +8,20 @@ solution file) is averaged over the runs; for consistent sigmas ``M`` times that
 chi-square with ``2 M`` degrees of freedom, so the two-sided 95 % band of the average is
 ``chi2_quantile([0.025, 0.975], 2M) / M`` (``core.ekf.chi2_quantile_int``, fine to 100 dof).  Printed: the average over epochs and runs, the share of
 epochs whose run-average lies inside the band (95 % expected), below and above it, with GNSS
-and inside the outage, for the forward filter and the RTS smoother.
+and inside the outage, for the forward filter and the RTS smoother.  With ``--breakdown`` also
+the run-average by phase (alignment, GNSS on straight or turning, the outage's first 10 s and the
+rest, the 10 s after it) and by component (north, east, down position; horizontal and down
+velocity from the filter's velocity sigmas; roll, pitch, yaw from its Euler-angle sigmas, the
+forward filter only), each against the band of its own degrees of freedom.
 
-Usage: ``.venv/bin/python benchmarks/nees_monte_carlo.py [--runs N] [--scale-factors] [--set KEY=VALUE ...]``
+The filter's noise is the simulator's: the IMU's from the preset (``ImuNoise.from_error_model``),
+the GNSS position sigma from the HDOP written in GGA (0.375, written "0.38": 1.52 m against the
+1.5 m drawn), the down sigma (3 m) and the velocity sigma (0.1 m/s) written in the scenario.
+What the filter cannot model are the preset's scale factors (1 %; the 21-state filter,
+``--scale-factors``, estimates them) and its misalignments (0.01 rad per cross-axis term, gyro and
+accelerometer; no state in either filter).
+
+Usage: ``.venv/bin/python benchmarks/nees_monte_carlo.py [--runs N] [--scale-factors] [--breakdown] [--set KEY=VALUE ...]``
 (``--set``: ``hybridnav run --set`` overrides of the scenario below, e.g.
 ``imu.filter.ins15.bias_tau_s=1e6``)
 """
@@ -24,7 +35,9 @@ import numpy as np
 from hybridnav.core.ekf import chi2_quantile_int
 from hybridnav.evaluation import errors_from_columns
 from hybridnav.io.csv_formats import read_reference_csv, read_solution_csv
+from hybridnav.core.stream import ROW_ATT, ROW_SIG, ROW_SIG_ATT, ROW_SIG_VEL, ROW_T, ROW_VEL
 from hybridnav.runner import load_scenario_for_run, run_scenario
+from hybridnav.runner.sinks import RecordSink
 
 SCENARIO = """
 [run]
@@ -59,6 +72,9 @@ rate_hz = 100.0
   scale_factors = {scale_factors}
   static_gyro_mean_max_radps = 0.1
   static_acc_tol_mps2 = 0.6
+  # the receiver's velocity noise ([gnss] sigma_velocity_mps): NMEA carries no velocity sigma, so
+  # without this the filter would take its 0.2 m/s default, twice what the simulator draws
+  vel_sigma_default_mps = 0.1
 
 [gnss]
 source = "sim"
@@ -66,6 +82,7 @@ rate_hz = 1.0
 latency_s = 0.0
 noise_h_m = 1.5
 noise_v_m = 3.0
+sigma_velocity_mps = 0.1
 hdop = 0.375
 
 [[outage]]
@@ -78,16 +95,21 @@ reference = "sim"
 """
 
 
-def one_run(seed, work, scale_factors=False, overrides=()):
-    """Per solution: (reference epoch times, horizontal NEES at them, in-outage flags)."""
+def one_run(seed, work, scale_factors=False, overrides=(), breakdown=False):
+    """Per solution: (reference epoch times, horizontal NEES at them, in-outage flags); with
+    ``breakdown`` also the squared normalised errors of each component and the phase of each epoch
+    (:func:`component_errors`, :func:`phases`)."""
     path = work / "mc.toml"
     path.write_text(SCENARIO.format(seed=seed, scale_factors="true" if scale_factors else "false"))
     scenario, text = load_scenario_for_run(path, overrides=overrides)
-    result = run_scenario(scenario, work / "run", scenario_text=text, overrides=overrides, overwrite=True)
+    record = RecordSink()
+    result = run_scenario(scenario, work / "run", scenario_text=text, overrides=overrides, overwrite=True,
+                          sinks=[record] if breakdown else ())
     ref = dict(read_reference_csv(result.out_dir / "reference.csv").columns)
     # the reference at 1 Hz (every 100th truth sample): the GNSS epochs' rate
     keep = np.arange(0, len(ref["t_s"]), 100)
     ref = {k: v[keep] for k, v in ref.items()}
+    t_head = result.stats["ins15"]["imu"]["heading_init_t_s"]
     out = {}
     for name, sol in result.solutions.items():
         err = errors_from_columns(dict(read_solution_csv(sol.path).columns), ref)
@@ -95,10 +117,84 @@ def one_run(seed, work, scale_factors=False, overrides=()):
         inside = np.zeros(len(q), dtype=bool)
         for a, b, _ in result.windows:
             inside |= (err["t_s"] >= a) & (err["t_s"] < b)
-        t_head = result.stats["ins15"]["imu"]["heading_init_t_s"]
         ok = err["valid"] & np.isfinite(q) & (err["t_s"] >= t_head + 10.0)
         out[name] = (err["t_s"] - result.t0_s, np.where(ok, q, np.nan), inside)
+        if breakdown:
+            z2 = component_errors(err, record.rows(name), ref)
+            out[name] += (z2, phases(ref, result.windows, t_head))
     return out
+
+
+#: Components of :func:`component_errors`, each with its degrees of freedom.
+COMPONENTS = {"pos NE": 2, "pos N": 1, "pos E": 1, "pos D": 1, "vel NE": 2, "vel D": 1,
+              "roll": 1, "pitch": 1, "yaw": 1}
+
+
+def component_errors(err, rows, ref):
+    """Squared normalised errors ``(e / sigma)^2`` at the reference epochs (NaN where unknown), by
+    :data:`COMPONENTS` (the NE entries the sum of their two): position from the evaluation's
+    ``err``, velocity and attitude from the filter's rows at the epochs' samples (the 1 Hz
+    reference epochs fall on 100 Hz IMU samples) with their ``ROW_SIG_VEL`` / ``ROW_SIG_ATT``."""
+    z2 = {"pos N": (err["north_m"] / err["sigma_north_m"]) ** 2, "pos E": (err["east_m"] / err["sigma_east_m"]) ** 2,
+          "pos D": (err["down_m"] / err["sigma_down_m"]) ** 2}
+    i = np.searchsorted(rows[:, ROW_T], ref["t_s"])
+    i = np.clip(i, 0, len(rows) - 1)
+    at = np.abs(rows[i, ROW_T] - ref["t_s"]) < 1e-4
+    vel_ref = np.column_stack([ref["vel_north_mps"], ref["vel_east_mps"], ref["vel_down_mps"]])
+    dv = (rows[i, ROW_VEL:ROW_VEL + 3] - vel_ref) / rows[i, ROW_SIG_VEL:ROW_SIG_VEL + 3]
+    att_ref = np.radians(np.column_stack([ref["roll_deg"], ref["pitch_deg"], ref["yaw_deg"]]))
+    datt = (rows[i, ROW_ATT:ROW_ATT + 3] - att_ref + np.pi) % (2.0 * np.pi) - np.pi
+    datt /= rows[i, ROW_SIG_ATT:ROW_SIG_ATT + 3]
+    for k, name in enumerate(("vel N", "vel E", "vel D")):
+        z2[name] = np.where(at, dv[:, k] ** 2, np.nan)
+    for k, name in enumerate(("roll", "pitch", "yaw")):
+        z2[name] = np.where(at, datt[:, k] ** 2, np.nan)
+    z2["pos NE"] = z2["pos N"] + z2["pos E"]
+    z2["vel NE"] = z2.pop("vel N") + z2.pop("vel E")
+    return {name: np.where(err["valid"], z2[name], np.nan) for name in COMPONENTS}
+
+
+#: Phases of :func:`phases`, in the order printed.
+PHASES = ("alignment (first 10 s after the heading)", "stationary, GNSS", "moving straight, GNSS",
+          "turning, GNSS", "outage: first 10 s", "outage: 10-30 s", "first 10 s after the outage")
+
+
+def phases(ref, windows, t_head_s):
+    """The phase (index into :data:`PHASES`) of each reference epoch, from the truth's speed and
+    yaw rate and the dead-reckoning windows (POSIX; ``ref["t_s"]`` likewise)."""
+    t = ref["t_s"]
+    speed = np.hypot(ref["vel_north_mps"], ref["vel_east_mps"])
+    yaw_rate = np.abs(np.gradient(np.unwrap(np.radians(ref["yaw_deg"])), t))
+    phase = np.where(speed < 0.1, 1, np.where(yaw_rate > np.radians(2.0), 3, 2))
+    for a, b, _ in windows:
+        phase = np.where((t >= a) & (t < a + 10.0), 4, phase)
+        phase = np.where((t >= a + 10.0) & (t < b), 5, phase)
+        phase = np.where((t >= b) & (t < b + 10.0), 6, phase)
+    return np.where(t < t_head_s + 10.0, 0, phase)
+
+
+def print_breakdown(name, runs, n_runs):
+    """The run-average of each component's squared normalised error by phase: its mean over the
+    phase's epochs and (in brackets) the share of them inside the 95 % band of that component's
+    degrees of freedom."""
+    n = min(len(r[0]) for r in runs)
+    phase = runs[0][4][:n]
+    bands = {k: tuple(chi2_quantile_int(p, k * n_runs) / n_runs for p in (0.025, 0.975)) for k in (1, 2)}
+    print("%s: run-average NEES by phase, mean over the phase's epochs [share inside the 95 %% band]" % name)
+    print("| phase | epochs | " + " | ".join("%s (%d dof)" % kv for kv in COMPONENTS.items()) + " |")
+    print("|---|---|" + "---|" * len(COMPONENTS))
+    for p, label in enumerate(PHASES):
+        sel = phase == p
+        cells = []
+        for comp, dof in COMPONENTS.items():
+            avg = np.mean([r[3][comp][:n][sel] for r in runs], axis=0)
+            good = np.isfinite(avg)
+            if not good.any():
+                cells.append("-")
+                continue
+            lo, hi = bands[dof]
+            cells.append("%.2f [%.0f %%]" % (avg[good].mean(), 100 * np.mean((avg[good] >= lo) & (avg[good] <= hi))))
+        print("| %s | %d | %s |" % (label, sel.sum(), " | ".join(cells)))
 
 
 def main(argv=None):
@@ -106,18 +202,20 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=50)
     ap.add_argument("--scale-factors", action="store_true", help="the 21-state filter (scale-factor states)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override (repeatable)")
+    ap.add_argument("--breakdown", action="store_true",
+                    help="also the NEES by phase and component (position, velocity, attitude)")
     args = ap.parse_args(argv)
     per = {}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.runs):
-            for name, (t, q, inside) in one_run(500 + r, Path(tmp), args.scale_factors, args.set).items():
-                per.setdefault(name, []).append((t, q, inside))
+            for name, run in one_run(500 + r, Path(tmp), args.scale_factors, args.set, args.breakdown).items():
+                per.setdefault(name, []).append(run)
     lo, hi = (chi2_quantile_int(p, 2 * args.runs) / args.runs for p in (0.025, 0.975))
     print("%d runs; 95 %% band of the run-average NEES: %.2f .. %.2f (2 dof)" % (args.runs, lo, hi))
     print("| solution | epochs | mean NEES | inside the band | below | above | mean NEES with GNSS | in the outage |")
     print("|---|---|---|---|---|---|---|---|")
     for name, runs in per.items():
-        n = min(len(t) for t, _, _ in runs)
+        n = min(len(r[0]) for r in runs)
         q = np.array([r[1][:n] for r in runs])
         inside = runs[0][2][:n]
         good = np.all(np.isfinite(q), axis=0)
@@ -129,6 +227,9 @@ def main(argv=None):
         print("    %s: per-run mean NEES median %.2f, runs above 10: %d of %d, largest %.1f (seed %d)" % (
             name, np.median(per_run), int(np.sum(per_run > 10.0)), len(per_run), per_run.max(),
             500 + int(np.argmax(per_run))))
+    if args.breakdown:
+        for name, runs in per.items():
+            print_breakdown(name, runs, args.runs)
 
 
 if __name__ == "__main__":
