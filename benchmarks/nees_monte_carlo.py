@@ -9,7 +9,8 @@ chi-square with ``2 M`` degrees of freedom, so the two-sided 95 % band of the av
 ``chi2_quantile([0.025, 0.975], 2M) / M`` (``core.ekf.chi2_quantile_int``, fine to 100 dof).  Printed: the average over epochs and runs, the share of
 epochs whose run-average lies inside the band (95 % expected), below and above it, with GNSS
 and inside the outage, for the forward filter and the RTS smoother.  With ``--breakdown`` also
-the run-average by phase (alignment, GNSS on straight or turning, the outage's first 10 s and the
+the run-average by phase (the stationary start, the first 10 s after the heading, GNSS on,
+stationary, straight or turning, the outage's first 10 s and the
 rest, the 10 s after it) and by component (north, east, down position; horizontal and down
 velocity from the filter's velocity sigmas; roll, pitch, yaw from its Euler-angle sigmas, the
 forward filter only), each against the band of its own degrees of freedom.
@@ -35,7 +36,7 @@ import numpy as np
 from hybridnav.core.ekf import chi2_quantile_int
 from hybridnav.evaluation import errors_from_columns
 from hybridnav.io.csv_formats import read_reference_csv, read_solution_csv
-from hybridnav.core.stream import ROW_ATT, ROW_SIG, ROW_SIG_ATT, ROW_SIG_VEL, ROW_T, ROW_VEL
+from hybridnav.core.stream import ROW_ATT, ROW_SIG_ATT, ROW_SIG_VEL, ROW_T, ROW_VEL
 from hybridnav.runner import load_scenario_for_run, run_scenario
 from hybridnav.runner.sinks import RecordSink
 
@@ -155,22 +156,25 @@ def component_errors(err, rows, ref):
 
 
 #: Phases of :func:`phases`, in the order printed.
-PHASES = ("alignment (first 10 s after the heading)", "stationary, GNSS", "moving straight, GNSS",
-          "turning, GNSS", "outage: first 10 s", "outage: 10-30 s", "first 10 s after the outage")
+PHASES = ("stationary start, before the heading", "first 10 s after the heading", "stationary, GNSS",
+          "moving straight, GNSS", "turning, GNSS", "outage: first 10 s", "outage: 10-30 s",
+          "first 10 s after the outage")
 
 
 def phases(ref, windows, t_head_s):
     """The phase (index into :data:`PHASES`) of each reference epoch, from the truth's speed and
-    yaw rate and the dead-reckoning windows (POSIX; ``ref["t_s"]`` likewise)."""
+    yaw rate (turning: above 2 deg/s), the time the heading was set and the dead-reckoning
+    windows (POSIX; ``ref["t_s"]`` likewise)."""
     t = ref["t_s"]
     speed = np.hypot(ref["vel_north_mps"], ref["vel_east_mps"])
     yaw_rate = np.abs(np.gradient(np.unwrap(np.radians(ref["yaw_deg"])), t))
-    phase = np.where(speed < 0.1, 1, np.where(yaw_rate > np.radians(2.0), 3, 2))
+    phase = np.where(speed < 0.1, 2, np.where(yaw_rate > np.radians(2.0), 4, 3))
     for a, b, _ in windows:
-        phase = np.where((t >= a) & (t < a + 10.0), 4, phase)
-        phase = np.where((t >= a + 10.0) & (t < b), 5, phase)
-        phase = np.where((t >= b) & (t < b + 10.0), 6, phase)
-    return np.where(t < t_head_s + 10.0, 0, phase)
+        phase = np.where((t >= a) & (t < a + 10.0), 5, phase)
+        phase = np.where((t >= a + 10.0) & (t < b), 6, phase)
+        phase = np.where((t >= b) & (t < b + 10.0), 7, phase)
+    phase = np.where(t < t_head_s + 10.0, 1, phase)
+    return np.where(t < t_head_s, 0, phase)
 
 
 def print_breakdown(name, runs, n_runs):
@@ -178,8 +182,8 @@ def print_breakdown(name, runs, n_runs):
     phase's epochs and (in brackets) the share of them inside the 95 % band of that component's
     degrees of freedom."""
     n = min(len(r[0]) for r in runs)
-    phase = runs[0][4][:n]
-    bands = {k: tuple(chi2_quantile_int(p, k * n_runs) / n_runs for p in (0.025, 0.975)) for k in (1, 2)}
+    phase = runs[0][4][:n]  # the first run's phases (the heading's time differs by a second or so between runs)
+    bands = {k: nees_band(n_runs, k) for k in (1, 2)}
     print("%s: run-average NEES by phase, mean over the phase's epochs [share inside the 95 %% band]" % name)
     print("| phase | epochs | " + " | ".join("%s (%d dof)" % kv for kv in COMPONENTS.items()) + " |")
     print("|---|---|" + "---|" * len(COMPONENTS))
@@ -197,6 +201,39 @@ def print_breakdown(name, runs, n_runs):
         print("| %s | %d | %s |" % (label, sel.sum(), " | ".join(cells)))
 
 
+def monte_carlo(n_runs, scale_factors=False, overrides=(), breakdown=False, first_seed=500):
+    """:func:`one_run` for seeds ``first_seed`` .. ``first_seed + n_runs - 1``: per solution, the list of its runs."""
+    per = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(n_runs):
+            for name, run in one_run(first_seed + r, Path(tmp), scale_factors, overrides, breakdown).items():
+                per.setdefault(name, []).append(run)
+    return per
+
+
+def nees_band(n_runs, dof=2):
+    """The two-sided 95 % band of the average over ``n_runs`` runs of a consistent ``dof``-dof NEES."""
+    return tuple(chi2_quantile_int(p, dof * n_runs) / n_runs for p in (0.025, 0.975))
+
+
+def band_summary(runs):
+    """One solution's runs (:func:`one_run` items) against :func:`nees_band`: a dict of ``epochs``
+    (those finite in every run), ``mean`` (over epochs and runs), ``inside``, ``below``, ``above``
+    (shares of the epochs whose run-average lies inside the band, below and above it), ``with_gnss``
+    and ``outage`` (mean NEES outside and inside the dead-reckoning windows) and ``per_run`` (each
+    run's mean over the epochs)."""
+    lo, hi = nees_band(len(runs))
+    n = min(len(r[0]) for r in runs)
+    q = np.array([r[1][:n] for r in runs])
+    in_outage = runs[0][2][:n]
+    good = np.all(np.isfinite(q), axis=0)
+    avg = q[:, good].mean(axis=0)
+    return {"epochs": int(good.sum()), "mean": float(avg.mean()), "inside": float(np.mean((avg >= lo) & (avg <= hi))),
+            "below": float(np.mean(avg < lo)), "above": float(np.mean(avg > hi)),
+            "with_gnss": float(avg[~in_outage[good]].mean()), "outage": float(avg[in_outage[good]].mean()),
+            "per_run": q[:, good].mean(axis=1)}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=50)
@@ -205,25 +242,16 @@ def main(argv=None):
     ap.add_argument("--breakdown", action="store_true",
                     help="also the NEES by phase and component (position, velocity, attitude)")
     args = ap.parse_args(argv)
-    per = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for r in range(args.runs):
-            for name, run in one_run(500 + r, Path(tmp), args.scale_factors, args.set, args.breakdown).items():
-                per.setdefault(name, []).append(run)
-    lo, hi = (chi2_quantile_int(p, 2 * args.runs) / args.runs for p in (0.025, 0.975))
-    print("%d runs; 95 %% band of the run-average NEES: %.2f .. %.2f (2 dof)" % (args.runs, lo, hi))
+    per = monte_carlo(args.runs, args.scale_factors, args.set, args.breakdown)
+    print("%d runs; 95 %% band of the run-average NEES: %.2f .. %.2f (2 dof)" % ((args.runs,) + nees_band(args.runs)))
     print("| solution | epochs | mean NEES | inside the band | below | above | mean NEES with GNSS | in the outage |")
     print("|---|---|---|---|---|---|---|---|")
     for name, runs in per.items():
-        n = min(len(r[0]) for r in runs)
-        q = np.array([r[1][:n] for r in runs])
-        inside = runs[0][2][:n]
-        good = np.all(np.isfinite(q), axis=0)
-        avg = q[:, good].mean(axis=0)
+        b = band_summary(runs)
         print("| %s | %d | %.2f | %.1f %% | %.1f %% | %.1f %% | %.2f | %.2f |" % (
-            name, good.sum(), avg.mean(), 100 * np.mean((avg >= lo) & (avg <= hi)), 100 * np.mean(avg < lo),
-            100 * np.mean(avg > hi), avg[~inside[good]].mean(), avg[inside[good]].mean()))
-        per_run = q[:, good].mean(axis=1)
+            name, b["epochs"], b["mean"], 100 * b["inside"], 100 * b["below"], 100 * b["above"], b["with_gnss"],
+            b["outage"]))
+        per_run = b["per_run"]
         print("    %s: per-run mean NEES median %.2f, runs above 10: %d of %d, largest %.1f (seed %d)" % (
             name, np.median(per_run), int(np.sum(per_run > 10.0)), len(per_run), per_run.max(),
             500 + int(np.argmax(per_run))))

@@ -1,0 +1,37 @@
+"""The strapdown filter's covariance over the seeded Monte Carlo of ``benchmarks/nees_monte_carlo.py``.
+
+50 simulated drives (seeds 500-549, the ``consumer`` preset, 1 Hz GNSS, a 30 s outage; every
+sensor error and the GNSS noise drawn anew per seed), the 21-state filter (scale factors
+estimated) with the receiver's velocity sigma: the run-average horizontal NEES of each epoch
+against the 95 % chi-square band of a 50-run average of 2 dof (docs/results.md, "Seeded Monte
+Carlo NEES", the subsection "Where the out-of-band epochs are").  The figures asserted are those
+measured there (forward 90.7 % of the epochs inside, smoothed 99.5 %); the rest is the preset's
+misalignment, which no state models.
+"""
+
+import sys
+
+import pytest
+
+from conftest import REPO_ROOT
+
+sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
+from nees_monte_carlo import band_summary, monte_carlo, nees_band  # noqa: E402
+
+
+@pytest.mark.slow
+def test_ins15_21_states_nees_inside_its_band_over_50_seeded_runs():
+    per = monte_carlo(50, scale_factors=True)
+    lo, hi = nees_band(50)
+    forward = band_summary(per["imu-ins15"])
+    smoothed = band_summary(per["imu-ins15_smoothed"])
+    print("forward", {k: v for k, v in forward.items() if k != "per_run"})
+    print("smoothed", {k: v for k, v in smoothed.items() if k != "per_run"})
+    for b in (forward, smoothed):
+        assert b["epochs"] >= 180
+        assert lo <= b["mean"] <= hi
+        assert lo <= b["with_gnss"] <= hi and lo <= b["outage"] <= hi
+    assert forward["inside"] >= 0.90
+    assert smoothed["inside"] >= 0.99
+    # the forward filter's misses are over-confidence (the unmodelled misalignment), not pessimism
+    assert forward["below"] <= 0.02
