@@ -118,7 +118,7 @@ def test_thesis_route_writes_the_four_solutions_and_prints_the_table(thesis_run)
     for cp in metrics["checkpoints"]:
         cell = "%+.2f / %+.2f / %.2f" % (cp["along_track_m"], cp["cross_track_m"], cp["horizontal_m"])
         assert cell in result.stdout
-    assert "#0 updates off at 122.0 s for 86.5 s" in result.stdout
+    assert "updates off 1 at 122.0 s for 86.5 s" in result.stdout
 
 
 def test_thesis_route_errors_are_small_with_updates_and_grow_in_dead_reckoning(thesis_run):

@@ -51,7 +51,7 @@ def test_the_60s_drift_table_is_whole_in_a_pipe(drive_60s):
     header, *rows = table_rows(drift)
     assert header == ["solution", "dead reckoning"] + ["+%g s along/cross/horiz [m]" % c
                                                        for c in (5, 10, 15, 30, 45, 60)]
-    assert [r[1] for r in rows] == ["#0 outage at 36.8 s for 60.0 s", "#1 outage at 216.8 s for 60.0 s", "#2 outage at 396.8 s for 60.0 s"]
+    assert [r[1] for r in rows] == ["outage 1 at 36.8 s for 60.0 s", "outage 2 at 216.8 s for 60.0 s", "outage 3 at 396.8 s for 60.0 s"]
     assert {r[0] for r in rows} == {"imu-ins15"}
     for cp in metrics["checkpoints"]:
         row = rows[cp["outage_index"]]
@@ -89,7 +89,7 @@ def test_a_narrow_terminal_wraps_cells_instead_of_cutting_them(tmp_path):
     lines = out.splitlines()
     first = next(i for i, line in enumerate(lines) if line.startswith("│ mti-faithful"))
     window = [BOX.split(line)[2].strip() for line in lines[first:first + 3]]  # the cell, folded
-    assert " ".join(part for part in window if part) == "#0 outage at 30.0 s for 12.0 s"
+    assert " ".join(part for part in window if part) == "outage 1 at 30.0 s for 12.0 s"
 
 
 # ------------------------------------------------------------------------------ progress totals

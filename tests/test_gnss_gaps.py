@@ -233,7 +233,7 @@ def test_the_drift_at_a_windows_end_is_marked_in_the_terminal_and_the_report(tun
     assert len(rows) == 4
     for c in metrics["checkpoints"]:
         key = (c["imu"], c["outage_index"], c["t_into_outage_s"])
-        row = next(r for r in rows if r[0] == c["imu"] and r[1].startswith("#%d " % c["outage_index"]))
+        row = next(r for r in rows if r[0] == c["imu"] and re.match(r"[a-z ]+ %d at " % (c["outage_index"] + 1), r[1]))
         cell = row[2 + [4.0, 8.0, 12.0, 16.0].index(c["t_into_outage_s"])]
         value = "%+.2f / %+.2f / %.2f" % (c["along_track_m"], c["cross_track_m"], c["horizontal_m"])
         assert cell == value + ("*" if key in at_end else ""), key

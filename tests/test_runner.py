@@ -173,7 +173,7 @@ def test_drift_table_rows_match_metrics(short_run):
     cp = [c for c in result.metrics["checkpoints"] if c["imu"] == "mti-corrected" and c["t_into_outage_s"] == 8.0][0]
     row = rows[1]
     assert row[3] == "%+.2f / %+.2f / %.2f" % (cp["along_track_m"], cp["cross_track_m"], cp["horizontal_m"])
-    assert row[1] == "#0 outage at 30.0 s for 12.0 s"
+    assert row[1] == "outage 1 at 30.0 s for 12.0 s"
 
 
 # ------------------------------------------------------------------------------ logs = simulation

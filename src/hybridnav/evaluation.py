@@ -439,6 +439,15 @@ BEFORE_UPDATE_LEGEND = ("%s measured on the solution just before the update at t
                         "carried over one IMU period" % BEFORE_UPDATE_MARK)
 
 
+def numbered_window_label(windows, index):
+    """A dead-reckoning window as the terminal, the report and its figures name it: its kind and its
+    1-based number, ``"gnss gap 2"``, ``"outage 1"`` (``windows``: ``(start, end, kind)`` triples;
+    ``"outage"`` for an index outside them)."""
+    windows = windows or ()
+    kind = windows[index][2] if 0 <= index < len(windows) else "outage"
+    return "%s %d" % (kind, index + 1)
+
+
 def checkpoint_errors(errors, name, outages, checkpoints_s, tolerance_s):
     """Errors at each outage's checkpoints (``t_into_outage_s`` after its start).
 

@@ -23,7 +23,7 @@ from matplotlib.figure import Figure
 
 from hybridnav.core.constants import rad_to_deg
 from hybridnav.core.rotation import EULER_CODES, euler_series_to_ned
-from hybridnav.evaluation import BEFORE_UPDATE_LEGEND, BEFORE_UPDATE_MARK, ned_offsets
+from hybridnav.evaluation import BEFORE_UPDATE_LEGEND, BEFORE_UPDATE_MARK, ned_offsets, numbered_window_label
 from hybridnav.report.run_data import OUTAGE_COLOR, WINDOW_COLORS, gnss_delay_s
 from hybridnav.sim.imu_errors import get_model
 
@@ -380,10 +380,8 @@ def checkpoint_rows(run):
 
 
 def checkpoint_window_label(run, outage_index):
-    """A checkpoint's window as the report's windows table numbers and names it: ``"gap 2"``, ``"outage 1"``."""
-    windows = run.windows or ()
-    kind = windows[outage_index][2] if 0 <= outage_index < len(windows) else "outage"
-    return "%s %d" % (kind, outage_index + 1)
+    """A checkpoint's window as the report's windows table numbers and names it (:func:`~hybridnav.evaluation.numbered_window_label`)."""
+    return numbered_window_label(run.windows, outage_index)
 
 
 def drift_bars(run):

@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridnav.evaluation import BEFORE_UPDATE_LEGEND, BEFORE_UPDATE_MARK, metrics_dict
+from hybridnav.evaluation import BEFORE_UPDATE_LEGEND, BEFORE_UPDATE_MARK, metrics_dict, numbered_window_label
 from hybridnav.core._jit import mark_warm
 from hybridnav.core.stream import FX_SIZE, FX_T, FX_USE, IM_T, USE_INIT
 from hybridnav.fusion.pipeline import Pipeline, PipelineError
@@ -771,7 +771,8 @@ def drift_table(result):
     """The dead-reckoning drift table as plain strings: ``(header, rows)``.
 
     One row per solution and dead-reckoning window: the solution, the window (index, start and
-    length in seconds from the run start), then at each checkpoint ``along / cross / horizontal``
+    length in seconds from the run start; named as the report names it, ``"gnss gap 1"``:
+    :func:`~hybridnav.evaluation.numbered_window_label`), then at each checkpoint ``along / cross / horizontal``
     error [m] (``-`` when skipped: see ``metrics.json`` ``skipped_checkpoints``), followed by
     :data:`~hybridnav.evaluation.BEFORE_UPDATE_MARK` when the checkpoint was measured before the
     update (``before_update``; :func:`drift_table_legend` says what that means).  No rows
@@ -786,7 +787,7 @@ def drift_table(result):
     found = {(c["imu"], c["outage_index"], c["t_into_outage_s"]): c for c in result.metrics["checkpoints"]}
     for name in result.metrics["summary"]:
         for k, (start, end, kind) in enumerate(result.windows or ()):
-            label = "#%d %s at %.1f s for %.1f s" % (k, kind, start - result.t0_s, end - start)
+            label = "%s at %.1f s for %.1f s" % (numbered_window_label(result.windows, k), start - result.t0_s, end - start)
             cells = []
             for c in checkpoints:
                 rec = found.get((name, k, float(c)))
