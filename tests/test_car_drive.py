@@ -113,6 +113,31 @@ def test_60s_first_outage_keeps_its_heading_after_the_move_off(tmp_path):
     assert len(e) == 3 and np.max(e) < 23.5
 
 
+@pytest.mark.parametrize("tol, bound_m", [(None, 15.0), (0.15, 5.0)])
+def test_a_move_off_inside_an_outage(tmp_path, tol, bound_m):
+    """A 15 s outage from 205 s after the first epoch: the car stands until 209 s and drives off
+    in it (docs/results.md, "The move-off in an outage").  Without the specific-force test the
+    ZUPT holds the filter at rest through the move-off, it tilts to explain the acceleration
+    away, and the error at 15 s is 21.0 m (measured); with the bundled 0.15 m/s^2 and the adaptive
+    ZUPT it is 3.93 m."""
+    overrides = ["outage_schedule.first_start_after_first_epoch_s=205", "outage_schedule.period_s=1000"]
+    text = (SCENARIOS / "car-drive-15s.toml").read_text()
+    assert text.count("\nstatic_acc_change_tol_mps2 = 0.15\n") == 1
+    if tol is None:  # the bundled scenario without the key (a scenario of before it)
+        text = text.replace("\nstatic_acc_change_tol_mps2 = 0.15\n", "\n")
+    path = tmp_path / "drive.toml"
+    path.write_text(text)
+    scenario, text = load_scenario_for_run(path, data_dir=shared_path("gnss_imu", "drive_0708"), overrides=overrides)
+    res = run_scenario(scenario, tmp_path / "run", scenario_text=text, overrides=overrides)
+    e = _end_errors(res, "imu-ins15", 15.0)
+    assert len(e) == 1
+    stats = res.stats["ins15"]["imu"]
+    if tol is None:
+        assert stats["static_acc_breaks"] == 0 and e[0] > bound_m
+    else:
+        assert stats["static_acc_breaks"] >= 1 and e[0] < bound_m
+
+
 def test_time_offset_estimate_is_reported(tmp_path):
     res = _run("car-drive-15s.toml", tmp_path, overrides=["imu.time_offset_s=estimate"])
     est = res.stats["imu_log"]["imu"]["time_offset_estimate"]

@@ -18,7 +18,8 @@ Per IMU sample, in this order:
    mean within ``static_acc_tol`` of gravity, and the standard deviation of ``|omega|`` below
    ``static_gyro_std`` and its mean below ``static_gyro_mean_max`` (and, with
    ``static_yaw_tol`` > 0, the window-mean rate about the vertical within it of the static run's
-   mean: :func:`_vertical_rate_steady`); held after ``hold``
+   mean; with ``static_f_tol`` > 0, the window-mean specific force within it of the run's: the
+   run tests of :func:`_run_steady`); held after ``hold``
    consecutive static samples.  While held, the static run's mean specific force and rate (from
    the window of its first sample on) are kept for the alignment.  With AHRS aiding and its
    gate on (``ahrs_steady_s > 0``), the time of the last sample that was not *steady driving*
@@ -144,7 +145,8 @@ CF_AHRS_STEADY_RATE = 33  # steady: window-mean rate about the vertical below [r
 CF_AHRS_STEADY_ACC = 34  # ... and window-mean horizontal specific force below [m/s^2]
 CF_NHC_LEVER = 35  # 3: IMU -> the point where the NHC holds, body axes [m]
 CF_STATIC_YAW_TOL = 38  # static: window-mean rate about the vertical within this of the run's [rad/s] (0: off)
-CF_SIZE = 39
+CF_STATIC_F_TOL = 39  # static: window-mean specific force within this of the run's [m/s^2] (0: off)
+CF_SIZE = 40
 
 # runtime floats (st)
 ES_T_KEPT = 0  # time of the last kept sample
@@ -158,8 +160,9 @@ ES_RUN_SUM = 7  # 6: static run sums of gyro (3) and specific force (3)
 ES_WIN_SUM = 13  # 6: sums of gyro (3) and specific force (3) over the detector window
 ES_T_DYNAMIC = 19  # the last kept sample that was not steady driving (the AHRS gate)
 ES_GNSS_SPEED = 20  # horizontal speed of the last GNSS velocity applied [m/s] (NaN: none yet)
-ES_RATE_REF = 21  # 3: mean gyro of the static run the vertical-rate test ended (EI_RATE_REF)
-ES_SIZE = 24
+ES_RATE_REF = 21  # 3: mean gyro of the static run a run test ended (EI_RATE_REF)
+ES_F_REF = 24  # 3: ... and its mean specific force
+ES_SIZE = 27
 
 # runtime ints (ist)
 EI_RAW = 0  # rows seen
@@ -191,9 +194,10 @@ EI_NO_ROOM = 25  # smoother history full events
 EI_FAIL = 26  # + status (9): updates that failed for another reason than the gate
 EI_PROPAGATE_FAIL = 35  # + status (9): samples whose propagation failed (not used)
 EI_AHRS_UNSTEADY = 44  # AHRS grid samples not used: not steady for ahrs_steady_s
-EI_RATE_REF = 45  # 1: ES_RATE_REF holds the mean of a run the vertical-rate test ended
+EI_RATE_REF = 45  # 1: ES_RATE_REF and ES_F_REF hold the means of a run a run test ended
 EI_YAW_BREAKS = 46  # static runs the vertical-rate test ended
-EI_SIZE = 47
+EI_ACC_BREAKS = 47  # static runs the specific-force test ended
+EI_SIZE = 48
 
 RING_MAX = 1024
 RING_COLS = 8  # gyro (3), specific force (3), |f|, |omega| of the last `window` kept samples
@@ -240,40 +244,70 @@ def _ring_mean(ring, w, kept, col):
 
 
 @jit
-def _vertical_rate_steady(cfg, st, ist, w):
-    """The detector's vertical-rate test (step 2): the window-mean rate about the vertical (the axis
-    of the window-mean specific force) within ``CF_STATIC_YAW_TOL`` of the static run's mean rate
-    (while held) or of the mean of the run this test ended last (``EI_RATE_REF``).  |omega| is
-    dominated by vibration; a turn starting under it moves the window mean, which the vibration
-    does not, and the bias taken out by the difference is the one the static run has measured.
-    Ending a held run keeps its mean as the reference until the rate is back within the tolerance
+def _run_steady(cfg, st, ist, w):
+    """The detector's run tests (step 2), against the static run's means (while held) or those of
+    the run these tests ended last (``EI_RATE_REF``):
+
+    * **vertical rate** (``CF_STATIC_YAW_TOL`` > 0): the window-mean rate about the vertical (the
+      axis of the window-mean specific force) within the tolerance of the run's mean rate.
+      |omega| is dominated by vibration; a turn starting under it moves the window mean, which
+      the vibration does not, and the bias taken out by the difference is the one the static run
+      has measured;
+    * **specific force** (``CF_STATIC_F_TOL`` > 0): the window-mean specific force within the
+      tolerance of the run's mean (the vector difference).  A gentle move-off in a straight line
+      changes |f| by a = 0.6 m/s^2 only by a^2 / 2g = 0.02 m/s^2, within the |f| tests, and the
+      filter's speed gate never opens while the ZUPT holds its speed at zero; the window mean
+      leans by a, which the idle's vibration does not move.
+
+    Ending a held run keeps its means as the reference until both are back within the tolerances
     or the specific-force tests see motion (a turn in place must not start a run of its own when
-    the |omega| tests flicker); returns False when the test fails."""
+    the |omega| tests flicker); returns False when a test fails."""
     if ist[EI_HELD] == 1:
         rn = float(ist[EI_RUN_N])
         r0 = st[ES_RUN_SUM] / rn
         r1 = st[ES_RUN_SUM + 1] / rn
         r2 = st[ES_RUN_SUM + 2] / rn
+        p0 = st[ES_RUN_SUM + 3] / rn
+        p1 = st[ES_RUN_SUM + 4] / rn
+        p2 = st[ES_RUN_SUM + 5] / rn
     else:
         r0 = st[ES_RATE_REF]
         r1 = st[ES_RATE_REF + 1]
         r2 = st[ES_RATE_REF + 2]
-    fx = st[ES_WIN_SUM + 3]
-    fy = st[ES_WIN_SUM + 4]
-    fz = st[ES_WIN_SUM + 5]
-    f_norm = math.sqrt(fx * fx + fy * fy + fz * fz)
-    # at rest the specific force points up: the vertical rate is the rate along -f / |f|
-    rate_down = -((st[ES_WIN_SUM] / w - r0) * fx + (st[ES_WIN_SUM + 1] / w - r1) * fy
-                  + (st[ES_WIN_SUM + 2] / w - r2) * fz) / f_norm
-    if abs(rate_down) < cfg[CF_STATIC_YAW_TOL]:
+        p0 = st[ES_F_REF]
+        p1 = st[ES_F_REF + 1]
+        p2 = st[ES_F_REF + 2]
+    fx = st[ES_WIN_SUM + 3] / w
+    fy = st[ES_WIN_SUM + 4] / w
+    fz = st[ES_WIN_SUM + 5] / w
+    rate_ok = True
+    if cfg[CF_STATIC_YAW_TOL] > 0.0:
+        f_norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+        # at rest the specific force points up: the vertical rate is the rate along -f / |f|
+        rate_down = -((st[ES_WIN_SUM] / w - r0) * fx + (st[ES_WIN_SUM + 1] / w - r1) * fy
+                      + (st[ES_WIN_SUM + 2] / w - r2) * fz) / f_norm
+        rate_ok = abs(rate_down) < cfg[CF_STATIC_YAW_TOL]
+    f_ok = True
+    if cfg[CF_STATIC_F_TOL] > 0.0:
+        d0 = fx - p0
+        d1 = fy - p1
+        d2 = fz - p2
+        f_ok = d0 * d0 + d1 * d1 + d2 * d2 < cfg[CF_STATIC_F_TOL] * cfg[CF_STATIC_F_TOL]
+    if rate_ok and f_ok:
         ist[EI_RATE_REF] = 0
         return True
     if ist[EI_HELD] == 1:
         st[ES_RATE_REF] = r0
         st[ES_RATE_REF + 1] = r1
         st[ES_RATE_REF + 2] = r2
+        st[ES_F_REF] = p0
+        st[ES_F_REF + 1] = p1
+        st[ES_F_REF + 2] = p2
         ist[EI_RATE_REF] = 1
-        ist[EI_YAW_BREAKS] += 1
+        if not rate_ok:
+            ist[EI_YAW_BREAKS] += 1
+        if not f_ok:
+            ist[EI_ACC_BREAKS] += 1
     return False
 
 
@@ -308,8 +342,9 @@ def _detect(cfg, icfg, st, ist, ring, gx, gy, gz, ax, ay, az):
         if not acc_still:
             # moving: a later standstill is a new one (its bias may have changed since)
             ist[EI_RATE_REF] = 0
-        elif still and cfg[CF_STATIC_YAW_TOL] > 0.0 and (ist[EI_HELD] == 1 or ist[EI_RATE_REF] == 1):
-            still = _vertical_rate_steady(cfg, st, ist, w)
+        elif (still and (cfg[CF_STATIC_YAW_TOL] > 0.0 or cfg[CF_STATIC_F_TOL] > 0.0)
+              and (ist[EI_HELD] == 1 or ist[EI_RATE_REF] == 1)):
+            still = _run_steady(cfg, st, ist, w)
     if still:
         ist[EI_STATIC_RUN] += 1
     else:
@@ -484,6 +519,26 @@ def _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, kind, counter, 
 
 
 @jit
+def _zupt_sigma(cfg, icfg, st, ist):
+    """The ZUPT's sigma [m/s]: ``CF_ZUPT``, and with the specific-force test on (``CF_STATIC_F_TOL`` > 0)
+    widened by the velocity that the window mean's departure from the static run's mean would
+    build over half the window, ``|df| w / (2 rate)``, in quadrature (an adaptive ZUPT: at rest the
+    departure is the vibration's, 0.004-0.013 m/s^2 on the car drive, and a 0.02 m/s sigma
+    becomes 0.0201-0.0210 m/s; a move-off leans the window mean by its acceleration before the test ends the run,
+    and a ZUPT as tight as at rest would tilt the attitude to explain that acceleration away)."""
+    sigma = cfg[CF_ZUPT]
+    if cfg[CF_STATIC_F_TOL] <= 0.0 or ist[EI_HELD] != 1:
+        return sigma
+    w = float(icfg[IC_WINDOW])
+    rn = float(ist[EI_RUN_N])
+    d0 = st[ES_WIN_SUM + 3] / w - st[ES_RUN_SUM + 3] / rn
+    d1 = st[ES_WIN_SUM + 4] / w - st[ES_RUN_SUM + 4] / rn
+    d2 = st[ES_WIN_SUM + 5] / w - st[ES_RUN_SUM + 5] / rn
+    dv = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) * w / (2.0 * cfg[CF_RATE_HZ])
+    return math.sqrt(sigma * sigma + dv * dv)
+
+
+@jit
 def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, gate, rq, c_vb, hist, t, held,
                       speed_mps):
     """The constraint of a grid sample (module docstring, step 4)."""
@@ -511,7 +566,7 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
                 # alone runs away before the first heading (its velocity is reset again then)
                 f.zero_velocity_unaligned(fcfg, fs, nom, P, n, phi, scr[0], cfg[CF_ZUPT], hist)
         if icfg[IC_ZUPT] == 1:
-            m = meas.zero_velocity(nom, n, cfg[CF_ZUPT], z, H, R)
+            m = meas.zero_velocity(nom, n, _zupt_sigma(cfg, icfg, st, ist), z, H, R)
             _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ZUPT, EI_ZUPT, hist, t)
         if icfg[IC_ZARU] == 1 and aligned:
             g0, g1, g2 = _ring_mean(ring, icfg[IC_WINDOW], ist[EI_KEPT], 0)

@@ -660,6 +660,7 @@ class Ins15Runner(Runner):
             "ahrs_unsteady_skipped": int(i[ei.EI_AHRS_UNSTEADY]),
             "constraint_rejections": int(i[ei.EI_CONSTRAINT_REJECTIONS]),
             "static_alignments": int(i[ei.EI_STATIC_ALIGNMENTS]), "static_yaw_breaks": int(i[ei.EI_YAW_BREAKS]),
+            "static_acc_breaks": int(i[ei.EI_ACC_BREAKS]),
             "smoother_epochs": sum(seg["smoother_epochs"] for seg in segments),
             "init_t_s": first("init_t_s"), "reanchors": sum(seg["reanchors"] for seg in segments),
             "rejected_by_reason": self._failures(i, ei.EI_FAIL),
@@ -707,6 +708,7 @@ def ins15_runtime_settings(config, euler_convention, rate_hz):
     cfg[ei.CF_STATIC_GYRO_MEAN_MAX] = c.static_gyro_mean_max_radps
     cfg[ei.CF_STATIC_MAX_SPEED] = c.static_max_speed_mps
     cfg[ei.CF_STATIC_YAW_TOL] = 0.0 if c.static_yaw_rate_tol_radps is None else c.static_yaw_rate_tol_radps
+    cfg[ei.CF_STATIC_F_TOL] = 0.0 if c.static_acc_change_tol_mps2 is None else c.static_acc_change_tol_mps2
     cfg[ei.CF_NHC_LATERAL] = c.nhc_sigma_mps[0]
     cfg[ei.CF_NHC_VERTICAL] = c.nhc_sigma_mps[1]
     cfg[ei.CF_NHC_LEVER:ei.CF_NHC_LEVER + 3] = c.nhc_lever_arm_b_m
