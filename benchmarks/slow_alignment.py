@@ -175,11 +175,11 @@ def robot(seeds, work, preset="consumer", speeds=SPEEDS_MPS, windows=WINDOWS_S, 
     print("Positions only, 1 Hz, %.1f m noise per axis, HDOP %.1f (sigma %.1f m), %s IMU, NHC"
           % (NOISE_M, HDOP, HDOP * 4.0, preset))
     print("| speed [m/s] | window [s] | runs | aligned after moving off [s] (median / max) | "
-          "GNSS-on RMS [m] / fixes' RMS [m] | end error median [m] | end error max [m] | n windows |")
-    print("|---|---|---|---|---|---|---|---|")
+          "GNSS-on RMS [m] / fixes' RMS [m] | end error median [m] | end error max [m] | n windows | mean NEES | the filter's own drms at the end, median [m] |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for speed in speeds:
         for length in windows:
-            align, rms, fixes, ends, seed_rows = [], [], [], [], []
+            align, rms, fixes, ends, seed_rows, nees, drms = [], [], [], [], [], [], []
             for seed in range(seeds):
                 text = ROBOT.format(preset=preset, speed=speed, seed=100 + seed, heading=(37.0 * seed) % 360.0, wait=WAIT_S,
                                     noise=NOISE_M, hdop=HDOP, period=length + 60.0, length=length)
@@ -196,21 +196,24 @@ def robot(seeds, work, preset="consumer", speeds=SPEEDS_MPS, windows=WINDOWS_S, 
                     ok &= ~((err["t_s"] >= a) & (err["t_s"] < b))
                 rms.append(float(np.sqrt(np.mean(err["horizontal_m"][ok] ** 2))))
                 fixes.append(fix_rms_m(result))
+                nees.append(result.metrics["summary"]["imu-ins15"]["nees_horizontal_mean"])
                 # the error at each window's end (the last solution epoch inside it: metrics.json leaves
                 # out checkpoints below its direction-of-travel speed, and 0.2 m/s is below it)
                 good = err["valid"] & np.isfinite(err["horizontal_m"])
-                seed_ends = []
+                seed_ends, seed_drms = [], []
                 for a, b, _ in result.windows:
                     inside = np.flatnonzero(good & (err["t_s"] >= a) & (err["t_s"] < b))
                     seed_ends.append(float(err["horizontal_m"][inside[-1]]))
+                    seed_drms.append(float(np.hypot(err["sigma_north_m"][inside[-1]], err["sigma_east_m"][inside[-1]])))
                 ends += seed_ends
-                seed_rows.append("| %.1f, seed %d | %.0f | 1 | %.0f | %.2f / %.2f | %.2f | %.2f | %d |" % (
+                drms += seed_drms
+                seed_rows.append("| %.1f, seed %d | %.0f | 1 | %.0f | %.2f / %.2f | %.2f | %.2f | %d | %.2f | %.2f |" % (
                     speed, 100 + seed, length, align[-1], rms[-1], fixes[-1], np.median(seed_ends),
-                    max(seed_ends), len(seed_ends)))
+                    max(seed_ends), len(seed_ends), nees[-1], np.median(seed_drms)))
             ends = np.array(ends)
-            print("| %.1f | %.0f | %d | %.0f / %.0f | %.2f / %.2f | %.2f | %.2f | %d |" % (
+            print("| %.1f | %.0f | %d | %.0f / %.0f | %.2f / %.2f | %.2f | %.2f | %d | %.2f | %.2f |" % (
                 speed, length, seeds, np.median(align), np.max(align), np.mean(rms), np.mean(fixes),
-                np.median(ends), ends.max(), len(ends)), flush=True)
+                np.median(ends), ends.max(), len(ends), np.mean(nees), np.median(drms)), flush=True)
             if per_seed:
                 print("\n".join(seed_rows), flush=True)
 
