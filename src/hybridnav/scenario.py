@@ -270,6 +270,14 @@ class Ins15Settings(_Strict):
         (0.0, 0.0, 0.0), description="from the IMU to the point where the NHC holds (a car: the middle of the rear "
                                      "axle, on the ground), body axes (x forward, y right, z down) [m]: that "
                                      "point's velocity v_b + omega x l is constrained, not the IMU's")
+    nhc_correlation_s: Optional[Tuple[Positive, Positive]] = Field(
+        None, description="[lateral, vertical] correlation times [s] of the NHC point's lateral and vertical "
+                          "vehicle-frame velocity as two first-order Gauss-Markov states (17 or 23 states): the NHC "
+                          "then measures v - x = 0 and nhc_sigma_mps / nhc_vertical_sigma_mps are its white part "
+                          "(none: no such states, the NHC's violation all white)")
+    nhc_gm_sigma_mps: Optional[Tuple[Positive, Positive]] = Field(
+        None, description="[lateral, vertical] stationary sigmas [m/s] of those states (required with "
+                          "nhc_correlation_s)")
     zupt_sigma_mps: Positive = Field(0.02, description="ZUPT 1-sigma [m/s]")
     zaru_sigma_degps: Optional[Positive] = Field(
         None, description="ZARU 1-sigma [deg/s] (default: the white-noise mean of one constraint interval)")
@@ -339,6 +347,15 @@ class Ins15Settings(_Strict):
     init_sigma_vel_mps: Positive = Field(1.0, description="initial velocity sigma [m/s]")
     init_sigma_tilt_deg: Positive = Field(5.0, description="initial roll/pitch sigma [deg]")
     init_sigma_yaw_deg: Positive = Field(180.0, description="initial yaw sigma while the heading is unknown [deg]")
+
+    @model_validator(mode="after")
+    def _nhc_gm_pair(self):
+        if (self.nhc_correlation_s is None) != (self.nhc_gm_sigma_mps is None):
+            given, missing = (("nhc_correlation_s", "nhc_gm_sigma_mps") if self.nhc_gm_sigma_mps is None
+                              else ("nhc_gm_sigma_mps", "nhc_correlation_s"))
+            raise ValueError("%s is given without %s: the NHC Gauss-Markov states need both (give [lateral, "
+                             "vertical] for each, or neither)" % (given, missing))
+        return self
 
 
 class CorrectedSettings(_Strict):
@@ -1318,6 +1335,8 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
         nhc_sigma_mps=(st.nhc_sigma_mps,
                        st.nhc_sigma_mps if st.nhc_vertical_sigma_mps is None else st.nhc_vertical_sigma_mps),
         nhc_lever_arm_b_m=tuple(float(v) for v in st.nhc_lever_arm_b_m),
+        nhc_correlation_s=None if st.nhc_correlation_s is None else tuple(float(v) for v in st.nhc_correlation_s),
+        nhc_gm_sigma_mps=None if st.nhc_gm_sigma_mps is None else tuple(float(v) for v in st.nhc_gm_sigma_mps),
         zupt_sigma_mps=st.zupt_sigma_mps,
         zaru_sigma_radps=None if st.zaru_sigma_degps is None else degps_to_radps(st.zaru_sigma_degps),
         odometer_sigma_mps=st.odometer_sigma_mps, ahrs_interval_s=st.ahrs_interval_s,

@@ -1,4 +1,4 @@
-"""15-state (or 21-state) error-state strapdown INS: mechanisation, error-state propagation, feedback.
+"""15-state (or 17, 21, 23-state) error-state strapdown INS: mechanisation, error-state propagation, feedback.
 
 Conventions in :mod:`hybridnav`.  The filter is closed-loop (Groves 2013
 section 14.1.1): a *nominal* state is integrated by the strapdown
@@ -6,8 +6,8 @@ mechanisation and an *error state* ``dx`` with covariance ``P`` is estimated
 by the Kalman filter (:mod:`hybridnav.core.ekf`); after each update the error
 is injected into the nominal state (:func:`inject_error`) and reset to zero.
 
-Error state (offsets declared once below; ``n_state`` is 15, or 21 with the
-optional scale-factor states)::
+Error state (offsets declared once below; ``n_state`` is 15, 21 with the optional
+scale-factor states, and 2 more (17, 23) with the optional NHC Gauss-Markov states)::
 
     POS  0..2   curvilinear NED offset error [m] (true - estimated)
     VEL  3..5   NED velocity error [m/s]
@@ -17,7 +17,19 @@ optional scale-factor states)::
     BG   9..11  gyro bias error [rad/s]
     BA  12..14  accelerometer bias error [m/s^2]
     SG  15..17  gyro scale-factor error [-]            (n_state 21 only)
-    SA  18..20  accelerometer scale-factor error [-]   (n_state 21 only)
+    SA  18..20  accelerometer scale-factor error [-]   (n_state 21 and 23 only)
+    GM  n-2..n-1  the lateral and vertical vehicle-frame velocity of the NHC point [m/s]
+                (n_state 17 and 23 only: offset nhc_gm_offset(n), 15 or 21)
+
+The NHC Gauss-Markov states: a car's NHC point does not move exactly along its x axis; its
+lateral and vertical vehicle-frame velocity (sideslip, suspension, a pitch misalignment times the
+speed) are correlated over seconds, which a white NHC noise cannot describe (docs/results.md,
+"The NHC's violation as Gauss-Markov states").  Each is a first-order Gauss-Markov process of
+stationary sigma ``PRM_NHC_GM_SIGMA`` and correlation time ``PRM_NHC_GM_TAU``, uncoupled from
+the INS states in ``F``; its nominal value (``nom[NOM_NHC_GM:]``) decays as ``exp(-dt/tau)``
+and takes the feedback like the others; its covariance propagates exactly over the gathered
+time ``T``: ``Phi = exp(-T/tau)``, ``Q = sigma^2 (1 - exp(-2 T/tau))`` (Groves 2013 eq. 14.72's
+discrete form).  The NHC then measures ``v_v(nom) - x_GM = 0`` (:func:`hybridnav.core.measurements.non_holonomic`).
 
 IMU sensor model per axis: ``meas = (1 + s) true + b + w``; the mechanisation
 uses ``true = (meas - b) / (1 + s)`` with the nominal ``b`` and ``s``.
@@ -28,7 +40,7 @@ writes into ``nom[NOM_ORIGIN:]`` and re-anchors in double precision
 (:func:`hybridnav.core.frames.curvilinear_offset_from_geodetic`); NED
 velocity; the quaternion ``q_nb`` (w, x, y, z); biases and scale factors; and
 the previous corrected increments used by the two-sample coning and sculling
-corrections.
+corrections; the NHC point's lateral and vertical velocity (with the NHC Gauss-Markov states).
 
 Process noise parameters (``prm`` buffer, offsets ``PRM_*``), documented units:
 
@@ -44,7 +56,9 @@ Process noise parameters (``prm`` buffer, offsets ``PRM_*``), documented units:
 * ``PRM_SG_RW``, ``PRM_SA_RW``  scale-factor random walk [1/sqrt(s)] (0: constant);
 * ``PRM_GYRO_MISALIGN``  sigma of each cross-axis (misalignment) term of the gyro triad [rad]
   (0: none), not states but a process noise on the attitude (:func:`misalignment_noise_b`),
-  taken as correlated over ``PRM_GYRO_MISALIGN_CORR_S`` [s].
+  taken as correlated over ``PRM_GYRO_MISALIGN_CORR_S`` [s];
+* ``PRM_NHC_GM_SIGMA`` (2), ``PRM_NHC_GM_TAU`` (2)  the NHC Gauss-Markov states' stationary sigma
+  [m/s] and correlation time [s], lateral then vertical (read with n_state 17 and 23 only).
 
 The nominal bias is held between updates while its error decays as
 ``-db/tau``: the usual closed-loop treatment, right for the in-run part of the
@@ -106,7 +120,31 @@ SG = 15
 SA = 18
 N_STATE_BASE = 15
 N_STATE_SF = 21
-N_STATE_MAX = 21
+N_NHC_GM = 2  # the NHC Gauss-Markov states (lateral, vertical), appended after the others
+N_STATE_GM = N_STATE_BASE + N_NHC_GM  # 17
+N_STATE_SF_GM = N_STATE_SF + N_NHC_GM  # 23
+N_STATE_MAX = N_STATE_SF_GM
+
+
+@jit
+def has_scale_factors(n):
+    """Whether an ``n``-state filter has the scale-factor states ``SG``, ``SA`` (21 or 23)."""
+    return n == N_STATE_SF or n == N_STATE_SF_GM
+
+
+@jit
+def nhc_gm_offset(n):
+    """Offset of the NHC Gauss-Markov states (lateral, vertical) of an ``n``-state filter; -1 without them."""
+    if n == N_STATE_GM:
+        return N_STATE_BASE
+    if n == N_STATE_SF_GM:
+        return N_STATE_SF
+    return -1
+
+
+def state_count(scale_factors, nhc_gm):
+    """The number of error states with the optional scale-factor and NHC Gauss-Markov states."""
+    return (N_STATE_SF if scale_factors else N_STATE_BASE) + (N_NHC_GM if nhc_gm else 0)
 
 # ---------------------------------------------------------------------------
 # Nominal-state layout
@@ -126,7 +164,8 @@ NOM_PREV_RATE = 32  # previous raw gyro (3) and accelerometer (3) sample of the 
 NOM_HAVE_PREV_RATE = 38
 NOM_COV_T = 39  # time the covariance has not been propagated over yet [s] (propagate_increments)
 NOM_CF_ACC = 40  # CF_SIZE: the F dt coefficients (and the misalignment's Q dt) summed over that time
-NOM_SIZE = 91
+NOM_NHC_GM = 91  # 2: the NHC point's lateral and vertical vehicle-frame velocity [m/s] (n_state 17, 23)
+NOM_SIZE = 93
 
 # ---------------------------------------------------------------------------
 # Process-noise parameters
@@ -142,7 +181,9 @@ PRM_SA_RW = 7
 PRM_COV_INTERVAL = 8  # propagate the covariance at the step nearest this much gathered time [s] (0: every step)
 PRM_GYRO_MISALIGN = 9  # gyro cross-axis term sigma [rad] (misalignment_noise_b)
 PRM_GYRO_MISALIGN_CORR_S = 10  # the span the misalignment's error is taken as correlated over [s]
-PRM_SIZE = 11
+PRM_NHC_GM_SIGMA = 11  # 2: stationary sigma of the NHC Gauss-Markov states, lateral, vertical [m/s]
+PRM_NHC_GM_TAU = 13  # 2: their correlation times [s]
+PRM_SIZE = 15
 
 # Status codes: the one table of hybridnav.core.status
 
@@ -292,7 +333,9 @@ CF_PHI_BA = 26  # the same for the accelerometer biases
 CF_QG = 27  # the gyro misalignment's attitude noise Q dt in n, 6: the upper triangle xx xy xz yy yz zz
 CF_CF = 33  # C_nb diag(f_b) dt, 9: d(dv)/d(dsa) = -(.)  (n_state 21)
 CF_CG = 42  # C_nb diag(omega_b) dt, 9: d(psi)/d(dsg) = +(.)  (n_state 21)
-CF_SIZE = 51
+CF_SIZE = 51  # the coefficients summed over the gathered steps (nom[NOM_CF_ACC:])
+CF_PHI_GM = CF_SIZE  # 2: exp(-T / tau) of the NHC Gauss-Markov states over the gathered time T (not summed:
+# _covariance_step writes them from T)
 
 
 @jit
@@ -337,7 +380,15 @@ def _phi_apply(cf, c0, n, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
     td = cf[c0 + CF_TD]
     pg = 1.0 - cf[c0 + CF_PHI_BG]
     pa = 1.0 - cf[c0 + CF_PHI_BA]
-    sf = n == N_STATE_SF
+    sf = has_scale_factors(n)
+    # the NHC Gauss-Markov states: Phi = exp(-T/tau), no coupling to the INS states
+    gm = nhc_gm_offset(n)
+    pml = 0.0
+    pmv = 0.0
+    xml = xmv = 0.0
+    if gm >= 0:
+        pml = cf[c0 + CF_PHI_GM]
+        pmv = cf[c0 + CF_PHI_GM + 1]
     # scale-factor coefficients and components: zero (and unused) with 15 states
     a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
     g00 = g01 = g02 = g10 = g11 = g12 = g20 = g21 = g22 = 0.0
@@ -385,6 +436,9 @@ def _phi_apply(cf, c0, n, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
             x18 = src[s + 18 * s_el]
             x19 = src[s + 19 * s_el]
             x20 = src[s + 20 * s_el]
+        if gm >= 0:
+            xml = src[s + gm * s_el]
+            xmv = src[s + (gm + 1) * s_el]
         d = d0 + v * d_vec
         first = 0
         if upper == 1:
@@ -435,6 +489,10 @@ def _phi_apply(cf, c0, n, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
             dst[d + 18 * d_el] = x18
             dst[d + 19 * d_el] = x19
             dst[d + 20 * d_el] = x20
+        if gm >= 0:
+            # the NHC point's lateral and vertical velocity: first-order Gauss-Markov
+            dst[d + gm * d_el] = pml * xml
+            dst[d + (gm + 1) * d_el] = pmv * xmv
 
 
 @jit
@@ -495,7 +553,7 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     ----------
     nom : buffer (NOM_SIZE), nominal state, updated in place.
     P : buffer (n*n), error covariance, updated in place.
-    n : int, 15 or 21.
+    n : int, 15, 17, 21 or 23.
     dtheta_x, dtheta_y, dtheta_z : float, measured angle increment over ``dt_s`` [rad].
     dv_x, dv_y, dv_z : float, measured velocity increment (integrated specific force) [m/s].
     dt_s : float, > 0.
@@ -509,7 +567,7 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     -------
     int status.
     """
-    if n != N_STATE_BASE and n != N_STATE_SF:
+    if n != N_STATE_BASE and n != N_STATE_SF and n != N_STATE_GM and n != N_STATE_SF_GM:
         return STATUS_BAD_SIZE
     if not (math.isfinite(dtheta_x) and math.isfinite(dtheta_y) and math.isfinite(dtheta_z)
             and math.isfinite(dv_x) and math.isfinite(dv_y) and math.isfinite(dv_z)):
@@ -528,7 +586,7 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     sax = 0.0
     say = 0.0
     saz = 0.0
-    if n == N_STATE_SF:
+    if has_scale_factors(n):
         sgx = nom[NOM_SG]
         sgy = nom[NOM_SG + 1]
         sgz = nom[NOM_SG + 2]
@@ -660,7 +718,7 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
         work[w_f + CF_PHI_BG] = dt_s / tau_g
     if tau_a > 0.0:
         work[w_f + CF_PHI_BA] = dt_s / tau_a
-    if n == N_STATE_SF:
+    if has_scale_factors(n):
         # d(dv)/d(dsa) = -C_nb diag(f_b), d(psi)/d(dsg) = C_nb diag(omega_b)
         gbx = tx / dt_s
         gby = ty / dt_s
@@ -697,7 +755,7 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     # (PRM_COV_INTERVAL: the coefficients are first order in dt, so their sum is the F dt of the
     # whole interval; with an interval of 0 every step propagates, as the sum is then this step's;
     # the misalignment's Q dt likewise sums to the interval's Q T)
-    nc = CF_SIZE if n == N_STATE_SF else CF_CF
+    nc = CF_SIZE if has_scale_factors(n) else CF_CF
     cov_t = nom[NOM_COV_T] + dt_s
     for i in range(nc):
         work[w_f + i] += nom[NOM_CF_ACC + i]
@@ -723,6 +781,10 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     nom[NOM_PREV_DV + 1] = uy
     nom[NOM_PREV_DV + 2] = uz
     nom[NOM_HAVE_PREV] = 1.0
+    if nhc_gm_offset(n) >= 0:
+        # the NHC Gauss-Markov states' nominal (their expected value) decays towards zero
+        nom[NOM_NHC_GM] *= math.exp(-dt_s / prm[PRM_NHC_GM_TAU])
+        nom[NOM_NHC_GM + 1] *= math.exp(-dt_s / prm[PRM_NHC_GM_TAU + 1])
     return STATUS_OK
 
 
@@ -747,6 +809,11 @@ def _covariance_step(P, n, prm, dt_s, phi_acc, accumulate_phi, work):
     w_f = 0
     w_a = nn
     w_b = 2 * nn
+    gm = nhc_gm_offset(n)
+    if gm >= 0:
+        # the NHC Gauss-Markov states' exact transition over the gathered time
+        work[w_f + CF_PHI_GM] = math.exp(-dt_s / prm[PRM_NHC_GM_TAU])
+        work[w_f + CF_PHI_GM + 1] = math.exp(-dt_s / prm[PRM_NHC_GM_TAU + 1])
     # W = P Phi^T (row j of W = Phi applied to row j of P), then B = Phi W (row i of B = Phi
     # applied to column i of W; B is symmetric): only the blocks on or right of the diagonal
     # block of row i; the commit mirrors the upper triangle
@@ -762,9 +829,15 @@ def _covariance_step(P, n, prm, dt_s, phi_acc, accumulate_phi, work):
         work[w_b + (VEL + i) * n + VEL + i] += q_vel
         work[w_b + (BG + i) * n + BG + i] += _bias_q(P[(BG + i) * n + BG + i], prm[PRM_BG_SIGMA], tau_g, dt_s)
         work[w_b + (BA + i) * n + BA + i] += _bias_q(P[(BA + i) * n + BA + i], prm[PRM_BA_SIGMA], tau_a, dt_s)
-        if n == N_STATE_SF:
+        if has_scale_factors(n):
             work[w_b + (SG + i) * n + SG + i] += prm[PRM_SG_RW] * prm[PRM_SG_RW] * dt_s
             work[w_b + (SA + i) * n + SA + i] += prm[PRM_SA_RW] * prm[PRM_SA_RW] * dt_s
+    if gm >= 0:
+        # Q = sigma^2 (1 - exp(-2 T / tau)) = sigma^2 (1 - Phi^2): the stationary variance is kept
+        for i in range(N_NHC_GM):
+            e = work[w_f + CF_PHI_GM + i]
+            sig = prm[PRM_NHC_GM_SIGMA + i]
+            work[w_b + (gm + i) * n + gm + i] += sig * sig * (1.0 - e * e)
     # the gyro misalignment's Q dt summed over the gathered steps (misalignment_noise_b), a full 3x3 block
     if prm[PRM_GYRO_MISALIGN] > 0.0:
         _add_upper_block(work, w_b, n, ATT, work, w_f + CF_QG)
@@ -793,7 +866,7 @@ def flush_covariance(nom, P, n, prm, phi_acc, accumulate_phi, work):
     cov_t = nom[NOM_COV_T]
     if not cov_t > 0.0:
         return STATUS_OK
-    nc = CF_SIZE if n == N_STATE_SF else CF_CF
+    nc = CF_SIZE if has_scale_factors(n) else CF_CF
     for i in range(nc):
         work[i] = nom[NOM_CF_ACC + i]
     st = _covariance_step(P, n, prm, cov_t, phi_acc, accumulate_phi, work)
@@ -865,17 +938,22 @@ def inject_error(nom, dx, n):
 
     ``p += dp``, ``v += dv``, ``q_nb <- q(-psi) (x) q_nb`` (so that
     ``C_nb <- (I - [psi x]) C_nb`` to first order, the package convention),
-    ``b += db``, ``s += ds``.  ``dx`` is not modified (the caller zeroes it).
+    ``b += db``, ``s += ds``, the NHC Gauss-Markov states ``x += dx``.  ``dx`` is not modified (the
+    caller zeroes it).
     """
     for i in range(3):
         nom[NOM_POS + i] += dx[POS + i]
         nom[NOM_VEL + i] += dx[VEL + i]
         nom[NOM_BG + i] += dx[BG + i]
         nom[NOM_BA + i] += dx[BA + i]
-    if n == N_STATE_SF:
+    if has_scale_factors(n):
         for i in range(3):
             nom[NOM_SG + i] += dx[SG + i]
             nom[NOM_SA + i] += dx[SA + i]
+    gm = nhc_gm_offset(n)
+    if gm >= 0:
+        nom[NOM_NHC_GM] += dx[gm]
+        nom[NOM_NHC_GM + 1] += dx[gm + 1]
     dq = quat_from_rotation_vector(-dx[ATT], -dx[ATT + 1], -dx[ATT + 2])
     q = quat_normalize(quat_multiply(dq, (nom[NOM_Q], nom[NOM_Q + 1], nom[NOM_Q + 2], nom[NOM_Q + 3])))
     # constant indices: numba indexes a tuple mixing float32 and float64 only by constants
@@ -912,7 +990,7 @@ def corrected_gyro(nom, n, gyro_x_radps, gyro_y_radps, gyro_z_radps):
     sx = 0.0
     sy = 0.0
     sz = 0.0
-    if n == N_STATE_SF:
+    if has_scale_factors(n):
         sx = nom[NOM_SG]
         sy = nom[NOM_SG + 1]
         sz = nom[NOM_SG + 2]

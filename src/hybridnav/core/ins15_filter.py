@@ -273,7 +273,8 @@ def filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t_s, lat_deg, lon_deg
 
     A NaN ``yaw`` leaves the heading unknown (yaw 0 with ``sigma_yaw_rad``) until
     :func:`set_heading` or a GNSS velocity above the heading speed.  Biases start at zero with
-    the turn-on sigmas (floored at 1e-9); the smoother history restarts with its first epoch.
+    the turn-on sigmas (floored at 1e-9), the NHC Gauss-Markov states (``n`` 17, 23) at zero with
+    their stationary sigma; the smoother history restarts with its first epoch.
     """
     for i in range(k.NOM_SIZE):
         nom[i] = 0.0
@@ -296,9 +297,14 @@ def filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t_s, lat_deg, lon_deg
         P[(k.VEL + i) * n + k.VEL + i] = sigma_vel_mps * sigma_vel_mps
         P[(k.BG + i) * n + k.BG + i] = max(bg_sigma0, SIGMA_FLOOR_1E9) ** 2
         P[(k.BA + i) * n + k.BA + i] = max(ba_sigma0, SIGMA_FLOOR_1E9) ** 2
-        if n == k.N_STATE_SF:
+        if k.has_scale_factors(n):
             P[(k.SG + i) * n + k.SG + i] = max(sg_sigma0, SIGMA_FLOOR_1E9) ** 2
             P[(k.SA + i) * n + k.SA + i] = max(sa_sigma0, SIGMA_FLOOR_1E9) ** 2
+    gm = k.nhc_gm_offset(n)
+    if gm >= 0:
+        # the NHC Gauss-Markov states start at zero with their stationary variance
+        for i in range(k.N_NHC_GM):
+            P[(gm + i) * n + gm + i] = max(prm[k.PRM_NHC_GM_SIGMA + i], SIGMA_FLOOR_1E9) ** 2
     P[k.ATT * n + k.ATT] = sigma_tilt_rad * sigma_tilt_rad
     P[(k.ATT + 1) * n + k.ATT + 1] = sigma_tilt_rad * sigma_tilt_rad
     P[(k.ATT + 2) * n + k.ATT + 2] = sigma_yaw_rad * sigma_yaw_rad

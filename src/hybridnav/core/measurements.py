@@ -33,8 +33,8 @@ from hybridnav.core.frames import curvilinear_offset_from_geodetic
 from hybridnav.core.ins15 import (
     ATT,
     BG,
-    N_STATE_SF,
     NOM_BG,
+    NOM_NHC_GM,
     NOM_ORIGIN,
     NOM_POS,
     NOM_Q,
@@ -44,6 +44,8 @@ from hybridnav.core.ins15 import (
     SG,
     VEL,
     corrected_gyro,
+    has_scale_factors,
+    nhc_gm_offset,
     nominal_geodetic,
 )
 from hybridnav.core.rotation import dcm_from_quat, euler_from_dcm, wrap_pi
@@ -207,7 +209,7 @@ def _gyro_lever_columns(nom, n, rot, rows0, nrows, lever_x_m, lever_y_m, lever_z
     s0 = 0.0
     s1 = 0.0
     s2 = 0.0
-    if n == N_STATE_SF:
+    if has_scale_factors(n):
         s0 = nom[NOM_SG]
         s1 = nom[NOM_SG + 1]
         s2 = nom[NOM_SG + 2]
@@ -223,7 +225,7 @@ def _gyro_lever_columns(nom, n, rot, rows0, nrows, lever_x_m, lever_y_m, lever_z
         H[a * n + BG + 0] = h0 / (1.0 + s0)
         H[a * n + BG + 1] = h1 / (1.0 + s1)
         H[a * n + BG + 2] = h2 / (1.0 + s2)
-        if n == N_STATE_SF:
+        if has_scale_factors(n):
             H[a * n + SG + 0] = h0 * wx / (1.0 + s0)
             H[a * n + SG + 1] = h1 * wy / (1.0 + s1)
             H[a * n + SG + 2] = h2 * wz / (1.0 + s2)
@@ -263,6 +265,11 @@ def non_holonomic(nom, n, c_vb, sigma_lateral_mps, sigma_vertical_mps, lever_x_m
     ``z = (0 - v_v[1], 0 - v_v[2])``; ``H_vel = (C_vb C_nb^T)[1:3]``,
     ``H_psi = -(C_vb C_nb^T [v_n x])[1:3]``, ``H_bg = (C_vb [l_b x])[1:3] / (1 + s)`` (and
     ``H_sg = H_bg diag(omega)``).  ``l_b = 0``: the constraint at the IMU.
+
+    With the NHC Gauss-Markov states (``n`` 17, 23: :mod:`hybridnav.core.ins15`) the point's
+    lateral and vertical velocity are not 0 but those states ``x``: the measurement is
+    ``v_v[1:3] - x = 0``, so ``z = (x - v_v)[1:3]`` with the nominal ``x`` and ``H_x = -I``;
+    ``sigma_*`` are then the white part of the violation.
     """
     m = 2
     _clear(z, H, R, m, n)
@@ -270,6 +277,12 @@ def non_holonomic(nom, n, c_vb, sigma_lateral_mps, sigma_vertical_mps, lever_x_m
     if lever_x_m != 0.0 or lever_y_m != 0.0 or lever_z_m != 0.0:
         _lever_arm_rows(nom, n, c_vb, 1, 2, lever_x_m, lever_y_m, lever_z_m, gyro_x_radps, gyro_y_radps,
                         gyro_z_radps, z, H)
+    gm = nhc_gm_offset(n)
+    if gm >= 0:
+        z[0] += nom[NOM_NHC_GM]
+        z[1] += nom[NOM_NHC_GM + 1]
+        H[0 * n + gm] = -1.0
+        H[1 * n + gm + 1] = -1.0
     R[0] = sigma_lateral_mps * sigma_lateral_mps
     R[3] = sigma_vertical_mps * sigma_vertical_mps
     return m
@@ -319,7 +332,7 @@ def zero_angular_rate(nom, n, gyro_x_radps, gyro_y_radps, gyro_z_radps, sigma_ra
         # (C^T w)[a] = sum_k C[k, a] w[k]
         wb = c[a] * w[0] + c[3 + a] * w[1] + c[6 + a] * w[2]
         s = 0.0
-        if n == N_STATE_SF:
+        if has_scale_factors(n):
             s = nom[NOM_SG + a]
             H[a * n + SG + a] = wb
         z[a] = meas[a] - ((1.0 + s) * wb + nom[NOM_BG + a])

@@ -96,7 +96,8 @@ class Ins15Config:
     position relative to the IMU in body (vehicle) axes; ``zaru_sigma_radps`` None: the white
     noise mean of one constraint interval; ``declination_deg`` None: WMM at the initialising
     fix (used by the AHRS aiding only); ``gate_chi2_prob`` None: no gate; ``ahrs_steady_s`` 0:
-    the AHRS aiding on every AHRS grid sample (no steady-driving gate).
+    the AHRS aiding on every AHRS grid sample (no steady-driving gate); ``nhc_correlation_s`` None:
+    no NHC Gauss-Markov states (else they are 2 more states, :mod:`hybridnav.core.ins15`).
     """
 
     noise: object
@@ -122,6 +123,8 @@ class Ins15Config:
     constraint_interval_s: float
     nhc_sigma_mps: tuple
     nhc_lever_arm_b_m: tuple
+    nhc_correlation_s: object  # (lateral, vertical) [s] of the NHC Gauss-Markov states; None: none
+    nhc_gm_sigma_mps: object  # (lateral, vertical) their stationary sigma [m/s] (with nhc_correlation_s)
     zupt_sigma_mps: float
     zaru_sigma_radps: object
     odometer_sigma_mps: float

@@ -1,4 +1,4 @@
-"""The 15/21-state error-state strapdown INS as a host object: :class:`Ins15Filter`, its noise figures.
+"""The 15/17/21/23-state error-state strapdown INS as a host object: :class:`Ins15Filter`, its noise figures.
 
 The filter interface of :mod:`hybridnav.fusion.filters` (``initialise``, ``predict(sample)``,
 ``update(measurement)``, ``state``, ``covariance``, ``solution``) over the filter steps of
@@ -261,7 +261,20 @@ def filter_settings(config):
     prm[k.PRM_GYRO_MISALIGN] = s.gyro_misalignment_rad
     prm[k.PRM_GYRO_MISALIGN_CORR_S] = _finite("gyro_misalignment_correlation_s",
                                               config.gyro_misalignment_correlation_s, positive=True)
+    if config.nhc_correlation_s is not None:
+        for name, off in (("nhc_correlation_s", k.PRM_NHC_GM_TAU), ("nhc_gm_sigma_mps", k.PRM_NHC_GM_SIGMA)):
+            pair = getattr(config, name)
+            if pair is None or len(pair) != k.N_NHC_GM:
+                raise InsConfigError("%s: expected [lateral, vertical], got %r" % (name, pair))
+            for i, axis in enumerate(("lateral", "vertical")):
+                prm[off + i] = _finite("%s (%s)" % (name, axis), pair[i], positive=True)
     return fcfg, prm, gate_thresholds(config.gate_chi2_prob)
+
+
+def n_state(config):
+    """The number of error states of an :class:`Ins15Config`: 15, 21 with the scale factors, 2 more with
+    the NHC Gauss-Markov states."""
+    return k.state_count(config.scale_factors, config.nhc_correlation_s is not None)
 
 
 # ---------------------------------------------------------------------------
@@ -321,7 +334,8 @@ _EMPTY_HISTORY = tuple(np.zeros(1) for _ in SmootherHistory.NAMES)
 # The filter
 # ---------------------------------------------------------------------------
 class Ins15Filter:
-    """Closed-loop error-state strapdown INS (15 states, or 21 with ``scale_factors``).
+    """Closed-loop error-state strapdown INS (15 states, 21 with ``scale_factors``, 2 more with the NHC
+    Gauss-Markov states of ``nhc_correlation_s``).
 
     Parameters
     ----------
@@ -343,7 +357,7 @@ class Ins15Filter:
         self.fcfg, self.prm, self.gate = filter_settings(config)
         self.config = config
         self.name = name
-        self.n = n = k.N_STATE_SF if config.scale_factors else k.N_STATE_BASE
+        self.n = n = n_state(config)
         self.nom = np.zeros(k.NOM_SIZE)
         self.P = np.zeros(n * n)
         self.fs = np.full(f.FS_SIZE, 0.0)
@@ -745,4 +759,4 @@ def _solutions(noms, diags):
 
 
 __all__ = ["AttitudeMeasurement", "ImuNoise", "Ins15Filter", "InsConfigError", "InsStateError", "SmootherHistory",
-           "filter_settings", "gate_thresholds", "vehicle_noise"]
+           "filter_settings", "gate_thresholds", "n_state", "vehicle_noise"]

@@ -379,12 +379,15 @@ def _smoother_storage(scenario, sources, n_fixes, stats, tmpdirs, out_dir):
     :data:`SMOOTHER_MEMORY_LIMIT_BYTES` (a killed run's go with its folder)."""
     import tempfile
 
+    from hybridnav.core.ins15 import state_count
+
     out = {}
     for imu, source in zip(scenario.imus, sources):
         if "ins15" not in imu.filter.models or not imu.filter.ins15.smooth:
             continue
         epochs = smoother_epochs_bound(imu, source, n_fixes)
-        n = 21 if imu.filter.ins15.scale_factors else 15
+        st = imu.filter.ins15
+        n = state_count(st.scale_factors, st.nhc_correlation_s is not None)
         need = smoother_bytes(epochs, n)
         path = None
         if need > SMOOTHER_MEMORY_LIMIT_BYTES:
