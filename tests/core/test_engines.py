@@ -514,13 +514,16 @@ def run_ins15_host(config, imu, fix):
     return filt, np.array(rows), counts
 
 
-@pytest.mark.parametrize("scale_factors,interval_s,nhc_lever", [(False, 0.0, None), (True, 0.0, None),
-                                                                 (False, 0.05, None), (True, 0.0, (-1.1, 0.1, 1.3))])
-def test_ins15_loop_matches_the_host_filter_on_a_drive(scale_factors, interval_s, nhc_lever):
+@pytest.mark.parametrize("scale_factors,interval_s,nhc_lever,nhc_gm", [
+    (False, 0.0, None, False), (True, 0.0, None, False), (False, 0.05, None, False),
+    (True, 0.0, (-1.1, 0.1, 1.3), False), (False, 0.05, None, True), (True, 0.0, (-1.1, 0.1, 1.3), True)])
+def test_ins15_loop_matches_the_host_filter_on_a_drive(scale_factors, interval_s, nhc_lever, nhc_gm):
     imu = imu_rows(seed=5)
     fix = fix_rows(seed=6, outlier=9)
-    lever = {} if nhc_lever is None else {"nhc_lever_arm_b_m": nhc_lever}
-    config = ins15_settings(scale_factors, interval_s, **lever)
+    keys = {} if nhc_lever is None else {"nhc_lever_arm_b_m": nhc_lever}
+    if nhc_gm:  # the NHC's violation as Gauss-Markov states (17 or 23 states)
+        keys.update(nhc_correlation_s=[3.0, 1.0], nhc_gm_sigma_mps=[0.1, 0.05])
+    config = ins15_settings(scale_factors, interval_s, **keys)
     runner, rows = run_ins15_runner(config, imu, fix)
     host, ref, counts = run_ins15_host(config, imu, fix)
     st = runner.stats()
