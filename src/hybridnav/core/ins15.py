@@ -16,7 +16,7 @@ scale-factor states, and 2 more (17, 23) with the optional NHC Gauss-Markov stat
                 relation as C_est = (I + [dpsi x]) C_true)
     BG   9..11  gyro bias error [rad/s]
     BA  12..14  accelerometer bias error [m/s^2]
-    SG  15..17  gyro scale-factor error [-]            (n_state 21 only)
+    SG  15..17  gyro scale-factor error [-]            (n_state 21 and 23 only)
     SA  18..20  accelerometer scale-factor error [-]   (n_state 21 and 23 only)
     GM  n-2..n-1  the lateral and vertical vehicle-frame velocity of the NHC point [m/s]
                 (n_state 17 and 23 only: offset nhc_gm_offset(n), 15 or 21)
@@ -331,8 +331,8 @@ CF_TD = 24  # d(psi_D)/d(dv_E) dt = -tan(lat) dt / (R_E + h)
 CF_PHI_BG = 25  # dt / tau of the gyro biases: their Phi is 1 - this (a random walk: 0)
 CF_PHI_BA = 26  # the same for the accelerometer biases
 CF_QG = 27  # the gyro misalignment's attitude noise Q dt in n, 6: the upper triangle xx xy xz yy yz zz
-CF_CF = 33  # C_nb diag(f_b) dt, 9: d(dv)/d(dsa) = -(.)  (n_state 21)
-CF_CG = 42  # C_nb diag(omega_b) dt, 9: d(psi)/d(dsg) = +(.)  (n_state 21)
+CF_CF = 33  # C_nb diag(f_b) dt, 9: d(dv)/d(dsa) = -(.)  (n_state 21, 23)
+CF_CG = 42  # C_nb diag(omega_b) dt, 9: d(psi)/d(dsg) = +(.)  (n_state 21, 23)
 CF_SIZE = 51  # the coefficients summed over the gathered steps (nom[NOM_CF_ACC:])
 CF_PHI_GM = CF_SIZE  # 2: exp(-T / tau) of the NHC Gauss-Markov states over the gathered time T (not summed:
 # _covariance_step writes them from T)
