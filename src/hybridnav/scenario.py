@@ -302,7 +302,14 @@ class Ins15Settings(_Strict):
                           "fitted over at most this long [s] (45: a vehicle at 0.2 m/s with 2 m of noise passes 5 "
                           "sigmas 25 s after moving off when the fit may reach back into the rest before; 30 s of "
                           "motion alone never do)")
-    heading_offset_deg: float = Field(0.0, description="yaw of the IMU x axis from the direction of travel [deg]")
+    heading_offset_deg: float = Field(0.0, description="yaw of the IMU x axis from the direction of travel [deg] "
+                                                      "(the course alignment's)")
+    heading_alignment: Optional[Literal["course", "velocity_match"]] = Field(
+        None, description="how a GNSS velocity gives the first heading: 'course' (its course minus "
+                          "heading_offset_deg: a body tied to its travel) or 'velocity_match' (the "
+                          "mechanisation's velocity changes matched to the fixes': any body, its yaw from "
+                          "the travel unknown); none: 'course' with nhc, 'velocity_match' without "
+                          "(fixes without a velocity always take the course of the positions)")
     fix_sigma_floor_m: Positive = Field(0.05, description="lower bound of the GNSS position sigmas [m]")
     vel_sigma_floor_mps: Positive = Field(0.1, description="lower bound of the GNSS velocity sigmas [m/s]")
     vel_sigma_default_mps: Positive = Field(0.2, description="GNSS velocity 1-sigma when the receiver gives none")
@@ -339,6 +346,13 @@ class Ins15Settings(_Strict):
     init_sigma_vel_mps: Positive = Field(1.0, description="initial velocity sigma [m/s]")
     init_sigma_tilt_deg: Positive = Field(5.0, description="initial roll/pitch sigma [deg]")
     init_sigma_yaw_deg: Positive = Field(180.0, description="initial yaw sigma while the heading is unknown [deg]")
+
+    @model_validator(mode="after")
+    def _heading_alignment_default(self):
+        # with NHC the body is tied to its travel (the course is its heading); without, it need not be
+        if self.heading_alignment is None:
+            self.heading_alignment = "course" if self.nhc else "velocity_match"
+        return self
 
 
 class CorrectedSettings(_Strict):
@@ -1314,7 +1328,7 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
         sigma_horizontal_default_m=st.sigma_horizontal_default_m, sigma_down_default_m=st.sigma_down_default_m,
         heading_speed_mps=st.heading_speed_mps, heading_sigmas=st.heading_sigmas,
         heading_window_s=st.heading_window_s, heading_offset_deg=st.heading_offset_deg,
-        constraint_interval_s=st.constraint_interval_s,
+        heading_alignment=st.heading_alignment, constraint_interval_s=st.constraint_interval_s,
         nhc_sigma_mps=(st.nhc_sigma_mps,
                        st.nhc_sigma_mps if st.nhc_vertical_sigma_mps is None else st.nhc_vertical_sigma_mps),
         nhc_lever_arm_b_m=tuple(float(v) for v in st.nhc_lever_arm_b_m),

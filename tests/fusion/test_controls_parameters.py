@@ -115,8 +115,9 @@ def test_an_ins15_pcov_and_hcov_factor_scale_the_fix_sigmas():
 
 def test_a_change_mid_run_leaves_the_rows_before_it_and_a_larger_vcov_grows_the_dead_reckoning_sigma():
     # nothing but the IMU in dead reckoning (no constraint), on a vehicle at 5 m/s: the fixes give its
-    # heading (at rest an ins15 never aligns, and its unaligned velocity is held at zero)
-    imu = ins15_imu(zupt=False, zaru=False, nhc=False)
+    # heading (at rest an ins15 never aligns, and its unaligned velocity is held at zero); its course:
+    # at a constant velocity the velocity matching, the default without NHC, has nothing to match
+    imu = ins15_imu(zupt=False, zaru=False, nhc=False, heading_alignment="course")
     fixes = make_fixes(DURATION_S, speed_mps=5.0)
     t_change = T0 + 20.0
     base = Controls()

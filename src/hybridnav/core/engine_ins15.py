@@ -36,9 +36,12 @@ Per IMU sample, in this order:
    the AHRS-aiding grid): re-anchoring when due and the smoother's epoch; each fix due, its
    position carried over the lag from its measurement time to the sample with its own velocity
    (or the filter's, Groves eq. 2.111, first order) and applied through the chi-square gate,
-   then its velocity (before the heading is known they reset position and velocity, and a
-   velocity faster than ``heading_speed_mps`` and ``heading_sigmas`` of its own sigma gives the
-   heading; gate-rejected fixes go to the re-acquisition); while the heading is still unknown,
+   then its velocity (before the heading is known they reset position and velocity, and, with
+   ``heading_alignment = "course"``, a velocity faster than ``heading_speed_mps`` and
+   ``heading_sigmas`` of its own sigma gives the heading, with ``"velocity_match"`` the
+   mechanisation's velocity changes matched to the fixes'
+   (:func:`hybridnav.core.ins15_filter.velocity_match_push`); gate-rejected fixes go to the
+   re-acquisition); while the heading is still unknown,
    a position without a velocity joins the course fit (:func:`hybridnav.core.ins15_filter.course_from_positions`:
    the velocity of a line through the latest fixes gives the heading once it is that far above
    their noise); on the constraint grid (every ``constraint_interval_s``) ZUPT and ZARU when

@@ -68,9 +68,23 @@ variance the slope's).  Until 2026-12-24 the first rule was the only one, and a 
 velocity was wrong beyond its sigma (over-confident after an outage) could never re-acquire: it
 ran kilometres off with its good fixes rejected (docs/results.md, "The divergences traced").
 
+The first heading by velocity matching (``FC_HEADING_ALIGNMENT`` ``HEADING_VELOCITY_MATCH``, for a
+body whose yaw from its travel is unknown: a handheld device): before the heading is known the
+mechanisation runs with its levelled tilt and an arbitrary yaw and its velocity is reset to each
+GNSS velocity, so between two fixes its horizontal velocity change is the true one turned by its
+yaw error.  The changes over intervals of at least ``VM_MIN_INTERVAL_S`` within
+``FC_COURSE_WINDOW_S`` are matched to the fixes' by the least-squares rotation (2-D Wahba /
+Procrustes, :func:`velocity_match_fit`), and the heading is set once that rotation's sigma (the
+fixes' noise, the accelerometer's, the filter's own tilt and bias uncertainty, the gyro bias over
+the intervals' age, scaled up by a residual larger than expected) is within ``atan(1 /
+FC_HEADING_SIGMAS)``, the course rule's largest heading sigma (:func:`velocity_match_push`).
+Fixes without a velocity still take the course of the positions.
+
 References: Groves (2013) sections 14.1.1 (closed-loop error-state filter), 5.6.1 (levelling,
 gyro bias from a static mean), 14.2.x (covariance), 16.2 (constraints); Rauch, Tung and
-Striebel (1965).  Portable (``math`` and ``hybridnav.core.*``), numba-compatible.
+Striebel (1965); Wahba (1965), in 2-D the orthogonal Procrustes problem; Groves (2013) section
+5.6.3 (in-motion alignment from the velocity).  Portable (``math`` and ``hybridnav.core.*``),
+numba-compatible: math only, no allocation (the rings and the open interval live in ``fs``).
 """
 
 import math
@@ -78,7 +92,7 @@ import math
 from hybridnav.core import ins15 as k
 from hybridnav.core import measurements as meas
 from hybridnav.core._jit import jit
-from hybridnav.core.constants import RAD_DEG, WGS84_OMEGA_IE_RADPS
+from hybridnav.core.constants import RAD_DEG, STANDARD_GRAVITY_MPS2, WGS84_OMEGA_IE_RADPS
 from hybridnav.core.earth import earth_rate_n
 from hybridnav.core.ekf import ekf_update
 from hybridnav.core.frames import curvilinear_offset_from_geodetic
@@ -117,7 +131,33 @@ FS_COURSE = FS_EPOCH_OPEN + 7  # COURSE_MAX * COURSE_ITEM: the course ring
 #: fixes the course fit holds (the newest; older than FC_COURSE_WINDOW_S are dropped first)
 COURSE_MAX = 64
 COURSE_ITEM = 4  # time [s], latitude, longitude [rad], horizontal sigma [m]
-FS_SIZE = FS_COURSE + COURSE_MAX * COURSE_ITEM
+# the velocity matching (velocity_match_push): the open interval, from a GNSS velocity while unaligned on
+FS_VM_T = FS_COURSE + COURSE_MAX * COURSE_ITEM  # time of its first fix [s] (NaN: no interval open)
+FS_VM_T_LAST = FS_VM_T + 1  # time of its last fix [s]
+FS_VM_MECH = FS_VM_T + 2  # 2: the nominal north, east velocity just after the last fix's reset [m/s]
+FS_VM_SUM = FS_VM_T + 4  # 2: the nominal velocity's change since its first fix, the resets left out [m/s]
+FS_VM_GNSS = FS_VM_T + 6  # 2: its first fix's north, east velocity [m/s]
+FS_VM_VAR = FS_VM_T + 8  # that fix's velocity variance per horizontal axis [m^2/s^2]
+FS_VM_N = FS_VM_T + 9  # intervals held in the ring
+FS_VM_HEAD = FS_VM_T + 10  # the ring slot the next interval goes to
+FS_VM = FS_VM_T + 11  # VM_MAX * VM_ITEM: the ring of closed intervals
+#: intervals the velocity matching holds (the newest; older than FC_COURSE_WINDOW_S are dropped first)
+VM_MAX = 128
+#: start and end time [s], dv_mech north, east, dv_gnss north, east [m/s], velocity variance per axis of
+#: the start and end fixes [m^2/s^2]
+VM_ITEM = 8
+#: an interval between GNSS velocities longer than this is not used [s] (a fix or two missed at 1 Hz; over
+#: an outage the unaligned INS runs free and its velocity change is its own error)
+VM_MAX_INTERVAL_S = 2.0
+#: the velocity matching's intervals span at least this long [s] (the fixes between are reset to but not
+#: matched): the hand's swing within a stride, which the mechanisation sees and a receiver's velocity
+#: only partly, averages out of both, and the fixes' noise enters only at each interval's two ends (on the
+#: real walk 0.5 s did better than 0.25 s, every 4 Hz fix, and than 1 s: docs/results.md, "The walk")
+VM_MIN_INTERVAL_S = 0.5
+#: the velocity matching sets the heading from this many intervals on (its residual then has 2 N - 1 >= 7
+#: degrees of freedom)
+VM_MIN_INTERVALS = 4
+FS_SIZE = FS_VM + VM_MAX * VM_ITEM
 
 #: the mean velocity of a course fit is set with at least this sigma [m/s] (the speed changes
 #: within the fitted span)
@@ -139,8 +179,11 @@ FC_SMOOTH = 9  # 1.0: keep the smoother history
 FC_SIG_FLOOR_M = 10  # lower bound of a receiver's position sigmas [m] (a GnssFix's; not of a GnssPosition)
 FC_SIGV_FLOOR_MPS = 11  # lower bound of a receiver's velocity sigmas [m/s]
 FC_HEADING_SIGMAS = 12  # a course gives the heading when its speed exceeds this many of its sigmas
-FC_COURSE_WINDOW_S = 13  # the course fit of positions spans at most this long [s]
-FC_SIZE = 14
+FC_COURSE_WINDOW_S = 13  # the course fit of positions, and the velocity matching, span at most this long [s]
+FC_HEADING_ALIGNMENT = 14  # HEADING_COURSE or HEADING_VELOCITY_MATCH: how a GNSS velocity gives the first heading
+FC_SIZE = 15
+HEADING_COURSE = 0  # the velocity's course minus FC_HEADING_OFFSET_RAD (a body tied to its travel)
+HEADING_VELOCITY_MATCH = 1  # the mechanisation's velocity changes matched to the fixes' (velocity_match_fit)
 
 # re-acquisition buffer (rq): per kind (position, velocity) a count and up to RQ_MAX fixes
 RQ_MAX = 16
@@ -315,6 +358,9 @@ def filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t_s, lat_deg, lon_deg
     fs[FS_T_EPOCH] = math.nan
     fs[FS_COURSE_N] = 0.0
     fs[FS_COURSE_HEAD] = 0.0
+    fs[FS_VM_T] = math.nan
+    fs[FS_VM_N] = 0.0
+    fs[FS_VM_HEAD] = 0.0
     history_open(fcfg, fs, P, n, nom, phi, hist)
 
 
@@ -462,6 +508,7 @@ def align_static(fcfg, fs, nom, P, n, phi, fx, fy, fz, wx, wy, wz, n_samples, ra
     smoother a reset of the tilt and gyro-bias rows (module docstring) whose tilt rows follow the
     accelerometer bias's."""
     history_reset_begin(fcfg, fs, P, n, nom, phi, hist)
+    fs[FS_VM_T] = math.nan  # the tilt changes: the velocity matching's open interval ends unused
     ux = fx - nom[k.NOM_BA]
     uy = fy - nom[k.NOM_BA + 1]
     uz = fz - nom[k.NOM_BA + 2]
@@ -554,6 +601,7 @@ def zero_velocity_unaligned(fcfg, fs, nom, P, n, phi, dx, sigma_mps, hist):
     """Before the heading is known, a vehicle held static: the velocity block reset to zero with
     ``sigma_mps`` (cross-covariances cleared), as the unaligned GNSS fixes reset their blocks."""
     s2 = sigma_mps * sigma_mps
+    fs[FS_VM_T] = math.nan  # the velocity changes: the velocity matching's open interval ends unused
     reset_block(fcfg, fs, nom, P, n, phi, dx, k.VEL, -nom[k.NOM_VEL], -nom[k.NOM_VEL + 1], -nom[k.NOM_VEL + 2], s2, s2,
                 s2, hist)
 
@@ -958,6 +1006,215 @@ def course_from_positions(fcfg, fs, nom, P, n, phi, dx, t, lat_rad, lon_rad, sig
 
 
 @jit
+def _vm_push(fcfg, fs, t, mech_n, mech_e, gnss_n, gnss_e, var):
+    """A GNSS velocity fix at ``t`` for the velocity matching (``mech`` the nominal horizontal velocity
+    just before its reset, ``gnss`` the fix's, ``var`` its variance per axis): the nominal velocity's
+    change since the previous fix joins the open interval, which is closed into the ring once it
+    spans ``VM_MIN_INTERVAL_S`` (a new one opens at this fix).  Intervals that start more than
+    ``FC_COURSE_WINDOW_S`` before ``t`` are dropped first (all of them when the time went back); a
+    step longer than ``VM_MAX_INTERVAL_S`` since the previous fix drops the open interval (a new one
+    opens here).  The caller then sets ``FS_VM_MECH``, the nominal velocity after the reset."""
+    cnt = int(fs[FS_VM_N])
+    head = int(fs[FS_VM_HEAD])
+    if cnt > 0 and not t > fs[FS_VM + ((head - 1) % VM_MAX) * VM_ITEM + 1]:
+        cnt = 0
+    while cnt > 0 and t - fs[FS_VM + ((head - cnt) % VM_MAX) * VM_ITEM] > fcfg[FC_COURSE_WINDOW_S]:
+        cnt -= 1
+    t0 = fs[FS_VM_T]
+    t_last = fs[FS_VM_T_LAST]
+    open_new = True
+    if math.isfinite(t0) and t > t_last and t - t_last <= VM_MAX_INTERVAL_S:
+        fs[FS_VM_SUM] += mech_n - fs[FS_VM_MECH]
+        fs[FS_VM_SUM + 1] += mech_e - fs[FS_VM_MECH + 1]
+        fs[FS_VM_T_LAST] = t
+        if t - t0 >= VM_MIN_INTERVAL_S:
+            o = FS_VM + head * VM_ITEM
+            fs[o] = t0
+            fs[o + 1] = t
+            fs[o + 2] = fs[FS_VM_SUM]
+            fs[o + 3] = fs[FS_VM_SUM + 1]
+            fs[o + 4] = gnss_n - fs[FS_VM_GNSS]
+            fs[o + 5] = gnss_e - fs[FS_VM_GNSS + 1]
+            fs[o + 6] = fs[FS_VM_VAR]
+            fs[o + 7] = var
+            head = (head + 1) % VM_MAX
+            cnt = min(cnt + 1, VM_MAX)
+        else:
+            open_new = False
+    fs[FS_VM_N] = cnt
+    fs[FS_VM_HEAD] = head
+    if open_new:
+        fs[FS_VM_T] = t
+        fs[FS_VM_T_LAST] = t
+        fs[FS_VM_SUM] = 0.0
+        fs[FS_VM_SUM + 1] = 0.0
+        fs[FS_VM_GNSS] = gnss_n
+        fs[FS_VM_GNSS + 1] = gnss_e
+        fs[FS_VM_VAR] = var
+
+
+@jit
+def velocity_match_fit(fcfg, fs, t_now, vrw, var_rate_down, cov_b_nn, cov_b_ne, cov_b_ee):
+    """The yaw error of the nominal attitude from the intervals in the ring (2-D Wahba / Procrustes).
+
+    Between two GNSS velocity fixes the mechanisation's horizontal velocity change ``m_i`` (levelled
+    tilt, a yaw wrong by ``dpsi``, good gyros) and the fixes' change ``g_i`` satisfy
+    ``g_i = R(dpsi) m_i + e_i``, ``R`` the rotation by ``dpsi`` from north towards east.  The least
+    squares ``dpsi`` is ``atan2(S_cross, S_dot)`` with ``S_dot = sum m_i . g_i`` and ``S_cross = sum
+    (m_i x g_i)_down = sum m_N g_E - m_E g_N``.  Linearised, ``dpsi``'s error is the noise of
+    ``S = (S_dot, S_cross)`` across it over its length: ``sum u_i . e_i / |S|`` (``u_i`` the
+    ``R m_i`` turned by 90 deg; ``|S| = sqrt(S_dot^2 + S_cross^2)`` is the excitation ``S_mm =
+    sum |m_i|^2`` when the fixes show all of the mechanisation's velocity changes, and less when
+    some of them are its own errors, as a drifting tilt's: with the fixes at rest ``|S|`` is
+    noise and so is the angle, which the sigma then says).  The fixes' white noise (variance
+    ``s_j^2`` per axis) enters the two intervals that share the fix ``j`` with opposite signs, so
+    its variance is ``sum_j s_j^2 |m_(j-1) - m_j|^2 / |S|^2`` (a fix that bounds one interval only:
+    ``s_j^2 |m|^2``), and the accelerometer's white noise (``vrw``, independent per interval of
+    length ``dt_i``) adds ``vrw^2 sum dt_i |m_i|^2 / |S|^2``.  A constant error ``b`` of the
+    mechanisation's horizontal specific force (tilt and accelerometer bias; its covariance
+    ``cov_b`` the filter's) adds ``b dt_i`` to each ``m_i`` and ``w^T cov_b w / |S|^2`` to the
+    variance, ``w = sum m_i' dt_i`` (``m'`` turned by 90 deg): it cancels over turns and is the
+    whole angle when every change points one way (speeding up along a line, where a rotation and
+    an added error cannot be told apart).
+    What the model leaves out (lever arm of a hand, vibration the receiver does not see, tilt
+    errors) shows in the residual ``sum |g_i - R m_i|^2 = S_gg + S_mm - 2 sqrt(S_dot^2 + S_cross^2)``,
+    whose expectation under the model is ``(2 N - 1) / (2 N) sum_i 2 (s_a^2 + s_b^2 + vrw^2 dt_i)``
+    (``s_a``, ``s_b`` the interval's fixes): a larger residual scales the variance by their ratio
+    (the a-posteriori variance factor of least squares; never below 1).  The gyro bias about the vertical (variance ``var_rate_down``) turns the nominal yaw
+    between the intervals' excitation-weighted mean time and ``t_now``: ``var_rate_down (t_now -
+    t_mean)^2`` is added.
+
+    Returns ``(dpsi_rad, sigma_rad, n_intervals)`` (``n_intervals`` 0: none held; ``sigma`` inf when
+    there is no excitation)."""
+    cnt = int(fs[FS_VM_N])
+    head = int(fs[FS_VM_HEAD])
+    s_dot = 0.0
+    s_cross = 0.0
+    s_mm = 0.0
+    s_gg = 0.0
+    s_tm = 0.0
+    s_dtm = 0.0
+    w_n = 0.0  # w = sum m_i' dt_i, m' = (-m_E, m_N)
+    w_e = 0.0
+    s_expected = 0.0  # sum_i 2 (s_a^2 + s_b^2 + vrw^2 dt_i): the residual's expectation for 2 N degrees of freedom
+    noise = 0.0  # sum_j s_j^2 |m_(j-1) - m_j|^2 over the fixes
+    pn = 0.0
+    pe = 0.0
+    p_end = math.nan
+    p_var = 0.0
+    for q in range(cnt):
+        o = FS_VM + ((head - cnt + q) % VM_MAX) * VM_ITEM
+        mn = fs[o + 2]
+        me = fs[o + 3]
+        gn = fs[o + 4]
+        ge = fs[o + 5]
+        mm = mn * mn + me * me
+        s_dot += mn * gn + me * ge
+        s_cross += mn * ge - me * gn
+        s_mm += mm
+        s_gg += gn * gn + ge * ge
+        s_tm += mm * 0.5 * (fs[o] + fs[o + 1])
+        s_dtm += mm * (fs[o + 1] - fs[o])
+        w_n -= me * (fs[o + 1] - fs[o])
+        w_e += mn * (fs[o + 1] - fs[o])
+        s_expected += 2.0 * (fs[o + 6] + fs[o + 7] + vrw * vrw * (fs[o + 1] - fs[o]))
+        if q > 0 and fs[o] == p_end:
+            # the start fix is the previous interval's end fix
+            noise += fs[o + 6] * ((mn - pn) * (mn - pn) + (me - pe) * (me - pe))
+        else:
+            if q > 0:
+                noise += p_var * (pn * pn + pe * pe)
+            noise += fs[o + 6] * mm
+        pn = mn
+        pe = me
+        p_end = fs[o + 1]
+        p_var = fs[o + 7]
+    if cnt == 0:
+        return 0.0, math.inf, 0
+    noise += p_var * (pn * pn + pe * pe)
+    s_abs = math.sqrt(s_dot * s_dot + s_cross * s_cross)
+    if not (s_mm > 0.0 and s_abs > 0.0):
+        return 0.0, math.inf, cnt
+    dpsi = math.atan2(s_cross, s_dot)
+    # var = (sum_j s_j^2 |m_(j-1) - m_j|^2 + vrw^2 sum dt |m|^2) / |S|^2
+    var = (noise + vrw * vrw * s_dtm) / (s_abs * s_abs)
+    # ... + w^T cov_b w / |S|^2
+    var += (w_n * w_n * cov_b_nn + 2.0 * w_n * w_e * cov_b_ne + w_e * w_e * cov_b_ee) / (s_abs * s_abs)
+    resid = max(s_gg + s_mm - 2.0 * s_abs, 0.0)
+    expected = s_expected * (2.0 * cnt - 1.0) / (2.0 * cnt)
+    if expected > 0.0 and resid > expected:
+        var *= resid / expected
+    dt_mean = t_now - s_tm / s_mm
+    var += var_rate_down * dt_mean * dt_mean
+    return dpsi, math.sqrt(var), cnt
+
+
+@jit
+def _rate_down_variance(c, P, n):
+    """Variance of the gyro-bias error about the vertical, ``d^T P_bg d`` (``d`` the down axis in
+    body axes: the third row of ``c``, ``C_nb`` row-major)."""
+    v = 0.0
+    for i in range(3):
+        for j in range(3):
+            v += c[6 + i] * P[(k.BG + i) * n + k.BG + j] * c[6 + j]
+    return max(v, 0.0)
+
+
+@jit
+def _force_error_row(c, n, g, row, i):
+    """Column index and coefficient ``i`` (0: the tilt, 1-3: the accelerometer-bias states) of row
+    ``row`` (0: north, 1: east) of the specific-force error's ``J`` (:func:`_horizontal_force_covariance`)."""
+    if i == 0:
+        return (k.ATT + 1, -g) if row == 0 else (k.ATT, g)
+    return k.BA + i - 1, c[3 * row + i - 1]
+
+
+@jit
+def _horizontal_force_covariance(c, P, n, g):
+    """Covariance ``J P J^T`` of the nominal horizontal specific-force error at rest (level, ``|f| =
+    g``): with ``C_true = (I - [psi x]) C_est`` and ``dba`` the accelerometer-bias error,
+    ``e_N = -g psi_E + C_N . dba`` and ``e_E = g psi_N + C_E . dba`` (``C_N``, ``C_E`` the first rows
+    of ``c``, ``C_nb`` row-major), so that a levelled tilt, correlated with the bias
+    (:func:`align_static`), leaves none.  Returns ``(cov_nn, cov_ne, cov_ee)``."""
+    nn = 0.0
+    ne = 0.0
+    ee = 0.0
+    for i in range(4):
+        a_n, j_n = _force_error_row(c, n, g, 0, i)
+        a_e, j_e = _force_error_row(c, n, g, 1, i)
+        for j in range(4):
+            b_n, l_n = _force_error_row(c, n, g, 0, j)
+            b_e, l_e = _force_error_row(c, n, g, 1, j)
+            nn += j_n * P[a_n * n + b_n] * l_n
+            ne += j_n * P[a_n * n + b_e] * l_e
+            ee += j_e * P[a_e * n + b_e] * l_e
+    return max(nn, 0.0), ne, max(ee, 0.0)
+
+
+@jit
+def velocity_match_push(fcfg, fs, nom, P, n, phi, t, mech_n, mech_e, gnss_n, gnss_e, var, hist):
+    """Before the heading is known, at a GNSS velocity fix whose reset has just been applied
+    (``mech`` the nominal horizontal velocity before it, ``nom`` after it, ``gnss`` the fix's, ``var``
+    its variance per axis): the interval since the previous fix joins the ring (:func:`_vm_push`)
+    and, once :func:`velocity_match_fit` has ``VM_MIN_INTERVALS`` and a sigma within
+    ``atan(1 / FC_HEADING_SIGMAS)`` (the course rule's largest heading sigma), the heading is the
+    nominal yaw plus the fitted ``dpsi``, with that sigma.  Returns ``OUT_HEADING_INIT`` when the
+    heading was set, else ``OUT_RESET_UNALIGNED``."""
+    _vm_push(fcfg, fs, t, mech_n, mech_e, gnss_n, gnss_e, var)
+    fs[FS_VM_MECH] = nom[k.NOM_VEL]
+    fs[FS_VM_MECH + 1] = nom[k.NOM_VEL + 1]
+    c = dcm_from_quat((nom[k.NOM_Q], nom[k.NOM_Q + 1], nom[k.NOM_Q + 2], nom[k.NOM_Q + 3]))
+    b_nn, b_ne, b_ee = _horizontal_force_covariance(c, P, n, STANDARD_GRAVITY_MPS2)
+    dpsi, sigma, used = velocity_match_fit(fcfg, fs, t, fcfg[FC_VRW], _rate_down_variance(c, P, n), b_nn, b_ne,
+                                           b_ee)
+    if used < VM_MIN_INTERVALS or not sigma <= math.atan(1.0 / fcfg[FC_HEADING_SIGMAS]):
+        return OUT_RESET_UNALIGNED
+    _roll, _pitch, yaw = euler_from_quat((nom[k.NOM_Q], nom[k.NOM_Q + 1], nom[k.NOM_Q + 2], nom[k.NOM_Q + 3]))
+    set_heading(fcfg, fs, nom, P, n, phi, yaw + dpsi, sigma, hist)
+    return OUT_HEADING_INIT
+
+
+@jit
 def drop_last_row(z, H, R, m, n):
     """Remove the last row of a filled ``(z, H, R)`` of ``m`` rows (``R`` diagonal): ``m - 1`` rows."""
     mm = m - 1
@@ -980,15 +1237,22 @@ def update_gnss_velocity(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, vn, ve, vd,
     """A GNSS antenna velocity (Groves eq. 14.111, raw gyro ``g*`` for the lever arm); a NaN down
     component (RMC speed and course: no vertical velocity) is not measured.  Before the heading is
     known it resets the velocity block (the down component to 0 with ``sigma_d`` when unknown),
-    and a speed above ``FC_HEADING_SPEED_MPS`` gives the heading (the course minus the mounting
-    yaw, with the course's own uncertainty plus a 2 deg sideslip allowance); then through the gate
+    and, with ``FC_HEADING_ALIGNMENT`` ``HEADING_COURSE``, a speed above ``FC_HEADING_SPEED_MPS``
+    gives the heading (the course minus the mounting yaw, with the course's own uncertainty plus a
+    2 deg sideslip allowance), with ``HEADING_VELOCITY_MATCH`` the velocity matching
+    (:func:`velocity_match_push`: the yaw of a body not tied to its travel); then through the gate
     ``gate[m]`` (and the re-acquisition).  Returns ``(OUT_*, nis)``."""
     dx, z, H, R, uwork = scr
     horizontal_only = not math.isfinite(vd)
     m = meas.gnss_velocity(nom, n, vn, ve, 0.0 if horizontal_only else vd, sigma_n, sigma_e, sigma_d, lever_x,
                            lever_y, lever_z, gx, gy, gz, z, H, R)
     if fs[FS_HEADING] != 1.0:
+        mech_n = nom[k.NOM_VEL]
+        mech_e = nom[k.NOM_VEL + 1]
         reset_block(fcfg, fs, nom, P, n, phi, dx, k.VEL, z[0], z[1], z[2], R[0], R[4], R[8], hist)
+        if fcfg[FC_HEADING_ALIGNMENT] == HEADING_VELOCITY_MATCH:
+            return velocity_match_push(fcfg, fs, nom, P, n, phi, t, mech_n, mech_e, vn, ve,
+                                       0.5 * (sigma_n * sigma_n + sigma_e * sigma_e), hist), -1.0
         speed = math.sqrt(vn * vn + ve * ve)
         sig_v = math.sqrt(sigma_n * sigma_n + sigma_e * sigma_e)
         if speed >= fcfg[FC_HEADING_SPEED_MPS] and speed >= fcfg[FC_HEADING_SIGMAS] * sig_v:

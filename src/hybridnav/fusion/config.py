@@ -38,6 +38,8 @@ LEVELLING_MODES = ("off", "roll_pitch", "roll")
 UPDATE_QUALITIES = ("any_valid", "thesis")
 EULER_CONVENTIONS = ("ned", "nwu", "enu")  # hybridnav.core.rotation.EULER_CODES
 AHRS_AIDING = ("off", "yaw", "attitude")
+#: how a GNSS velocity gives ins15 its first heading (Ins15Config.heading_alignment)
+HEADING_ALIGNMENTS = ("course", "velocity_match")
 CONTROL_ACTIONS = ("updates_off", "updates_on", "force_fix_on", "force_fix_off")
 
 
@@ -119,6 +121,7 @@ class Ins15Config:
     heading_sigmas: float
     heading_window_s: float
     heading_offset_deg: float
+    heading_alignment: str
     constraint_interval_s: float
     nhc_sigma_mps: tuple
     nhc_lever_arm_b_m: tuple
@@ -159,6 +162,9 @@ class Ins15Config:
     def __post_init__(self):
         if self.ahrs_aiding not in AHRS_AIDING:
             raise ConfigError("ahrs_aiding must be one of %r, got %r" % (AHRS_AIDING, self.ahrs_aiding))
+        if self.heading_alignment not in HEADING_ALIGNMENTS:
+            raise ConfigError("heading_alignment must be one of %r, got %r"
+                              % (HEADING_ALIGNMENTS, self.heading_alignment))
         if self.update_qualities not in UPDATE_QUALITIES:
             raise ConfigError("update_qualities must be one of %r, got %r" % (UPDATE_QUALITIES, self.update_qualities))
 

@@ -239,6 +239,8 @@ def filter_settings(config):
     fcfg[f.FC_HEADING_SIGMAS] = _finite("heading_sigmas", config.heading_sigmas, positive=True)
     fcfg[f.FC_COURSE_WINDOW_S] = _finite("heading_window_s", config.heading_window_s, positive=True)
     fcfg[f.FC_HEADING_OFFSET_RAD] = deg_to_rad(_finite("heading_offset_deg", config.heading_offset_deg))
+    fcfg[f.FC_HEADING_ALIGNMENT] = (f.HEADING_VELOCITY_MATCH if config.heading_alignment == "velocity_match"
+                                    else f.HEADING_COURSE)
     fcfg[f.FC_REACQUIRE_AFTER] = int(config.reacquire_after)
     fcfg[f.FC_REACQUIRE_TOL_SIGMA] = _finite("reacquire_tol_sigma", config.reacquire_tol_sigma, positive=True)
     fcfg[f.FC_SMOOTHER_INTERVAL_S] = _finite("smoother_interval_s", config.smoother_interval_s, positive=True)
