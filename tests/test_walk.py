@@ -80,3 +80,33 @@ def test_smoothed_walk_outages_are_pinned_at_both_ends(walk_bundled):
         assert max(smo.values()) < 1.0
     summary = res.metrics["summary"]
     assert summary["imu-ins15_smoothed"]["horizontal_rms_m"] < summary["imu-ins15"]["horizontal_rms_m"]
+
+
+@pytest.fixture(scope="module")
+def walk_floor_03(tmp_path_factory):
+    """A GNSS velocity sigma floor of 0.3 m/s, the first heading by velocity matching: (10 s outages,
+    GNSS on) results."""
+    keys = ["imu.filter.ins15.vel_sigma_floor_mps=0.3", "imu.filter.ins15.heading_alignment=velocity_match"]
+    return (_run(tmp_path_factory.mktemp("walk_f03"), keys),
+            _run(tmp_path_factory.mktemp("walk_f03_on"), keys + [GNSS_ON]))
+
+
+def test_with_a_03_mps_velocity_floor_the_velocity_matching_aligns_and_the_walk_holds(tmp_path, walk_floor_03):
+    """docs/results.md, "First heading by velocity matching": with the course the walk never learns its
+    heading at this floor (5 sigmas of the velocity are 2.1 m/s, above walking); the velocity matching
+    learns it 23.0 s after the start, no NEES is over-confident (0.35 / 0.62, 0.30 / 0.82 measured,
+    pessimistic: the floor is 6 times the receiver's sigmas) and the outages that start after the
+    heading end within 5 m (2.67, 1.11 m at 10 s measured; the first starts at 20 s, unaligned)."""
+    course = _run(tmp_path, ["imu.filter.ins15.vel_sigma_floor_mps=0.3", GNSS_ON])
+    assert course.stats["ins15"]["imu"]["heading_init_t_s"] is None
+    outages, gnss_on = walk_floor_03
+    st = gnss_on.stats["ins15"]["imu"]
+    assert st["heading_init_t_s"] is not None and st["heading_init_t_s"] - st["init_t_s"] < 25.0
+    for res in walk_floor_03:
+        for name in ("imu-ins15", "imu-ins15_smoothed"):
+            assert res.metrics["summary"][name]["nees_horizontal_mean"] < 2.5, name
+    t_heading = outages.stats["ins15"]["imu"]["heading_init_t_s"]
+    after = {i for i, window in enumerate(outages.windows) if window[0] > t_heading}
+    ends = [c["horizontal_m"] for c in outages.metrics["checkpoints"]
+            if c["imu"] == "imu-ins15" and c["t_into_outage_s"] == 10.0 and c["outage_index"] in after]
+    assert len(ends) >= 2 and max(ends) < 5.0

@@ -142,6 +142,40 @@ def test_the_gyro_bias_about_the_vertical_widens_the_sigma_with_the_age_of_the_e
     assert s1 ** 2 - s0 ** 2 > (deg_to_rad(0.1) * 10.0) ** 2
 
 
+def test_the_specific_force_error_covariance_is_j_p_jt_and_vanishes_after_a_levelling():
+    from hybridnav.core import ins15 as k
+    from hybridnav.core.rotation import dcm_from_euler
+
+    rng = np.random.default_rng(15)
+    n = k.N_STATE_BASE
+    a = rng.standard_normal((n, n))
+    P = a @ a.T * 1e-3
+    c = np.array(dcm_from_euler(0.2, -0.1, 1.3))
+    g = STANDARD_GRAVITY_MPS2
+    # e_N = -g psi_E + C_N . dba, e_E = g psi_N + C_E . dba (C_true = (I - [psi x]) C_est)
+    j = np.zeros((2, n))
+    j[0, k.ATT + 1] = -g
+    j[1, k.ATT] = g
+    j[:, k.BA:k.BA + 3] = c.reshape(3, 3)[:2]
+    ref = j @ P @ j.T
+    got = f._horizontal_force_covariance(c, P.ravel(), n, g)
+    assert got == pytest.approx((ref[0, 0], ref[0, 1], ref[1, 1]), rel=1e-12)
+    # the static levelling makes the tilt follow the bias: the specific-force error left is the own noise
+    fcfg = _fcfg()
+    fs = _fs()
+    nom = np.zeros(k.NOM_SIZE)
+    nom[k.NOM_Q] = 1.0
+    nom[k.NOM_ORIGIN] = math.radians(45.0)
+    P = np.diag(np.full(n, 1e-2)).ravel()
+    phi = np.eye(n).ravel()
+    hist = tuple(np.zeros(1) for _ in range(6))
+    fcfg[f.FC_VRW] = 1e-4
+    f.align_static(fcfg, fs, nom, P, n, phi, 0.3, -0.2, -9.78, 0.0, 0.0, 0.0, 1000.0, 100.0, hist)
+    c = np.array(f.dcm_from_quat(tuple(nom[k.NOM_Q:k.NOM_Q + 4])))
+    nn, _ne, ee = f._horizontal_force_covariance(c, P, n, math.sqrt(0.3 ** 2 + 0.2 ** 2 + 9.78 ** 2))
+    assert nn < 1e-6 * 1e-2 * g * g and ee < 1e-6 * 1e-2 * g * g
+
+
 # ---------------------------------------------------------------------------
 # settings
 # ---------------------------------------------------------------------------

@@ -1076,13 +1076,13 @@ def velocity_match_fit(fcfg, fs, t_now, vrw, var_rate_down, cov_b_nn, cov_b_ne, 
     variance, ``w = sum m_i' dt_i`` (``m'`` turned by 90 deg): it cancels over turns and is the
     whole angle when every change points one way (speeding up along a line, where a rotation and
     an added error cannot be told apart).
-    What the model leaves out (lever arm of a hand, vibration the receiver does not see, tilt
-    errors) shows in the residual ``sum |g_i - R m_i|^2 = S_gg + S_mm - 2 sqrt(S_dot^2 + S_cross^2)``,
-    whose expectation under the model is ``(2 N - 1) / (2 N) sum_i 2 (s_a^2 + s_b^2 + vrw^2 dt_i)``
-    (``s_a``, ``s_b`` the interval's fixes): a larger residual scales the variance by their ratio
-    (the a-posteriori variance factor of least squares; never below 1).  The gyro bias about the vertical (variance ``var_rate_down``) turns the nominal yaw
-    between the intervals' excitation-weighted mean time and ``t_now``: ``var_rate_down (t_now -
-    t_mean)^2`` is added.
+    What the model leaves out (the lever arm of a hand, vibration the receiver does not see, tilt
+    errors beyond the filter's covariance) shows in the residual ``sum |g_i - R m_i|^2 = S_gg + S_mm
+    - 2 |S|``, whose expectation under the model is ``(2 N - 1) / (2 N) sum_i 2 (s_a^2 + s_b^2 +
+    vrw^2 dt_i)`` (``s_a``, ``s_b`` the interval's fixes): a larger residual scales the variance by
+    their ratio (the a-posteriori variance factor of least squares; never below 1).  The gyro bias
+    about the vertical (variance ``var_rate_down``) turns the nominal yaw between the intervals'
+    excitation-weighted mean time and ``t_now``: ``var_rate_down (t_now - t_mean)^2`` is added.
 
     Returns ``(dpsi_rad, sigma_rad, n_intervals)`` (``n_intervals`` 0: none held; ``sigma`` inf when
     there is no excitation)."""
@@ -1161,7 +1161,7 @@ def _rate_down_variance(c, P, n):
 
 
 @jit
-def _force_error_row(c, n, g, row, i):
+def _force_error_row(c, g, row, i):
     """Column index and coefficient ``i`` (0: the tilt, 1-3: the accelerometer-bias states) of row
     ``row`` (0: north, 1: east) of the specific-force error's ``J`` (:func:`_horizontal_force_covariance`)."""
     if i == 0:
@@ -1180,11 +1180,11 @@ def _horizontal_force_covariance(c, P, n, g):
     ne = 0.0
     ee = 0.0
     for i in range(4):
-        a_n, j_n = _force_error_row(c, n, g, 0, i)
-        a_e, j_e = _force_error_row(c, n, g, 1, i)
+        a_n, j_n = _force_error_row(c, g, 0, i)
+        a_e, j_e = _force_error_row(c, g, 1, i)
         for j in range(4):
-            b_n, l_n = _force_error_row(c, n, g, 0, j)
-            b_e, l_e = _force_error_row(c, n, g, 1, j)
+            b_n, l_n = _force_error_row(c, g, 0, j)
+            b_e, l_e = _force_error_row(c, g, 1, j)
             nn += j_n * P[a_n * n + b_n] * l_n
             ne += j_n * P[a_n * n + b_e] * l_e
             ee += j_e * P[a_e * n + b_e] * l_e
