@@ -155,8 +155,12 @@ def test_dashboard_in_a_browser(browser, paced_run, tmp_path):
     assert page.evaluate("(document.getElementById('plot-map').layout.images || []).length") == 0
     _shot(page, tmp_path, "running")
 
-    # GNSS updates off: dead reckoning in the status, the panels and on the map
-    page.uncheck("#ctl-updates")
+    # GNSS updates off: dead reckoning in the status, the panels and on the map.  A status the server
+    # sent before it took the click in (here: the last one, updates on, shown again at once) must not
+    # undo the click: the box keeps the user's state until the control's reply.
+    assert page.evaluate("""() => { const box = document.getElementById('ctl-updates');
+        box.click(); window.hybridnavShowStatus(window.hybridnavLastStatus);
+        return [window.hybridnavLastStatus.updates_enabled, box.checked]; }""") == [True, False]
     wait_js(page, "document.getElementById('status-updates').textContent.includes('dead reckoning')")
     wait_js(page, "() => /dead reckoning [3-9]\\.\\d s/"
                            ".test(document.getElementById('status-dr').textContent)")

@@ -17,6 +17,7 @@
   const state = {
     ws: null, nextId: 1, t0: null, paused: false, windowS: 60, imus: [], solutions: [], colour: {},
     traces: {}, status: null, rawImu: null, show: "", recording: false, pending: {}, noAttitudeSigma: [],
+    switchSent: {},  // switch name -> the id of its control not yet replied to (the box shows the user's click)
   };
   const $ = (id) => document.getElementById(id);
 
@@ -336,8 +337,9 @@
     const upd = $("status-updates");
     upd.textContent = st.updates_enabled ? "GNSS updates on" : "GNSS updates off: dead reckoning";
     upd.className = "badge " + (st.updates_enabled ? "ok" : "warn");
-    $("ctl-updates").checked = !!st.updates_enabled;
-    $("ctl-force-fix").checked = !!st.force_fix;
+    // a status sent before the server took a click in must not undo the click: the box waits for its reply
+    if (!("updates_enabled" in state.switchSent)) $("ctl-updates").checked = !!st.updates_enabled;
+    if (!("force_fix" in state.switchSent)) $("ctl-force-fix").checked = !!st.force_fix;
     const sols = Object.entries(st.solutions || {});
     const dr = sols.map(([, s]) => s.dead_reckoning_s).filter((v) => v !== null && v !== undefined);
     const drMax = dr.length ? Math.max(...dr) : null;
@@ -460,6 +462,7 @@
       return;
     }
     if (msg.type === "reply") {
+      for (const [name, id] of Object.entries(state.switchSent)) if (id === msg.id) delete state.switchSent[name];
       showMessage((msg.ok ? "accepted: " + msg.message : "refused: " + msg.error), msg.ok);
       if (msg.status) showStatus(msg.status);
       return;
@@ -485,6 +488,7 @@
     state.ws = ws;
     ws.onopen = () => { $("connection").textContent = "connected"; $("connection").className = "badge ok"; };
     ws.onclose = () => {
+      state.switchSent = {};  // no reply will come: the next status sets the boxes
       $("connection").textContent = "disconnected";
       $("connection").className = "badge off";
       setTimeout(connect, 2000);
@@ -497,9 +501,16 @@
       showMessage("refused: not connected", false);
       return;
     }
-    state.ws.send(JSON.stringify({type: "control", id: state.nextId++, control: control}));
+    const id = state.nextId++;
+    state.ws.send(JSON.stringify({type: "control", id: id, control: control}));
+    return id;
   }
   window.hybridnavSend = send;  // the same path as the page's buttons (tests, the console)
+  window.hybridnavShowStatus = (st) => showStatus(st);  // as a status message does (tests, the console)
+  function sendSwitch(name, value) {
+    const id = send({kind: "switch", name: name, value: value});
+    if (id !== undefined) state.switchSent[name] = id;
+  }
   window.hybridnavSendRaw = (text) => state.ws.send(text);
 
   // ------------------------------------------------------------------ controls
@@ -508,8 +519,8 @@
     for (const id of ["ctl-delay", "ctl-pcov", "ctl-vcov", "ctl-hcov"]) {
       $(id).addEventListener("input", () => { $(id).dataset.edited = "1"; });
     }
-    $("ctl-updates").addEventListener("change", (e) => send({kind: "switch", name: "updates_enabled", value: e.target.checked}));
-    $("ctl-force-fix").addEventListener("change", (e) => send({kind: "switch", name: "force_fix", value: e.target.checked}));
+    $("ctl-updates").addEventListener("change", (e) => sendSwitch("updates_enabled", e.target.checked));
+    $("ctl-force-fix").addEventListener("change", (e) => sendSwitch("force_fix", e.target.checked));
     $("ctl-delay-set").addEventListener("click", () => send({kind: "parameter", name: "gnss_delay_s", value: number("ctl-delay")}));
     $("ctl-pcov-set").addEventListener("click", () =>
       send({kind: "parameter", name: "pcov_scale", value: number("ctl-pcov"), imu: $("ctl-imu-param").value}));
