@@ -18,6 +18,7 @@ change tried and not kept, added to the bundled settings.
 
 import argparse
 import json
+import re
 import sys
 import tempfile
 import time
@@ -148,8 +149,9 @@ def measure(overrides, work):
 
 
 def parse_step(text):
+    """``NAME=KEY=VALUE,KEY=VALUE``: the commas inside a list value (``KEY=[1, 2]``) do not split."""
     name, _, sets = text.partition("=")
-    return name, [s for s in sets.split(",") if s]
+    return name, [s.strip() for s in re.split(r",(?![^\[]*\])", sets) if s.strip()]
 
 
 def main(argv=None):

@@ -41,6 +41,7 @@ from hybridnav.io.run_folder import solution_name
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
+FiniteNonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Name = Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]*$", max_length=40)]
 Vector3 = Tuple[float, float, float]
 
@@ -278,6 +279,14 @@ class Ins15Settings(_Strict):
     nhc_gm_sigma_mps: Optional[Tuple[Positive, Positive]] = Field(
         None, description="[lateral, vertical] stationary sigmas [m/s] of those states (required with "
                           "nhc_correlation_s)")
+    nhc_rate_sigma_m: Tuple[FiniteNonNegative, FiniteNonNegative] = Field(
+        (0.0, 0.0), description="the adaptive NHC: [lateral, vertical] sigma [m/s] per rad/s of yaw rate and of pitch "
+                                "rate, added in quadrature to nhc_sigma_mps / nhc_vertical_sigma_mps (the velocity "
+                                "omega x l of a point whose arm l is known to this many metres; the rates are the "
+                                "constraint interval's mean, bias-corrected, in vehicle axes); [0, 0]: off")
+    nhc_accel_sigma_s: FiniteNonNegative = Field(
+        0.0, description="the adaptive NHC: vertical sigma [m/s] per m/s^2 of forward acceleration (squat and dive), "
+                         "added in quadrature as well; 0: off")
     zupt_sigma_mps: Positive = Field(0.02, description="ZUPT 1-sigma [m/s]")
     zaru_sigma_degps: Optional[Positive] = Field(
         None, description="ZARU 1-sigma [deg/s] (default: the white-noise mean of one constraint interval)")
@@ -1355,6 +1364,7 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
         nhc_lever_arm_b_m=tuple(float(v) for v in st.nhc_lever_arm_b_m),
         nhc_correlation_s=None if st.nhc_correlation_s is None else tuple(float(v) for v in st.nhc_correlation_s),
         nhc_gm_sigma_mps=None if st.nhc_gm_sigma_mps is None else tuple(float(v) for v in st.nhc_gm_sigma_mps),
+        nhc_rate_sigma_m=tuple(float(v) for v in st.nhc_rate_sigma_m), nhc_accel_sigma_s=float(st.nhc_accel_sigma_s),
         zupt_sigma_mps=st.zupt_sigma_mps,
         zaru_sigma_radps=None if st.zaru_sigma_degps is None else degps_to_radps(st.zaru_sigma_degps),
         odometer_sigma_mps=st.odometer_sigma_mps, ahrs_interval_s=st.ahrs_interval_s,

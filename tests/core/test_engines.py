@@ -48,7 +48,7 @@ from hybridnav.core import ins15_filter as f
 from hybridnav.core.constants import deg_to_rad, rad_to_deg
 from hybridnav.core.earth import radii_of_curvature
 from hybridnav.core.frames import geodetic_from_curvilinear_offset
-from hybridnav.core.rotation import euler_nwu_to_ned
+from hybridnav.core.rotation import dcm_from_quat, euler_nwu_to_ned
 from hybridnav.core.stream import (
     FX_ALT,
     FX_LAT,
@@ -416,6 +416,8 @@ def run_ins15_host(config, imu, fix):
     counts = {"pos": 0, "vel": 0, "rejected": 0, "nhc": 0, "kept": 0, "nonfinite": 0, "stale": 0, "backwards": 0}
     rows = []
     gathered = c.covariance_interval_s > 0.0
+    adaptive = any(c.nhc_rate_sigma_m) or c.nhc_accel_sigma_s > 0.0
+    interval = []  # the adaptive NHC: the kept samples (gyro, specific force) of the constraint interval
     for row in imu:
         t = row[IM_T]
         gyro = row[IM_GYRO:IM_GYRO + 3]
@@ -433,6 +435,7 @@ def run_ins15_host(config, imu, fix):
         t_kept = t
         kept_acc.append(acc.copy())
         counts["kept"] += 1
+        interval.append((gyro.copy(), acc.copy()))
         if first:
             while j < len(fix) and fix[j, FX_T] < t:
                 j += 1
@@ -461,6 +464,7 @@ def run_ins15_host(config, imu, fix):
             filt.initialise(t, fx[FX_LAT], fx[FX_LON], fx[FX_ALT], (vn, ve, vd), roll, pitch, None,
                             sigma_pos_m=s_pos)
             t_next_grid = t + c.constraint_interval_s
+            interval = []
         else:
             sample = ImuSample(t_s=t, gyro_x_radps=gyro[0], gyro_y_radps=gyro[1], gyro_z_radps=gyro[2],
                                acc_x_mps2=acc[0], acc_y_mps2=acc[1], acc_z_mps2=acc[2])
@@ -508,10 +512,49 @@ def run_ins15_host(config, imu, fix):
             while t_next_grid <= t:
                 t_next_grid += c.constraint_interval_s
             # before the heading: "unaligned"
-            res = filt.update(NonHolonomic(sigma_mps=c.nhc_sigma_mps, lever_arm_b_m=c.nhc_lever_arm_b_m))
+            sigma = _adaptive_nhc_sigmas(c, filt, interval) if adaptive else c.nhc_sigma_mps
+            interval = []
+            res = filt.update(NonHolonomic(sigma_mps=sigma, lever_arm_b_m=c.nhc_lever_arm_b_m))
             counts["nhc"] += res.status == "ok"
         rows.append(_row_of(filt.solution()))
     return filt, np.array(rows), counts
+
+
+def _adaptive_nhc_sigmas(c, filt, interval):
+    """The adaptive NHC's sigmas (docs/formats.md, ``nhc_rate_sigma_m``) written out with numpy: the interval's
+    mean rate and specific force less the nominal biases (over one plus the scale factors), the forward
+    acceleration ``f + C_bn g``, quadrature with the white sigmas."""
+    nom = filt.nom
+    gyro = np.sum([g for g, _a in interval], axis=0) / len(interval)
+    acc = np.sum([a for _g, a in interval], axis=0) / len(interval)
+    s_g = nom[ik.NOM_SG:ik.NOM_SG + 3] if filt.n >= 21 else np.zeros(3)
+    s_a = nom[ik.NOM_SA:ik.NOM_SA + 3] if filt.n >= 21 else np.zeros(3)
+    w = (gyro - nom[ik.NOM_BG:ik.NOM_BG + 3]) / (1.0 + s_g)
+    f_b = (acc - nom[ik.NOM_BA:ik.NOM_BA + 3]) / (1.0 + s_a)
+    c_nb = np.array(dcm_from_quat(tuple(nom[ik.NOM_Q:ik.NOM_Q + 4]))).reshape(3, 3)
+    a_b = f_b + c_nb.T @ np.array([0.0, 0.0, 9.80665])
+    k_yaw, k_pitch = c.nhc_rate_sigma_m
+    return (math.hypot(c.nhc_sigma_mps[0], k_yaw * w[2]),
+            math.sqrt(c.nhc_sigma_mps[1] ** 2 + (k_pitch * w[1]) ** 2 + (c.nhc_accel_sigma_s * a_b[0]) ** 2))
+
+
+def test_ins15_adaptive_nhc_loop_matches_the_host_filter():
+    """The adaptive NHC (``nhc_rate_sigma_m``, ``nhc_accel_sigma_s``): the loop's sigmas from its interval sums
+    are those the host computes from the same samples (to rounding: the gravity term is written differently
+    here), and they change the run."""
+    imu = imu_rows(seed=5)
+    fix = fix_rows(seed=6, outlier=9)
+    for sf in (False, True):
+        config = ins15_settings(sf, nhc_rate_sigma_m=[2.0, 1.5], nhc_accel_sigma_s=0.3)
+        runner, rows = run_ins15_runner(config, imu, fix)
+        host, ref, counts = run_ins15_host(config, imu, fix)
+        st = runner.stats()
+        assert (st["nhc_updates"], st["gate_rejections"]) == (counts["nhc"], counts["rejected"])
+        _close(runner.filter.nom, host.nom, rel=1e-9, floor=1e-6, what="nominal state")
+        _cov_close(runner.filter.P, host.P, host.n, rel=1e-9)
+        _compare_rows(rows, ref, ("lat/lon", "alt", "vel", "att", "sig"), "ins15 adaptive NHC")
+        white, _rows = run_ins15_runner(ins15_settings(sf), imu, fix)
+        assert not np.allclose(white.filter.P, runner.filter.P, rtol=1e-3, atol=0.0)
 
 
 @pytest.mark.parametrize("scale_factors,interval_s,nhc_lever,nhc_gm", [
@@ -599,6 +642,10 @@ def run_short(imu, fix_a, fix_i):
         cfg = ins15_settings(sf, 0.03, reanchor_m=20.0, static_window=20)
         r, rows = run_ins15_runner(cfg, imu, fix_i)
         out["ins15_%d" % (21 if sf else 15)] = (rows, r.filter.nom, r.filter.P, r.filter.fs, r.ist, r.st)
+    cfg = ins15_settings(False, 0.03, reanchor_m=20.0, static_window=20, nhc_rate_sigma_m=[2.0, 1.5],
+                         nhc_accel_sigma_s=0.3)  # the adaptive NHC
+    r, rows = run_ins15_runner(cfg, imu, fix_i)
+    out["ins15_adaptive_nhc"] = (rows, r.filter.nom, r.filter.P, r.filter.fs, r.ist, r.st)
     return out
 
 

@@ -50,7 +50,9 @@ Per IMU sample, in this order:
    ``static_max_speed`` (unaligned, without ZUPT and without any GNSS velocity, the detector
    alone decides), with the static alignment while the heading is unknown (and, ZUPT off, the
    velocity zeroed: nothing else holds an unaligned INS fed positions alone), else the non-holonomic
-   constraint and the odometer; on the AHRS grid (every ``ahrs_interval_s``), if the last
+   constraint (its sigmas, with ``CF_NHC_RATE_K`` or ``CF_NHC_ACCEL_K`` set, widened by the constraint
+   interval's mean yaw and pitch rate and forward acceleration: :func:`nhc_adaptive_sigmas`) and the
+   odometer; on the AHRS grid (every ``ahrs_interval_s``), if the last
    ``ahrs_steady_s`` have been steady driving (or the gate is off), the device's attitude (or
    yaw) as a measurement (it gives the heading when none is known), else it is counted as
    unsteady and not used; then the row again.
@@ -149,7 +151,9 @@ CF_AHRS_STEADY_ACC = 34  # ... and window-mean horizontal specific force below [
 CF_NHC_LEVER = 35  # 3: IMU -> the point where the NHC holds, body axes [m]
 CF_STATIC_YAW_TOL = 38  # static: window-mean rate about the vertical within this of the run's [rad/s] (0: off)
 CF_STATIC_F_TOL = 39  # static: window-mean specific force within this of the run's [m/s^2] (0: off)
-CF_SIZE = 40
+CF_NHC_RATE_K = 40  # 2: the adaptive NHC's lateral sigma per rad/s of yaw rate, vertical per rad/s of pitch rate [m]
+CF_NHC_ACCEL_K = 42  # the adaptive NHC's vertical sigma per m/s^2 of forward acceleration [s] (all three 0: off)
+CF_SIZE = 43
 
 # runtime floats (st)
 ES_T_KEPT = 0  # time of the last kept sample
@@ -165,7 +169,9 @@ ES_T_DYNAMIC = 19  # the last kept sample that was not steady driving (the AHRS 
 ES_GNSS_SPEED = 20  # horizontal speed of the last GNSS velocity applied [m/s] (NaN: none yet)
 ES_RATE_REF = 21  # 3: mean gyro of the static run a run test ended (EI_RATE_REF)
 ES_F_REF = 24  # 3: ... and its mean specific force
-ES_SIZE = 27
+ES_NHC_SUM = 27  # 6: raw gyro (3) and specific force (3) summed over the current constraint interval (adaptive NHC)
+ES_NHC_N = 33  # samples in those sums
+ES_SIZE = 34
 
 # runtime ints (ist)
 EI_RAW = 0  # rows seen
@@ -542,6 +548,79 @@ def _zupt_sigma(cfg, icfg, st, ist):
 
 
 @jit
+def _nhc_adaptive(cfg):
+    """Whether the NHC's sigmas adapt to the body's motion (:func:`_nhc_sigmas`)."""
+    return cfg[CF_NHC_RATE_K] > 0.0 or cfg[CF_NHC_RATE_K + 1] > 0.0 or cfg[CF_NHC_ACCEL_K] > 0.0
+
+
+@jit
+def _nhc_accumulate(st, gx, gy, gz, ax, ay, az):
+    """A kept sample into the constraint interval's sums (``ES_NHC_SUM``)."""
+    st[ES_NHC_SUM] += gx
+    st[ES_NHC_SUM + 1] += gy
+    st[ES_NHC_SUM + 2] += gz
+    st[ES_NHC_SUM + 3] += ax
+    st[ES_NHC_SUM + 4] += ay
+    st[ES_NHC_SUM + 5] += az
+    st[ES_NHC_N] += 1.0
+
+
+@jit
+def _nhc_reset(st):
+    """A new constraint interval: its sums start empty."""
+    for a in range(6):
+        st[ES_NHC_SUM + a] = 0.0
+    st[ES_NHC_N] = 0.0
+
+
+@jit
+def nhc_adaptive_sigmas(sigma_lat_mps, sigma_vert_mps, k_yaw_m, k_pitch_m, k_accel_s, yaw_rate_radps,
+                        pitch_rate_radps, forward_acc_mps2):
+    """The adaptive NHC's sigmas [m/s]: the white sigmas widened, in quadrature, by the violation the body's
+    motion explains (docs/results.md, "An adaptive NHC sigma from the data")::
+
+        sigma_lat^2  = s_lat^2  + (k_yaw yaw_rate)^2
+        sigma_vert^2 = s_vert^2 + (k_pitch pitch_rate)^2 + (k_accel forward_acc)^2
+
+    The rate terms are the velocity ``omega x l`` of a point whose arm ``l`` from the IMU is known only to
+    ``k`` (the yaw rate moves it sideways, the pitch rate up and down), the acceleration term the body's
+    squat and dive on its suspension; vehicle axes (x forward, y right, z down)."""
+    a = k_yaw_m * yaw_rate_radps
+    b = k_pitch_m * pitch_rate_radps
+    c = k_accel_s * forward_acc_mps2
+    return (math.sqrt(sigma_lat_mps * sigma_lat_mps + a * a),
+            math.sqrt(sigma_vert_mps * sigma_vert_mps + b * b + c * c))
+
+
+@jit
+def _nhc_sigmas(cfg, st, nom, n, c_vb):
+    """The NHC's (lateral, vertical) sigmas [m/s]: ``CF_NHC_LATERAL``, ``CF_NHC_VERTICAL``, and with the
+    adaptive NHC on (:func:`_nhc_adaptive`) :func:`nhc_adaptive_sigmas` of the constraint interval's
+    mean rate and specific force (the raw samples corrected with the nominal biases, in vehicle axes
+    through ``c_vb``) and the forward acceleration ``f_x + g_x`` (gravity through the filter's attitude).
+    An interval without a sample (a grid sample that closes none) keeps the white sigmas."""
+    if not _nhc_adaptive(cfg) or st[ES_NHC_N] < 1.0:
+        return cfg[CF_NHC_LATERAL], cfg[CF_NHC_VERTICAL]
+    c = st[ES_NHC_N]
+    w0, w1, w2 = k.corrected_gyro(nom, n, st[ES_NHC_SUM] / c, st[ES_NHC_SUM + 1] / c, st[ES_NHC_SUM + 2] / c)
+    f0, f1, f2 = k.corrected_accel(nom, n, st[ES_NHC_SUM + 3] / c, st[ES_NHC_SUM + 4] / c, st[ES_NHC_SUM + 5] / c)
+    # gravity in body axes: g C_nb[2, :] (the third row of C_nb from q_nb, Groves 2013 section 2.2.3)
+    qw = nom[k.NOM_Q]
+    qx = nom[k.NOM_Q + 1]
+    qy = nom[k.NOM_Q + 2]
+    qz = nom[k.NOM_Q + 3]
+    g = cfg[CF_GRAVITY]
+    a0 = f0 + g * 2.0 * (qx * qz - qw * qy)
+    a1 = f1 + g * 2.0 * (qy * qz + qw * qx)
+    a2 = f2 + g * (qw * qw - qx * qx - qy * qy + qz * qz)
+    pitch_rate = c_vb[3] * w0 + c_vb[4] * w1 + c_vb[5] * w2
+    yaw_rate = c_vb[6] * w0 + c_vb[7] * w1 + c_vb[8] * w2
+    forward_acc = c_vb[0] * a0 + c_vb[1] * a1 + c_vb[2] * a2
+    return nhc_adaptive_sigmas(cfg[CF_NHC_LATERAL], cfg[CF_NHC_VERTICAL], cfg[CF_NHC_RATE_K],
+                               cfg[CF_NHC_RATE_K + 1], cfg[CF_NHC_ACCEL_K], yaw_rate, pitch_rate, forward_acc)
+
+
+@jit
 def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, gate, rq, c_vb, hist, t, held,
                       speed_mps):
     """The constraint of a grid sample (module docstring, step 4)."""
@@ -580,7 +659,8 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
         return False
     changed = False
     if icfg[IC_NHC] == 1:
-        m = meas.non_holonomic(nom, n, c_vb, cfg[CF_NHC_LATERAL], cfg[CF_NHC_VERTICAL], cfg[CF_NHC_LEVER],
+        sigma_lat, sigma_vert = _nhc_sigmas(cfg, st, nom, n, c_vb)
+        m = meas.non_holonomic(nom, n, c_vb, sigma_lat, sigma_vert, cfg[CF_NHC_LEVER],
                                cfg[CF_NHC_LEVER + 1], cfg[CF_NHC_LEVER + 2], fs[f.FS_LAST_GYRO],
                                fs[f.FS_LAST_GYRO + 1], fs[f.FS_LAST_GYRO + 2], z, H, R)
         _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_NHC, EI_NHC, hist, t)
@@ -747,6 +827,8 @@ def ins15_run(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, prm, work, phi, scr
         ist[EI_LAST_RAW] = raw
         # 2. the stationary detector
         held = _detect(cfg, icfg, st, ist, ring, gx, gy, gz, ax, ay, az)
+        if _nhc_adaptive(cfg):
+            _nhc_accumulate(st, gx, gy, gz, ax, ay, az)
         if icfg[IC_AHRS] != AHRS_OFF and cfg[CF_AHRS_STEADY_S] > 0.0:
             _track_steady(cfg, icfg, st, ist, fs, nom, n, t)
         if first:
@@ -772,6 +854,9 @@ def ins15_run(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, prm, work, phi, scr
                 continue
             decl = fix[j * FX_SIZE + FX_DECL] if icfg[IC_DECL_FROM_FIX] == 1 else cfg[CF_DECL]
             _initialise(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, prm, phi, hist, fix, j, t, decl)
+            if _nhc_adaptive(cfg):
+                # the first constraint interval starts here
+                _nhc_reset(st)
             fs[f.FS_LAST_GYRO] = gx
             fs[f.FS_LAST_GYRO + 1] = gy
             fs[f.FS_LAST_GYRO + 2] = gz
@@ -803,6 +888,8 @@ def ins15_run(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, prm, work, phi, scr
             st[ES_T_NEXT_GRID] = _next_grid(st[ES_T_NEXT_GRID], cfg[CF_CONSTRAINT_S], t)
             _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, gate, rq, c_vb, hist, t, held,
                               imu[o + IM_SPEED])
+            if _nhc_adaptive(cfg):
+                _nhc_reset(st)
         if ahrs:
             if _ahrs_aiding(cfg, icfg, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hist, t, imu[o + IM_EULER],
                             imu[o + IM_EULER + 1], imu[o + IM_EULER + 2]):

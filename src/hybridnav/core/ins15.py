@@ -999,3 +999,20 @@ def corrected_gyro(nom, n, gyro_x_radps, gyro_y_radps, gyro_z_radps):
         (gyro_y_radps - nom[NOM_BG + 1]) / (1.0 + sy),
         (gyro_z_radps - nom[NOM_BG + 2]) / (1.0 + sz),
     )
+
+
+@jit
+def corrected_accel(nom, n, acc_x_mps2, acc_y_mps2, acc_z_mps2):
+    """Specific force corrected with the nominal bias and scale factor: ``(meas - b) / (1 + s)`` [m/s^2]."""
+    sx = 0.0
+    sy = 0.0
+    sz = 0.0
+    if has_scale_factors(n):
+        sx = nom[NOM_SA]
+        sy = nom[NOM_SA + 1]
+        sz = nom[NOM_SA + 2]
+    return (
+        (acc_x_mps2 - nom[NOM_BA]) / (1.0 + sx),
+        (acc_y_mps2 - nom[NOM_BA + 1]) / (1.0 + sy),
+        (acc_z_mps2 - nom[NOM_BA + 2]) / (1.0 + sz),
+    )
