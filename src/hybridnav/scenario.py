@@ -287,6 +287,10 @@ class Ins15Settings(_Strict):
     nhc_accel_sigma_s: FiniteNonNegative = Field(
         0.0, description="the adaptive NHC: vertical sigma [m/s] per m/s^2 of forward acceleration (squat and dive), "
                          "added in quadrature as well; 0: off")
+    nhc_innovation_window_s: Optional[Positive] = Field(
+        None, description="the NHC's innovation-based adaptive sigma: over about this long [s] (an exponential "
+                          "mean), a mean of the innovations beyond sqrt(S / N) adds N mean^2 - S to R (a violation "
+                          "correlated over the window as a white sigma at the NHC's rate); none: off")
     zupt_sigma_mps: Positive = Field(0.02, description="ZUPT 1-sigma [m/s]")
     zaru_sigma_degps: Optional[Positive] = Field(
         None, description="ZARU 1-sigma [deg/s] (default: the white-noise mean of one constraint interval)")
@@ -1365,6 +1369,7 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
         nhc_correlation_s=None if st.nhc_correlation_s is None else tuple(float(v) for v in st.nhc_correlation_s),
         nhc_gm_sigma_mps=None if st.nhc_gm_sigma_mps is None else tuple(float(v) for v in st.nhc_gm_sigma_mps),
         nhc_rate_sigma_m=tuple(float(v) for v in st.nhc_rate_sigma_m), nhc_accel_sigma_s=float(st.nhc_accel_sigma_s),
+        nhc_innovation_window_s=st.nhc_innovation_window_s,
         zupt_sigma_mps=st.zupt_sigma_mps,
         zaru_sigma_radps=None if st.zaru_sigma_degps is None else degps_to_radps(st.zaru_sigma_degps),
         odometer_sigma_mps=st.odometer_sigma_mps, ahrs_interval_s=st.ahrs_interval_s,

@@ -643,7 +643,7 @@ def run_short(imu, fix_a, fix_i):
         r, rows = run_ins15_runner(cfg, imu, fix_i)
         out["ins15_%d" % (21 if sf else 15)] = (rows, r.filter.nom, r.filter.P, r.filter.fs, r.ist, r.st)
     cfg = ins15_settings(False, 0.03, reanchor_m=20.0, static_window=20, nhc_rate_sigma_m=[2.0, 1.5],
-                         nhc_accel_sigma_s=0.3)  # the adaptive NHC
+                         nhc_accel_sigma_s=0.3, nhc_innovation_window_s=0.5)  # the adaptive NHCs
     r, rows = run_ins15_runner(cfg, imu, fix_i)
     out["ins15_adaptive_nhc"] = (rows, r.filter.nom, r.filter.P, r.filter.fs, r.ist, r.st)
     return out

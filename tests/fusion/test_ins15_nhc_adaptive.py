@@ -283,3 +283,43 @@ def test_off_is_the_filter_without_the_keys_bit_for_bit():
     # on: another run
     on, _rows = _run(_settings(nhc_rate_sigma_m=[2.0, 1.5], nhc_accel_sigma_s=0.3), imu, fix)
     assert not np.array_equal(on.filter.P, base.filter.P)
+
+
+def test_the_innovation_mean_test_against_its_formula():
+    """``_nhc_mean_test``: the exponential means of the innovations and of ``S = h P h' + R`` (numpy here),
+    and ``R`` gaining ``N m^2 - S`` once they have their weight, only where that is positive."""
+    n = 15
+    rng = np.random.default_rng(11)
+    a_mat = rng.normal(0.0, 0.1, (n, n))
+    P = (a_mat @ a_mat.T + 0.01 * np.eye(n)).ravel()
+    H = np.zeros(2 * n)
+    H[3:9] = rng.normal(0.0, 1.0, 6)
+    H[n + 3:n + 9] = rng.normal(0.0, 1.0, 6)
+    h = H.reshape(2, n)
+    p = P.reshape(n, n)
+    r_white = np.array([0.04, 0.01])
+    alpha = 0.02
+    cfg = np.zeros(ei.CF_SIZE)
+    cfg[ei.CF_NHC_INNOV_ALPHA] = alpha
+    st = np.zeros(ei.ES_SIZE)
+    n_eff = (2.0 - alpha) / alpha
+    s_true = np.array([h[r] @ p @ h[r] for r in range(2)]) + r_white
+    w = 0.0
+    m = np.zeros(2)
+    s_mean = np.zeros(2)
+    bias = np.array([0.3, 0.0])  # lateral: a bias far beyond sqrt(S / N); vertical: white innovations
+    for step in range(400):
+        z = bias + rng.normal(0.0, 1.0, 2) * np.sqrt(s_true)
+        R = np.array([r_white[0], 0.0, 0.0, r_white[1]])
+        ei._nhc_mean_test(cfg, st, P, n, z, H, R)
+        w = (1.0 - alpha) * w + alpha
+        m = (1.0 - alpha) * m + alpha * z
+        s_mean = (1.0 - alpha) * s_mean + alpha * s_true
+        excess = n_eff * (m / w) ** 2 - s_mean / w
+        expect = r_white + np.where((w >= 0.95) & (excess > 0.0), excess, 0.0)
+        assert R[0] == pytest.approx(expect[0], rel=1e-9) and R[3] == pytest.approx(expect[1], rel=1e-9)
+        assert R[1] == R[2] == 0.0
+    # the bias is found: the lateral R is the white sigma of the bias over the window, the vertical one untouched
+    # in most steps (white innovations pass the mean test but for chance)
+    assert R[0] > r_white[0] + 0.25 * n_eff * bias[0] ** 2
+    assert R[3] < r_white[1] + 3.0 * s_true[1]

@@ -153,7 +153,8 @@ CF_STATIC_YAW_TOL = 38  # static: window-mean rate about the vertical within thi
 CF_STATIC_F_TOL = 39  # static: window-mean specific force within this of the run's [m/s^2] (0: off)
 CF_NHC_RATE_K = 40  # 2: the adaptive NHC's lateral sigma per rad/s of yaw rate, vertical per rad/s of pitch rate [m]
 CF_NHC_ACCEL_K = 42  # the adaptive NHC's vertical sigma per m/s^2 of forward acceleration [s] (all three 0: off)
-CF_SIZE = 43
+CF_NHC_INNOV_ALPHA = 43  # the NHC innovations' mean test: constraint interval / window (0: off)
+CF_SIZE = 44
 
 # runtime floats (st)
 ES_T_KEPT = 0  # time of the last kept sample
@@ -171,7 +172,10 @@ ES_RATE_REF = 21  # 3: mean gyro of the static run a run test ended (EI_RATE_REF
 ES_F_REF = 24  # 3: ... and its mean specific force
 ES_NHC_SUM = 27  # 6: raw gyro (3) and specific force (3) summed over the current constraint interval (adaptive NHC)
 ES_NHC_N = 33  # samples in those sums
-ES_SIZE = 34
+ES_NHC_INNOV = 34  # 2: exponential mean of the NHC's lateral and vertical innovations [m/s] (the mean test)
+ES_NHC_S = 36  # 2: ... of their variances S = H P H' + R [m^2/s^2]
+ES_NHC_W = 38  # the weight those means have gathered (1 - (1 - alpha)^k)
+ES_SIZE = 39
 
 # runtime ints (ist)
 EI_RAW = 0  # rows seen
@@ -621,6 +625,50 @@ def _nhc_sigmas(cfg, st, nom, n, c_vb):
 
 
 @jit
+def _row_variance(H, P, n, r):
+    """``h P h'`` of row ``r`` of ``H`` (``m x n``, row-major) with the error covariance ``P``."""
+    o = r * n
+    s = 0.0
+    for i in range(n):
+        hi = H[o + i]
+        if hi == 0.0:
+            continue
+        acc = 0.0
+        for j in range(n):
+            if H[o + j] != 0.0:
+                acc += P[i * n + j] * H[o + j]
+        s += hi * acc
+    return s
+
+
+@jit
+def _nhc_mean_test(cfg, st, P, n, z, H, R):
+    """The NHC's innovation-based adaptive sigma: a mean test over the recent innovations.
+
+    Per row, the exponential means (weight ``alpha`` = constraint interval / window, about ``N = (2 - alpha)
+    / alpha`` updates) of the innovation ``nu`` and of its variance ``S = h P h' + R``.  White innovations
+    have a mean of variance ``S / N``; a violation correlated over the window (a bias ``b`` the filter keeps
+    taking as information) leaves a mean ``m`` beyond it.  Such a violation is, for the filter, a white
+    sigma of ``N b^2`` at this rate (its low-frequency power), so ``R`` gains the excess ``N m^2 - S``
+    where it is positive (the mean test: ``|m| > sqrt(S / N)``).  No inflation until the means have
+    gathered 95 % of their weight (three windows)."""
+    a = cfg[CF_NHC_INNOV_ALPHA]
+    st[ES_NHC_W] = (1.0 - a) * st[ES_NHC_W] + a
+    n_eff = (2.0 - a) / a
+    for r in range(2):
+        rr = r * 2 + r
+        s = _row_variance(H, P, n, r) + R[rr]
+        st[ES_NHC_INNOV + r] = (1.0 - a) * st[ES_NHC_INNOV + r] + a * z[r]
+        st[ES_NHC_S + r] = (1.0 - a) * st[ES_NHC_S + r] + a * s
+        if st[ES_NHC_W] < 0.95:
+            continue
+        mean = st[ES_NHC_INNOV + r] / st[ES_NHC_W]
+        excess = n_eff * mean * mean - st[ES_NHC_S + r] / st[ES_NHC_W]
+        if excess > 0.0:
+            R[rr] += excess
+
+
+@jit
 def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, gate, rq, c_vb, hist, t, held,
                       speed_mps):
     """The constraint of a grid sample (module docstring, step 4)."""
@@ -663,6 +711,8 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
         m = meas.non_holonomic(nom, n, c_vb, sigma_lat, sigma_vert, cfg[CF_NHC_LEVER],
                                cfg[CF_NHC_LEVER + 1], cfg[CF_NHC_LEVER + 2], fs[f.FS_LAST_GYRO],
                                fs[f.FS_LAST_GYRO + 1], fs[f.FS_LAST_GYRO + 2], z, H, R)
+        if cfg[CF_NHC_INNOV_ALPHA] > 0.0:
+            _nhc_mean_test(cfg, st, P, n, z, H, R)
         _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_NHC, EI_NHC, hist, t)
         changed = True
     if icfg[IC_ODOMETER] == 1 and math.isfinite(speed_mps):

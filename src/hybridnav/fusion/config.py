@@ -130,6 +130,7 @@ class Ins15Config:
     nhc_gm_sigma_mps: object  # (lateral, vertical) their stationary sigma [m/s] (with nhc_correlation_s)
     nhc_rate_sigma_m: tuple = (0.0, 0.0)  # the adaptive NHC: lateral per yaw rate, vertical per pitch rate [m]
     nhc_accel_sigma_s: float = 0.0  # ... vertical per forward acceleration [s] (all 0: the white sigmas alone)
+    nhc_innovation_window_s: object = None  # the NHC innovations' mean test over this long [s]; None: off
     zupt_sigma_mps: float
     zaru_sigma_radps: object
     odometer_sigma_mps: float

@@ -714,6 +714,8 @@ def ins15_runtime_settings(config, euler_convention, rate_hz):
     cfg[ei.CF_NHC_LEVER:ei.CF_NHC_LEVER + 3] = c.nhc_lever_arm_b_m
     cfg[ei.CF_NHC_RATE_K:ei.CF_NHC_RATE_K + 2] = c.nhc_rate_sigma_m
     cfg[ei.CF_NHC_ACCEL_K] = c.nhc_accel_sigma_s
+    cfg[ei.CF_NHC_INNOV_ALPHA] = (0.0 if c.nhc_innovation_window_s is None
+                                  else min(1.0, c.constraint_interval_s / c.nhc_innovation_window_s))
     cfg[ei.CF_ZUPT] = c.zupt_sigma_mps
     step = max(1, int(round(c.constraint_interval_s * rate)))
     # ZARU: the window-mean gyro of successive (overlapping) windows is not independent; one update
