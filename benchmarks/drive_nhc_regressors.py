@@ -17,6 +17,8 @@ adaptive sigma ``sigma^2 = s0^2 + (k x)^2`` would take), and the 1/e lag of the 
 Part 2 (``--drive``): the rows of ``benchmarks/drive_tuning.py`` and the first 60 s outage's along / cross-track
 error every 15 s (``drive_nhc_gm.py``'s), for the scenarios as bundled and with the adaptive NHC sigma of the
 coefficients part 1 prints (``nhc_rate_sigma_m``, ``nhc_accel_sigma_s``), each term alone and together.
+Part 1 ends with the first 60 s outage's last 12 s (its crest) in 1 s means: the violation, the regressors and
+the vertical sigma the adaptive NHC would give there.
 
 Usage: ``.venv/bin/python benchmarks/drive_nhc_regressors.py [--set KEY=VALUE ...] [--drive K_YAW_M K_PITCH_M K_ACCEL_S]
 [--drive-only]``
@@ -36,6 +38,7 @@ from hybridnav.fusion import ins as ins_module
 from drive_nhc_gm import MIN_SPEED_MPS, SCENARIO, STEP_S, drive, one_over_e_lag_s  # noqa: E402
 from drive_outage_split import _capturing_smooth, run  # noqa: E402
 from drive_tuning import P  # noqa: E402
+from hybridnav.runner import load_scenario_for_run, run_scenario
 
 MEAN_S = 1.0  # the causal moving mean (the detector window of the drive: 100 samples at 100 Hz)
 BINS = 8
@@ -219,10 +222,39 @@ def main(argv=None):
             drive_rows(args.set, *args.drive, Path(tmp))
             return
         series = smoothed_series(args.set, Path(tmp))
-        part_1(series)
+        k_pitch_m, k_accel_s = part_1(series)
+        crest_view(series, first_outage_s(args.set, Path(tmp)), k_pitch_m, k_accel_s)
         if args.drive:
             print()
             drive_rows(args.set, *args.drive, Path(tmp))
+
+
+def first_outage_s(overrides, work):
+    """``(start, end)`` of the first outage of ``car-drive-60s.toml`` in the runs' time [s]."""
+    scenario, text = load_scenario_for_run(SCENARIO, overrides=list(overrides))
+    result = run_scenario(scenario, work / "windows", scenario_text=text, overrides=list(overrides), smooth=False,
+                          overwrite=True)
+    a, b, _kind = result.windows[0]
+    return a, b
+
+
+def crest_view(series, window, k_pitch_m, k_accel_s, base_mps=0.5, last_s=12.0):
+    """The last ``last_s`` of the first 60 s outage (its crest, docs/results.md "What the first 60 s outage's
+    22 m is now"), 1 s means of the GNSS-on smoothed series: the vertical violation, the pitch rate, the
+    forward and the down acceleration, and the vertical sigma the adaptive NHC would give there."""
+    t = series["t_s"]
+    reg = series["regressors"]
+    q, a_x, a_d = reg["pitch rate [rad/s]"], reg["forward acceleration [m/s^2]"], reg["down acceleration [m/s^2]"]
+    sigma = np.sqrt(base_mps ** 2 + (k_pitch_m * q) ** 2 + (k_accel_s * a_x) ** 2)
+    a, b = window
+    print("\nthe first 60 s outage's last %.0f s (1 s means; t into the outage): vertical violation [m/s], "
+          "|pitch rate| [rad/s], |forward acceleration| [m/s^2], down acceleration [m/s^2], adaptive vertical "
+          "sigma [m/s] (base %.2f, k %.3g m, %.3g s)" % (last_s, base_mps, k_pitch_m, k_accel_s))
+    for t0 in np.arange(b - a - last_s, b - a, 1.0):
+        sel = (t >= a + t0) & (t < a + t0 + 1.0)
+        print("    %.0f-%.0f s: %+.3f, %.4f, %.3f, %+.3f, %.3f" % (
+            t0, t0 + 1.0, series["vertical"][sel].mean(), np.abs(q[sel]).mean(), np.abs(a_x[sel]).mean(),
+            a_d[sel].mean(), sigma[sel].mean()))
 
 
 def part_1(series):
@@ -257,6 +289,8 @@ def part_1(series):
     tau_res = lag_s(res_v, moving)
     print("    vertical residual %.4f m/s over 1/e %.2f s: white equivalent %.3f m/s" % (
         res_v[moving].std(), tau_res, white_equivalent(res_v[moving].std(), tau_res)))
+    return (white_equivalent(abs(coef_v[1]), table["vertical"][vert_pair[0]][0]),
+            white_equivalent(abs(coef_v[2]), table["vertical"][vert_pair[1]][0]))
 
 
 if __name__ == "__main__":
