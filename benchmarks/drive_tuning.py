@@ -7,12 +7,14 @@ and the mean horizontal NEES over the run (``metrics.json`` ``nees_horizontal_me
 RTK-fixed epochs, outages and GNSS-on alike; 2 degrees of freedom) of the forward filter and
 of the smoother, both on the 15 s schedule.
 
-Usage: ``.venv/bin/python benchmarks/drive_tuning.py [--tried] [--grid] [--nhc-lever] [--move-off] [--alone] [--step NAME=KEY=VALUE,KEY=VALUE ...]``
+Usage: ``.venv/bin/python benchmarks/drive_tuning.py [--tried] [--grid] [--nhc-lever] [--move-off] [--mount] [--alone] [--step NAME=KEY=VALUE,KEY=VALUE ...]``
 (without options: the cumulative table of docs/results.md; ``--tried``: the changes tried on
 top of the bundled scenarios one at a time; ``--grid``: the 24 settings the bundled ones were
 chosen from, by their NEES alone: forward on both schedules and smoothed in 1.0-2.5;
 ``--nhc-lever``: NHC lever arms from the IMU to the rear axle, each alone on the bundled
-scenarios; ``--move-off``: the rows of docs/results.md "The z-gyro bias at the move-off").  The last step of the cumulative table is a
+scenarios; ``--move-off``: the rows of docs/results.md "The z-gyro bias at the move-off";
+``--mount``: the mount misalignment states of three priors, each alone on the bundled scenarios,
+with the final estimated angles of each run).  The last step of the cumulative table is a
 change tried and not kept, added to the bundled settings.
 """
 
@@ -85,6 +87,15 @@ MOVE_OFF = [
     ("+ mounting pitch -7.26 deg", ["imu.misalignment_deg=[0.0, -7.26, 5.35]"]),
 ]
 
+#: the mount misalignment states (``--mount``), each alone on the bundled scenarios: the prior of a mount
+#: known from a drawing or a tape measure (1 deg), of a careful measurement (0.5 deg) and of a rough
+#: one (2 deg); then 1 deg with a random walk of 0.5 deg/sqrt(h) (a mount that settles on its rubber)
+MOUNT = [("bundled", [])] + [
+    ("+ mount states, prior %s deg" % sig, [P + "mount_misalignment_sigma_deg=[%s, %s]" % (sig, sig)])
+    for sig in ("0.5", "1.0", "2.0")] + [
+    ("+ mount states, prior 1.0 deg, random walk 0.5 deg/rth",
+     [P + "mount_misalignment_sigma_deg=[1.0, 1.0]", P + "mount_misalignment_rw_degprth=0.5"])]
+
 #: NHC lever arms (``--nhc-lever``): IMU -> the middle of the rear axle, body axes (forward, right,
 #: down) [m], each alone on the bundled scenarios.  The data README gives the IMU 0.65 m above the
 #: system origin and no forward offset from it; where the origin sits against the rear axle is not
@@ -104,7 +115,10 @@ def run_once(schedule, overrides, out_dir, smooth):
     result = run_scenario(scenario, out_dir, scenario_text=text, overrides=overrides, smooth=smooth,
                           overwrite=True)
     seconds = time.perf_counter() - t
-    return json.loads((result.out_dir / "metrics.json").read_text()), seconds, nees_split(result, scenario)
+    run = json.loads((result.out_dir / "run.json").read_text())
+    mount = {imu: st["mount_misalignment"] for imu, st in run["stats"].get("ins15", {}).items()
+             if "mount_misalignment" in st}
+    return json.loads((result.out_dir / "metrics.json").read_text()), seconds, nees_split(result, scenario), mount
 
 
 def nees_split(result, scenario):
@@ -134,8 +148,8 @@ def end_errors_m(metrics, name, t_end_s):
 
 def measure(overrides, work):
     """The row of one step: 15 s and 60 s end errors, the forward and smoothed NEES (15 s schedule)."""
-    m15, s15, split = run_once("15s", overrides, work / "15s", smooth=True)
-    m60, s60, _split60 = run_once("60s", overrides, work / "60s", smooth=False)
+    m15, s15, split, mount15 = run_once("15s", overrides, work / "15s", smooth=True)
+    m60, s60, _split60, mount60 = run_once("60s", overrides, work / "60s", smooth=False)
     e15 = end_errors_m(m15, "imu-ins15", 15.0)
     e60 = end_errors_m(m60, "imu-ins15", 60.0)
     return {
@@ -143,7 +157,7 @@ def measure(overrides, work):
         "nees_forward": m15["summary"]["imu-ins15"]["nees_horizontal_mean"],
         "nees_smoothed": m15["summary"]["imu-ins15_smoothed"]["nees_horizontal_mean"],
         "nees_forward_60s": m60["summary"]["imu-ins15"]["nees_horizontal_mean"],
-        "seconds": s15 + s60, "split": split,
+        "seconds": s15 + s60, "split": split, "mount": {"15s": mount15, "60s": mount60},
     }
 
 
@@ -160,10 +174,12 @@ def main(argv=None):
     ap.add_argument("--grid", action="store_true", help="the 24-point consistency grid (each alone)")
     ap.add_argument("--nhc-lever", action="store_true", help="the NHC lever arms to the rear axle (each alone)")
     ap.add_argument("--move-off", action="store_true", help="the first 60 s outage after the move-off fix (each alone)")
+    ap.add_argument("--mount", action="store_true", help="the mount misalignment states of three priors (each alone)")
     args = ap.parse_args(argv)
     steps = args.step or (TRIED if args.tried else [STEPS[0]] + GRID if args.grid
-                          else NHC_LEVERS if args.nhc_lever else MOVE_OFF if args.move_off else STEPS)
-    args.alone = args.alone or args.tried or args.grid or args.nhc_lever or args.move_off
+                          else NHC_LEVERS if args.nhc_lever else MOVE_OFF if args.move_off
+                          else MOUNT if args.mount else STEPS)
+    args.alone = args.alone or args.tried or args.grid or args.nhc_lever or args.move_off or args.mount
     print("| step | 15 s median | 15 s max | 60 s median | 60 s max | NEES forward | NEES smoothed | "
           "NEES forward (60 s sched.) |")
     print("|---|---|---|---|---|---|---|---|")
@@ -182,6 +198,11 @@ def main(argv=None):
                 ", ".join(overrides) or "no overrides", r["seconds"]), file=sys.stderr, flush=True)
             print("    NEES with GNSS / in the outages: %s" % "; ".join(
                 "%s %.2f / %.2f" % (k, a, b) for k, (a, b) in r["split"].items()), file=sys.stderr, flush=True)
+            for schedule, per_imu in r["mount"].items():
+                for imu, m in per_imu.items():
+                    print("    mount estimate (%s, %s, forward at the end): pitch %+.3f +- %.3f deg, yaw %+.3f +- %.3f deg"
+                          % (schedule, imu, m["pitch_deg"], m["pitch_sigma_deg"], m["yaw_deg"], m["yaw_sigma_deg"]),
+                          flush=True)
 
 
 if __name__ == "__main__":

@@ -37,7 +37,9 @@ Time
 Error states
     ``dx = x_true - x_estimated`` for position, velocity and biases; the
     attitude error ``psi_n`` is defined by ``C_nb_true = (I - [psi_n x]) C_nb_est``
-    (small-angle, Groves 2013 eq. 5.109 sign convention is noted where used).
+    (small-angle, Groves 2013 eq. 5.109 sign convention is noted where used); the
+    IMU-to-vehicle mount error ``dmu`` (pitch, yaw) by ``C_vb_true = (I + [dmu x]) C_vb_est``
+    (the IMU turned further in the vehicle's axes: :mod:`hybridnav.core.ins15`).
 Missing values
     ``None`` in records, empty in CSV, ``null`` in JSON.  Never ``""`` or 0.
 

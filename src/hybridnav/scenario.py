@@ -278,6 +278,14 @@ class Ins15Settings(_Strict):
     nhc_gm_sigma_mps: Optional[Tuple[Positive, Positive]] = Field(
         None, description="[lateral, vertical] stationary sigmas [m/s] of those states (required with "
                           "nhc_correlation_s)")
+    mount_misalignment_sigma_deg: Optional[Tuple[Positive, Positive]] = Field(
+        None, description="[pitch, yaw] prior 1-sigma [deg] of the residual IMU-to-vehicle mount misalignment as "
+                          "two error states (about the vehicle's y and z axes; 2 more states), estimated through "
+                          "the NHC (and odometer) while driving: how well the given mounting_deg + "
+                          "misalignment_deg is known (none: no such states, the given rotation trusted exactly)")
+    mount_misalignment_rw_degprth: NonNegative = Field(
+        0.0, description="random walk of those states [deg/sqrt(h)] (0: constants; read with "
+                         "mount_misalignment_sigma_deg only)")
     zupt_sigma_mps: Positive = Field(0.02, description="ZUPT 1-sigma [m/s]")
     zaru_sigma_degps: Optional[Positive] = Field(
         None, description="ZARU 1-sigma [deg/s] (default: the white-noise mean of one constraint interval)")
@@ -358,6 +366,17 @@ class Ins15Settings(_Strict):
     init_sigma_vel_mps: Positive = Field(1.0, description="initial velocity sigma [m/s]")
     init_sigma_tilt_deg: Positive = Field(5.0, description="initial roll/pitch sigma [deg]")
     init_sigma_yaw_deg: Positive = Field(180.0, description="initial yaw sigma while the heading is unknown [deg]")
+
+    @model_validator(mode="after")
+    def _mount_needs_a_vehicle_constraint(self):
+        if self.mount_misalignment_sigma_deg is None:
+            if self.mount_misalignment_rw_degprth > 0.0:
+                raise ValueError("mount_misalignment_rw_degprth is given without mount_misalignment_sigma_deg: the "
+                                 "mount states need their prior [pitch, yaw] sigma")
+        elif not (self.nhc or self.odometer):
+            raise ValueError("mount_misalignment_sigma_deg needs nhc = true or odometer = true: the mount states are "
+                             "seen through the vehicle constraints only")
+        return self
 
     @model_validator(mode="after")
     def _nhc_gm_pair(self):
@@ -1312,7 +1331,7 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
     model: :meth:`hybridnav.fusion.ins.ImuNoise.from_error_model`), else from
     :func:`hybridnav.fusion.ins.vehicle_noise` (the car drive's).  Unit conversions go through the
     named converters of :mod:`hybridnav.core.constants`."""
-    from hybridnav.core.constants import degps_to_radps, g_to_mps2
+    from hybridnav.core.constants import deg_to_rad, degprth_to_radprts, degps_to_radps, g_to_mps2
     from hybridnav.fusion.config import Ins15Config
     from hybridnav.fusion.ins import ImuNoise, vehicle_noise
 
@@ -1355,6 +1374,9 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
         nhc_lever_arm_b_m=tuple(float(v) for v in st.nhc_lever_arm_b_m),
         nhc_correlation_s=None if st.nhc_correlation_s is None else tuple(float(v) for v in st.nhc_correlation_s),
         nhc_gm_sigma_mps=None if st.nhc_gm_sigma_mps is None else tuple(float(v) for v in st.nhc_gm_sigma_mps),
+        mount_misalignment_sigma_rad=(None if st.mount_misalignment_sigma_deg is None
+                                      else tuple(deg_to_rad(float(v)) for v in st.mount_misalignment_sigma_deg)),
+        mount_misalignment_rw_rad_rts=degprth_to_radprts(st.mount_misalignment_rw_degprth),
         zupt_sigma_mps=st.zupt_sigma_mps,
         zaru_sigma_radps=None if st.zaru_sigma_degps is None else degps_to_radps(st.zaru_sigma_degps),
         odometer_sigma_mps=st.odometer_sigma_mps, ahrs_interval_s=st.ahrs_interval_s,

@@ -514,15 +514,19 @@ def run_ins15_host(config, imu, fix):
     return filt, np.array(rows), counts
 
 
-@pytest.mark.parametrize("scale_factors,interval_s,nhc_lever,nhc_gm", [
-    (False, 0.0, None, False), (True, 0.0, None, False), (False, 0.05, None, False),
-    (True, 0.0, (-1.1, 0.1, 1.3), False), (False, 0.05, None, True), (True, 0.0, (-1.1, 0.1, 1.3), True)])
-def test_ins15_loop_matches_the_host_filter_on_a_drive(scale_factors, interval_s, nhc_lever, nhc_gm):
+@pytest.mark.parametrize("scale_factors,interval_s,nhc_lever,nhc_gm,mount", [
+    (False, 0.0, None, False, False), (True, 0.0, None, False, False), (False, 0.05, None, False, False),
+    (True, 0.0, (-1.1, 0.1, 1.3), False, False), (False, 0.05, None, True, False),
+    (True, 0.0, (-1.1, 0.1, 1.3), True, False), (False, 0.05, None, False, True),
+    (False, 0.0, (-1.1, 0.1, 1.3), True, True), (True, 0.05, (-1.1, 0.1, 1.3), True, True)])
+def test_ins15_loop_matches_the_host_filter_on_a_drive(scale_factors, interval_s, nhc_lever, nhc_gm, mount):
     imu = imu_rows(seed=5)
     fix = fix_rows(seed=6, outlier=9)
     keys = {} if nhc_lever is None else {"nhc_lever_arm_b_m": nhc_lever}
     if nhc_gm:  # the NHC's violation as Gauss-Markov states (17 or 23 states)
         keys.update(nhc_correlation_s=[3.0, 1.0], nhc_gm_sigma_mps=[0.1, 0.05])
+    if mount:  # the mount misalignment states (17 alone, 19 with the NHC's, 25 with the scale factors too)
+        keys.update(mount_misalignment_sigma_deg=[1.0, 2.0], mount_misalignment_rw_degprth=0.5)
     config = ins15_settings(scale_factors, interval_s, **keys)
     runner, rows = run_ins15_runner(config, imu, fix)
     host, ref, counts = run_ins15_host(config, imu, fix)
@@ -535,6 +539,10 @@ def test_ins15_loop_matches_the_host_filter_on_a_drive(scale_factors, interval_s
     assert st["heading_init_t_s"] is not None and st["reanchors"] == host.n_reanchors == 0
     assert runner.imu_stats()["kept"] == counts["kept"] == N - 4
     n = host.n
+    assert n == ik.state_count(scale_factors, nhc_gm, mount)
+    if mount:  # the states moved (the NHC sees them) and the stats report them
+        assert st["mount_misalignment"] == host.mount_misalignment()
+        assert 0.0 < st["mount_misalignment"]["yaw_sigma_deg"] < 2.0
     _close(runner.filter.nom, host.nom, floor=1e-6, what="nominal state")
     _cov_close(runner.filter.P, host.P, n)
     _close(runner.filter.fs, host.fs, floor=1e-9, what="fs")

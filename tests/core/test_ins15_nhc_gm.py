@@ -39,8 +39,9 @@ def _prm(with_gm=True):
     return prm
 
 
-def _nominal(tr):
+def _nominal(tr, with_gm=True):
     nom = np.zeros(k.NOM_SIZE)
+    k.set_layout(nom, with_gm, False)
     nom[k.NOM_ORIGIN:k.NOM_ORIGIN + 3] = (tr.lat_rad[0], tr.lon_rad[0], tr.alt_hae_m[0])
     nom[k.NOM_VEL:k.NOM_VEL + 3] = tr.vel_n[0]
     nom[k.NOM_Q:k.NOM_Q + 4] = quat_from_euler(tr.roll_rad[0], tr.pitch_rad[0], tr.yaw_rad[0])
@@ -70,9 +71,10 @@ def _run(n, p0, nom0, interval_s, tr, prm):
 def test_layout_is_declared_once():
     assert k.state_count(False, False) == 15 and k.state_count(True, False) == 21
     assert k.state_count(False, True) == 17 and k.state_count(True, True) == 23
-    assert [k.nhc_gm_offset(n) for n in (15, 17, 21, 23)] == [-1, 15, -1, 21]
+    gm = k.LAYOUT_NHC_GM
+    assert [k.nhc_gm_offset(n, b) for n, b in ((15, 0), (17, gm), (21, 0), (23, gm))] == [-1, 15, -1, 21]
     assert [k.has_scale_factors(n) for n in (15, 17, 21, 23)] == [False, False, True, True]
-    assert k.N_STATE_MAX == 23
+    assert k.N_STATE_MAX == 25
     # the nominal, the parameters and the summed coefficients do not overlap
     assert k.NOM_NHC_GM >= k.NOM_CF_ACC + k.CF_SIZE and k.NOM_NHC_GM + 2 <= k.NOM_SIZE
     assert k.PRM_NHC_GM_TAU + 2 <= k.PRM_SIZE and k.PRM_NHC_GM_SIGMA + 2 <= k.PRM_NHC_GM_TAU
@@ -86,11 +88,11 @@ def test_gm_states_follow_the_closed_form_and_leave_the_ins_block_alone(n_ins, i
     t_end = tr.t_s[-1] - tr.t_s[0]
     assert t_end > 15.0
     n = n_ins + 2
-    gm = k.nhc_gm_offset(n)
+    gm = k.nhc_gm_offset(n, k.LAYOUT_NHC_GM)
     rng = np.random.default_rng(3)
     p_ins = _ins_p0(n_ins, rng)
     nom0 = _nominal(tr)
-    nom_ins, P_ins, phi_ins = _run(n_ins, p_ins, nom0, interval_s, tr, _prm(with_gm=False))
+    nom_ins, P_ins, phi_ins = _run(n_ins, p_ins, _nominal(tr, with_gm=False), interval_s, tr, _prm(with_gm=False))
     # from zero variance, with a nominal to decay and a cross-covariance with the north position
     p0 = np.zeros((n, n))
     p0[:n_ins, :n_ins] = p_ins
@@ -133,10 +135,11 @@ def test_gm_states_keep_their_stationary_variance():
 @pytest.mark.parametrize("n", [17, 23])
 def test_inject_error_feeds_the_gm_states_back(n):
     nom = np.zeros(k.NOM_SIZE)
+    k.set_layout(nom, True, False)
     nom[k.NOM_Q] = 1.0
     nom[k.NOM_NHC_GM:k.NOM_NHC_GM + 2] = (0.01, 0.02)
     dx = np.zeros(n)
-    gm = k.nhc_gm_offset(n)
+    gm = k.nhc_gm_offset(n, k.layout_blocks(nom))
     dx[gm:gm + 2] = (0.1, -0.3)
     dx[k.VEL] = 0.5
     k.inject_error(nom, dx, n)
@@ -148,7 +151,7 @@ def test_inject_error_feeds_the_gm_states_back(n):
 def test_nhc_measures_the_velocity_minus_the_gm_states(n_ins):
     """``z = x - v_v[1:3]`` and ``H_x = -I``; every other column is the white NHC's."""
     n = n_ins + 2
-    gm = k.nhc_gm_offset(n)
+    gm = k.nhc_gm_offset(n, k.LAYOUT_NHC_GM)
     nom = np.zeros(k.NOM_SIZE)
     nom[k.NOM_ORIGIN:k.NOM_ORIGIN + 3] = (0.8, 0.2, 300.0)
     nom[k.NOM_VEL:k.NOM_VEL + 3] = (8.0, 3.0, -0.4)
@@ -158,6 +161,7 @@ def test_nhc_measures_the_velocity_minus_the_gm_states(n_ins):
     args = (c_vb, 0.1, 0.05, -1.2, 0.1, 1.0, 0.01, -0.02, 0.3)
     z0, H0, R0 = np.zeros(2), np.zeros(2 * n_ins), np.zeros(4)
     assert meas.non_holonomic(nom, n_ins, *args, z0, H0, R0) == 2
+    k.set_layout(nom, True, False)
     z, H, R = np.zeros(2), np.zeros(2 * n), np.zeros(4)
     nom[k.NOM_NHC_GM:k.NOM_NHC_GM + 2] = (0.07, -0.04)
     assert meas.non_holonomic(nom, n, *args, z, H, R) == 2

@@ -56,6 +56,11 @@ def degph_to_radps(x_degph):
     return x_degph * DEG_RAD / 3600.0
 
 
+def degprth_to_radprts(x_degprth):
+    """An angle random walk in deg/sqrt(h) to rad/sqrt(s) (1 deg/sqrt(h) = pi/180/60 rad/sqrt(s))."""
+    return x_degprth * DEG_RAD / 60.0
+
+
 def kmph_to_mps(x_kmph):
     return x_kmph / 3.6
 

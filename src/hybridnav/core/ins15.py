@@ -1,4 +1,4 @@
-"""15-state (or 17, 21, 23-state) error-state strapdown INS: mechanisation, error-state propagation, feedback.
+"""15-state (up to 25-state) error-state strapdown INS: mechanisation, error-state propagation, feedback.
 
 Conventions in :mod:`hybridnav`.  The filter is closed-loop (Groves 2013
 section 14.1.1): a *nominal* state is integrated by the strapdown
@@ -6,8 +6,8 @@ mechanisation and an *error state* ``dx`` with covariance ``P`` is estimated
 by the Kalman filter (:mod:`hybridnav.core.ekf`); after each update the error
 is injected into the nominal state (:func:`inject_error`) and reset to zero.
 
-Error state (offsets declared once below; ``n_state`` is 15, 21 with the optional
-scale-factor states, and 2 more (17, 23) with the optional NHC Gauss-Markov states)::
+Error state (offsets declared once below): the 15 base states, then the optional blocks in a fixed
+order, the scale factors (6), the NHC Gauss-Markov states (2), the mount misalignment (2)::
 
     POS  0..2   curvilinear NED offset error [m] (true - estimated)
     VEL  3..5   NED velocity error [m/s]
@@ -16,10 +16,18 @@ scale-factor states, and 2 more (17, 23) with the optional NHC Gauss-Markov stat
                 relation as C_est = (I + [dpsi x]) C_true)
     BG   9..11  gyro bias error [rad/s]
     BA  12..14  accelerometer bias error [m/s^2]
-    SG  15..17  gyro scale-factor error [-]            (n_state 21 and 23 only)
-    SA  18..20  accelerometer scale-factor error [-]   (n_state 21 and 23 only)
-    GM  n-2..n-1  the lateral and vertical vehicle-frame velocity of the NHC point [m/s]
-                (n_state 17 and 23 only: offset nhc_gm_offset(n), 15 or 21)
+    SG  15..17  gyro scale-factor error [-]            (n_state 21 or more only)
+    SA  18..20  accelerometer scale-factor error [-]   (n_state 21 or more only)
+    GM  2       the lateral and vertical vehicle-frame velocity of the NHC point [m/s]
+                (LAYOUT_NHC_GM: offset nhc_gm_offset(n, blocks), 15 or 21)
+    MO  2       the residual mount misalignment, pitch about vehicle y and yaw about vehicle z [rad]
+                (LAYOUT_MOUNT: offset mount_offset(n, blocks), after GM when both)
+
+The layout: ``n`` tells the scale factors (the 2-state blocks together add 4 states, fewer than
+their 6: ``n >= 21``), not which 2-state block a 17- or 23-state filter has, so the nominal state
+names its 2-state blocks in a word, ``nom[NOM_LAYOUT]`` (``LAYOUT_*`` bits), which the host writes
+once (:func:`set_layout`) and every kernel reads (:func:`layout_blocks`); a propagation with an
+``n`` that does not match it is refused (``STATUS_BAD_SIZE``).
 
 The NHC Gauss-Markov states: a car's NHC point does not move exactly along its x axis; its
 lateral and vertical vehicle-frame velocity (sideslip, suspension, a pitch misalignment times the
@@ -31,6 +39,19 @@ and takes the feedback like the others; its covariance propagates exactly over t
 time ``T``: ``Phi = exp(-T/tau)``, ``Q = sigma^2 (1 - exp(-2 T/tau))`` (Groves 2013 eq. 14.72's
 discrete form).  The NHC then measures ``v_v(nom) - x_GM = 0`` (:func:`hybridnav.core.measurements.non_holonomic`).
 
+The mount misalignment states: the IMU-to-vehicle rotation ``C_vb`` the NHC and the odometer use
+is the given one with the IMU turned further by the nominal angles ``mu = nom[NOM_MOUNT:]`` (pitch
+about the vehicle's y axis, yaw about its z axis; roll 0): ``C_vb(mu) = exp([mu x]) C_vb``
+(:func:`hybridnav.core.measurements.mounted_c_vb`; for a small given roll and pitch, ``mu`` adds to
+``mounting_deg``'s pitch and yaw), and the error state ``dmu`` is the rest, ``C_vb_true = (I + [dmu
+x]) C_vb(mu)``, so ``v_v_true = v_v - [v_v x] dmu``: the vertical NHC row sees the pitch times the
+forward speed, the lateral row the yaw.  The roll about the vehicle's x axis moves the lateral and
+vertical rows only by the small ``v_y``, ``v_z`` the NHC already keeps near 0: nearly unobservable,
+it is not a state.  Random constants (``Phi = 1``) with an optional random walk ``PRM_MOUNT_RW``
+(``Q = rw^2 T``); initial sigma ``PRM_MOUNT_SIGMA0``.  Automotive INS estimate the mount the same
+way (auto-alignment of the body to the vehicle from the NHC while driving; Groves 2013 section
+16.2.4 names the misalignment as what limits the NHC).
+
 IMU sensor model per axis: ``meas = (1 + s) true + b + w``; the mechanisation
 uses ``true = (meas - b) / (1 + s)`` with the nominal ``b`` and ``s``.
 
@@ -40,7 +61,8 @@ writes into ``nom[NOM_ORIGIN:]`` and re-anchors in double precision
 (:func:`hybridnav.core.frames.curvilinear_offset_from_geodetic`); NED
 velocity; the quaternion ``q_nb`` (w, x, y, z); biases and scale factors; and
 the previous corrected increments used by the two-sample coning and sculling
-corrections; the NHC point's lateral and vertical velocity (with the NHC Gauss-Markov states).
+corrections; the NHC point's lateral and vertical velocity (with the NHC Gauss-Markov states); the
+mount angles (with the mount states); the layout word.
 
 Process noise parameters (``prm`` buffer, offsets ``PRM_*``), documented units:
 
@@ -58,7 +80,9 @@ Process noise parameters (``prm`` buffer, offsets ``PRM_*``), documented units:
   (0: none), not states but a process noise on the attitude (:func:`misalignment_noise_b`),
   taken as correlated over ``PRM_GYRO_MISALIGN_CORR_S`` [s];
 * ``PRM_NHC_GM_SIGMA`` (2), ``PRM_NHC_GM_TAU`` (2)  the NHC Gauss-Markov states' stationary sigma
-  [m/s] and correlation time [s], lateral then vertical (read with n_state 17 and 23 only).
+  [m/s] and correlation time [s], lateral then vertical (read with ``LAYOUT_NHC_GM`` only);
+* ``PRM_MOUNT_SIGMA0`` (2), ``PRM_MOUNT_RW`` (2)  the mount states' initial sigma [rad] and random
+  walk [rad/sqrt(s)], pitch then yaw (read with ``LAYOUT_MOUNT`` only).
 
 The nominal bias is held between updates while its error decays as
 ``-db/tau``: the usual closed-loop treatment, right for the in-run part of the
@@ -121,30 +145,72 @@ SA = 18
 N_STATE_BASE = 15
 N_STATE_SF = 21
 N_NHC_GM = 2  # the NHC Gauss-Markov states (lateral, vertical), appended after the others
+N_MOUNT = 2  # the residual mount misalignment (pitch about vehicle y, yaw about vehicle z), after the NHC's
 N_STATE_GM = N_STATE_BASE + N_NHC_GM  # 17
 N_STATE_SF_GM = N_STATE_SF + N_NHC_GM  # 23
-N_STATE_MAX = N_STATE_SF_GM
+N_STATE_MAX = N_STATE_SF + N_NHC_GM + N_MOUNT  # 25
+
+# The 2-state blocks present (the bits of the layout word nom[NOM_LAYOUT]): the block order is fixed
+# (base, scale factors, NHC Gauss-Markov, mount), and n tells the scale factors (the 2-state blocks
+# together add 4 states, fewer than their 6), but not which 2-state block a 17- or 23-state filter has
+LAYOUT_NHC_GM = 1
+LAYOUT_MOUNT = 2
 
 
 @jit
 def has_scale_factors(n):
-    """Whether an ``n``-state filter has the scale-factor states ``SG``, ``SA`` (21 or 23)."""
-    return n == N_STATE_SF or n == N_STATE_SF_GM
+    """Whether an ``n``-state filter has the scale-factor states ``SG``, ``SA`` (21 states or more)."""
+    return n >= N_STATE_SF
 
 
 @jit
-def nhc_gm_offset(n):
-    """Offset of the NHC Gauss-Markov states (lateral, vertical) of an ``n``-state filter; -1 without them."""
-    if n == N_STATE_GM:
-        return N_STATE_BASE
-    if n == N_STATE_SF_GM:
-        return N_STATE_SF
-    return -1
+def layout_blocks(nom):
+    """The 2-state blocks of the filter whose nominal state is ``nom`` (``LAYOUT_*`` bits of ``nom[NOM_LAYOUT]``)."""
+    return int(nom[NOM_LAYOUT])
 
 
-def state_count(scale_factors, nhc_gm):
-    """The number of error states with the optional scale-factor and NHC Gauss-Markov states."""
-    return (N_STATE_SF if scale_factors else N_STATE_BASE) + (N_NHC_GM if nhc_gm else 0)
+@jit
+def layout_state_count(n, blocks):
+    """The state count the blocks ``blocks`` and the scale factors of ``n`` make (``n`` is valid when equal)."""
+    m = N_STATE_SF if has_scale_factors(n) else N_STATE_BASE
+    if blocks & LAYOUT_NHC_GM:
+        m += N_NHC_GM
+    if blocks & LAYOUT_MOUNT:
+        m += N_MOUNT
+    return m
+
+
+@jit
+def nhc_gm_offset(n, blocks):
+    """Offset of the NHC Gauss-Markov states (lateral, vertical) of an ``n``-state filter with ``blocks``; -1
+    without them."""
+    if not blocks & LAYOUT_NHC_GM:
+        return -1
+    return N_STATE_SF if has_scale_factors(n) else N_STATE_BASE
+
+
+@jit
+def mount_offset(n, blocks):
+    """Offset of the mount misalignment states (pitch, yaw) of an ``n``-state filter with ``blocks``; -1
+    without them."""
+    if not blocks & LAYOUT_MOUNT:
+        return -1
+    o = N_STATE_SF if has_scale_factors(n) else N_STATE_BASE
+    if blocks & LAYOUT_NHC_GM:
+        o += N_NHC_GM
+    return o
+
+
+def state_count(scale_factors, nhc_gm, mount=False):
+    """The number of error states with the optional scale-factor, NHC Gauss-Markov and mount states."""
+    return ((N_STATE_SF if scale_factors else N_STATE_BASE) + (N_NHC_GM if nhc_gm else 0)
+            + (N_MOUNT if mount else 0))
+
+
+def set_layout(nom, nhc_gm, mount):
+    """Write the layout word of a nominal state (host side, once, before :func:`hybridnav.core.ins15_filter.
+    filter_initialise`, which keeps it)."""
+    nom[NOM_LAYOUT] = float((LAYOUT_NHC_GM if nhc_gm else 0) + (LAYOUT_MOUNT if mount else 0))
 
 # ---------------------------------------------------------------------------
 # Nominal-state layout
@@ -164,8 +230,10 @@ NOM_PREV_RATE = 32  # previous raw gyro (3) and accelerometer (3) sample of the 
 NOM_HAVE_PREV_RATE = 38
 NOM_COV_T = 39  # time the covariance has not been propagated over yet [s] (propagate_increments)
 NOM_CF_ACC = 40  # CF_SIZE: the F dt coefficients (and the misalignment's Q dt) summed over that time
-NOM_NHC_GM = 91  # 2: the NHC point's lateral and vertical vehicle-frame velocity [m/s] (n_state 17, 23)
-NOM_SIZE = 93
+NOM_NHC_GM = 91  # 2: the NHC point's lateral and vertical vehicle-frame velocity [m/s] (LAYOUT_NHC_GM)
+NOM_MOUNT = 93  # 2: the mount correction's pitch (about vehicle y) and yaw (about vehicle z) [rad] (LAYOUT_MOUNT)
+NOM_LAYOUT = 95  # the LAYOUT_* bits of the 2-state blocks (set_layout; 0: none)
+NOM_SIZE = 96
 
 # ---------------------------------------------------------------------------
 # Process-noise parameters
@@ -183,7 +251,9 @@ PRM_GYRO_MISALIGN = 9  # gyro cross-axis term sigma [rad] (misalignment_noise_b)
 PRM_GYRO_MISALIGN_CORR_S = 10  # the span the misalignment's error is taken as correlated over [s]
 PRM_NHC_GM_SIGMA = 11  # 2: stationary sigma of the NHC Gauss-Markov states, lateral, vertical [m/s]
 PRM_NHC_GM_TAU = 13  # 2: their correlation times [s]
-PRM_SIZE = 15
+PRM_MOUNT_SIGMA0 = 15  # 2: the mount states' initial sigma, pitch, yaw [rad] (read with LAYOUT_MOUNT only)
+PRM_MOUNT_RW = 17  # 2: their random walk [rad/sqrt(s)] (0: constants)
+PRM_SIZE = 19
 
 # Status codes: the one table of hybridnav.core.status
 
@@ -339,7 +409,7 @@ CF_PHI_GM = CF_SIZE  # 2: exp(-T / tau) of the NHC Gauss-Markov states over the 
 
 
 @jit
-def _phi_apply(cf, c0, n, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
+def _phi_apply(cf, c0, n, gm, mo, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
     """``y = Phi x`` for ``n`` vectors, with ``Phi = I + F dt`` written out block by block.
 
     The error-state ``F`` (:func:`propagate_increments`, Groves 2013 eqs. 14.63-14.64 in the
@@ -351,7 +421,8 @@ def _phi_apply(cf, c0, n, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
     to ``dst[d0 + v*d_vec + k*d_el]``; each vector is read entirely before it is written, so
     ``dst`` may be ``src`` (in place).  With ``upper`` 1 only the blocks of components
     ``k >= 3 * (v // 3)`` are written (the upper triangle and the diagonal block, for a
-    symmetric result whose lower triangle the caller copies).
+    symmetric result whose lower triangle the caller copies).  ``gm`` and ``mo`` are the offsets of the
+    NHC Gauss-Markov and mount states (-1: none; :func:`nhc_gm_offset`, :func:`mount_offset`).
     """
     kn = cf[c0 + CF_KN]
     ke = cf[c0 + CF_KE]
@@ -382,10 +453,10 @@ def _phi_apply(cf, c0, n, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
     pa = 1.0 - cf[c0 + CF_PHI_BA]
     sf = has_scale_factors(n)
     # the NHC Gauss-Markov states: Phi = exp(-T/tau), no coupling to the INS states
-    gm = nhc_gm_offset(n)
     pml = 0.0
     pmv = 0.0
     xml = xmv = 0.0
+    xmp = xmy = 0.0
     if gm >= 0:
         pml = cf[c0 + CF_PHI_GM]
         pmv = cf[c0 + CF_PHI_GM + 1]
@@ -439,6 +510,9 @@ def _phi_apply(cf, c0, n, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
         if gm >= 0:
             xml = src[s + gm * s_el]
             xmv = src[s + (gm + 1) * s_el]
+        if mo >= 0:
+            xmp = src[s + mo * s_el]
+            xmy = src[s + (mo + 1) * s_el]
         d = d0 + v * d_vec
         first = 0
         if upper == 1:
@@ -493,6 +567,10 @@ def _phi_apply(cf, c0, n, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
             # the NHC point's lateral and vertical velocity: first-order Gauss-Markov
             dst[d + gm * d_el] = pml * xml
             dst[d + (gm + 1) * d_el] = pmv * xmv
+        if mo >= 0:
+            # the mount misalignment: constants or a random walk (Phi = I)
+            dst[d + mo * d_el] = xmp
+            dst[d + (mo + 1) * d_el] = xmy
 
 
 @jit
@@ -553,7 +631,7 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     ----------
     nom : buffer (NOM_SIZE), nominal state, updated in place.
     P : buffer (n*n), error covariance, updated in place.
-    n : int, 15, 17, 21 or 23.
+    n : int, the state count of the scale factors and of the blocks of ``nom[NOM_LAYOUT]`` (15 to 25).
     dtheta_x, dtheta_y, dtheta_z : float, measured angle increment over ``dt_s`` [rad].
     dv_x, dv_y, dv_z : float, measured velocity increment (integrated specific force) [m/s].
     dt_s : float, > 0.
@@ -567,7 +645,8 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     -------
     int status.
     """
-    if n != N_STATE_BASE and n != N_STATE_SF and n != N_STATE_GM and n != N_STATE_SF_GM:
+    blocks = layout_blocks(nom)
+    if n != layout_state_count(n, blocks):
         return STATUS_BAD_SIZE
     if not (math.isfinite(dtheta_x) and math.isfinite(dtheta_y) and math.isfinite(dtheta_z)
             and math.isfinite(dv_x) and math.isfinite(dv_y) and math.isfinite(dv_z)):
@@ -761,7 +840,7 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
         work[w_f + i] += nom[NOM_CF_ACC + i]
     # due at the step nearest the interval (half a step early: IMU times jitter by their rounding)
     if cov_t >= prm[PRM_COV_INTERVAL] - 0.5 * dt_s:
-        st = _covariance_step(P, n, prm, cov_t, phi_acc, accumulate_phi, work)
+        st = _covariance_step(P, n, blocks, prm, cov_t, phi_acc, accumulate_phi, work)
         if st != STATUS_OK:
             return st
         cov_t = 0.0
@@ -781,7 +860,7 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     nom[NOM_PREV_DV + 1] = uy
     nom[NOM_PREV_DV + 2] = uz
     nom[NOM_HAVE_PREV] = 1.0
-    if nhc_gm_offset(n) >= 0:
+    if nhc_gm_offset(n, blocks) >= 0:
         # the NHC Gauss-Markov states' nominal (their expected value) decays towards zero
         nom[NOM_NHC_GM] *= math.exp(-dt_s / prm[PRM_NHC_GM_TAU])
         nom[NOM_NHC_GM + 1] *= math.exp(-dt_s / prm[PRM_NHC_GM_TAU + 1])
@@ -802,14 +881,16 @@ def _bias_q(p_var, sigma, tau_s, dt_s):
 
 
 @jit
-def _covariance_step(P, n, prm, dt_s, phi_acc, accumulate_phi, work):
+def _covariance_step(P, n, blocks, prm, dt_s, phi_acc, accumulate_phi, work):
     """``P = Phi P Phi^T + Q dt`` with ``Phi = I + F dt`` from the coefficients in ``work`` (committed
-    only when finite; ``phi_acc`` left-multiplied by ``Phi`` with ``accumulate_phi`` 1).  Returns a status."""
+    only when finite; ``phi_acc`` left-multiplied by ``Phi`` with ``accumulate_phi`` 1), ``blocks`` the
+    2-state blocks (:func:`layout_blocks`).  Returns a status."""
     nn = n * n
     w_f = 0
     w_a = nn
     w_b = 2 * nn
-    gm = nhc_gm_offset(n)
+    gm = nhc_gm_offset(n, blocks)
+    mo = mount_offset(n, blocks)
     if gm >= 0:
         # the NHC Gauss-Markov states' exact transition over the gathered time
         work[w_f + CF_PHI_GM] = math.exp(-dt_s / prm[PRM_NHC_GM_TAU])
@@ -817,8 +898,8 @@ def _covariance_step(P, n, prm, dt_s, phi_acc, accumulate_phi, work):
     # W = P Phi^T (row j of W = Phi applied to row j of P), then B = Phi W (row i of B = Phi
     # applied to column i of W; B is symmetric): only the blocks on or right of the diagonal
     # block of row i; the commit mirrors the upper triangle
-    _phi_apply(work, w_f, n, P, 0, n, 1, work, w_a, n, 1, 0)
-    _phi_apply(work, w_f, n, work, w_a, 1, n, work, w_b, n, 1, 1)
+    _phi_apply(work, w_f, n, gm, mo, P, 0, n, 1, work, w_a, n, 1, 0)
+    _phi_apply(work, w_f, n, gm, mo, work, w_a, 1, n, work, w_b, n, 1, 1)
     # + Q dt
     tau_g = prm[PRM_BG_TAU]
     tau_a = prm[PRM_BA_TAU]
@@ -838,6 +919,10 @@ def _covariance_step(P, n, prm, dt_s, phi_acc, accumulate_phi, work):
             e = work[w_f + CF_PHI_GM + i]
             sig = prm[PRM_NHC_GM_SIGMA + i]
             work[w_b + (gm + i) * n + gm + i] += sig * sig * (1.0 - e * e)
+    if mo >= 0:
+        # the mount misalignment's random walk: Q = rw^2 T
+        for i in range(N_MOUNT):
+            work[w_b + (mo + i) * n + mo + i] += prm[PRM_MOUNT_RW + i] * prm[PRM_MOUNT_RW + i] * dt_s
     # the gyro misalignment's Q dt summed over the gathered steps (misalignment_noise_b), a full 3x3 block
     if prm[PRM_GYRO_MISALIGN] > 0.0:
         _add_upper_block(work, w_b, n, ATT, work, w_f + CF_QG)
@@ -854,7 +939,7 @@ def _covariance_step(P, n, prm, dt_s, phi_acc, accumulate_phi, work):
             P[j * n + i] = p_ij
     if accumulate_phi == 1:
         # Phi_acc <- Phi Phi_acc: Phi applied to each column of Phi_acc, in place
-        _phi_apply(work, w_f, n, phi_acc, 0, 1, n, phi_acc, 0, 1, n, 0)
+        _phi_apply(work, w_f, n, gm, mo, phi_acc, 0, 1, n, phi_acc, 0, 1, n, 0)
     return STATUS_OK
 
 
@@ -869,7 +954,7 @@ def flush_covariance(nom, P, n, prm, phi_acc, accumulate_phi, work):
     nc = CF_SIZE if has_scale_factors(n) else CF_CF
     for i in range(nc):
         work[i] = nom[NOM_CF_ACC + i]
-    st = _covariance_step(P, n, prm, cov_t, phi_acc, accumulate_phi, work)
+    st = _covariance_step(P, n, layout_blocks(nom), prm, cov_t, phi_acc, accumulate_phi, work)
     if st != STATUS_OK:
         return st
     nom[NOM_COV_T] = 0.0
@@ -938,8 +1023,9 @@ def inject_error(nom, dx, n):
 
     ``p += dp``, ``v += dv``, ``q_nb <- q(-psi) (x) q_nb`` (so that
     ``C_nb <- (I - [psi x]) C_nb`` to first order, the package convention),
-    ``b += db``, ``s += ds``, the NHC Gauss-Markov states ``x += dx``.  ``dx`` is not modified (the
-    caller zeroes it).
+    ``b += db``, ``s += ds``, the NHC Gauss-Markov states ``x += dx``, the mount angles ``mu += dmu``
+    (additive: the error is defined by ``C_true = (I + [dmu x]) C(mu)``, which an added ``dmu`` matches to
+    first order up to a relative ``|mu|``, 3.5 % at 2 deg).  ``dx`` is not modified (the caller zeroes it).
     """
     for i in range(3):
         nom[NOM_POS + i] += dx[POS + i]
@@ -950,10 +1036,15 @@ def inject_error(nom, dx, n):
         for i in range(3):
             nom[NOM_SG + i] += dx[SG + i]
             nom[NOM_SA + i] += dx[SA + i]
-    gm = nhc_gm_offset(n)
+    blocks = layout_blocks(nom)
+    gm = nhc_gm_offset(n, blocks)
     if gm >= 0:
         nom[NOM_NHC_GM] += dx[gm]
         nom[NOM_NHC_GM + 1] += dx[gm + 1]
+    mo = mount_offset(n, blocks)
+    if mo >= 0:
+        nom[NOM_MOUNT] += dx[mo]
+        nom[NOM_MOUNT + 1] += dx[mo + 1]
     dq = quat_from_rotation_vector(-dx[ATT], -dx[ATT + 1], -dx[ATT + 2])
     q = quat_normalize(quat_multiply(dq, (nom[NOM_Q], nom[NOM_Q + 1], nom[NOM_Q + 2], nom[NOM_Q + 3])))
     # constant indices: numba indexes a tuple mixing float32 and float64 only by constants

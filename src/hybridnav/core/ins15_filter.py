@@ -316,11 +316,14 @@ def filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t_s, lat_deg, lon_deg
 
     A NaN ``yaw`` leaves the heading unknown (yaw 0 with ``sigma_yaw_rad``) until
     :func:`set_heading` or a GNSS velocity above the heading speed.  Biases start at zero with
-    the turn-on sigmas (floored at 1e-9), the NHC Gauss-Markov states (``n`` 17, 23) at zero with
-    their stationary sigma; the smoother history restarts with its first epoch.
+    the turn-on sigmas (floored at 1e-9), the NHC Gauss-Markov states at zero with their stationary
+    sigma, the mount states at zero with ``prm[PRM_MOUNT_SIGMA0:]``; the smoother history restarts with
+    its first epoch.  The layout word ``nom[NOM_LAYOUT]`` (:func:`hybridnav.core.ins15.set_layout`) is kept.
     """
+    blocks = k.layout_blocks(nom)
     for i in range(k.NOM_SIZE):
         nom[i] = 0.0
+    nom[k.NOM_LAYOUT] = float(blocks)
     nom[k.NOM_ORIGIN] = lat_deg / RAD_DEG
     nom[k.NOM_ORIGIN + 1] = lon_deg / RAD_DEG
     nom[k.NOM_ORIGIN + 2] = alt_hae_m
@@ -343,11 +346,16 @@ def filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t_s, lat_deg, lon_deg
         if k.has_scale_factors(n):
             P[(k.SG + i) * n + k.SG + i] = max(sg_sigma0, SIGMA_FLOOR_1E9) ** 2
             P[(k.SA + i) * n + k.SA + i] = max(sa_sigma0, SIGMA_FLOOR_1E9) ** 2
-    gm = k.nhc_gm_offset(n)
+    gm = k.nhc_gm_offset(n, blocks)
     if gm >= 0:
         # the NHC Gauss-Markov states start at zero with their stationary variance
         for i in range(k.N_NHC_GM):
             P[(gm + i) * n + gm + i] = max(prm[k.PRM_NHC_GM_SIGMA + i], SIGMA_FLOOR_1E9) ** 2
+    mo = k.mount_offset(n, blocks)
+    if mo >= 0:
+        # the mount misalignment starts at zero (the given C_vb) with its prior
+        for i in range(k.N_MOUNT):
+            P[(mo + i) * n + mo + i] = max(prm[k.PRM_MOUNT_SIGMA0 + i], SIGMA_FLOOR_1E9) ** 2
     P[k.ATT * n + k.ATT] = sigma_tilt_rad * sigma_tilt_rad
     P[(k.ATT + 1) * n + k.ATT + 1] = sigma_tilt_rad * sigma_tilt_rad
     P[(k.ATT + 2) * n + k.ATT + 2] = sigma_yaw_rad * sigma_yaw_rad

@@ -34,6 +34,7 @@ from hybridnav.core.ins15 import (
     ATT,
     BG,
     NOM_BG,
+    NOM_MOUNT,
     NOM_NHC_GM,
     NOM_ORIGIN,
     NOM_POS,
@@ -45,8 +46,11 @@ from hybridnav.core.ins15 import (
     VEL,
     corrected_gyro,
     has_scale_factors,
+    layout_blocks,
+    mount_offset,
     nhc_gm_offset,
     nominal_geodetic,
+    quat_from_rotation_vector,
 )
 from hybridnav.core.rotation import dcm_from_quat, euler_from_dcm, wrap_pi
 
@@ -197,6 +201,62 @@ def _vehicle_velocity_rows(nom, n, c_vb, rows0, nrows, z, H):
 
 
 @jit
+def mounted_c_vb(nom, n, c_vb):
+    """The IMU-to-vehicle rotation the vehicle constraints use (9-tuple, row-major): the given ``c_vb``, or
+    with the mount states (:mod:`hybridnav.core.ins15`) ``C_vb(mu) = exp([mu x]) C_vb``, the IMU turned
+    further by the nominal angles ``mu = (0, pitch, yaw)`` of ``nom[NOM_MOUNT:]`` about the vehicle's y
+    and z axes."""
+    if mount_offset(n, layout_blocks(nom)) < 0:
+        return (c_vb[0], c_vb[1], c_vb[2], c_vb[3], c_vb[4], c_vb[5], c_vb[6], c_vb[7], c_vb[8])
+    # exp([mu x]) = C(q(mu)) (inject_error's q(-psi) is I - [psi x])
+    m = dcm_from_quat(quat_from_rotation_vector(0.0, nom[NOM_MOUNT], nom[NOM_MOUNT + 1]))
+    return (m[0] * c_vb[0] + m[1] * c_vb[3] + m[2] * c_vb[6], m[0] * c_vb[1] + m[1] * c_vb[4] + m[2] * c_vb[7],
+            m[0] * c_vb[2] + m[1] * c_vb[5] + m[2] * c_vb[8], m[3] * c_vb[0] + m[4] * c_vb[3] + m[5] * c_vb[6],
+            m[3] * c_vb[1] + m[4] * c_vb[4] + m[5] * c_vb[7], m[3] * c_vb[2] + m[4] * c_vb[5] + m[5] * c_vb[8],
+            m[6] * c_vb[0] + m[7] * c_vb[3] + m[8] * c_vb[6], m[6] * c_vb[1] + m[7] * c_vb[4] + m[8] * c_vb[7],
+            m[6] * c_vb[2] + m[7] * c_vb[5] + m[8] * c_vb[8])
+
+
+@jit
+def _mount_columns(nom, n, c_vb, rows0, nrows, lever_x_m, lever_y_m, lever_z_m, gyro_x_radps, gyro_y_radps,
+                   gyro_z_radps, H):
+    """Rows ``a < nrows`` of ``H``: the mount states' columns of ``v_v[rows0 + a]`` (nothing without them).
+
+    ``C_vb_true = (I + [dmu x]) C_vb(mu)``, so ``v_v_true = v_v + dmu x v_v = v_v - [v_v x] dmu`` with
+    ``v_v = C_vb(mu) (C_nb^T v_n + omega x l_b)`` at the nominal (``c_vb`` the mounted rotation,
+    :func:`mounted_c_vb`) and ``dmu = (0, pitch, yaw)``: the pitch and yaw columns of row ``r`` of
+    ``-[v_v x]``, forward ``(v_z, -v_y)``, lateral ``(0, v_x)``, vertical ``(-v_x, 0)`` (a nose-up
+    IMU sees the forward travel as a downward body velocity).
+    """
+    mo = mount_offset(n, layout_blocks(nom))
+    if mo < 0:
+        return
+    c = _c_nb(nom)
+    vx = nom[NOM_VEL]
+    vy = nom[NOM_VEL + 1]
+    vz = nom[NOM_VEL + 2]
+    wx, wy, wz = corrected_gyro(nom, n, gyro_x_radps, gyro_y_radps, gyro_z_radps)
+    # v_b = C_nb^T v_n + omega x l
+    bx = c[0] * vx + c[3] * vy + c[6] * vz + (wy * lever_z_m - wz * lever_y_m)
+    by = c[1] * vx + c[4] * vy + c[7] * vz + (wz * lever_x_m - wx * lever_z_m)
+    bz = c[2] * vx + c[5] * vy + c[8] * vz + (wx * lever_y_m - wy * lever_x_m)
+    v0 = c_vb[0] * bx + c_vb[1] * by + c_vb[2] * bz
+    v1 = c_vb[3] * bx + c_vb[4] * by + c_vb[5] * bz
+    v2 = c_vb[6] * bx + c_vb[7] * by + c_vb[8] * bz
+    for a in range(nrows):
+        r = rows0 + a
+        if r == 0:
+            H[a * n + mo] = v2
+            H[a * n + mo + 1] = -v1
+        elif r == 1:
+            H[a * n + mo] = 0.0
+            H[a * n + mo + 1] = v0
+        else:
+            H[a * n + mo] = -v0
+            H[a * n + mo + 1] = 0.0
+
+
+@jit
 def _gyro_lever_columns(nom, n, rot, rows0, nrows, lever_x_m, lever_y_m, lever_z_m, wx, wy, wz, H):
     """Rows ``a < nrows`` of ``H``: the gyro-bias (and scale-factor) columns of ``rot (omega x l_b)``,
     ``rot`` (9, row-major; its rows from ``rows0``) a rotation out of the body frame (``C_nb`` for
@@ -270,14 +330,20 @@ def non_holonomic(nom, n, c_vb, sigma_lateral_mps, sigma_vertical_mps, lever_x_m
     lateral and vertical velocity are not 0 but those states ``x``: the measurement is
     ``v_v[1:3] - x = 0``, so ``z = (x - v_v)[1:3]`` with the nominal ``x`` and ``H_x = -I``;
     ``sigma_*`` are then the white part of the violation.
+
+    With the mount states (:mod:`hybridnav.core.ins15`) ``C_vb`` is corrected by their nominal angles
+    (:func:`mounted_c_vb`) and ``H`` has their columns (:func:`_mount_columns`): the lateral row
+    ``v_x`` for the yaw, the vertical row ``-v_x`` for the pitch.
     """
     m = 2
     _clear(z, H, R, m, n)
-    _vehicle_velocity_rows(nom, n, c_vb, 1, 2, z, H)
+    cv = mounted_c_vb(nom, n, c_vb)
+    _vehicle_velocity_rows(nom, n, cv, 1, 2, z, H)
     if lever_x_m != 0.0 or lever_y_m != 0.0 or lever_z_m != 0.0:
-        _lever_arm_rows(nom, n, c_vb, 1, 2, lever_x_m, lever_y_m, lever_z_m, gyro_x_radps, gyro_y_radps,
+        _lever_arm_rows(nom, n, cv, 1, 2, lever_x_m, lever_y_m, lever_z_m, gyro_x_radps, gyro_y_radps,
                         gyro_z_radps, z, H)
-    gm = nhc_gm_offset(n)
+    _mount_columns(nom, n, cv, 1, 2, lever_x_m, lever_y_m, lever_z_m, gyro_x_radps, gyro_y_radps, gyro_z_radps, H)
+    gm = nhc_gm_offset(n, layout_blocks(nom))
     if gm >= 0:
         z[0] += nom[NOM_NHC_GM]
         z[1] += nom[NOM_NHC_GM + 1]
@@ -292,12 +358,15 @@ def non_holonomic(nom, n, c_vb, sigma_lateral_mps, sigma_vertical_mps, lever_x_m
 def odometer_speed(nom, n, c_vb, speed_mps, sigma_mps, z, H, R):
     """Odometer (Groves section 16.3): forward vehicle-frame speed ``(C_vb C_nb^T v_n)[0]``.
 
-    ``z = speed - v_v[0]``; Jacobian as :func:`non_holonomic`, row 0.
+    ``z = speed - v_v[0]``; Jacobian as :func:`non_holonomic`, row 0 (the mount states' columns
+    ``(v_z, -v_y)``).
     """
     m = 1
     _clear(z, H, R, m, n)
     z[0] = speed_mps
-    _vehicle_velocity_rows(nom, n, c_vb, 0, 1, z, H)
+    cv = mounted_c_vb(nom, n, c_vb)
+    _vehicle_velocity_rows(nom, n, cv, 0, 1, z, H)
+    _mount_columns(nom, n, cv, 0, 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, H)
     R[0] = sigma_mps * sigma_mps
     return m
 

@@ -99,7 +99,8 @@ class Ins15Config:
     noise mean of one constraint interval; ``declination_deg`` None: WMM at the initialising
     fix (used by the AHRS aiding only); ``gate_chi2_prob`` None: no gate; ``ahrs_steady_s`` 0:
     the AHRS aiding on every AHRS grid sample (no steady-driving gate); ``nhc_correlation_s`` None:
-    no NHC Gauss-Markov states (else they are 2 more states, :mod:`hybridnav.core.ins15`).
+    no NHC Gauss-Markov states (else they are 2 more states, :mod:`hybridnav.core.ins15`);
+    ``mount_misalignment_sigma_rad`` None: no mount misalignment states (else 2 more, pitch and yaw).
     """
 
     noise: object
@@ -128,6 +129,8 @@ class Ins15Config:
     nhc_lever_arm_b_m: tuple
     nhc_correlation_s: object  # (lateral, vertical) [s] of the NHC Gauss-Markov states; None: none
     nhc_gm_sigma_mps: object  # (lateral, vertical) their stationary sigma [m/s] (with nhc_correlation_s)
+    mount_misalignment_sigma_rad: object = None  # (pitch, yaw) prior sigma of the mount states [rad]; None: none
+    mount_misalignment_rw_rad_rts: float = 0.0  # their random walk [rad/sqrt(s)] (0: constants)
     zupt_sigma_mps: float
     zaru_sigma_radps: object
     odometer_sigma_mps: float

@@ -270,13 +270,22 @@ def filter_settings(config):
                 raise InsConfigError("%s: expected [lateral, vertical], got %r" % (name, pair))
             for i, axis in enumerate(("lateral", "vertical")):
                 prm[off + i] = _finite("%s (%s)" % (name, axis), pair[i], positive=True)
+    if config.mount_misalignment_sigma_rad is not None:
+        pair = config.mount_misalignment_sigma_rad
+        if len(pair) != k.N_MOUNT:
+            raise InsConfigError("mount_misalignment_sigma_rad: expected [pitch, yaw], got %r" % (pair,))
+        rw = _finite("mount_misalignment_rw_rad_rts", config.mount_misalignment_rw_rad_rts, nonneg=True)
+        for i, axis in enumerate(("pitch", "yaw")):
+            prm[k.PRM_MOUNT_SIGMA0 + i] = _finite("mount_misalignment_sigma_rad (%s)" % axis, pair[i], positive=True)
+            prm[k.PRM_MOUNT_RW + i] = rw
     return fcfg, prm, gate_thresholds(config.gate_chi2_prob)
 
 
 def n_state(config):
     """The number of error states of an :class:`Ins15Config`: 15, 21 with the scale factors, 2 more with
-    the NHC Gauss-Markov states."""
-    return k.state_count(config.scale_factors, config.nhc_correlation_s is not None)
+    the NHC Gauss-Markov states, 2 more with the mount misalignment states."""
+    return k.state_count(config.scale_factors, config.nhc_correlation_s is not None,
+                         config.mount_misalignment_sigma_rad is not None)
 
 
 # ---------------------------------------------------------------------------
@@ -337,7 +346,8 @@ _EMPTY_HISTORY = tuple(np.zeros(1) for _ in SmootherHistory.NAMES)
 # ---------------------------------------------------------------------------
 class Ins15Filter:
     """Closed-loop error-state strapdown INS (15 states, 21 with ``scale_factors``, 2 more with the NHC
-    Gauss-Markov states of ``nhc_correlation_s``).
+    Gauss-Markov states of ``nhc_correlation_s``, 2 more with the mount misalignment states of
+    ``mount_misalignment_sigma_rad``).
 
     Parameters
     ----------
@@ -361,6 +371,7 @@ class Ins15Filter:
         self.name = name
         self.n = n = n_state(config)
         self.nom = np.zeros(k.NOM_SIZE)
+        k.set_layout(self.nom, config.nhc_correlation_s is not None, config.mount_misalignment_sigma_rad is not None)
         self.P = np.zeros(n * n)
         self.fs = np.full(f.FS_SIZE, 0.0)
         self.fs[f.FS_T] = math.nan
@@ -437,6 +448,20 @@ class Ins15Filter:
     @property
     def n_resets(self):
         return int(self.fs[f.FS_RESETS])
+
+    def mount_misalignment(self):
+        """The mount states' estimate: ``{"pitch_deg", "yaw_deg", "pitch_sigma_deg", "yaw_sigma_deg"}`` (the
+        correction to the given IMU-to-vehicle rotation, :mod:`hybridnav.core.ins15`), or None without them
+        or before :meth:`initialise`."""
+        mo = k.mount_offset(self.n, k.layout_blocks(self.nom))
+        if mo < 0 or not self.initialised:
+            return None
+        P = self.covariance_view()
+        out = {}
+        for i, axis in enumerate(("pitch", "yaw")):
+            out[axis + "_deg"] = float(rad_to_deg(self.nom[k.NOM_MOUNT + i]))
+            out[axis + "_sigma_deg"] = float(rad_to_deg(math.sqrt(max(P[mo + i, mo + i], 0.0))))
+        return out
 
     def covariance_view(self):
         """The error covariance as an ``(n, n)`` view (writes go into the filter), brought up to

@@ -665,6 +665,9 @@ class Ins15Runner(Runner):
             "init_t_s": first("init_t_s"), "reanchors": sum(seg["reanchors"] for seg in segments),
             "rejected_by_reason": self._failures(i, ei.EI_FAIL),
         }
+        mount = self.filter.mount_misalignment()
+        if mount is not None:
+            out["mount_misalignment"] = mount
         prop = self._failures(i, ei.EI_PROPAGATE_FAIL)
         if prop:
             out["propagation_failures"] = prop

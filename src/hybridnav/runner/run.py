@@ -387,7 +387,7 @@ def _smoother_storage(scenario, sources, n_fixes, stats, tmpdirs, out_dir):
             continue
         epochs = smoother_epochs_bound(imu, source, n_fixes)
         st = imu.filter.ins15
-        n = state_count(st.scale_factors, st.nhc_correlation_s is not None)
+        n = state_count(st.scale_factors, st.nhc_correlation_s is not None, st.mount_misalignment_sigma_deg is not None)
         need = smoother_bytes(epochs, n)
         path = None
         if need > SMOOTHER_MEMORY_LIMIT_BYTES:
