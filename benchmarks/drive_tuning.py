@@ -94,7 +94,13 @@ MOUNT = [("bundled", [])] + [
     ("+ mount states, prior %s deg" % sig, [P + "mount_misalignment_sigma_deg=[%s, %s]" % (sig, sig)])
     for sig in ("0.5", "1.0", "2.0")] + [
     ("+ mount states, prior 1.0 deg, random walk 0.5 deg/rth",
-     [P + "mount_misalignment_sigma_deg=[1.0, 1.0]", P + "mount_misalignment_rw_degprth=0.5"])]
+     [P + "mount_misalignment_sigma_deg=[1.0, 1.0]", P + "mount_misalignment_rw_degprth=0.5"])] + [
+    # a user's given mount off by a degree: the upstream misalignment's pitch or yaw moved by 1 deg, without
+    # and with the states (prior 1 deg)
+    (name + states, ["imu.misalignment_deg=%s" % angles] + sets)
+    for name, angles in (("given pitch off by 1 deg (-5.79)", "[0.0, -5.79, 5.35]"),
+                         ("given yaw off by 1 deg (6.35)", "[0.0, -6.79, 6.35]"))
+    for states, sets in (("", []), (", + mount states 1.0 deg", [P + "mount_misalignment_sigma_deg=[1.0, 1.0]"]))]
 
 #: NHC lever arms (``--nhc-lever``): IMU -> the middle of the rear axle, body axes (forward, right,
 #: down) [m], each alone on the bundled scenarios.  The data README gives the IMU 0.65 m above the
