@@ -206,9 +206,9 @@ def main(argv=None):
                 "%s %.2f / %.2f" % (k, a, b) for k, (a, b) in r["split"].items()), file=sys.stderr, flush=True)
             for schedule, per_imu in r["mount"].items():
                 for imu, m in per_imu.items():
-                    print("    mount estimate (%s, %s, forward at the end): pitch %+.3f +- %.3f deg, yaw %+.3f +- %.3f deg"
-                          % (schedule, imu, m["pitch_deg"], m["pitch_sigma_deg"], m["yaw_deg"], m["yaw_sigma_deg"]),
-                          flush=True)
+                    print("    mount estimate (%s, %s, forward at the end): pitch %+.3f +- %.3f deg, "
+                          "yaw %+.3f +- %.3f deg" % (schedule, imu, m["pitch_deg"], m["pitch_sigma_deg"],
+                                                     m["yaw_deg"], m["yaw_sigma_deg"]), flush=True)
 
 
 if __name__ == "__main__":

@@ -149,3 +149,21 @@ def _read_csv(path):
     from hybridnav.io.csv_formats import read_reference_csv
 
     return dict(read_reference_csv(path).columns)
+
+
+def test_mount_states_find_a_given_mount_moved_by_a_degree(tmp_path):
+    """The mount misalignment states on the real drive: run.json reports their estimate; moving the given
+    mount's pitch by 1 deg (the upstream misalignment -6.79 -> -5.79 deg) moves the estimate by that degree
+    (against it: the mounting's roll of 180 deg turns the Euler pitch against the vehicle's y axis), within
+    3 of its sigmas, and the yaw stays."""
+    on = ["imu.filter.ins15.mount_misalignment_sigma_deg=[1.0, 1.0]"]
+    given = _run("car-drive-15s.toml", tmp_path / "given", overrides=on)
+    moved = _run("car-drive-15s.toml", tmp_path / "moved", overrides=on + ["imu.misalignment_deg=[0.0, -5.79, 5.35]"])
+    a = json.loads((given.out_dir / "run.json").read_text())["stats"]["ins15"]["imu"]["mount_misalignment"]
+    b = moved.stats["ins15"]["imu"]["mount_misalignment"]
+    assert set(a) == {"pitch_deg", "pitch_sigma_deg", "yaw_deg", "yaw_sigma_deg"}
+    # learnt from the driving: well below the prior
+    assert a["pitch_sigma_deg"] < 0.1 and a["yaw_sigma_deg"] < 0.3
+    assert abs((b["pitch_deg"] - a["pitch_deg"]) - (-1.0)) < 3.0 * b["pitch_sigma_deg"]
+    assert abs(b["yaw_deg"] - a["yaw_deg"]) < b["yaw_sigma_deg"]
+    assert any("mount misalignment estimated" in note for note in moved.notes)

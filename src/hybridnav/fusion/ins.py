@@ -452,11 +452,12 @@ class Ins15Filter:
     def mount_misalignment(self):
         """The mount states' estimate: ``{"pitch_deg", "yaw_deg", "pitch_sigma_deg", "yaw_sigma_deg"}`` (the
         correction to the given IMU-to-vehicle rotation, :mod:`hybridnav.core.ins15`), or None without them
-        or before :meth:`initialise`."""
+        or before :meth:`initialise`.  The sigmas are those of the last covariance propagation (nothing is
+        flushed: reading the estimate does not change the run)."""
         mo = k.mount_offset(self.n, k.layout_blocks(self.nom))
         if mo < 0 or not self.initialised:
             return None
-        P = self.covariance_view()
+        P = self.P.reshape(self.n, self.n)
         out = {}
         for i, axis in enumerate(("pitch", "yaw")):
             out[axis + "_deg"] = float(rad_to_deg(self.nom[k.NOM_MOUNT + i]))

@@ -690,6 +690,12 @@ def _run_into(scenario, out_dir, progress, scenario_text, overrides, smooth, sin
                     "GNSS velocity or course of the fixes (fitted over imu.filter.ins15.heading_window_s) was "
                     "faster than heading_speed_mps and heading_sigmas times its own noise, and no AHRS yaw "
                     "(ahrs_aiding) was given" % name)
+            mount = st.get("mount_misalignment")
+            if mount is not None:
+                result.notes.append(
+                    "%s-ins15: mount misalignment estimated (the IMU's further rotation in the vehicle's axes "
+                    "beyond the given mount): pitch %+.3f +- %.3f deg, yaw %+.3f +- %.3f deg" % (
+                        name, mount["pitch_deg"], mount["pitch_sigma_deg"], mount["yaw_deg"], mount["yaw_sigma_deg"]))
     for source in sources:
         key, entry = source.stats()
         if key is not None:
