@@ -49,8 +49,7 @@ forward speed, the lateral row the yaw.  The roll about the vehicle's x axis mov
 vertical rows only by the small ``v_y``, ``v_z`` the NHC already keeps near 0: nearly unobservable,
 it is not a state.  Random constants (``Phi = 1``) with an optional random walk ``PRM_MOUNT_RW``
 (``Q = rw^2 T``); initial sigma ``PRM_MOUNT_SIGMA0``.  Automotive INS estimate the mount the same
-way (auto-alignment of the body to the vehicle from the NHC while driving; Groves 2013 section
-16.2.4 names the misalignment as what limits the NHC).
+way (auto-alignment of the IMU to the vehicle from the NHC while driving).
 
 IMU sensor model per axis: ``meas = (1 + s) true + b + w``; the mechanisation
 uses ``true = (meas - b) / (1 + s)`` with the nominal ``b`` and ``s``.
