@@ -358,6 +358,20 @@ class Ins15Settings(_Strict):
     init_sigma_vel_mps: Positive = Field(1.0, description="initial velocity sigma [m/s]")
     init_sigma_tilt_deg: Positive = Field(5.0, description="initial roll/pitch sigma [deg]")
     init_sigma_yaw_deg: Positive = Field(180.0, description="initial yaw sigma while the heading is unknown [deg]")
+    time_offset_sigma_s: Optional[Positive] = Field(
+        None, description="the residual IMU time offset (what [imu] time_offset_s still lacks to put the IMU's "
+                          "times on the GNSS clock) as one more error state, the last, with this prior 1-sigma [s]: "
+                          "the GNSS rows see the INS state at t - tau and the solution is given at the GNSS clock; "
+                          "none: no such state (the filter and its numbers as without the key)")
+    time_offset_rw_s_rths: NonNegative = Field(
+        0.0, description="that state's random walk [s/sqrt(s)] (0: a constant; needs time_offset_sigma_s)")
+
+    @model_validator(mode="after")
+    def _time_offset_state(self):
+        if self.time_offset_sigma_s is None and self.time_offset_rw_s_rths != 0.0:
+            raise ValueError("time_offset_rw_s_rths is given without time_offset_sigma_s: the time-offset state "
+                             "needs its prior sigma (give time_offset_sigma_s, or neither)")
+        return self
 
     @model_validator(mode="after")
     def _nhc_gm_pair(self):
@@ -1373,7 +1387,8 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
         gyro_misalignment_correlation_s=st.gyro_misalignment_correlation_s,
         reanchor_m=st.reanchor_m,
         init_sigma_pos_min_m=st.init_sigma_pos_min_m, init_sigma_vel_mps=st.init_sigma_vel_mps,
-        init_sigma_tilt_deg=st.init_sigma_tilt_deg, init_sigma_yaw_deg=st.init_sigma_yaw_deg)
+        init_sigma_tilt_deg=st.init_sigma_tilt_deg, init_sigma_yaw_deg=st.init_sigma_yaw_deg,
+        time_offset_sigma_s=st.time_offset_sigma_s, time_offset_rw_s_rths=st.time_offset_rw_s_rths)
 
 
 def ahrs9_config(settings, model, hcov_m2, lever_arm_b_m=(0.0, 0.0, 0.0)):

@@ -468,12 +468,16 @@ def run_ins15_host(config, imu, fix):
             grid = t >= t_next_grid
             if not (grid or j_end > j):
                 if gathered:
-                    # no update: the covariance is not brought up to date here (as in the loop)
-                    lat, lon, h = filt.geodetic_rad_m()
+                    # no update: the covariance is not brought up to date here (as in the loop); with the
+                    # time-offset state the solution is at the GNSS clock (p - v tau, v - a tau)
+                    nom = filt.state()
+                    shift = ik.gnss_clock_offsets(nom, filt.n)
+                    lat, lon, h = geodetic_from_curvilinear_offset(
+                        *(nom[ik.NOM_POS:ik.NOM_POS + 3] + shift[0:3]), *nom[ik.NOM_ORIGIN:ik.NOM_ORIGIN + 3])
                     r = np.full(ROW_SIZE, NAN)
                     r[ROW_SEGMENT] = 0.0
                     r[ROW_T], r[ROW_LAT], r[ROW_LON], r[ROW_ALT] = t, rad_to_deg(lat), rad_to_deg(lon), h
-                    r[ROW_VEL:ROW_VEL + 3] = filt.velocity_ned_mps()
+                    r[ROW_VEL:ROW_VEL + 3] = filt.velocity_ned_mps() + shift[3:6]
                     r[ROW_ATT:ROW_ATT + 3] = filt.attitude_rad()
                     r[ROW_UPDATE] = 0.0
                     rows.append(r)
@@ -514,15 +518,19 @@ def run_ins15_host(config, imu, fix):
     return filt, np.array(rows), counts
 
 
-@pytest.mark.parametrize("scale_factors,interval_s,nhc_lever,nhc_gm", [
-    (False, 0.0, None, False), (True, 0.0, None, False), (False, 0.05, None, False),
-    (True, 0.0, (-1.1, 0.1, 1.3), False), (False, 0.05, None, True), (True, 0.0, (-1.1, 0.1, 1.3), True)])
-def test_ins15_loop_matches_the_host_filter_on_a_drive(scale_factors, interval_s, nhc_lever, nhc_gm):
+@pytest.mark.parametrize("scale_factors,interval_s,nhc_lever,nhc_gm,tofs", [
+    (False, 0.0, None, False, False), (True, 0.0, None, False, False), (False, 0.05, None, False, False),
+    (True, 0.0, (-1.1, 0.1, 1.3), False, False), (False, 0.05, None, True, False),
+    (True, 0.0, (-1.1, 0.1, 1.3), True, False), (False, 0.05, None, False, True),
+    (True, 0.0, (-1.1, 0.1, 1.3), True, True)])
+def test_ins15_loop_matches_the_host_filter_on_a_drive(scale_factors, interval_s, nhc_lever, nhc_gm, tofs):
     imu = imu_rows(seed=5)
     fix = fix_rows(seed=6, outlier=9)
     keys = {} if nhc_lever is None else {"nhc_lever_arm_b_m": nhc_lever}
     if nhc_gm:  # the NHC's violation as Gauss-Markov states (17 or 23 states)
         keys.update(nhc_correlation_s=[3.0, 1.0], nhc_gm_sigma_mps=[0.1, 0.05])
+    if tofs:  # the residual IMU time offset as the last state (16 or 24 states)
+        keys.update(time_offset_sigma_s=0.05, time_offset_rw_s_rths=1e-4)
     config = ins15_settings(scale_factors, interval_s, **keys)
     runner, rows = run_ins15_runner(config, imu, fix)
     host, ref, counts = run_ins15_host(config, imu, fix)
@@ -535,6 +543,7 @@ def test_ins15_loop_matches_the_host_filter_on_a_drive(scale_factors, interval_s
     assert st["heading_init_t_s"] is not None and st["reanchors"] == host.n_reanchors == 0
     assert runner.imu_stats()["kept"] == counts["kept"] == N - 4
     n = host.n
+    assert n == 15 + 6 * scale_factors + 2 * nhc_gm + tofs
     _close(runner.filter.nom, host.nom, floor=1e-6, what="nominal state")
     _cov_close(runner.filter.P, host.P, n)
     _close(runner.filter.fs, host.fs, floor=1e-9, what="fs")

@@ -263,7 +263,7 @@ def test_bad_input_leaves_the_state_untouched():
     nom0, P0 = nom.copy(), P.copy()
     assert k.propagate_rates(nom, P, n, math.nan, 0, 0, 0, 0, -9.8, 0.01, prm, phi, 0, work) == k.STATUS_NONFINITE_INPUT
     assert k.propagate_rates(nom, P, n, 0, 0, 0, 0, 0, -9.8, 0.0, prm, phi, 0, work) == k.STATUS_BAD_DT
-    assert k.propagate_rates(nom, P, 16, 0, 0, 0, 0, 0, -9.8, 0.01, prm, phi, 0, work) == k.STATUS_BAD_SIZE
+    assert k.propagate_rates(nom, P, 19, 0, 0, 0, 0, 0, -9.8, 0.01, prm, phi, 0, work) == k.STATUS_BAD_SIZE
     assert np.array_equal(nom, nom0) and np.array_equal(P, P0)
 
 

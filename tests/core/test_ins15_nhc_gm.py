@@ -72,7 +72,7 @@ def test_layout_is_declared_once():
     assert k.state_count(False, True) == 17 and k.state_count(True, True) == 23
     assert [k.nhc_gm_offset(n) for n in (15, 17, 21, 23)] == [-1, 15, -1, 21]
     assert [k.has_scale_factors(n) for n in (15, 17, 21, 23)] == [False, False, True, True]
-    assert k.N_STATE_MAX == 23
+    assert k.N_STATE_MAX == 24  # 23 and the time-offset state
     # the nominal, the parameters and the summed coefficients do not overlap
     assert k.NOM_NHC_GM >= k.NOM_CF_ACC + k.CF_SIZE and k.NOM_NHC_GM + 2 <= k.NOM_SIZE
     assert k.PRM_NHC_GM_TAU + 2 <= k.PRM_SIZE and k.PRM_NHC_GM_SIGMA + 2 <= k.PRM_NHC_GM_TAU
@@ -178,7 +178,7 @@ def test_nhc_measures_the_velocity_minus_the_gm_states(n_ins):
 
 def test_a_bad_state_count_is_refused():
     tr = build_trajectory(START, ROUTE[:1], rate_hz=100.0)
-    n = 16
+    n = 19  # neither a layout nor one with the time-offset state (16, 18, 22, 24)
     nom = _nominal(tr)
     assert k.propagate_increments(nom, np.zeros(n * n), n, 0.0, 0.0, 0.0, 0.0, 0.0, -0.098, 0.01, _prm(),
                                   np.zeros(n * n), 0, np.zeros(k.work_size(n))) == k.STATUS_BAD_SIZE

@@ -1,4 +1,4 @@
-"""15-state (or 17, 21, 23-state) error-state strapdown INS: mechanisation, error-state propagation, feedback.
+"""15-state (or 17, 21, 23-state, one more with the IMU time offset) error-state strapdown INS: mechanisation, error-state propagation, feedback.
 
 Conventions in :mod:`hybridnav`.  The filter is closed-loop (Groves 2013
 section 14.1.1): a *nominal* state is integrated by the strapdown
@@ -7,7 +7,8 @@ by the Kalman filter (:mod:`hybridnav.core.ekf`); after each update the error
 is injected into the nominal state (:func:`inject_error`) and reset to zero.
 
 Error state (offsets declared once below; ``n_state`` is 15, 21 with the optional
-scale-factor states, and 2 more (17, 23) with the optional NHC Gauss-Markov states)::
+scale-factor states, and 2 more (17, 23) with the optional NHC Gauss-Markov states; one more
+(16, 18, 22, 24) with the optional residual IMU time-offset state, always the last)::
 
     POS  0..2   curvilinear NED offset error [m] (true - estimated)
     VEL  3..5   NED velocity error [m/s]
@@ -20,6 +21,7 @@ scale-factor states, and 2 more (17, 23) with the optional NHC Gauss-Markov stat
     SA  18..20  accelerometer scale-factor error [-]   (n_state 21 and 23 only)
     GM  n-2..n-1  the lateral and vertical vehicle-frame velocity of the NHC point [m/s]
                 (n_state 17 and 23 only: offset nhc_gm_offset(n), 15 or 21)
+    TO  n-1     the residual IMU time offset [s] (n_state 16, 18, 22, 24 only: time_offset_index(n))
 
 The NHC Gauss-Markov states: a car's NHC point does not move exactly along its x axis; its
 lateral and vertical vehicle-frame velocity (sideslip, suspension, a pitch misalignment times the
@@ -31,6 +33,19 @@ and takes the feedback like the others; its covariance propagates exactly over t
 time ``T``: ``Phi = exp(-T/tau)``, ``Q = sigma^2 (1 - exp(-2 T/tau))`` (Groves 2013 eq. 14.72's
 discrete form).  The NHC then measures ``v_v(nom) - x_GM = 0`` (:func:`hybridnav.core.measurements.non_holonomic`).
 
+The residual IMU time offset ``tau`` [s]: what is still to be added to the IMU's times (after the
+scenario's ``[imu] time_offset_s``) to put them on the GNSS clock, so that a sample the filter
+holds at time ``t`` was taken at GNSS time ``t + tau``: the INS state at the filter's time ``t``
+is the true state at ``t + tau``, and the one at a fix's time ``t_g`` is the INS state at
+``t_g - tau``: position ``p - v_n tau``, velocity ``v_n - a_n tau`` to first order, with ``a_n``
+the navigation-frame acceleration of the last step (``nom[NOM_ACC_N:]``, written only with the
+state).  The GNSS rows (:func:`hybridnav.core.measurements.gnss_position`, ``gnss_velocity``) and
+the solution rows (:func:`gnss_clock_offsets`) apply the nominal ``tau`` (``nom[NOM_TIME_OFFSET]``,
+which takes the feedback like the others) and the GNSS rows carry the Jacobian ``-v_n``, ``-a_n``.
+A random constant, optionally a random walk (``PRM_TIME_OFFSET_RW``); ``Phi = 1``, no coupling in
+``F``; its prior sigma ``PRM_TIME_OFFSET_SIGMA``.  The constraints (NHC, ZUPT, ZARU) are in the
+IMU's own time and do not see it.
+
 IMU sensor model per axis: ``meas = (1 + s) true + b + w``; the mechanisation
 uses ``true = (meas - b) / (1 + s)`` with the nominal ``b`` and ``s``.
 
@@ -40,7 +55,8 @@ writes into ``nom[NOM_ORIGIN:]`` and re-anchors in double precision
 (:func:`hybridnav.core.frames.curvilinear_offset_from_geodetic`); NED
 velocity; the quaternion ``q_nb`` (w, x, y, z); biases and scale factors; and
 the previous corrected increments used by the two-sample coning and sculling
-corrections; the NHC point's lateral and vertical velocity (with the NHC Gauss-Markov states).
+corrections; the NHC point's lateral and vertical velocity (with the NHC Gauss-Markov states); the
+residual IMU time offset and the last step's navigation-frame acceleration (with the time-offset state).
 
 Process noise parameters (``prm`` buffer, offsets ``PRM_*``), documented units:
 
@@ -58,7 +74,9 @@ Process noise parameters (``prm`` buffer, offsets ``PRM_*``), documented units:
   (0: none), not states but a process noise on the attitude (:func:`misalignment_noise_b`),
   taken as correlated over ``PRM_GYRO_MISALIGN_CORR_S`` [s];
 * ``PRM_NHC_GM_SIGMA`` (2), ``PRM_NHC_GM_TAU`` (2)  the NHC Gauss-Markov states' stationary sigma
-  [m/s] and correlation time [s], lateral then vertical (read with n_state 17 and 23 only).
+  [m/s] and correlation time [s], lateral then vertical (read with n_state 17 and 23 only);
+* ``PRM_TIME_OFFSET_SIGMA``, ``PRM_TIME_OFFSET_RW``  the time-offset state's prior sigma [s] and
+  random walk [s/sqrt(s)] (0: a constant; read with the time-offset state only).
 
 The nominal bias is held between updates while its error decays as
 ``-db/tau``: the usual closed-loop treatment, right for the in-run part of the
@@ -123,28 +141,60 @@ N_STATE_SF = 21
 N_NHC_GM = 2  # the NHC Gauss-Markov states (lateral, vertical), appended after the others
 N_STATE_GM = N_STATE_BASE + N_NHC_GM  # 17
 N_STATE_SF_GM = N_STATE_SF + N_NHC_GM  # 23
-N_STATE_MAX = N_STATE_SF_GM
+N_TIME_OFFSET = 1  # the residual IMU time offset, appended after every other block (the last state)
+N_STATE_MAX = N_STATE_SF_GM + N_TIME_OFFSET
+
+
+@jit
+def _is_layout_without_time_offset(n):
+    return n == N_STATE_BASE or n == N_STATE_SF or n == N_STATE_GM or n == N_STATE_SF_GM
+
+
+@jit
+def time_offset_index(n):
+    """Index of the residual IMU time-offset state of an ``n``-state filter (the last one: ``n`` 16, 18,
+    22, 24); -1 without it."""
+    if _is_layout_without_time_offset(n - N_TIME_OFFSET):
+        return n - N_TIME_OFFSET
+    return -1
+
+
+@jit
+def _blocks_n(n):
+    """``n`` without the time-offset state (the layout of the blocks before it)."""
+    if time_offset_index(n) >= 0:
+        return n - N_TIME_OFFSET
+    return n
+
+
+@jit
+def valid_state_count(n):
+    """Whether ``n`` is a state count of this layout (15, 17, 21, 23, and one more of each)."""
+    return _is_layout_without_time_offset(_blocks_n(n))
 
 
 @jit
 def has_scale_factors(n):
-    """Whether an ``n``-state filter has the scale-factor states ``SG``, ``SA`` (21 or 23)."""
-    return n == N_STATE_SF or n == N_STATE_SF_GM
+    """Whether an ``n``-state filter has the scale-factor states ``SG``, ``SA`` (21 or 23, 22 or 24)."""
+    m = _blocks_n(n)
+    return m == N_STATE_SF or m == N_STATE_SF_GM
 
 
 @jit
 def nhc_gm_offset(n):
     """Offset of the NHC Gauss-Markov states (lateral, vertical) of an ``n``-state filter; -1 without them."""
-    if n == N_STATE_GM:
+    m = _blocks_n(n)
+    if m == N_STATE_GM:
         return N_STATE_BASE
-    if n == N_STATE_SF_GM:
+    if m == N_STATE_SF_GM:
         return N_STATE_SF
     return -1
 
 
-def state_count(scale_factors, nhc_gm):
-    """The number of error states with the optional scale-factor and NHC Gauss-Markov states."""
-    return (N_STATE_SF if scale_factors else N_STATE_BASE) + (N_NHC_GM if nhc_gm else 0)
+def state_count(scale_factors, nhc_gm, time_offset=False):
+    """The number of error states with the optional scale-factor, NHC Gauss-Markov and time-offset states."""
+    return ((N_STATE_SF if scale_factors else N_STATE_BASE) + (N_NHC_GM if nhc_gm else 0)
+            + (N_TIME_OFFSET if time_offset else 0))
 
 # ---------------------------------------------------------------------------
 # Nominal-state layout
@@ -165,7 +215,9 @@ NOM_HAVE_PREV_RATE = 38
 NOM_COV_T = 39  # time the covariance has not been propagated over yet [s] (propagate_increments)
 NOM_CF_ACC = 40  # CF_SIZE: the F dt coefficients (and the misalignment's Q dt) summed over that time
 NOM_NHC_GM = 91  # 2: the NHC point's lateral and vertical vehicle-frame velocity [m/s] (n_state 17, 23)
-NOM_SIZE = 93
+NOM_TIME_OFFSET = 93  # the residual IMU time offset [s] (time_offset_index(n) >= 0)
+NOM_ACC_N = 94  # 3: the last step's navigation-frame acceleration (v+ - v) / dt [m/s^2] (with the time offset)
+NOM_SIZE = 97
 
 # ---------------------------------------------------------------------------
 # Process-noise parameters
@@ -183,7 +235,9 @@ PRM_GYRO_MISALIGN = 9  # gyro cross-axis term sigma [rad] (misalignment_noise_b)
 PRM_GYRO_MISALIGN_CORR_S = 10  # the span the misalignment's error is taken as correlated over [s]
 PRM_NHC_GM_SIGMA = 11  # 2: stationary sigma of the NHC Gauss-Markov states, lateral, vertical [m/s]
 PRM_NHC_GM_TAU = 13  # 2: their correlation times [s]
-PRM_SIZE = 15
+PRM_TIME_OFFSET_SIGMA = 15  # the time-offset state's prior sigma [s]
+PRM_TIME_OFFSET_RW = 16  # its random walk [s/sqrt(s)] (0: a constant)
+PRM_SIZE = 17
 
 # Status codes: the one table of hybridnav.core.status
 
@@ -389,6 +443,9 @@ def _phi_apply(cf, c0, n, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
     if gm >= 0:
         pml = cf[c0 + CF_PHI_GM]
         pmv = cf[c0 + CF_PHI_GM + 1]
+    # the residual IMU time offset: Phi = 1, no coupling
+    to = time_offset_index(n)
+    xto = 0.0
     # scale-factor coefficients and components: zero (and unused) with 15 states
     a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
     g00 = g01 = g02 = g10 = g11 = g12 = g20 = g21 = g22 = 0.0
@@ -439,6 +496,8 @@ def _phi_apply(cf, c0, n, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
         if gm >= 0:
             xml = src[s + gm * s_el]
             xmv = src[s + (gm + 1) * s_el]
+        if to >= 0:
+            xto = src[s + to * s_el]
         d = d0 + v * d_vec
         first = 0
         if upper == 1:
@@ -493,6 +552,9 @@ def _phi_apply(cf, c0, n, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
             # the NHC point's lateral and vertical velocity: first-order Gauss-Markov
             dst[d + gm * d_el] = pml * xml
             dst[d + (gm + 1) * d_el] = pmv * xmv
+        if to >= 0:
+            # the residual IMU time offset: a constant (or random walk)
+            dst[d + to * d_el] = xto
 
 
 @jit
@@ -553,7 +615,7 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     ----------
     nom : buffer (NOM_SIZE), nominal state, updated in place.
     P : buffer (n*n), error covariance, updated in place.
-    n : int, 15, 17, 21 or 23.
+    n : int, 15, 17, 21 or 23 (16, 18, 22, 24 with the time-offset state).
     dtheta_x, dtheta_y, dtheta_z : float, measured angle increment over ``dt_s`` [rad].
     dv_x, dv_y, dv_z : float, measured velocity increment (integrated specific force) [m/s].
     dt_s : float, > 0.
@@ -567,7 +629,7 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     -------
     int status.
     """
-    if n != N_STATE_BASE and n != N_STATE_SF and n != N_STATE_GM and n != N_STATE_SF_GM:
+    if not valid_state_count(n):
         return STATUS_BAD_SIZE
     if not (math.isfinite(dtheta_x) and math.isfinite(dtheta_y) and math.isfinite(dtheta_z)
             and math.isfinite(dv_x) and math.isfinite(dv_y) and math.isfinite(dv_z)):
@@ -785,6 +847,11 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
         # the NHC Gauss-Markov states' nominal (their expected value) decays towards zero
         nom[NOM_NHC_GM] *= math.exp(-dt_s / prm[PRM_NHC_GM_TAU])
         nom[NOM_NHC_GM + 1] *= math.exp(-dt_s / prm[PRM_NHC_GM_TAU + 1])
+    if time_offset_index(n) >= 0:
+        # the acceleration the GNSS rows and the solution carry over the time offset
+        nom[NOM_ACC_N] = (vn1 - vn) / dt_s
+        nom[NOM_ACC_N + 1] = (ve1 - ve) / dt_s
+        nom[NOM_ACC_N + 2] = (vd1 - vd) / dt_s
     return STATUS_OK
 
 
@@ -838,6 +905,9 @@ def _covariance_step(P, n, prm, dt_s, phi_acc, accumulate_phi, work):
             e = work[w_f + CF_PHI_GM + i]
             sig = prm[PRM_NHC_GM_SIGMA + i]
             work[w_b + (gm + i) * n + gm + i] += sig * sig * (1.0 - e * e)
+    to = time_offset_index(n)
+    if to >= 0:
+        work[w_b + to * n + to] += prm[PRM_TIME_OFFSET_RW] * prm[PRM_TIME_OFFSET_RW] * dt_s
     # the gyro misalignment's Q dt summed over the gathered steps (misalignment_noise_b), a full 3x3 block
     if prm[PRM_GYRO_MISALIGN] > 0.0:
         _add_upper_block(work, w_b, n, ATT, work, w_f + CF_QG)
@@ -938,7 +1008,7 @@ def inject_error(nom, dx, n):
 
     ``p += dp``, ``v += dv``, ``q_nb <- q(-psi) (x) q_nb`` (so that
     ``C_nb <- (I - [psi x]) C_nb`` to first order, the package convention),
-    ``b += db``, ``s += ds``, the NHC Gauss-Markov states ``x += dx``.  ``dx`` is not modified (the
+    ``b += db``, ``s += ds``, the NHC Gauss-Markov states ``x += dx``, the time offset ``tau += dtau``.  ``dx`` is not modified (the
     caller zeroes it).
     """
     for i in range(3):
@@ -954,6 +1024,9 @@ def inject_error(nom, dx, n):
     if gm >= 0:
         nom[NOM_NHC_GM] += dx[gm]
         nom[NOM_NHC_GM + 1] += dx[gm + 1]
+    to = time_offset_index(n)
+    if to >= 0:
+        nom[NOM_TIME_OFFSET] += dx[to]
     dq = quat_from_rotation_vector(-dx[ATT], -dx[ATT + 1], -dx[ATT + 2])
     q = quat_normalize(quat_multiply(dq, (nom[NOM_Q], nom[NOM_Q + 1], nom[NOM_Q + 2], nom[NOM_Q + 3])))
     # constant indices: numba indexes a tuple mixing float32 and float64 only by constants
@@ -999,3 +1072,31 @@ def corrected_gyro(nom, n, gyro_x_radps, gyro_y_radps, gyro_z_radps):
         (gyro_y_radps - nom[NOM_BG + 1]) / (1.0 + sy),
         (gyro_z_radps - nom[NOM_BG + 2]) / (1.0 + sz),
     )
+
+
+@jit
+def gnss_clock_offsets(nom, n):
+    """What carries the nominal position and velocity to the GNSS clock over the residual IMU time
+    offset ``tau`` (module docstring): ``(-v_n tau, -a_n tau)`` as ``(dp_n, dp_e, dp_d, dv_n, dv_e,
+    dv_d)`` [m, m/s]; zeros without the time-offset state.  The one place the GNSS rows and the
+    solution rows take the shift from."""
+    if time_offset_index(n) < 0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    tau = nom[NOM_TIME_OFFSET]
+    return (-nom[NOM_VEL] * tau, -nom[NOM_VEL + 1] * tau, -nom[NOM_VEL + 2] * tau,
+            -nom[NOM_ACC_N] * tau, -nom[NOM_ACC_N + 1] * tau, -nom[NOM_ACC_N + 2] * tau)
+
+
+@jit
+def gnss_clock_variance(nom, P, n, i):
+    """Variance of component ``i`` (0..5: position north, east, down, then velocity) of the solution at
+    the GNSS clock (:func:`gnss_clock_offsets`): ``P_ii - 2 r P_i,tau + r^2 P_tau,tau`` with ``r`` the
+    velocity (position rows) or acceleration (velocity rows), to first order (the ``tau dv`` term of
+    the position is dropped: ``tau^2 P_vv``); ``P_ii`` without the time-offset state."""
+    s = POS + i if i < 3 else VEL + i - 3
+    v = P[s * n + s]
+    to = time_offset_index(n)
+    if to >= 0:
+        r = nom[NOM_VEL + i] if i < 3 else nom[NOM_ACC_N + i - 3]
+        v += -2.0 * r * P[s * n + to] + r * r * P[to * n + to]
+    return v

@@ -95,7 +95,7 @@ from hybridnav.core._jit import jit
 from hybridnav.core.constants import RAD_DEG, STANDARD_GRAVITY_MPS2, WGS84_OMEGA_IE_RADPS
 from hybridnav.core.earth import earth_rate_n
 from hybridnav.core.ekf import ekf_update
-from hybridnav.core.frames import curvilinear_offset_from_geodetic
+from hybridnav.core.frames import curvilinear_offset_from_geodetic, geodetic_from_curvilinear_offset
 from hybridnav.core.rotation import dcm_from_quat, euler_from_quat, quat_from_euler
 from hybridnav.core.status import STATUS_GATE_REJECTED, STATUS_OK
 from hybridnav.core.stream import (ROW_ACC, ROW_ALT, ROW_ATT, ROW_LAT, ROW_LON, ROW_SIG, ROW_SIG_ATT, ROW_SIG_VEL,
@@ -317,7 +317,7 @@ def filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t_s, lat_deg, lon_deg
     A NaN ``yaw`` leaves the heading unknown (yaw 0 with ``sigma_yaw_rad``) until
     :func:`set_heading` or a GNSS velocity above the heading speed.  Biases start at zero with
     the turn-on sigmas (floored at 1e-9), the NHC Gauss-Markov states (``n`` 17, 23) at zero with
-    their stationary sigma; the smoother history restarts with its first epoch.
+    their stationary sigma, the residual IMU time offset at zero with its prior sigma; the smoother history restarts with its first epoch.
     """
     for i in range(k.NOM_SIZE):
         nom[i] = 0.0
@@ -348,6 +348,10 @@ def filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t_s, lat_deg, lon_deg
         # the NHC Gauss-Markov states start at zero with their stationary variance
         for i in range(k.N_NHC_GM):
             P[(gm + i) * n + gm + i] = max(prm[k.PRM_NHC_GM_SIGMA + i], SIGMA_FLOOR_1E9) ** 2
+    to = k.time_offset_index(n)
+    if to >= 0:
+        # the residual IMU time offset starts at zero with its prior sigma
+        P[to * n + to] = max(prm[k.PRM_TIME_OFFSET_SIGMA], SIGMA_FLOOR_1E9) ** 2
     P[k.ATT * n + k.ATT] = sigma_tilt_rad * sigma_tilt_rad
     P[(k.ATT + 1) * n + k.ATT + 1] = sigma_tilt_rad * sigma_tilt_rad
     P[(k.ATT + 2) * n + k.ATT + 2] = sigma_yaw_rad * sigma_yaw_rad
@@ -814,8 +818,14 @@ def filter_row(fs, nom, P, n, rows, r, t_s):
     """Solution row ``r`` (``ROW_*`` of :mod:`hybridnav.core.stream`): position of the IMU, NED
     velocity, ZYX attitude, the position-update flag since the previous row (then cleared), the
     position and velocity sigmas (square roots of the covariance diagonal, 0 where not positive),
-    the roll, pitch and yaw sigmas (:func:`euler_variances`); no navigation-frame acceleration (NaN)."""
-    lat, lon, h = k.nominal_geodetic(nom)
+    the roll, pitch and yaw sigmas (:func:`euler_variances`); no navigation-frame acceleration (NaN).
+    With the residual IMU time-offset state, position and velocity are those at the GNSS clock
+    (:func:`hybridnav.core.ins15.gnss_clock_offsets`) and their sigmas include the offset's
+    (:func:`hybridnav.core.ins15.gnss_clock_variance`)."""
+    sn, se, sd, svn, sve, svd = k.gnss_clock_offsets(nom, n)
+    lat, lon, h = geodetic_from_curvilinear_offset(
+        nom[k.NOM_POS] + sn, nom[k.NOM_POS + 1] + se, nom[k.NOM_POS + 2] + sd,
+        nom[k.NOM_ORIGIN], nom[k.NOM_ORIGIN + 1], nom[k.NOM_ORIGIN + 2])
     o = r * ROW_SIZE
     rows[o + ROW_T] = t_s
     rows[o + ROW_LAT] = lat * RAD_DEG
@@ -825,16 +835,18 @@ def filter_row(fs, nom, P, n, rows, r, t_s):
     rows[o + ROW_ATT] = ro
     rows[o + ROW_ATT + 1] = pi
     rows[o + ROW_ATT + 2] = ya
+    rows[o + ROW_VEL] = nom[k.NOM_VEL] + svn
+    rows[o + ROW_VEL + 1] = nom[k.NOM_VEL + 1] + sve
+    rows[o + ROW_VEL + 2] = nom[k.NOM_VEL + 2] + svd
     for i in range(3):
-        rows[o + ROW_VEL + i] = nom[k.NOM_VEL + i]
-        v = P[(k.POS + i) * n + k.POS + i]
+        v = k.gnss_clock_variance(nom, P, n, i)
         rows[o + ROW_SIG + i] = math.sqrt(v) if v > 0.0 else 0.0
     rows[o + ROW_UPDATE] = fs[FS_UPDATED]
     fs[FS_UPDATED] = 0.0
     rows[o + ROW_ACC] = math.nan
     rows[o + ROW_ACC + 1] = math.nan
     for i in range(3):
-        v = P[(k.VEL + i) * n + k.VEL + i]
+        v = k.gnss_clock_variance(nom, P, n, 3 + i)
         rows[o + ROW_SIG_VEL + i] = math.sqrt(v) if v > 0.0 else 0.0
     q = (nom[k.NOM_Q], nom[k.NOM_Q + 1], nom[k.NOM_Q + 2], nom[k.NOM_Q + 3])
     v_roll, v_pitch, v_yaw = euler_variances(P, n, ro, pi, dcm_from_quat(q))

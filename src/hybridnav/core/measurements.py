@@ -33,20 +33,24 @@ from hybridnav.core.frames import curvilinear_offset_from_geodetic
 from hybridnav.core.ins15 import (
     ATT,
     BG,
+    NOM_ACC_N,
     NOM_BG,
     NOM_NHC_GM,
     NOM_ORIGIN,
     NOM_POS,
     NOM_Q,
     NOM_SG,
+    NOM_TIME_OFFSET,
     NOM_VEL,
     POS,
     SG,
     VEL,
     corrected_gyro,
+    gnss_clock_offsets,
     has_scale_factors,
     nhc_gm_offset,
     nominal_geodetic,
+    time_offset_index,
 )
 from hybridnav.core.rotation import dcm_from_quat, euler_from_dcm, wrap_pi
 
@@ -123,6 +127,11 @@ def gnss_position(nom, n, lat_rad, lon_rad, alt_hae_m, sigma_north_m, sigma_east
 
     ``z = offset(fix) - (p + C_nb l_b)``; ``H_pos = I``, ``H_psi = [(C_nb l_b) x]``;
     ``R = diag(sigma_north^2, sigma_east^2, sigma_down^2)``.
+
+    With the residual IMU time-offset state ``tau`` (:mod:`hybridnav.core.ins15`: the fix at ``t``
+    sees the INS state at ``t - tau``) the prediction is ``p + C_nb l_b - v_n tau`` with the nominal
+    ``tau``, so ``H_tau = -v_n`` and ``H_vel = -tau I`` (the lever arm's own shift, ``omega x l tau``,
+    is dropped: under a centimetre for a metre arm at 0.1 rad/s and 0.1 s).
     """
     m = 3
     _clear(z, H, R, m, n)
@@ -130,12 +139,18 @@ def gnss_position(nom, n, lat_rad, lon_rad, alt_hae_m, sigma_north_m, sigma_east
     lnx, lny, lnz = lever_arm_position_n(c, lever_x_m, lever_y_m, lever_z_m)
     fn, fe, fd = curvilinear_offset_from_geodetic(
         lat_rad, lon_rad, alt_hae_m, nom[NOM_ORIGIN], nom[NOM_ORIGIN + 1], nom[NOM_ORIGIN + 2])
-    z[0] = fn - (nom[NOM_POS] + lnx)
-    z[1] = fe - (nom[NOM_POS + 1] + lny)
-    z[2] = fd - (nom[NOM_POS + 2] + lnz)
+    sn, se, sd, _vn, _ve, _vd = gnss_clock_offsets(nom, n)
+    z[0] = fn - (nom[NOM_POS] + lnx + sn)
+    z[1] = fe - (nom[NOM_POS + 1] + lny + se)
+    z[2] = fd - (nom[NOM_POS + 2] + lnz + sd)
     for a in range(3):
         H[a * n + POS + a] = 1.0
     _put_skew(H, n, 0, ATT, lnx, lny, lnz, 1.0)
+    to = time_offset_index(n)
+    if to >= 0:
+        for a in range(3):
+            H[a * n + to] = -nom[NOM_VEL + a]
+            H[a * n + VEL + a] = -nom[NOM_TIME_OFFSET]
     R[0] = sigma_north_m * sigma_north_m
     R[4] = sigma_east_m * sigma_east_m
     R[8] = sigma_down_m * sigma_down_m
@@ -153,6 +168,11 @@ def gnss_velocity(nom, n, vel_north_mps, vel_east_mps, vel_down_mps, sigma_north
     column ``H_bg = C_nb [l_b x] / (1 + s)`` (and ``H_sg = C_nb [l_b x] diag(omega) / (1 + s)``).
     ``H_vel = I``, ``H_psi = [(C_nb (omega x l_b)) x]`` (the small Earth-rate
     term's attitude dependence is dropped: below 1e-4 m/s per rad).
+
+    With the residual IMU time-offset state ``tau`` (:func:`gnss_position`) the prediction is
+    ``v_ant - a_n tau``, ``a_n`` the navigation-frame acceleration of the last step
+    (``nom[NOM_ACC_N:]``, an input here: its own error, ``[f_n x] psi tau``, is dropped), so
+    ``H_tau = -a_n``.
     """
     m = 3
     _clear(z, H, R, m, n)
@@ -160,11 +180,16 @@ def gnss_velocity(nom, n, vel_north_mps, vel_east_mps, vel_down_mps, sigma_north
     wx, wy, wz = corrected_gyro(nom, n, gyro_x_radps, gyro_y_radps, gyro_z_radps)
     lat, lon, h = nominal_geodetic(nom)
     onx, ony, onz, ex, ey, ez = lever_arm_velocity_terms_n(c, wx, wy, wz, lever_x_m, lever_y_m, lever_z_m, lat)
-    z[0] = vel_north_mps - (nom[NOM_VEL] + onx - ex)
-    z[1] = vel_east_mps - (nom[NOM_VEL + 1] + ony - ey)
-    z[2] = vel_down_mps - (nom[NOM_VEL + 2] + onz - ez)
+    _pn, _pe, _pd, sn, se, sd = gnss_clock_offsets(nom, n)
+    z[0] = vel_north_mps - (nom[NOM_VEL] + onx - ex + sn)
+    z[1] = vel_east_mps - (nom[NOM_VEL + 1] + ony - ey + se)
+    z[2] = vel_down_mps - (nom[NOM_VEL + 2] + onz - ez + sd)
     for a in range(3):
         H[a * n + VEL + a] = 1.0
+    to = time_offset_index(n)
+    if to >= 0:
+        for a in range(3):
+            H[a * n + to] = -nom[NOM_ACC_N + a]
     _put_skew(H, n, 0, ATT, onx, ony, onz, 1.0)
     _gyro_lever_columns(nom, n, c, 0, 3, lever_x_m, lever_y_m, lever_z_m, wx, wy, wz, H)
     R[0] = sigma_north_mps * sigma_north_mps

@@ -99,7 +99,8 @@ class Ins15Config:
     noise mean of one constraint interval; ``declination_deg`` None: WMM at the initialising
     fix (used by the AHRS aiding only); ``gate_chi2_prob`` None: no gate; ``ahrs_steady_s`` 0:
     the AHRS aiding on every AHRS grid sample (no steady-driving gate); ``nhc_correlation_s`` None:
-    no NHC Gauss-Markov states (else they are 2 more states, :mod:`hybridnav.core.ins15`).
+    no NHC Gauss-Markov states (else they are 2 more states, :mod:`hybridnav.core.ins15`);
+    ``time_offset_sigma_s`` None: no residual IMU time-offset state (else one more, the last).
     """
 
     noise: object
@@ -159,6 +160,8 @@ class Ins15Config:
     init_sigma_vel_mps: float
     init_sigma_tilt_deg: float
     init_sigma_yaw_deg: float
+    time_offset_sigma_s: object = None  # prior sigma [s] of the residual IMU time-offset state; None: no such state
+    time_offset_rw_s_rths: float = 0.0  # its random walk [s/sqrt(s)]
 
     kind = "ins15"
     model = "ins15"

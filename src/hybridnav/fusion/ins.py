@@ -270,13 +270,20 @@ def filter_settings(config):
                 raise InsConfigError("%s: expected [lateral, vertical], got %r" % (name, pair))
             for i, axis in enumerate(("lateral", "vertical")):
                 prm[off + i] = _finite("%s (%s)" % (name, axis), pair[i], positive=True)
+    if config.time_offset_sigma_s is not None:
+        prm[k.PRM_TIME_OFFSET_SIGMA] = _finite("time_offset_sigma_s", config.time_offset_sigma_s, positive=True)
+        prm[k.PRM_TIME_OFFSET_RW] = _finite("time_offset_rw_s_rths", config.time_offset_rw_s_rths, nonneg=True)
+    elif config.time_offset_rw_s_rths != 0.0:
+        raise InsConfigError("time_offset_rw_s_rths: given (%r) without time_offset_sigma_s"
+                             % (config.time_offset_rw_s_rths,))
     return fcfg, prm, gate_thresholds(config.gate_chi2_prob)
 
 
 def n_state(config):
     """The number of error states of an :class:`Ins15Config`: 15, 21 with the scale factors, 2 more with
-    the NHC Gauss-Markov states."""
-    return k.state_count(config.scale_factors, config.nhc_correlation_s is not None)
+    the NHC Gauss-Markov states, 1 more with the residual IMU time offset."""
+    return k.state_count(config.scale_factors, config.nhc_correlation_s is not None,
+                         config.time_offset_sigma_s is not None)
 
 
 # ---------------------------------------------------------------------------
@@ -654,6 +661,19 @@ class Ins15Filter:
     def accel_scale(self):
         return self.nom[k.NOM_SA:k.NOM_SA + 3].copy()
 
+    def time_offset_estimate(self):
+        """``(residual_s, sigma_s)``: the residual IMU time offset the filter estimates (what the IMU's
+        times still lack to be on the GNSS clock, :mod:`hybridnav.core.ins15`) and its 1-sigma; None
+        without the time-offset state.  Read without bringing ``P`` up to date (which would change the
+        filter's arithmetic from here on): the state is uncoupled in ``Phi``, so the steps gathered
+        since the last propagation add exactly its random walk's ``q T``."""
+        to = k.time_offset_index(self.n)
+        if to < 0:
+            return None
+        rw = self.prm[k.PRM_TIME_OFFSET_RW]
+        var = float(self.P[to * self.n + to] + rw * rw * self.nom[k.NOM_COV_T])
+        return float(self.nom[k.NOM_TIME_OFFSET]), math.sqrt(var) if var > 0.0 else 0.0
+
     def error_vs_truth(self, lat_rad, lon_rad, alt_hae_m, vel_n_mps, q_nb_true):
         """Error state ``true - estimated`` (position, velocity, attitude psi) from a truth point."""
         nom = self.nom
@@ -723,7 +743,7 @@ class Ins15Filter:
         P_s_next = np.array(pf[N - 1])
         P_s = np.zeros(nn)
         diag_s = np.zeros((N, n))
-        diag_s[N - 1] = np.diag(P_s_next.reshape(n, n))
+        diag_s[N - 1] = _solution_diagonal(noms[N - 1], P_s_next, n)
         work = np.zeros(rts_work_size(n))
         e = np.zeros(n)
         for i in range(N - 2, -1, -1):
@@ -732,14 +752,38 @@ class Ins15Filter:
             if st != 0:
                 raise InsStateError("Ins15Filter.smooth: RTS step failed at epoch %d (status %d)" % (i, st))
             P_s_next[:] = P_s
-            diag_s[i] = np.diag(P_s.reshape(n, n))
-        diag_f = np.array([np.diag(pf[i].reshape(n, n)) for i in range(N)])
-        fwd = _solutions(noms, diag_f)
+            diag_s[i] = _solution_diagonal(noms[i], P_s, n)
+        diag_f = np.array([_solution_diagonal(noms[i], pf[i], n) for i in range(N)])
+        fwd = _solutions(_at_gnss_clock(noms, n), diag_f)
         nom_s = noms.copy()
         for i in range(N):
             k.inject_error(nom_s[i], dx_s[i], n)
-        smo = _solutions(nom_s, diag_s)
+        smo = _solutions(_at_gnss_clock(nom_s, n), diag_s)
         return {"t_s": np.array(a["t"][:N]), "forward": fwd, "smoothed": smo, "smoothed_dx": dx_s}
+
+
+def _solution_diagonal(nom, P, n):
+    """The covariance diagonal of a solution: that of ``P``, with the position and velocity entries those
+    at the GNSS clock with the time-offset state (:func:`hybridnav.core.ins15.gnss_clock_variance`)."""
+    diag = np.diag(np.asarray(P).reshape(n, n)).copy()
+    if k.time_offset_index(n) >= 0:
+        for i in range(3):
+            diag[k.POS + i] = k.gnss_clock_variance(nom, P, n, i)
+            diag[k.VEL + i] = k.gnss_clock_variance(nom, P, n, 3 + i)
+    return diag
+
+
+def _at_gnss_clock(noms, n):
+    """Nominal states with position and velocity carried to the GNSS clock over the estimated time
+    offset (:func:`hybridnav.core.ins15.gnss_clock_offsets`); ``noms`` itself without that state."""
+    if k.time_offset_index(n) < 0:
+        return noms
+    out = noms.copy()
+    for i in range(len(out)):
+        shift = k.gnss_clock_offsets(out[i], n)
+        out[i, k.NOM_POS:k.NOM_POS + 3] += shift[0:3]
+        out[i, k.NOM_VEL:k.NOM_VEL + 3] += shift[3:6]
+    return out
 
 
 def _solutions(noms, diags):

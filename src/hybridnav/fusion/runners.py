@@ -668,6 +668,9 @@ class Ins15Runner(Runner):
         prop = self._failures(i, ei.EI_PROPAGATE_FAIL)
         if prop:
             out["propagation_failures"] = prop
+        est = self.filter.time_offset_estimate() if self.filter.initialised else None
+        if est is not None:  # the residual IMU time-offset state (the last segment's)
+            out["time_offset_residual_s"], out["time_offset_sigma_s"] = est
         for reason in ("updates_off", "too_late", "late_rewound"):
             if self.counts.get(reason):
                 out[reason] = self.counts[reason]

@@ -387,7 +387,7 @@ def _smoother_storage(scenario, sources, n_fixes, stats, tmpdirs, out_dir):
             continue
         epochs = smoother_epochs_bound(imu, source, n_fixes)
         st = imu.filter.ins15
-        n = state_count(st.scale_factors, st.nhc_correlation_s is not None)
+        n = state_count(st.scale_factors, st.nhc_correlation_s is not None, st.time_offset_sigma_s is not None)
         need = smoother_bytes(epochs, n)
         path = None
         if need > SMOOTHER_MEMORY_LIMIT_BYTES:
@@ -682,6 +682,13 @@ def _run_into(scenario, out_dir, progress, scenario_text, overrides, smooth, sin
         stats["ins15"] = pstats["ins15"]
         for name, need in bounds.items():
             stats["ins15"][name]["smoother_bytes_bound"] = need
+        for imu, source in zip(scenario.imus, sources):
+            st = stats["ins15"].get(imu.name, {})
+            if "time_offset_residual_s" in st:
+                # the IMU time offset the filter estimates: the one the run applied plus the residual state
+                applied = getattr(source, "offset_s", imu.time_offset_s)
+                st["time_offset_applied_s"] = float(applied)
+                st["time_offset_estimate_s"] = float(applied) + st["time_offset_residual_s"]
         for name, st in pstats["ins15"].items():
             if st["init_t_s"] is not None and st["heading_init_t_s"] is None:
                 result.warnings.append(

@@ -1,0 +1,229 @@
+"""core/ins15.py, core/measurements.py, core/ins15_filter.py: the residual IMU time offset as a state.
+
+References: central differences of the GNSS measurement functions on the nominal state (perturbed
+through the filter's own error injection), the kernels without the state for everything it must
+not touch (uncoupled in ``Phi``: the other blocks bit for bit), the closed form of a random
+constant / random walk (``P = sigma0^2 + q T``), and the first-order shift ``p - v tau`` of the
+solution row against numpy's ``H P H^T``.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from hybridnav.core import ins15 as k
+from hybridnav.core import ins15_filter as f
+from hybridnav.core import measurements as meas
+from hybridnav.core.frames import curvilinear_offset_from_geodetic, geodetic_from_curvilinear_offset
+from hybridnav.core.rotation import quat_from_euler
+from hybridnav.core.stream import ROW_ALT, ROW_LAT, ROW_LON, ROW_SIG, ROW_SIG_VEL, ROW_SIZE, ROW_VEL
+from hybridnav.sim.trajectory import build_trajectory
+
+LAT0 = math.radians(48.1)
+LON0 = math.radians(11.5)
+H0 = 520.0
+TAU_NOM_S = 0.04
+ACC_N = (0.6, -1.3, 0.2)
+START = {"lat_deg": 45.0, "lon_deg": 10.0, "alt_hae_m": 100.0, "heading_deg": 30.0}
+ROUTE = [{"kind": "accelerate", "speed_mps": 12.0, "accel_mps2": 1.5},
+         {"kind": "turn", "angle_deg": 90.0, "radius_m": 30.0},
+         {"kind": "climb", "height_m": 5.0, "length_m": 60.0}]
+
+
+def _nominal(n, rng):
+    nom = np.zeros(k.NOM_SIZE)
+    nom[k.NOM_ORIGIN:k.NOM_ORIGIN + 3] = (LAT0, LON0, H0)
+    nom[k.NOM_POS:k.NOM_POS + 3] = (120.0, -340.0, 3.0)
+    nom[k.NOM_VEL:k.NOM_VEL + 3] = (8.0, -11.0, 0.4)
+    nom[k.NOM_Q:k.NOM_Q + 4] = quat_from_euler(0.2, 0.3, -2.3)
+    nom[k.NOM_BG:k.NOM_BG + 3] = rng.normal(0.0, 1e-3, 3)
+    nom[k.NOM_BA:k.NOM_BA + 3] = rng.normal(0.0, 0.05, 3)
+    if k.has_scale_factors(n):
+        nom[k.NOM_SG:k.NOM_SG + 3] = rng.normal(0.0, 0.02, 3)
+        nom[k.NOM_SA:k.NOM_SA + 3] = rng.normal(0.0, 0.02, 3)
+    if k.nhc_gm_offset(n) >= 0:
+        nom[k.NOM_NHC_GM:k.NOM_NHC_GM + 2] = (0.03, -0.02)
+    nom[k.NOM_TIME_OFFSET] = TAU_NOM_S
+    nom[k.NOM_ACC_N:k.NOM_ACC_N + 3] = ACC_N
+    return nom
+
+
+def _gnss_models():
+    lat, lon, h = geodetic_from_curvilinear_offset(125.0, -338.0, 1.0, LAT0, LON0, H0)
+    gyro = (0.3, -0.2, 0.5)
+    return [
+        lambda nom, n, z, H, R: meas.gnss_position(nom, n, lat, lon, h, 1.0, 1.5, 3.0, 0.8, -0.4, -1.2, z, H, R),
+        lambda nom, n, z, H, R: meas.gnss_velocity(nom, n, 8.1, -10.9, 0.3, 0.1, 0.1, 0.2, 0.8, -0.4, -1.2, *gyro,
+                                                   z, H, R),
+    ]
+
+
+def _fill(fn, nom, n):
+    z = np.full(6, np.nan)
+    H = np.full(6 * n, np.nan)
+    R = np.full(36, np.nan)
+    m = fn(nom, n, z, H, R)
+    return z[:m].copy(), H[:m * n].reshape(m, n).copy(), R[:m * m].reshape(m, m).copy()
+
+
+def test_layout_is_declared_once():
+    assert [k.state_count(sf, gm, True) for sf in (False, True) for gm in (False, True)] == [16, 18, 22, 24]
+    assert [k.time_offset_index(n) for n in (15, 16, 17, 18, 21, 22, 23, 24)] == [-1, 15, -1, 17, -1, 21, -1, 23]
+    # the blocks before it are those of the layout without it
+    for n in (15, 17, 21, 23):
+        assert k.has_scale_factors(n + 1) == k.has_scale_factors(n)
+        assert k.nhc_gm_offset(n + 1) == k.nhc_gm_offset(n)
+        assert k.valid_state_count(n) and k.valid_state_count(n + 1)
+    assert not any(k.valid_state_count(n) for n in (14, 19, 20, 25))
+    assert k.N_STATE_MAX == 24
+    assert k.NOM_TIME_OFFSET >= k.NOM_NHC_GM + 2 and k.NOM_ACC_N + 3 <= k.NOM_SIZE
+    assert k.PRM_TIME_OFFSET_SIGMA >= k.PRM_NHC_GM_TAU + 2 and k.PRM_TIME_OFFSET_RW + 1 <= k.PRM_SIZE
+
+
+@pytest.mark.parametrize("n", [16, 18, 22, 24])
+@pytest.mark.parametrize("model", [0, 1])
+def test_gnss_jacobian_matches_central_differences(n, model):
+    rng = np.random.default_rng(20 + n + model)
+    nom = _nominal(n, rng)
+    fn = _gnss_models()[model]
+    z0, H, _R = _fill(fn, nom, n)
+    to = k.time_offset_index(n)
+    steps = np.array([1e-2] * 3 + [1e-3] * 3 + [1e-6] * 3 + [1e-6] * 3 + [1e-4] * 3 + [1e-5] * (n - 15))
+    steps[to] = 1e-4
+    num = np.zeros_like(H)
+    for j in range(n):
+        zs = []
+        for sgn in (1.0, -1.0):
+            pert = nom.copy()
+            dx = np.zeros(n)
+            dx[j] = sgn * steps[j]
+            k.inject_error(pert, dx, n)
+            zs.append(_fill(fn, pert, n)[0])
+        # z = meas - h(x): z(x (+) dx) = z(x) - H dx
+        num[:, j] = -(zs[0] - zs[1]) / (2.0 * steps[j])
+    scale = np.max(np.abs(H), axis=1, keepdims=True) + 1e-12
+    assert np.all(np.abs(num - H) <= 1e-4 * scale + 1e-9), (np.abs(num - H).max(), num, H)
+    # the time-offset column: minus the velocity (position rows), minus the acceleration (velocity rows)
+    expected = -nom[k.NOM_VEL:k.NOM_VEL + 3] if model == 0 else -np.array(ACC_N)
+    assert H[:, to] == pytest.approx(expected, abs=1e-12)
+
+
+@pytest.mark.parametrize("model", [0, 1])
+def test_the_nominal_offset_shifts_the_prediction_and_nothing_else(model):
+    """Against the same measurement without the state: ``z`` moves by ``v tau`` (``a tau``); the other
+    columns are those without the state but for the position's ``-tau`` velocity column."""
+    rng = np.random.default_rng(7)
+    nom = _nominal(15, rng)
+    fn = _gnss_models()[model]
+    z15, H15, R15 = _fill(fn, nom, 15)
+    z16, H16, R16 = _fill(fn, nom, 16)
+    rate = nom[k.NOM_VEL:k.NOM_VEL + 3] if model == 0 else np.array(ACC_N)
+    assert z16 == pytest.approx(z15 + rate * TAU_NOM_S, abs=1e-9)
+    expected = H15.copy()
+    if model == 0:
+        expected[:, k.VEL:k.VEL + 3] -= TAU_NOM_S * np.eye(3)
+    assert np.array_equal(H16[:, :15], expected) and np.array_equal(R16, R15)
+    # the constraints do not see the offset
+    z, H, _ = _fill(lambda nm, n, z, H, R: meas.zero_velocity(nm, n, 0.01, z, H, R), nom, 16)
+    assert np.all(H[:, 15] == 0.0)
+
+
+def _run(n, p0, nom0, tr, prm, interval_s=0.0):
+    nom = nom0.copy()
+    P = p0.ravel().copy()
+    prm = prm.copy()
+    prm[k.PRM_COV_INTERVAL] = interval_s
+    work = np.zeros(k.work_size(n))
+    phi = np.eye(n).ravel()
+    dt = np.concatenate([[0.0], np.diff(tr.t_s)])
+    st, kk = k.propagate_rates_batch(nom, P, n, tr.omega_ib_b, tr.f_b, dt, 1, len(tr.t_s), prm, phi, 1, work)
+    assert st == k.STATUS_OK and kk == len(tr.t_s)
+    assert k.flush_covariance(nom, P, n, prm, phi, 1, work) == k.STATUS_OK
+    return nom, P.reshape(n, n), phi.reshape(n, n)
+
+
+@pytest.mark.parametrize("n_blocks", [15, 21, 23])
+@pytest.mark.parametrize("interval_s", [0.0, 0.1])
+def test_the_state_is_a_random_walk_uncoupled_from_the_others(n_blocks, interval_s):
+    tr = build_trajectory(START, ROUTE, rate_hz=100.0)
+    t_end = tr.t_s[-1] - tr.t_s[0]
+    n = n_blocks + 1
+    prm = np.zeros(k.PRM_SIZE)
+    prm[k.PRM_GYRO_ARW] = 1e-4
+    prm[k.PRM_ACC_VRW] = 1e-3
+    prm[k.PRM_BG_SIGMA] = 1e-5
+    prm[k.PRM_BG_TAU] = 300.0
+    prm[k.PRM_BA_SIGMA] = 1e-3
+    prm[k.PRM_BA_TAU] = 300.0
+    prm[k.PRM_NHC_GM_SIGMA:k.PRM_NHC_GM_SIGMA + 2] = (0.05, 0.1)
+    prm[k.PRM_NHC_GM_TAU:k.PRM_NHC_GM_TAU + 2] = (2.0, 7.0)
+    rng = np.random.default_rng(3)
+    a = rng.normal(0.0, 1e-2, (n_blocks, n_blocks))
+    p_blocks = a @ a.T + np.eye(n_blocks) * 1e-4
+    nom0 = np.zeros(k.NOM_SIZE)
+    nom0[k.NOM_ORIGIN:k.NOM_ORIGIN + 3] = (tr.lat_rad[0], tr.lon_rad[0], tr.alt_hae_m[0])
+    nom0[k.NOM_VEL:k.NOM_VEL + 3] = tr.vel_n[0]
+    nom0[k.NOM_Q:k.NOM_Q + 4] = quat_from_euler(tr.roll_rad[0], tr.pitch_rad[0], tr.yaw_rad[0])
+    nom_b, P_b, phi_b = _run(n_blocks, p_blocks, nom0, tr, prm, interval_s)
+    p0 = np.zeros((n, n))
+    p0[:n_blocks, :n_blocks] = p_blocks
+    p0[n - 1, n - 1] = 0.03 ** 2
+    nom = nom0.copy()
+    nom[k.NOM_TIME_OFFSET] = 0.02
+    prm[k.PRM_TIME_OFFSET_RW] = 1e-3
+    nom_t, P, phi = _run(n, p0, nom, tr, prm, interval_s)
+    assert P[n - 1, n - 1] == pytest.approx(0.03 ** 2 + 1e-6 * t_end, rel=1e-9)
+    assert nom_t[k.NOM_TIME_OFFSET] == 0.02 and phi[n - 1, n - 1] == 1.0
+    assert np.all(phi[n - 1, :n - 1] == 0.0) and np.all(phi[:n - 1, n - 1] == 0.0)
+    assert np.all(P[n - 1, :n - 1] == 0.0)
+    # the other blocks are those of the filter without the state, bit for bit
+    assert np.array_equal(P[:n_blocks, :n_blocks], P_b) and np.array_equal(phi[:n_blocks, :n_blocks], phi_b)
+    assert np.array_equal(nom_t[:k.NOM_TIME_OFFSET], nom_b[:k.NOM_TIME_OFFSET])
+    # the last step's navigation-frame acceleration: the trajectory's at its end (a climb at 12 m/s)
+    assert nom_t[k.NOM_ACC_N:k.NOM_ACC_N + 3] == pytest.approx(np.gradient(tr.vel_n, tr.t_s, axis=0)[-1],
+                                                               abs=2e-3)
+
+
+@pytest.mark.parametrize("n", [16, 24])
+def test_inject_error_feeds_the_offset_back(n):
+    nom = np.zeros(k.NOM_SIZE)
+    nom[k.NOM_Q] = 1.0
+    nom[k.NOM_TIME_OFFSET] = 0.01
+    dx = np.zeros(n)
+    dx[n - 1] = -0.035
+    dx[k.VEL] = 0.5
+    k.inject_error(nom, dx, n)
+    assert nom[k.NOM_TIME_OFFSET] == pytest.approx(-0.025, abs=1e-15)
+    assert nom[k.NOM_VEL] == 0.5
+
+
+def test_the_solution_row_is_at_the_gnss_clock():
+    """Position ``p - v tau``, velocity ``v - a tau``, their variances ``H P H^T`` with ``H = [I, -r]``."""
+    n = 16
+    rng = np.random.default_rng(11)
+    nom = _nominal(n, rng)
+    a = rng.normal(0.0, 0.1, (n, n))
+    P = a @ a.T + np.eye(n) * 1e-3
+    fs = np.zeros(f.FS_SIZE)
+    rows = np.zeros(ROW_SIZE)
+    f.filter_row(fs, nom, P.ravel(), n, rows, 0, 5.0)
+    v = nom[k.NOM_VEL:k.NOM_VEL + 3]
+    pos = curvilinear_offset_from_geodetic(math.radians(rows[ROW_LAT]), math.radians(rows[ROW_LON]), rows[ROW_ALT],
+                                           LAT0, LON0, H0)
+    assert np.array(pos) == pytest.approx(nom[k.NOM_POS:k.NOM_POS + 3] - v * TAU_NOM_S, abs=1e-6)
+    assert rows[ROW_VEL:ROW_VEL + 3] == pytest.approx(v - np.array(ACC_N) * TAU_NOM_S, abs=1e-12)
+    for i in range(3):
+        h_pos = np.zeros(n)
+        h_pos[k.POS + i] = 1.0
+        h_pos[n - 1] = -v[i]
+        h_vel = np.zeros(n)
+        h_vel[k.VEL + i] = 1.0
+        h_vel[n - 1] = -ACC_N[i]
+        assert rows[ROW_SIG + i] == pytest.approx(math.sqrt(h_pos @ P @ h_pos), rel=1e-12)
+        assert rows[ROW_SIG_VEL + i] == pytest.approx(math.sqrt(h_vel @ P @ h_vel), rel=1e-12)
+    # without the state: the nominal itself
+    rows15 = np.zeros(ROW_SIZE)
+    f.filter_row(fs, nom, P[:15, :15].ravel().copy(), 15, rows15, 0, 5.0)
+    assert rows15[ROW_VEL:ROW_VEL + 3].tolist() == v.tolist()
+    assert rows15[ROW_SIG:ROW_SIG + 3] == pytest.approx(np.sqrt(np.diag(P)[:3]), rel=1e-15)
