@@ -98,13 +98,21 @@ NHC_LEVERS = [("bundled (NHC at the IMU)", [])] + [
 
 
 def run_once(schedule, overrides, out_dir, smooth):
-    """(metrics.json, seconds, NEES split) of one run."""
+    """(metrics.json, seconds, NEES split, the time-offset estimates) of one run."""
     scenario, text = load_scenario_for_run(SCENARIOS[schedule], overrides=overrides)
     t = time.perf_counter()
     result = run_scenario(scenario, out_dir, scenario_text=text, overrides=overrides, smooth=smooth,
                           overwrite=True)
     seconds = time.perf_counter() - t
-    return json.loads((result.out_dir / "metrics.json").read_text()), seconds, nees_split(result, scenario)
+    return (json.loads((result.out_dir / "metrics.json").read_text()), seconds, nees_split(result, scenario),
+            time_offset_estimates(result.out_dir / "run.json"))
+
+
+def time_offset_estimates(run_json):
+    """``{imu: (estimate_s, sigma_s)}`` of the time-offset state (run.json ``stats.ins15``), where it is on."""
+    stats = json.loads(Path(run_json).read_text()).get("stats", {}).get("ins15", {})
+    return {imu: (st["time_offset_estimate_s"], st["time_offset_sigma_s"]) for imu, st in stats.items()
+            if "time_offset_estimate_s" in st}
 
 
 def nees_split(result, scenario):
@@ -134,8 +142,8 @@ def end_errors_m(metrics, name, t_end_s):
 
 def measure(overrides, work):
     """The row of one step: 15 s and 60 s end errors, the forward and smoothed NEES (15 s schedule)."""
-    m15, s15, split = run_once("15s", overrides, work / "15s", smooth=True)
-    m60, s60, _split60 = run_once("60s", overrides, work / "60s", smooth=False)
+    m15, s15, split, tofs15 = run_once("15s", overrides, work / "15s", smooth=True)
+    m60, s60, _split60, tofs60 = run_once("60s", overrides, work / "60s", smooth=False)
     e15 = end_errors_m(m15, "imu-ins15", 15.0)
     e60 = end_errors_m(m60, "imu-ins15", 60.0)
     return {
@@ -143,7 +151,7 @@ def measure(overrides, work):
         "nees_forward": m15["summary"]["imu-ins15"]["nees_horizontal_mean"],
         "nees_smoothed": m15["summary"]["imu-ins15_smoothed"]["nees_horizontal_mean"],
         "nees_forward_60s": m60["summary"]["imu-ins15"]["nees_horizontal_mean"],
-        "seconds": s15 + s60, "split": split,
+        "seconds": s15 + s60, "split": split, "time_offset": {"15s": tofs15, "60s": tofs60},
     }
 
 
@@ -182,6 +190,11 @@ def main(argv=None):
                 ", ".join(overrides) or "no overrides", r["seconds"]), file=sys.stderr, flush=True)
             print("    NEES with GNSS / in the outages: %s" % "; ".join(
                 "%s %.2f / %.2f" % (k, a, b) for k, (a, b) in r["split"].items()), file=sys.stderr, flush=True)
+            for schedule, est in r["time_offset"].items():
+                for imu, (offset_s, sigma_s) in est.items():
+                    print("    time offset (%s schedule, %s): %+.4f s, sigma %.4f s" % (schedule, imu, offset_s,
+                                                                                      sigma_s),
+                          file=sys.stderr, flush=True)
 
 
 if __name__ == "__main__":

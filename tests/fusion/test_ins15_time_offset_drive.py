@@ -1,0 +1,180 @@
+"""fusion/ins.py and the scenario keys: the residual IMU time offset as a state on a simulated drive.
+
+A simulated car drive (the simulator's exact truth, a biased and noisy IMU, GNSS position and
+velocity at 1 Hz, the NHC at 10 Hz) whose IMU samples carry times ``TAU_TRUE_S`` early: the sample
+taken at GNSS time ``t`` is stamped ``t - TAU_TRUE_S``, and the filter is told no offset.  The
+reference is the truth: the estimate within 3 sigma of ``TAU_TRUE_S`` with its sigma well below
+the prior, and the GNSS-on position error of the solution (at the GNSS clock) smaller than the
+filter's without the state.  The off-switch: without the key the filter is the 15-state one;
+with the state and no GNSS (the only rows that see it) the other states are the 15-state
+filter's bit for bit.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+import pydantic
+import pytest
+
+from hybridnav.core import ins15 as k
+from hybridnav.core.constants import STANDARD_GRAVITY_MPS2, deg_to_rad, rad_to_deg
+from hybridnav.core.frames import curvilinear_offset_from_geodetic, geodetic_from_curvilinear_offset
+from hybridnav.fusion.ins import ImuNoise, Ins15Filter, InsConfigError, filter_settings, n_state
+from hybridnav.fusion.measurements import GnssPosition, GnssVelocity, NonHolonomic
+from hybridnav.scenario import Ins15Settings, ins15_config
+from hybridnav.sensors.records import ImuSample
+from hybridnav.sim.trajectory import build_trajectory
+
+RATE_HZ = 100.0
+TAU_TRUE_S = 0.05
+SHIFT = int(round(TAU_TRUE_S * RATE_HZ))  # the samples the stamps are early by
+PRIOR_SIGMA_S = 0.1
+START = {"lat_deg": 45.2, "lon_deg": 7.6, "alt_hae_m": 250.0, "heading_deg": 30.0}
+WAIT_S = 20.0
+SPEED_MPS = 12.0
+SEGMENTS = [{"kind": "wait", "duration_s": WAIT_S}, {"kind": "accelerate", "speed_mps": SPEED_MPS, "accel_mps2": 1.5}]
+for _i in range(6):
+    SEGMENTS += [{"kind": "straight", "duration_s": 8.0},
+                 {"kind": "turn", "angle_deg": 90.0 * (1 if _i % 2 else -1), "radius_m": 40.0},
+                 {"kind": "accelerate", "speed_mps": 6.0 if _i % 2 else SPEED_MPS, "accel_mps2": 1.5}]
+TRAJ = build_trajectory(START, SEGMENTS, rate_hz=RATE_HZ)
+GYRO_ARW = deg_to_rad(0.01)
+ACC_VRW = 2e-4 * STANDARD_GRAVITY_MPS2
+SIG_POS = 0.3
+SIG_VEL = 0.05
+
+
+def _noise():
+    return ImuNoise(gyro_arw_radps_rthz=GYRO_ARW, accel_vrw_mps2_rthz=ACC_VRW,
+                    gyro_bias_instability_radps=deg_to_rad(5.0) / 3600.0, gyro_bias_tau_s=1000.0,
+                    accel_bias_instability_mps2=2e-4, accel_bias_tau_s=1000.0,
+                    gyro_bias_sigma0_radps=deg_to_rad(0.1), accel_bias_sigma0_mps2=0.02,
+                    gyro_scale_sigma0=0.01, accel_scale_sigma0=0.01, gyro_scale_rw_rths=0.0, accel_scale_rw_rths=0.0)
+
+
+def make_filter(**keys):
+    cfg = ins15_config(Ins15Settings(**keys))
+    return Ins15Filter(dataclasses.replace(cfg, noise=_noise()), "ins15")
+
+
+class Imu:
+    """The truth's rates and specific force, biased and noisy (one seed)."""
+
+    def __init__(self, seed):
+        rng = np.random.default_rng(seed)
+        n = len(TRAJ.t_s)
+        self.gyro = TRAJ.omega_ib_b + rng.normal(0.0, deg_to_rad(0.05), 3) + rng.normal(
+            0.0, GYRO_ARW * math.sqrt(RATE_HZ), (n, 3))
+        self.acc = TRAJ.f_b + rng.normal(0.0, 0.01, 3) + rng.normal(0.0, ACC_VRW * math.sqrt(RATE_HZ), (n, 3))
+
+
+def _sample(imu, i):
+    """Sample ``i`` (taken at ``TRAJ.t_s[i]`` on the GNSS clock) stamped ``TAU_TRUE_S`` early."""
+    g, a = imu.gyro[i], imu.acc[i]
+    return ImuSample(t_s=float(TRAJ.t_s[i] - TAU_TRUE_S), gyro_x_radps=float(g[0]), gyro_y_radps=float(g[1]),
+                     gyro_z_radps=float(g[2]), acc_x_mps2=float(a[0]), acc_y_mps2=float(a[1]), acc_z_mps2=float(a[2]))
+
+
+def drive(f, imu, gnss=True):
+    """Static alignment, then per sample the prediction; at each stamp on a whole second (GNSS time
+    ``t_g``) the fix of ``t_g``; the NHC at 10 Hz while moving.  Returns the horizontal error of the
+    solution against the truth at its own time, every 0.1 s once moving with GNSS."""
+    rng = np.random.default_rng(99)
+    f.initialise(float(TRAJ.t_s[0] - TAU_TRUE_S), START["lat_deg"], START["lon_deg"], START["alt_hae_m"],
+                 sigma_pos_m=1.0, sigma_vel_mps=0.1)
+    ns = int(WAIT_S * RATE_HZ * 0.8)
+    f.align_static(imu.acc[1:ns].mean(axis=0), imu.gyro[1:ns].mean(axis=0), n_samples=ns, rate_hz=RATE_HZ)
+    f.set_heading(deg_to_rad(START["heading_deg"]), deg_to_rad(0.5))
+    err = []
+    for i in range(1, len(TRAJ.t_s)):
+        assert f.predict(_sample(imu, i))
+        j = i - SHIFT  # the truth at the stamp's time (the GNSS clock)
+        if j < 0 or j % 10:
+            continue
+        if TRAJ.speed_mps[i] > 1.0:
+            f.update(NonHolonomic(sigma_mps=0.05))
+        if gnss and j % 100 == 0 and TRAJ.t_s[j] > WAIT_S * 0.8:
+            dn, de, dd = rng.normal(0.0, SIG_POS, 3)
+            lat, lon, h = geodetic_from_curvilinear_offset(dn, de, dd, TRAJ.lat_rad[j], TRAJ.lon_rad[j],
+                                                           TRAJ.alt_hae_m[j])
+            f.update(GnssPosition(rad_to_deg(lat), rad_to_deg(lon), h, (SIG_POS,) * 3))
+            f.update(GnssVelocity(TRAJ.vel_n[j] + rng.normal(0.0, SIG_VEL, 3), (SIG_VEL,) * 3))
+        if TRAJ.t_s[j] > WAIT_S + 10.0:
+            sol = f.solution()
+            n_m, e_m, _d = curvilinear_offset_from_geodetic(deg_to_rad(sol.lat_deg), deg_to_rad(sol.lon_deg),
+                                                             sol.alt_hae_m, TRAJ.lat_rad[j], TRAJ.lon_rad[j],
+                                                             TRAJ.alt_hae_m[j])
+            err.append(math.hypot(n_m, e_m))
+    return np.array(err)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_state_finds_a_known_imu_time_offset(seed):
+    imu = Imu(seed)
+    on = make_filter(time_offset_sigma_s=PRIOR_SIGMA_S)
+    assert on.n == 16
+    err_on = drive(on, imu)
+    tau_s, sigma_s = on.time_offset_estimate()
+    # measured (seeds 1-3): 0.0488-0.0495 s, sigma 0.0026 s (prior 0.1 s)
+    assert abs(tau_s - TAU_TRUE_S) < 3.0 * sigma_s, (tau_s, sigma_s)
+    assert sigma_s < 0.1 * PRIOR_SIGMA_S
+    off = make_filter()
+    assert off.n == 15 and off.time_offset_estimate() is None
+    err_off = drive(off, imu)
+    rms_on = float(np.sqrt(np.mean(err_on ** 2)))
+    rms_off = float(np.sqrt(np.mean(err_off ** 2)))
+    # measured: RMS 0.14 m with the state, 0.28 m without (0.05 s at 6-12 m/s is 0.3-0.6 m)
+    assert rms_on < 0.7 * rms_off, (rms_on, rms_off)
+
+
+def test_off_by_default_and_the_others_bit_identical_when_nothing_measures_the_state():
+    imu = Imu(4)
+    off = make_filter()
+    assert off.n == 15 and not off.prm[k.PRM_TIME_OFFSET_SIGMA:k.PRM_SIZE].any()
+    drive(off, imu, gnss=False)
+    assert not off.nom[k.NOM_TIME_OFFSET:k.NOM_SIZE].any()  # nothing written without the state
+    on = make_filter(time_offset_sigma_s=0.05)
+    drive(on, imu, gnss=False)
+    assert on.n == 16
+    assert np.array_equal(on.nom[:k.NOM_TIME_OFFSET], off.nom[:k.NOM_TIME_OFFSET])
+    assert np.array_equal(on.covariance()[:15, :15], off.covariance())
+    assert on.time_offset_estimate() == (0.0, 0.05)
+    assert n_state(ins15_config(Ins15Settings(scale_factors=True, nhc_correlation_s=[2.0, 6.0],
+                                              nhc_gm_sigma_mps=[0.04, 0.12], time_offset_sigma_s=0.05))) == 24
+
+
+def test_the_rts_smoother_runs_over_the_state():
+    imu = Imu(5)
+    cfg = ins15_config(Ins15Settings(time_offset_sigma_s=PRIOR_SIGMA_S, smooth=True))
+    f = Ins15Filter(dataclasses.replace(cfg, noise=_noise()), "ins15", smoother_capacity=4096)
+    drive(f, imu)
+    out = f.smooth()
+    assert out["smoothed_dx"].shape[1] == 16
+    # the smoothed solution at the GNSS clock too: its positions within a few sigma of the truth's at
+    # their own times (the stamps' times are the GNSS clock's, as the solution's)
+    t = out["t_s"]
+    moving = t > WAIT_S + 10.0
+    j = np.searchsorted(TRAJ.t_s, t[moving] - 1e-9)
+    s = out["smoothed"]
+    err = np.array([curvilinear_offset_from_geodetic(deg_to_rad(la), deg_to_rad(lo), h, TRAJ.lat_rad[i],
+                                                     TRAJ.lon_rad[i], TRAJ.alt_hae_m[i])[:2]
+                    for la, lo, h, i in zip(s["lat_deg"][moving], s["lon_deg"][moving], s["alt_hae_m"][moving], j)])
+    sig = s["sigma_pos_ned_m"][moving][:, :2]
+    # measured: RMS 0.079 m, mean NEES 1.77 (2 degrees of freedom)
+    assert float(np.sqrt(np.mean(np.sum(err ** 2, axis=1)))) < 0.15
+    assert 0.8 < float(np.mean(np.sum((err / sig) ** 2, axis=1))) < 3.5
+
+
+def test_the_keys_are_validated_naming_the_field():
+    with pytest.raises(pydantic.ValidationError, match="time_offset_sigma_s"):
+        Ins15Settings(time_offset_sigma_s=-0.01)
+    with pytest.raises(pydantic.ValidationError, match="time_offset_sigma_s"):
+        Ins15Settings(time_offset_rw_s_rths=1e-4)
+    with pytest.raises(pydantic.ValidationError, match="time_offset_rw_s_rths"):
+        Ins15Settings(time_offset_sigma_s=0.05, time_offset_rw_s_rths=-1.0)
+    cfg = ins15_config(Ins15Settings(time_offset_sigma_s=0.05, time_offset_rw_s_rths=1e-4))
+    _fcfg, prm, _gate = filter_settings(cfg)
+    assert (prm[k.PRM_TIME_OFFSET_SIGMA], prm[k.PRM_TIME_OFFSET_RW]) == (0.05, 1e-4)
+    with pytest.raises(InsConfigError, match="time_offset_sigma_s"):
+        filter_settings(dataclasses.replace(cfg, time_offset_sigma_s=math.inf))
