@@ -41,16 +41,17 @@ def test_15s_outages_with_nhc_meet_the_median_target(drive_15s):
     res = drive_15s
     e = _end_errors(res, "imu-ins15", 15.0)
     assert len(res.windows) == 11 and len(e) == 11  # no outage excluded, the first one included
-    # issue 12's targets: median < 2.0 m (met: 1.56 m measured) and max < 5 m (NOT met since the
+    # issue 12's targets: median < 2.0 m (met: 1.17 m measured) and max < 5 m (NOT met since the
     # levelling's tilt follows the accelerometer bias, 2026-12-24: 6.92 m, outage #1, along-track,
     # 7.00 m with the detector's vertical-rate test, 7.53 m (median 1.56 m) with the turn-on bias
-    # variance held as well (docs/results.md, "The drive as merged");
+    # variance held as well (docs/results.md, "The drive as merged"), 8.27 m (median 1.17 m) with the
+    # IMU time offset as a state ("The IMU time offset as a state");
     # it was 4.17 m with the uncorrelated levelling that diverged in the seeded Monte Carlo, whose
     # worse forward-bias estimate happened to cancel part of the same pitch error at the outage's
     # start; docs/results.md, "The first 15 s outage after the levelling fix").  Asserted: the
     # median target and the max we reach.
     assert np.median(e) < 2.0
-    assert np.max(e) < 8.0
+    assert np.max(e) < 8.5
     # the upstream filter (15 states, ZUPT + NHC): median 5.1 m, max 10.3 m
     assert np.median(e) < 5.1 / 2 and np.max(e) < 10.3
     # every checkpoint 5 and 10 s in exists and is smaller on the median than at 15 s
@@ -149,3 +150,25 @@ def _read_csv(path):
     from hybridnav.io.csv_formats import read_reference_csv
 
     return dict(read_reference_csv(path).columns)
+
+
+def test_the_time_offset_state_finds_the_same_offset_whatever_the_run_applies(tmp_path):
+    """The residual IMU time-offset state (``time_offset_sigma_s``, in the bundled scenarios) on the real
+    drive: run.json reports it, and the offset it arrives at (applied + residual) hardly depends on
+    the one applied (the upstream -0.125 s, or none with a wide prior)."""
+    res = _run("car-drive-15s.toml", tmp_path / "a")
+    st = res.stats["ins15"]["imu"]
+    assert st["time_offset_applied_s"] == -0.125
+    assert st["time_offset_estimate_s"] == pytest.approx(-0.125 + st["time_offset_residual_s"], abs=1e-12)
+    # measured 2026-12-24: -0.171 s, sigma 0.0032 s (the data README's rate correlation: 0.075-0.125 s)
+    assert -0.19 < st["time_offset_estimate_s"] < -0.15 and st["time_offset_sigma_s"] < 0.005
+    wide = _run("car-drive-15s.toml", tmp_path / "b", overrides=["imu.time_offset_s=0.0",
+                                                                 "imu.filter.ins15.time_offset_sigma_s=0.2"])
+    st0 = wide.stats["ins15"]["imu"]
+    assert st0["time_offset_applied_s"] == 0.0
+    # measured: -0.152 s.  Not within the sigmas (0.019 s apart, 4 of their 0.0046 s): the estimate follows
+    # 0.15 of a change of the applied offset (0.42 with the acceleration not low-passed,
+    # time_offset_accel_tau_s = 0: docs/results.md, "The IMU time offset as a state")
+    assert abs(st0["time_offset_estimate_s"] - st["time_offset_estimate_s"]) < 0.2 * 0.125
+    assert st0["time_offset_sigma_s"] < 0.005
+    assert 1.0 < res.metrics["summary"]["imu-ins15"]["nees_horizontal_mean"] < 2.5

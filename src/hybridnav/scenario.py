@@ -365,6 +365,11 @@ class Ins15Settings(_Strict):
                           "none: no such state (the filter and its numbers as without the key)")
     time_offset_rw_s_rths: NonNegative = Field(
         0.0, description="that state's random walk [s/sqrt(s)] (0: a constant; needs time_offset_sigma_s)")
+    time_offset_accel_tau_s: NonNegative = Field(
+        0.1, description="the navigation-frame acceleration the GNSS velocity rows carry over the offset is the "
+                         "mechanisation's through a first-order low-pass of this time constant [s] (a car's "
+                         "vibration is tenths of g per sample, which as a regressor shrinks the estimate towards "
+                         "the applied offset; 0: the last step's own)")
 
     @model_validator(mode="after")
     def _time_offset_state(self):
@@ -1388,7 +1393,8 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
         reanchor_m=st.reanchor_m,
         init_sigma_pos_min_m=st.init_sigma_pos_min_m, init_sigma_vel_mps=st.init_sigma_vel_mps,
         init_sigma_tilt_deg=st.init_sigma_tilt_deg, init_sigma_yaw_deg=st.init_sigma_yaw_deg,
-        time_offset_sigma_s=st.time_offset_sigma_s, time_offset_rw_s_rths=st.time_offset_rw_s_rths)
+        time_offset_sigma_s=st.time_offset_sigma_s, time_offset_rw_s_rths=st.time_offset_rw_s_rths,
+        time_offset_accel_tau_s=st.time_offset_accel_tau_s)
 
 
 def ahrs9_config(settings, model, hcov_m2, lever_arm_b_m=(0.0, 0.0, 0.0)):

@@ -15,6 +15,7 @@ import pytest
 from hybridnav.core import ins15 as k
 from hybridnav.core import ins15_filter as f
 from hybridnav.core import measurements as meas
+from hybridnav.core.earth import normal_gravity
 from hybridnav.core.frames import curvilinear_offset_from_geodetic, geodetic_from_curvilinear_offset
 from hybridnav.core.rotation import quat_from_euler
 from hybridnav.core.stream import ROW_ALT, ROW_LAT, ROW_LON, ROW_SIG, ROW_SIG_VEL, ROW_SIZE, ROW_VEL
@@ -180,9 +181,31 @@ def test_the_state_is_a_random_walk_uncoupled_from_the_others(n_blocks, interval
     # the other blocks are those of the filter without the state, bit for bit
     assert np.array_equal(P[:n_blocks, :n_blocks], P_b) and np.array_equal(phi[:n_blocks, :n_blocks], phi_b)
     assert np.array_equal(nom_t[:k.NOM_TIME_OFFSET], nom_b[:k.NOM_TIME_OFFSET])
-    # the last step's navigation-frame acceleration: the trajectory's at its end (a climb at 12 m/s)
+    # the last step's navigation-frame acceleration (no low-pass): the trajectory's at its end (a climb)
     assert nom_t[k.NOM_ACC_N:k.NOM_ACC_N + 3] == pytest.approx(np.gradient(tr.vel_n, tr.t_s, axis=0)[-1],
                                                                abs=2e-3)
+
+
+def test_the_acceleration_is_low_passed():
+    """A step of acceleration (a level IMU at rest facing north, then 1.5 m/s^2 of specific force along
+    its x axis) through the first-order low-pass: after ``k`` steps ``a (1 - (1 - w)^k)`` north,
+    ``w = dt / (tau + dt)``."""
+    n = 16
+    prm = np.zeros(k.PRM_SIZE)
+    prm[k.PRM_TIME_OFFSET_ACC_TAU] = 0.1
+    nom = np.zeros(k.NOM_SIZE)
+    nom[k.NOM_ORIGIN:k.NOM_ORIGIN + 3] = (LAT0, LON0, H0)
+    nom[k.NOM_Q] = 1.0
+    work = np.zeros(k.work_size(n))
+    dt = 0.01
+    g = normal_gravity(LAT0, H0)
+    for steps in range(1, 31):
+        assert k.propagate_increments(nom, np.eye(n).ravel() * 1e-6, n, 0.0, 0.0, 0.0, 1.5 * dt, 0.0, -g * dt, dt,
+                                      prm, np.eye(n).ravel(), 0, work) == k.STATUS_OK
+        w = dt / (0.1 + dt)
+        # the Earth's rotation and the transport rate add under 1e-3 m/s^2 at these speeds
+        assert nom[k.NOM_ACC_N:k.NOM_ACC_N + 3] == pytest.approx((1.5 * (1.0 - (1.0 - w) ** steps), 0.0, 0.0),
+                                                                 abs=1e-3)
 
 
 @pytest.mark.parametrize("n", [16, 24])

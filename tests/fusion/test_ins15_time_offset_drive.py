@@ -116,7 +116,7 @@ def test_the_state_finds_a_known_imu_time_offset(seed):
     assert on.n == 16
     err_on = drive(on, imu)
     tau_s, sigma_s = on.time_offset_estimate()
-    # measured (seeds 1-3): 0.0488-0.0495 s, sigma 0.0026 s (prior 0.1 s)
+    # measured (seeds 1-3): 0.0490-0.0497 s, sigma 0.0026 s (prior 0.1 s)
     assert abs(tau_s - TAU_TRUE_S) < 3.0 * sigma_s, (tau_s, sigma_s)
     assert sigma_s < 0.1 * PRIOR_SIGMA_S
     off = make_filter()
@@ -161,7 +161,7 @@ def test_the_rts_smoother_runs_over_the_state():
                                                      TRAJ.lon_rad[i], TRAJ.alt_hae_m[i])[:2]
                     for la, lo, h, i in zip(s["lat_deg"][moving], s["lon_deg"][moving], s["alt_hae_m"][moving], j)])
     sig = s["sigma_pos_ned_m"][moving][:, :2]
-    # measured: RMS 0.079 m, mean NEES 1.77 (2 degrees of freedom)
+    # measured: RMS 0.079 m, mean NEES 1.75 (2 degrees of freedom)
     assert float(np.sqrt(np.mean(np.sum(err ** 2, axis=1)))) < 0.15
     assert 0.8 < float(np.mean(np.sum((err / sig) ** 2, axis=1))) < 3.5
 

@@ -38,8 +38,13 @@ scenario's ``[imu] time_offset_s``) to put them on the GNSS clock, so that a sam
 holds at time ``t`` was taken at GNSS time ``t + tau``: the INS state at the filter's time ``t``
 is the true state at ``t + tau``, and the one at a fix's time ``t_g`` is the INS state at
 ``t_g - tau``: position ``p - v_n tau``, velocity ``v_n - a_n tau`` to first order, with ``a_n``
-the navigation-frame acceleration of the last step (``nom[NOM_ACC_N:]``, written only with the
-state).  The GNSS rows (:func:`hybridnav.core.measurements.gnss_position`, ``gnss_velocity``) and
+the navigation-frame acceleration (``nom[NOM_ACC_N:]``, written only with the state): the steps'
+``(v+ - v) / dt`` through a first-order low-pass of time constant ``PRM_TIME_OFFSET_ACC_TAU``
+(0: the last step's own).  Why a low-pass: ``a_n`` is the regressor of ``tau`` in the velocity
+rows, and a car's vibration (tenths of g per 100 Hz sample) in it biases the estimate towards the
+applied offset (errors in the variables); on the real drive the estimate moved 0.45 of any change
+of the applied offset with the step's own ``a_n``, 0.13 with 0.1 s (docs/results.md, "The IMU time
+offset as a state"); its lag (``0.1 s x`` the jerk ``x tau``) is of second order.  The GNSS rows (:func:`hybridnav.core.measurements.gnss_position`, ``gnss_velocity``) and
 the solution rows (:func:`gnss_clock_offsets`) apply the nominal ``tau`` (``nom[NOM_TIME_OFFSET]``,
 which takes the feedback like the others) and the GNSS rows carry the Jacobian ``-v_n``, ``-a_n``.
 A random constant, optionally a random walk (``PRM_TIME_OFFSET_RW``); ``Phi = 1``, no coupling in
@@ -75,8 +80,9 @@ Process noise parameters (``prm`` buffer, offsets ``PRM_*``), documented units:
   taken as correlated over ``PRM_GYRO_MISALIGN_CORR_S`` [s];
 * ``PRM_NHC_GM_SIGMA`` (2), ``PRM_NHC_GM_TAU`` (2)  the NHC Gauss-Markov states' stationary sigma
   [m/s] and correlation time [s], lateral then vertical (read with n_state 17 and 23 only);
-* ``PRM_TIME_OFFSET_SIGMA``, ``PRM_TIME_OFFSET_RW``  the time-offset state's prior sigma [s] and
-  random walk [s/sqrt(s)] (0: a constant; read with the time-offset state only).
+* ``PRM_TIME_OFFSET_SIGMA``, ``PRM_TIME_OFFSET_RW``, ``PRM_TIME_OFFSET_ACC_TAU``  the time-offset
+  state's prior sigma [s], random walk [s/sqrt(s)] (0: a constant) and the time constant of its
+  acceleration's low-pass [s] (read with the time-offset state only).
 
 The nominal bias is held between updates while its error decays as
 ``-db/tau``: the usual closed-loop treatment, right for the in-run part of the
@@ -216,7 +222,7 @@ NOM_COV_T = 39  # time the covariance has not been propagated over yet [s] (prop
 NOM_CF_ACC = 40  # CF_SIZE: the F dt coefficients (and the misalignment's Q dt) summed over that time
 NOM_NHC_GM = 91  # 2: the NHC point's lateral and vertical vehicle-frame velocity [m/s] (n_state 17, 23)
 NOM_TIME_OFFSET = 93  # the residual IMU time offset [s] (time_offset_index(n) >= 0)
-NOM_ACC_N = 94  # 3: the last step's navigation-frame acceleration (v+ - v) / dt [m/s^2] (with the time offset)
+NOM_ACC_N = 94  # 3: the navigation-frame acceleration (v+ - v) / dt, low-passed [m/s^2] (with the time offset)
 NOM_SIZE = 97
 
 # ---------------------------------------------------------------------------
@@ -237,7 +243,8 @@ PRM_NHC_GM_SIGMA = 11  # 2: stationary sigma of the NHC Gauss-Markov states, lat
 PRM_NHC_GM_TAU = 13  # 2: their correlation times [s]
 PRM_TIME_OFFSET_SIGMA = 15  # the time-offset state's prior sigma [s]
 PRM_TIME_OFFSET_RW = 16  # its random walk [s/sqrt(s)] (0: a constant)
-PRM_SIZE = 17
+PRM_TIME_OFFSET_ACC_TAU = 17  # the time constant of the low-pass of the acceleration it carries [s] (0: none)
+PRM_SIZE = 18
 
 # Status codes: the one table of hybridnav.core.status
 
@@ -848,10 +855,12 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
         nom[NOM_NHC_GM] *= math.exp(-dt_s / prm[PRM_NHC_GM_TAU])
         nom[NOM_NHC_GM + 1] *= math.exp(-dt_s / prm[PRM_NHC_GM_TAU + 1])
     if time_offset_index(n) >= 0:
-        # the acceleration the GNSS rows and the solution carry over the time offset
-        nom[NOM_ACC_N] = (vn1 - vn) / dt_s
-        nom[NOM_ACC_N + 1] = (ve1 - ve) / dt_s
-        nom[NOM_ACC_N + 2] = (vd1 - vd) / dt_s
+        # the acceleration the GNSS rows and the solution carry over the time offset: the steps'
+        # (v+ - v) / dt through a first-order low-pass of PRM_TIME_OFFSET_ACC_TAU (module docstring)
+        w = dt_s / (prm[PRM_TIME_OFFSET_ACC_TAU] + dt_s)
+        nom[NOM_ACC_N] += w * ((vn1 - vn) / dt_s - nom[NOM_ACC_N])
+        nom[NOM_ACC_N + 1] += w * ((ve1 - ve) / dt_s - nom[NOM_ACC_N + 1])
+        nom[NOM_ACC_N + 2] += w * ((vd1 - vd) / dt_s - nom[NOM_ACC_N + 2])
     return STATUS_OK
 
 

@@ -170,7 +170,7 @@ def gnss_velocity(nom, n, vel_north_mps, vel_east_mps, vel_down_mps, sigma_north
     term's attitude dependence is dropped: below 1e-4 m/s per rad).
 
     With the residual IMU time-offset state ``tau`` (:func:`gnss_position`) the prediction is
-    ``v_ant - a_n tau``, ``a_n`` the navigation-frame acceleration of the last step
+    ``v_ant - a_n tau``, ``a_n`` the mechanisation's navigation-frame acceleration, low-passed
     (``nom[NOM_ACC_N:]``, an input here: its own error, ``[f_n x] psi tau``, is dropped), so
     ``H_tau = -a_n``.
     """

@@ -162,6 +162,7 @@ class Ins15Config:
     init_sigma_yaw_deg: float
     time_offset_sigma_s: object = None  # prior sigma [s] of the residual IMU time-offset state; None: no such state
     time_offset_rw_s_rths: float = 0.0  # its random walk [s/sqrt(s)]
+    time_offset_accel_tau_s: float = 0.1  # low-pass time constant of the acceleration it carries [s]
 
     kind = "ins15"
     model = "ins15"

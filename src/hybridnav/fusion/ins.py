@@ -273,6 +273,8 @@ def filter_settings(config):
     if config.time_offset_sigma_s is not None:
         prm[k.PRM_TIME_OFFSET_SIGMA] = _finite("time_offset_sigma_s", config.time_offset_sigma_s, positive=True)
         prm[k.PRM_TIME_OFFSET_RW] = _finite("time_offset_rw_s_rths", config.time_offset_rw_s_rths, nonneg=True)
+        prm[k.PRM_TIME_OFFSET_ACC_TAU] = _finite("time_offset_accel_tau_s", config.time_offset_accel_tau_s,
+                                                 nonneg=True)
     elif config.time_offset_rw_s_rths != 0.0:
         raise InsConfigError("time_offset_rw_s_rths: given (%r) without time_offset_sigma_s"
                              % (config.time_offset_rw_s_rths,))
