@@ -1,8 +1,9 @@
 """A fixed ins15 sequence (strapdown steps, GNSS position updates, error injection) written as bytes.
 
-Three cases: 15 and 21 states with the covariance propagated every step, and 15 states with it
+Four cases: 15 and 21 states with the covariance propagated every step, and 15 states with it
 gathered over 30 ms (``PRM_COV_INTERVAL``) and brought up to date (``flush_covariance``) before
-each update.
+each update, and so 16 (the IMU time-offset state, with a nominal offset and the acceleration's
+low-pass).
 
 Runs under MicroPython (``tools/micropython/run.mjs``) and CPython alike; used by
 ``test_micropython.py`` to compare MicroPython with the numba-compiled kernels.
@@ -24,7 +25,8 @@ from hybridnav.core import ins15 as k
 from hybridnav.core import measurements as meas
 from hybridnav.core.rotation import quat_from_euler
 
-CASES = ((k.N_STATE_BASE, 200, 0.0), (k.N_STATE_SF, 120, 0.0), (k.N_STATE_BASE, 200, 0.03))
+CASES = ((k.N_STATE_BASE, 200, 0.0), (k.N_STATE_SF, 120, 0.0), (k.N_STATE_BASE, 200, 0.03),
+         (k.N_STATE_BASE + k.N_TIME_OFFSET, 120, 0.03))
 UPDATE_EVERY = 50
 
 
@@ -54,8 +56,11 @@ def replay(write, new_buffer=None):
         prm = new_buffer([0.0] * k.PRM_SIZE, "d")
         for i, v in ((k.PRM_GYRO_ARW, 1e-3), (k.PRM_ACC_VRW, 1e-2), (k.PRM_BG_SIGMA, 1e-4), (k.PRM_BG_TAU, 300.0),
                      (k.PRM_BA_SIGMA, 1e-3), (k.PRM_BA_TAU, 300.0), (k.PRM_SG_RW, 1e-6), (k.PRM_SA_RW, 1e-6),
-                     (k.PRM_COV_INTERVAL, interval_s)):
+                     (k.PRM_COV_INTERVAL, interval_s), (k.PRM_TIME_OFFSET_RW, 1e-4),
+                     (k.PRM_TIME_OFFSET_ACC_TAU, 0.1)):
             prm[i] = v
+        if k.time_offset_index(n) >= 0:
+            nom[k.NOM_TIME_OFFSET] = 0.02
         phi = new_buffer([0.0] * (n * n), "d")
         work = new_buffer([0.0] * k.work_size(n), "d")
         uwork = new_buffer([0.0] * ekf.update_work_size(n, 6), "d")

@@ -1,4 +1,4 @@
-"""15-state (or 17, 21, 23-state, one more with the IMU time offset) error-state strapdown INS: mechanisation, error-state propagation, feedback.
+"""15-state (or 17, 21, 23; +1 with the time offset) error-state strapdown INS: mechanisation, propagation, feedback.
 
 Conventions in :mod:`hybridnav`.  The filter is closed-loop (Groves 2013
 section 14.1.1): a *nominal* state is integrated by the strapdown
@@ -42,9 +42,10 @@ the navigation-frame acceleration (``nom[NOM_ACC_N:]``, written only with the st
 ``(v+ - v) / dt`` through a first-order low-pass of time constant ``PRM_TIME_OFFSET_ACC_TAU``
 (0: the last step's own).  Why a low-pass: ``a_n`` is the regressor of ``tau`` in the velocity
 rows, and a car's vibration (tenths of g per 100 Hz sample) in it biases the estimate towards the
-applied offset (errors in the variables); on the real drive the estimate moved 0.45 of any change
-of the applied offset with the step's own ``a_n``, 0.13 with 0.1 s (docs/results.md, "The IMU time
-offset as a state"); its lag (``0.1 s x`` the jerk ``x tau``) is of second order.  The GNSS rows (:func:`hybridnav.core.measurements.gnss_position`, ``gnss_velocity``) and
+applied offset (errors in the variables); on the real drive the estimate kept 0.42 of a change of
+the applied offset with the step's own ``a_n``, 0.15 with 0.1 s (docs/results.md, "The IMU time
+offset as a state"); the low-pass's lag (``0.1 s`` times the jerk times ``tau``) is of second
+order.  The GNSS rows (:func:`hybridnav.core.measurements.gnss_position`, ``gnss_velocity``) and
 the solution rows (:func:`gnss_clock_offsets`) apply the nominal ``tau`` (``nom[NOM_TIME_OFFSET]``,
 which takes the feedback like the others) and the GNSS rows carry the Jacobian ``-v_n``, ``-a_n``.
 A random constant, optionally a random walk (``PRM_TIME_OFFSET_RW``); ``Phi = 1``, no coupling in
@@ -222,7 +223,7 @@ NOM_COV_T = 39  # time the covariance has not been propagated over yet [s] (prop
 NOM_CF_ACC = 40  # CF_SIZE: the F dt coefficients (and the misalignment's Q dt) summed over that time
 NOM_NHC_GM = 91  # 2: the NHC point's lateral and vertical vehicle-frame velocity [m/s] (n_state 17, 23)
 NOM_TIME_OFFSET = 93  # the residual IMU time offset [s] (time_offset_index(n) >= 0)
-NOM_ACC_N = 94  # 3: the navigation-frame acceleration (v+ - v) / dt, low-passed [m/s^2] (with the time offset)
+NOM_ACC_N = 94  # 3: the navigation-frame acceleration (v+ - v) / dt, low-passed [m/s^2] (time offset)
 NOM_SIZE = 97
 
 # ---------------------------------------------------------------------------
@@ -1017,8 +1018,8 @@ def inject_error(nom, dx, n):
 
     ``p += dp``, ``v += dv``, ``q_nb <- q(-psi) (x) q_nb`` (so that
     ``C_nb <- (I - [psi x]) C_nb`` to first order, the package convention),
-    ``b += db``, ``s += ds``, the NHC Gauss-Markov states ``x += dx``, the time offset ``tau += dtau``.  ``dx`` is not modified (the
-    caller zeroes it).
+    ``b += db``, ``s += ds``, the NHC Gauss-Markov states ``x += dx``, the time offset
+    ``tau += dtau``.  ``dx`` is not modified (the caller zeroes it).
     """
     for i in range(3):
         nom[NOM_POS + i] += dx[POS + i]

@@ -317,7 +317,8 @@ def filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t_s, lat_deg, lon_deg
     A NaN ``yaw`` leaves the heading unknown (yaw 0 with ``sigma_yaw_rad``) until
     :func:`set_heading` or a GNSS velocity above the heading speed.  Biases start at zero with
     the turn-on sigmas (floored at 1e-9), the NHC Gauss-Markov states (``n`` 17, 23) at zero with
-    their stationary sigma, the residual IMU time offset at zero with its prior sigma; the smoother history restarts with its first epoch.
+    their stationary sigma, the residual IMU time offset at zero with its prior sigma; the smoother
+    history restarts with its first epoch.
     """
     for i in range(k.NOM_SIZE):
         nom[i] = 0.0

@@ -12,7 +12,7 @@ STATUS_NOT_POSITIVE_DEFINITE = 2  # a matrix to factorise (S, P) is not positive
 STATUS_NONFINITE_RESULT = 3  # the result overflowed or became NaN: not committed
 STATUS_BAD_DT = 4  # a step length that is not a finite number > 0
 STATUS_BAD_VARIANCE = 5  # a measurement variance that is not > 0
-STATUS_BAD_SIZE = 6  # a measurement or state size out of range (m < 1, m > n, n not 15/17/21/23 or one more with the time offset)
+STATUS_BAD_SIZE = 6  # a measurement or state size out of range (m < 1, m > n, n not 15/17/21/23 or 16/18/22/24)
 STATUS_BAD_MEASUREMENT_INDEX = 7  # a selected state index out of range or repeated
 STATUS_GATE_REJECTED = 8  # the innovation failed the chi-square gate (nothing changed)
 
