@@ -108,10 +108,11 @@ reference = "sim"
 MISALIGNMENT_RAD = 0.01
 
 
-def one_run(seed, work, scale_factors=False, overrides=(), breakdown=False, misalignment=False):
+def one_run(seed, work, scale_factors=False, overrides=(), breakdown=False, misalignment=False, time_offsets=None):
     """Per solution: (reference epoch times, horizontal NEES at them, in-outage flags); with
     ``breakdown`` also the squared normalised errors of each component and the phase of each epoch
-    (:func:`component_errors`, :func:`phases`)."""
+    (:func:`component_errors`, :func:`phases`).  With the time-offset state on, its final estimate
+    and sigma (run.json) are appended to ``time_offsets`` (a list) when one is given."""
     path = work / "mc.toml"
     path.write_text(SCENARIO.format(seed=seed, scale_factors="true" if scale_factors else "false",
                                     misalignment_rad=MISALIGNMENT_RAD if misalignment else 0.0))
@@ -124,6 +125,9 @@ def one_run(seed, work, scale_factors=False, overrides=(), breakdown=False, misa
     keep = np.arange(0, len(ref["t_s"]), 100)
     ref = {k: v[keep] for k, v in ref.items()}
     t_head = result.stats["ins15"]["imu"]["heading_init_t_s"]
+    st = result.stats["ins15"]["imu"]
+    if time_offsets is not None and "time_offset_residual_s" in st:
+        time_offsets.append((st["time_offset_residual_s"], st["time_offset_sigma_s"]))
     out = {}
     for name, sol in result.solutions.items():
         err = errors_from_columns(dict(read_solution_csv(sol.path).columns), ref)
@@ -214,12 +218,15 @@ def print_breakdown(name, runs, n_runs):
         print("| %s | %d | %s |" % (label, sel.sum(), " | ".join(cells)))
 
 
-def monte_carlo(n_runs, scale_factors=False, overrides=(), breakdown=False, first_seed=500, misalignment=False):
-    """:func:`one_run` for seeds ``first_seed`` .. ``first_seed + n_runs - 1``: per solution, the list of its runs."""
+def monte_carlo(n_runs, scale_factors=False, overrides=(), breakdown=False, first_seed=500, misalignment=False,
+                time_offsets=None):
+    """:func:`one_run` for seeds ``first_seed`` .. ``first_seed + n_runs - 1``: per solution, the list of its runs
+    (and the time-offset state's estimates into ``time_offsets``)."""
     per = {}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(n_runs):
-            for name, run in one_run(first_seed + r, Path(tmp), scale_factors, overrides, breakdown, misalignment).items():
+            for name, run in one_run(first_seed + r, Path(tmp), scale_factors, overrides, breakdown, misalignment,
+                                     time_offsets).items():
                 per.setdefault(name, []).append(run)
     return per
 
@@ -257,7 +264,9 @@ def main(argv=None):
     ap.add_argument("--breakdown", action="store_true",
                     help="also the NEES by phase and component (position, velocity, attitude)")
     args = ap.parse_args(argv)
-    per = monte_carlo(args.runs, args.scale_factors, args.set, args.breakdown, misalignment=args.misalignment)
+    time_offsets = []
+    per = monte_carlo(args.runs, args.scale_factors, args.set, args.breakdown, misalignment=args.misalignment,
+                      time_offsets=time_offsets)
     print("%d runs; 95 %% band of the run-average NEES: %.2f .. %.2f (2 dof)" % ((args.runs,) + nees_band(args.runs)))
     print("| solution | epochs | mean NEES | inside the band | below | above | mean NEES with GNSS | in the outage |")
     print("|---|---|---|---|---|---|---|---|")
@@ -270,6 +279,13 @@ def main(argv=None):
         print("    %s: per-run mean NEES median %.2f, runs above 10: %d of %d, largest %.1f (seed %d)" % (
             name, np.median(per_run), int(np.sum(per_run > 10.0)), len(per_run), per_run.max(),
             500 + int(np.argmax(per_run))))
+    if time_offsets:
+        # the simulator has no IMU time offset: each final estimate's NEES (tau / sigma)^2, 1 dof
+        tau, sig = np.array(time_offsets).T
+        lo, hi = nees_band(len(tau), 1)
+        print("time-offset state (truth 0): estimates mean %+.4f s, RMS %.4f s, mean sigma %.4f s; mean NEES %.2f "
+              "(95 %% band %.2f .. %.2f, 1 dof)" % (tau.mean(), np.sqrt(np.mean(tau ** 2)), sig.mean(),
+                                                   np.mean((tau / sig) ** 2), lo, hi))
     if args.breakdown:
         for name, runs in per.items():
             print_breakdown(name, runs, args.runs)
