@@ -167,3 +167,26 @@ def test_mount_states_find_a_given_mount_moved_by_a_degree(tmp_path):
     assert abs((b["pitch_deg"] - a["pitch_deg"]) - (-1.0)) < 3.0 * b["pitch_sigma_deg"]
     assert abs(b["yaw_deg"] - a["yaw_deg"]) < b["yaw_sigma_deg"]
     assert any("mount misalignment estimated" in note for note in moved.notes)
+
+
+def test_the_time_offset_state_finds_the_same_offset_whatever_the_run_applies(tmp_path):
+    """The residual IMU time-offset state (``time_offset_sigma_s``, measured and not adopted in the bundled
+    scenarios: docs/results.md, "The IMU time offset as a state") on the real drive: run.json reports it,
+    and the offset it arrives at (applied + residual) hardly depends on the one applied (the upstream
+    -0.125 s, or none with a wide prior)."""
+    res = _run("car-drive-15s.toml", tmp_path / "a", overrides=["imu.filter.ins15.time_offset_sigma_s=0.05"])
+    st = res.stats["ins15"]["imu"]
+    assert st["time_offset_applied_s"] == -0.125
+    assert st["time_offset_estimate_s"] == pytest.approx(-0.125 + st["time_offset_residual_s"], abs=1e-12)
+    # measured 2026-12-24: -0.171 s, sigma 0.0032 s (the data README's rate correlation: 0.075-0.125 s)
+    assert -0.19 < st["time_offset_estimate_s"] < -0.15 and st["time_offset_sigma_s"] < 0.005
+    wide = _run("car-drive-15s.toml", tmp_path / "b", overrides=["imu.time_offset_s=0.0",
+                                                                 "imu.filter.ins15.time_offset_sigma_s=0.2"])
+    st0 = wide.stats["ins15"]["imu"]
+    assert st0["time_offset_applied_s"] == 0.0
+    # measured: -0.152 s.  Not within the sigmas (0.019 s apart, 4 of their 0.0046 s): the estimate follows
+    # 0.15 of a change of the applied offset (0.42 with the acceleration not low-passed,
+    # time_offset_accel_tau_s = 0: docs/results.md, "The IMU time offset as a state")
+    assert abs(st0["time_offset_estimate_s"] - st["time_offset_estimate_s"]) < 0.2 * 0.125
+    assert st0["time_offset_sigma_s"] < 0.005
+    assert 1.0 < res.metrics["summary"]["imu-ins15"]["nees_horizontal_mean"] < 2.5

@@ -472,12 +472,16 @@ def run_ins15_host(config, imu, fix):
             grid = t >= t_next_grid
             if not (grid or j_end > j):
                 if gathered:
-                    # no update: the covariance is not brought up to date here (as in the loop)
-                    lat, lon, h = filt.geodetic_rad_m()
+                    # no update: the covariance is not brought up to date here (as in the loop); with the
+                    # time-offset state the solution is at the GNSS clock (p - v tau, v - a tau)
+                    nom = filt.state()
+                    shift = ik.gnss_clock_offsets(nom, filt.n)
+                    lat, lon, h = geodetic_from_curvilinear_offset(
+                        *(nom[ik.NOM_POS:ik.NOM_POS + 3] + shift[0:3]), *nom[ik.NOM_ORIGIN:ik.NOM_ORIGIN + 3])
                     r = np.full(ROW_SIZE, NAN)
                     r[ROW_SEGMENT] = 0.0
                     r[ROW_T], r[ROW_LAT], r[ROW_LON], r[ROW_ALT] = t, rad_to_deg(lat), rad_to_deg(lon), h
-                    r[ROW_VEL:ROW_VEL + 3] = filt.velocity_ned_mps()
+                    r[ROW_VEL:ROW_VEL + 3] = filt.velocity_ned_mps() + shift[3:6]
                     r[ROW_ATT:ROW_ATT + 3] = filt.attitude_rad()
                     r[ROW_UPDATE] = 0.0
                     rows.append(r)
@@ -557,12 +561,16 @@ def test_ins15_adaptive_nhc_loop_matches_the_host_filter():
         assert not np.allclose(white.filter.P, runner.filter.P, rtol=1e-3, atol=0.0)
 
 
-@pytest.mark.parametrize("scale_factors,interval_s,nhc_lever,nhc_gm,mount", [
-    (False, 0.0, None, False, False), (True, 0.0, None, False, False), (False, 0.05, None, False, False),
-    (True, 0.0, (-1.1, 0.1, 1.3), False, False), (False, 0.05, None, True, False),
-    (True, 0.0, (-1.1, 0.1, 1.3), True, False), (False, 0.05, None, False, True),
-    (False, 0.0, (-1.1, 0.1, 1.3), True, True), (True, 0.05, (-1.1, 0.1, 1.3), True, True)])
-def test_ins15_loop_matches_the_host_filter_on_a_drive(scale_factors, interval_s, nhc_lever, nhc_gm, mount):
+@pytest.mark.parametrize("scale_factors,interval_s,nhc_lever,nhc_gm,mount,tofs", [
+    (False, 0.0, None, False, False, False), (True, 0.0, None, False, False, False),
+    (False, 0.05, None, False, False, False), (True, 0.0, (-1.1, 0.1, 1.3), False, False, False),
+    (False, 0.05, None, True, False, False), (True, 0.0, (-1.1, 0.1, 1.3), True, False, False),
+    (False, 0.05, None, False, True, False), (False, 0.0, (-1.1, 0.1, 1.3), True, True, False),
+    (True, 0.05, (-1.1, 0.1, 1.3), True, True, False), (False, 0.05, None, False, False, True),
+    (True, 0.0, (-1.1, 0.1, 1.3), True, False, True), (False, 0.0, None, False, True, True),
+    (True, 0.05, (-1.1, 0.1, 1.3), True, True, True)])
+def test_ins15_loop_matches_the_host_filter_on_a_drive(scale_factors, interval_s, nhc_lever, nhc_gm, mount,
+                                                        tofs):
     imu = imu_rows(seed=5)
     fix = fix_rows(seed=6, outlier=9)
     keys = {} if nhc_lever is None else {"nhc_lever_arm_b_m": nhc_lever}
@@ -570,6 +578,8 @@ def test_ins15_loop_matches_the_host_filter_on_a_drive(scale_factors, interval_s
         keys.update(nhc_correlation_s=[3.0, 1.0], nhc_gm_sigma_mps=[0.1, 0.05])
     if mount:  # the mount misalignment states (17 alone, 19 with the NHC's, 25 with the scale factors too)
         keys.update(mount_misalignment_sigma_deg=[1.0, 2.0], mount_misalignment_rw_degprth=0.5)
+    if tofs:  # the residual IMU time offset as the last state (16; 18 with the mount's; 24; 26 with everything)
+        keys.update(time_offset_sigma_s=0.05, time_offset_rw_s_rths=1e-4)
     config = ins15_settings(scale_factors, interval_s, **keys)
     runner, rows = run_ins15_runner(config, imu, fix)
     host, ref, counts = run_ins15_host(config, imu, fix)
@@ -582,10 +592,14 @@ def test_ins15_loop_matches_the_host_filter_on_a_drive(scale_factors, interval_s
     assert st["heading_init_t_s"] is not None and st["reanchors"] == host.n_reanchors == 0
     assert runner.imu_stats()["kept"] == counts["kept"] == N - 4
     n = host.n
-    assert n == ik.state_count(scale_factors, nhc_gm, mount)
+    assert n == ik.state_count(scale_factors, nhc_gm, mount, tofs)
+    assert n == 15 + 6 * scale_factors + 2 * nhc_gm + 2 * mount + tofs
     if mount:  # the states moved (the NHC sees them) and the stats report them
         assert st["mount_misalignment"] == host.mount_misalignment()
         assert 0.0 < st["mount_misalignment"]["yaw_sigma_deg"] < 2.0
+    if tofs:  # the time-offset state is the last one, and the stats report it as the host filter has it
+        assert ik.time_offset_offset(n, ik.layout_blocks(host.nom)) == n - 1
+        assert (st["time_offset_residual_s"], st["time_offset_sigma_s"]) == host.time_offset_estimate()
     _close(runner.filter.nom, host.nom, floor=1e-6, what="nominal state")
     _cov_close(runner.filter.P, host.P, n)
     _close(runner.filter.fs, host.fs, floor=1e-9, what="fs")

@@ -292,7 +292,8 @@ def test_ahrs9_micropython_matches_cpython_numba_bytes(tmp_path):
 def test_ins15_micropython_matches_cpython_numba_bytes(tmp_path):
     # the strapdown core (ins15, measurements, ekf) too: a fixed sequence of rate samples with a
     # GNSS position update and error injection every 50 steps, 15 and 21 states, and the
-    # covariance gathered over 30 ms (flushed before each update)
+    # covariance gathered over 30 ms (flushed before each update), 15 with it and 18 with the mount
+    # and time-offset states named by the layout word
     import mp_ins15_replay
     from hybridnav.core import ins15
 
@@ -306,7 +307,7 @@ def test_ins15_micropython_matches_cpython_numba_bytes(tmp_path):
     assert len(got) == len(ref)
     off = 0
     P_end = {}
-    for n, n_steps, interval_s in mp_ins15_replay.CASES:
+    for n, n_steps, interval_s, blocks in mp_ins15_replay.CASES:
         fmt_step = "<i%dd%dd" % (ins15.NOM_SIZE, n * n)
         size = struct.calcsize(fmt_step)
         prev = None
@@ -329,6 +330,8 @@ def test_ins15_micropython_matches_cpython_numba_bytes(tmp_path):
             n_pending += int(nom_b[ins15.NOM_COV_T] > 0.0)
             prev = nom_b
         assert n_moved_by_update == n_steps // mp_ins15_replay.UPDATE_EVERY  # the updates did act
+        if blocks[2]:  # the GNSS updates reached the time offset (its nominal 0.02 s fed back)
+            assert prev[ins15.NOM_TIME_OFFSET] != 0.02
         # steps were gathered exactly when an interval is set (two of every three 10 ms steps)
         assert (n_pending > n_steps // 2) == (interval_s > 0.0), (n, interval_s, n_pending)
         P_end[(n, interval_s)] = P_b
