@@ -116,16 +116,23 @@ NHC_LEVERS = [("bundled (NHC at the IMU)", [])] + [
 
 
 def run_once(schedule, overrides, out_dir, smooth):
-    """(metrics.json, seconds, NEES split) of one run."""
+    """(metrics.json, seconds, NEES split, the optional states' estimates) of one run."""
     scenario, text = load_scenario_for_run(SCENARIOS[schedule], overrides=overrides)
     t = time.perf_counter()
     result = run_scenario(scenario, out_dir, scenario_text=text, overrides=overrides, smooth=smooth,
                           overwrite=True)
     seconds = time.perf_counter() - t
-    run = json.loads((result.out_dir / "run.json").read_text())
-    mount = {imu: st["mount_misalignment"] for imu, st in run["stats"].get("ins15", {}).items()
-             if "mount_misalignment" in st}
-    return json.loads((result.out_dir / "metrics.json").read_text()), seconds, nees_split(result, scenario), mount
+    return (json.loads((result.out_dir / "metrics.json").read_text()), seconds, nees_split(result, scenario),
+            state_estimates(result.out_dir / "run.json"))
+
+
+def state_estimates(run_json):
+    """The optional states' final estimates in run.json ``stats.ins15``, where they are on: ``{"mount": {imu:
+    mount_misalignment}, "time_offset": {imu: (estimate_s, sigma_s)}}``."""
+    stats = json.loads(Path(run_json).read_text()).get("stats", {}).get("ins15", {})
+    return {"mount": {imu: st["mount_misalignment"] for imu, st in stats.items() if "mount_misalignment" in st},
+            "time_offset": {imu: (st["time_offset_estimate_s"], st["time_offset_sigma_s"])
+                            for imu, st in stats.items() if "time_offset_estimate_s" in st}}
 
 
 def nees_split(result, scenario):
@@ -155,8 +162,8 @@ def end_errors_m(metrics, name, t_end_s):
 
 def measure(overrides, work):
     """The row of one step: 15 s and 60 s end errors, the forward and smoothed NEES (15 s schedule)."""
-    m15, s15, split, mount15 = run_once("15s", overrides, work / "15s", smooth=True)
-    m60, s60, _split60, mount60 = run_once("60s", overrides, work / "60s", smooth=False)
+    m15, s15, split, est15 = run_once("15s", overrides, work / "15s", smooth=True)
+    m60, s60, _split60, est60 = run_once("60s", overrides, work / "60s", smooth=False)
     e15 = end_errors_m(m15, "imu-ins15", 15.0)
     e60 = end_errors_m(m60, "imu-ins15", 60.0)
     return {
@@ -164,7 +171,9 @@ def measure(overrides, work):
         "nees_forward": m15["summary"]["imu-ins15"]["nees_horizontal_mean"],
         "nees_smoothed": m15["summary"]["imu-ins15_smoothed"]["nees_horizontal_mean"],
         "nees_forward_60s": m60["summary"]["imu-ins15"]["nees_horizontal_mean"],
-        "seconds": s15 + s60, "split": split, "mount": {"15s": mount15, "60s": mount60},
+        "seconds": s15 + s60, "split": split,
+        "mount": {"15s": est15["mount"], "60s": est60["mount"]},
+        "time_offset": {"15s": est15["time_offset"], "60s": est60["time_offset"]},
     }
 
 
@@ -211,6 +220,11 @@ def main(argv=None):
                     print("    mount estimate (%s, %s, forward at the end): pitch %+.3f +- %.3f deg, "
                           "yaw %+.3f +- %.3f deg" % (schedule, imu, m["pitch_deg"], m["pitch_sigma_deg"],
                                                      m["yaw_deg"], m["yaw_sigma_deg"]), flush=True)
+            for schedule, est in r["time_offset"].items():
+                for imu, (offset_s, sigma_s) in est.items():
+                    print("    time offset (%s schedule, %s): %+.4f s, sigma %.4f s" % (schedule, imu, offset_s,
+                                                                                      sigma_s),
+                          file=sys.stderr, flush=True)
 
 
 if __name__ == "__main__":

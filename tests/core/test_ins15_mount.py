@@ -28,7 +28,7 @@ GYRO_RADPS = (0.01, -0.02, 0.3)
 def test_the_layout_word_tells_the_two_state_blocks_apart():
     gm, mo = k.LAYOUT_NHC_GM, k.LAYOUT_MOUNT
     assert k.state_count(False, False, True) == 17 and k.state_count(False, True, True) == 19
-    assert k.state_count(True, False, True) == 23 and k.state_count(True, True, True) == 25 == k.N_STATE_MAX
+    assert k.state_count(True, False, True) == 23 and k.state_count(True, True, True) == 25
     # 17 and 23 states: the NHC's or the mount's, by the word only
     assert [k.nhc_gm_offset(17, gm), k.mount_offset(17, gm)] == [15, -1]
     assert [k.nhc_gm_offset(17, mo), k.mount_offset(17, mo)] == [-1, 15]

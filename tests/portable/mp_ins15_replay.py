@@ -1,8 +1,9 @@
 """A fixed ins15 sequence (strapdown steps, GNSS position updates, error injection) written as bytes.
 
-Three cases: 15 and 21 states with the covariance propagated every step, and 15 states with it
+Four cases: 15 and 21 states with the covariance propagated every step, and 15 states with it
 gathered over 30 ms (``PRM_COV_INTERVAL``) and brought up to date (``flush_covariance``) before
-each update.
+each update, and so 18 (the mount states and the IMU time-offset state after them, named by the
+layout word, with a nominal offset and the acceleration's low-pass).
 
 Runs under MicroPython (``tools/micropython/run.mjs``) and CPython alike; used by
 ``test_micropython.py`` to compare MicroPython with the numba-compiled kernels.
@@ -24,7 +25,10 @@ from hybridnav.core import ins15 as k
 from hybridnav.core import measurements as meas
 from hybridnav.core.rotation import quat_from_euler
 
-CASES = ((k.N_STATE_BASE, 200, 0.0), (k.N_STATE_SF, 120, 0.0), (k.N_STATE_BASE, 200, 0.03))
+# (n, steps, covariance interval [s], the small blocks: NHC Gauss-Markov, mount, time offset)
+CASES = ((k.N_STATE_BASE, 200, 0.0, (False, False, False)), (k.N_STATE_SF, 120, 0.0, (False, False, False)),
+         (k.N_STATE_BASE, 200, 0.03, (False, False, False)),
+         (k.N_STATE_BASE + k.N_MOUNT + k.N_TIME_OFFSET, 120, 0.03, (False, True, True)))
 UPDATE_EVERY = 50
 
 
@@ -36,8 +40,9 @@ def replay(write, new_buffer=None):
     """Run every case; ``write`` receives the output bytes (``new_buffer`` as in mp_ahrs9_replay)."""
     if new_buffer is None:
         new_buffer = _new_array
-    for n, n_steps, interval_s in CASES:
+    for n, n_steps, interval_s, blocks in CASES:
         nom = new_buffer([0.0] * k.NOM_SIZE, "d")
+        k.set_layout(nom, *blocks)
         q = quat_from_euler(0.01, -0.02, 0.7)
         for i in range(4):
             nom[k.NOM_Q + i] = q[i]
@@ -54,8 +59,11 @@ def replay(write, new_buffer=None):
         prm = new_buffer([0.0] * k.PRM_SIZE, "d")
         for i, v in ((k.PRM_GYRO_ARW, 1e-3), (k.PRM_ACC_VRW, 1e-2), (k.PRM_BG_SIGMA, 1e-4), (k.PRM_BG_TAU, 300.0),
                      (k.PRM_BA_SIGMA, 1e-3), (k.PRM_BA_TAU, 300.0), (k.PRM_SG_RW, 1e-6), (k.PRM_SA_RW, 1e-6),
-                     (k.PRM_COV_INTERVAL, interval_s)):
+                     (k.PRM_COV_INTERVAL, interval_s), (k.PRM_TIME_OFFSET_RW, 1e-4),
+                     (k.PRM_TIME_OFFSET_ACC_TAU, 0.1)):
             prm[i] = v
+        if k.time_offset_offset(n, k.layout_blocks(nom)) >= 0:
+            nom[k.NOM_TIME_OFFSET] = 0.02
         phi = new_buffer([0.0] * (n * n), "d")
         work = new_buffer([0.0] * k.work_size(n), "d")
         uwork = new_buffer([0.0] * ekf.update_work_size(n, 6), "d")

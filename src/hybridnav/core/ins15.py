@@ -1,4 +1,4 @@
-"""15-state (up to 25-state) error-state strapdown INS: mechanisation, error-state propagation, feedback.
+"""15-state (up to 26-state) error-state strapdown INS: mechanisation, error-state propagation, feedback.
 
 Conventions in :mod:`hybridnav`.  The filter is closed-loop (Groves 2013
 section 14.1.1): a *nominal* state is integrated by the strapdown
@@ -7,7 +7,8 @@ by the Kalman filter (:mod:`hybridnav.core.ekf`); after each update the error
 is injected into the nominal state (:func:`inject_error`) and reset to zero.
 
 Error state (offsets declared once below): the 15 base states, then the optional blocks in a fixed
-order, the scale factors (6), the NHC Gauss-Markov states (2), the mount misalignment (2)::
+order, the scale factors (6), the NHC Gauss-Markov states (2), the mount misalignment (2), the
+residual IMU time offset (1, always the last)::
 
     POS  0..2   curvilinear NED offset error [m] (true - estimated)
     VEL  3..5   NED velocity error [m/s]
@@ -22,12 +23,16 @@ order, the scale factors (6), the NHC Gauss-Markov states (2), the mount misalig
                 (LAYOUT_NHC_GM: offset nhc_gm_offset(n, blocks), 15 or 21)
     MO  2       the residual mount misalignment, pitch about vehicle y and yaw about vehicle z [rad]
                 (LAYOUT_MOUNT: offset mount_offset(n, blocks), after GM when both)
+    TO  1       the residual IMU time offset [s]
+                (LAYOUT_TIME_OFFSET: offset time_offset_offset(n, blocks), n - 1: after every other block)
 
-The layout: ``n`` tells the scale factors (the 2-state blocks together add 4 states, fewer than
-their 6: ``n >= 21``), not which 2-state block a 17- or 23-state filter has, so the nominal state
-names its 2-state blocks in a word, ``nom[NOM_LAYOUT]`` (``LAYOUT_*`` bits), which the host writes
-once (:func:`set_layout`) and every kernel reads (:func:`layout_blocks`); a propagation with an
-``n`` that does not match it is refused (``STATUS_BAD_SIZE``).
+The layout: ``n`` tells the scale factors (the small blocks, GM, MO and TO, together add 5 states,
+fewer than the scale factors' 6, so a filter without them has at most 20 states and one with them
+at least 21: ``n >= 21``), not which small blocks a filter has (17 states are GM or MO, 16 or 18
+may hold TO), so the nominal state names its small blocks in a word, ``nom[NOM_LAYOUT]``
+(``LAYOUT_*`` bits), which the host writes once (:func:`set_layout`) and every kernel reads
+(:func:`layout_blocks`); a propagation with an ``n`` that does not match it is refused
+(``STATUS_BAD_SIZE``).
 
 The NHC Gauss-Markov states: a car's NHC point does not move exactly along its x axis; its
 lateral and vertical vehicle-frame velocity (sideslip, suspension, a pitch misalignment times the
@@ -51,6 +56,25 @@ it is not a state.  Random constants (``Phi = 1``) with an optional random walk 
 (``Q = rw^2 T``); initial sigma ``PRM_MOUNT_SIGMA0``.  Automotive INS estimate the mount the same
 way (auto-alignment of the IMU to the vehicle from the NHC while driving).
 
+The residual IMU time offset ``tau`` [s]: what is still to be added to the IMU's times (after the
+scenario's ``[imu] time_offset_s``) to put them on the GNSS clock, so that a sample the filter
+holds at time ``t`` was taken at GNSS time ``t + tau``: the INS state at the filter's time ``t``
+is the true state at ``t + tau``, and the one at a fix's time ``t_g`` is the INS state at
+``t_g - tau``: position ``p - v_n tau``, velocity ``v_n - a_n tau`` to first order, with ``a_n``
+the navigation-frame acceleration (``nom[NOM_ACC_N:]``, written only with the state): the steps'
+``(v+ - v) / dt`` through a first-order low-pass of time constant ``PRM_TIME_OFFSET_ACC_TAU``
+(0: the last step's own).  Why a low-pass: ``a_n`` is the regressor of ``tau`` in the velocity
+rows, and a car's vibration (tenths of g per 100 Hz sample) in it biases the estimate towards the
+applied offset (errors in the variables); on the real drive the estimate kept 0.42 of a change of
+the applied offset with the step's own ``a_n``, 0.15 with 0.1 s (docs/results.md, "The IMU time
+offset as a state"); the low-pass's lag (``0.1 s`` times the jerk times ``tau``) is of second
+order.  The GNSS rows (:func:`hybridnav.core.measurements.gnss_position`, ``gnss_velocity``) and
+the solution rows (:func:`gnss_clock_offsets`) apply the nominal ``tau`` (``nom[NOM_TIME_OFFSET]``,
+which takes the feedback like the others) and the GNSS rows carry the Jacobian ``-v_n``, ``-a_n``.
+A random constant, optionally a random walk (``PRM_TIME_OFFSET_RW``); ``Phi = 1``, no coupling in
+``F``; its prior sigma ``PRM_TIME_OFFSET_SIGMA``.  The constraints (NHC, ZUPT, ZARU) are in the
+IMU's own time and do not see it.
+
 IMU sensor model per axis: ``meas = (1 + s) true + b + w``; the mechanisation
 uses ``true = (meas - b) / (1 + s)`` with the nominal ``b`` and ``s``.
 
@@ -61,7 +85,8 @@ writes into ``nom[NOM_ORIGIN:]`` and re-anchors in double precision
 velocity; the quaternion ``q_nb`` (w, x, y, z); biases and scale factors; and
 the previous corrected increments used by the two-sample coning and sculling
 corrections; the NHC point's lateral and vertical velocity (with the NHC Gauss-Markov states); the
-mount angles (with the mount states); the layout word.
+mount angles (with the mount states); the residual IMU time offset and the last step's
+navigation-frame acceleration (with the time-offset state); the layout word.
 
 Process noise parameters (``prm`` buffer, offsets ``PRM_*``), documented units:
 
@@ -81,7 +106,10 @@ Process noise parameters (``prm`` buffer, offsets ``PRM_*``), documented units:
 * ``PRM_NHC_GM_SIGMA`` (2), ``PRM_NHC_GM_TAU`` (2)  the NHC Gauss-Markov states' stationary sigma
   [m/s] and correlation time [s], lateral then vertical (read with ``LAYOUT_NHC_GM`` only);
 * ``PRM_MOUNT_SIGMA0`` (2), ``PRM_MOUNT_RW`` (2)  the mount states' initial sigma [rad] and random
-  walk [rad/sqrt(s)], pitch then yaw (read with ``LAYOUT_MOUNT`` only).
+  walk [rad/sqrt(s)], pitch then yaw (read with ``LAYOUT_MOUNT`` only);
+* ``PRM_TIME_OFFSET_SIGMA``, ``PRM_TIME_OFFSET_RW``, ``PRM_TIME_OFFSET_ACC_TAU``  the time-offset
+  state's prior sigma [s], random walk [s/sqrt(s)] (0: a constant) and the time constant of its
+  acceleration's low-pass [s] (read with ``LAYOUT_TIME_OFFSET`` only).
 
 The nominal bias is held between updates while its error decays as
 ``-db/tau``: the usual closed-loop treatment, right for the in-run part of the
@@ -147,24 +175,28 @@ N_NHC_GM = 2  # the NHC Gauss-Markov states (lateral, vertical), appended after 
 N_MOUNT = 2  # the residual mount misalignment (pitch about vehicle y, yaw about vehicle z), after the NHC's
 N_STATE_GM = N_STATE_BASE + N_NHC_GM  # 17
 N_STATE_SF_GM = N_STATE_SF + N_NHC_GM  # 23
-N_STATE_MAX = N_STATE_SF + N_NHC_GM + N_MOUNT  # 25
+N_TIME_OFFSET = 1  # the residual IMU time offset, after every other block (the last state)
+N_STATE_MAX = N_STATE_SF + N_NHC_GM + N_MOUNT + N_TIME_OFFSET  # 26
 
-# The 2-state blocks present (the bits of the layout word nom[NOM_LAYOUT]): the block order is fixed
-# (base, scale factors, NHC Gauss-Markov, mount), and n tells the scale factors (the 2-state blocks
-# together add 4 states, fewer than their 6), but not which 2-state block a 17- or 23-state filter has
+# The small blocks present (the bits of the layout word nom[NOM_LAYOUT]): the block order is fixed
+# (base, scale factors, NHC Gauss-Markov, mount, time offset), and n tells the scale factors (the
+# small blocks together add 5 states, fewer than their 6), but not which small blocks a filter has
 LAYOUT_NHC_GM = 1
 LAYOUT_MOUNT = 2
+LAYOUT_TIME_OFFSET = 4
 
 
 @jit
 def has_scale_factors(n):
-    """Whether an ``n``-state filter has the scale-factor states ``SG``, ``SA`` (21 states or more)."""
+    """Whether an ``n``-state filter has the scale-factor states ``SG``, ``SA`` (21 states or more: the
+    small blocks add at most ``N_NHC_GM + N_MOUNT + N_TIME_OFFSET`` = 5 states, so without the scale
+    factors ``n`` is at most 20)."""
     return n >= N_STATE_SF
 
 
 @jit
 def layout_blocks(nom):
-    """The 2-state blocks of the filter whose nominal state is ``nom`` (``LAYOUT_*`` bits of ``nom[NOM_LAYOUT]``)."""
+    """The small blocks of the filter whose nominal state is ``nom`` (``LAYOUT_*`` bits of ``nom[NOM_LAYOUT]``)."""
     return int(nom[NOM_LAYOUT])
 
 
@@ -176,6 +208,8 @@ def layout_state_count(n, blocks):
         m += N_NHC_GM
     if blocks & LAYOUT_MOUNT:
         m += N_MOUNT
+    if blocks & LAYOUT_TIME_OFFSET:
+        m += N_TIME_OFFSET
     return m
 
 
@@ -200,16 +234,32 @@ def mount_offset(n, blocks):
     return o
 
 
-def state_count(scale_factors, nhc_gm, mount=False):
-    """The number of error states with the optional scale-factor, NHC Gauss-Markov and mount states."""
+@jit
+def time_offset_offset(n, blocks):
+    """Offset of the residual IMU time-offset state of an ``n``-state filter with ``blocks`` (the last
+    state, ``n - 1``); -1 without it."""
+    if not blocks & LAYOUT_TIME_OFFSET:
+        return -1
+    o = N_STATE_SF if has_scale_factors(n) else N_STATE_BASE
+    if blocks & LAYOUT_NHC_GM:
+        o += N_NHC_GM
+    if blocks & LAYOUT_MOUNT:
+        o += N_MOUNT
+    return o
+
+
+def state_count(scale_factors, nhc_gm, mount=False, time_offset=False):
+    """The number of error states with the optional scale-factor, NHC Gauss-Markov, mount and time-offset
+    states."""
     return ((N_STATE_SF if scale_factors else N_STATE_BASE) + (N_NHC_GM if nhc_gm else 0)
-            + (N_MOUNT if mount else 0))
+            + (N_MOUNT if mount else 0) + (N_TIME_OFFSET if time_offset else 0))
 
 
-def set_layout(nom, nhc_gm, mount):
+def set_layout(nom, nhc_gm, mount, time_offset=False):
     """Write the layout word of a nominal state (host side, once, before :func:`hybridnav.core.ins15_filter.
     filter_initialise`, which keeps it)."""
-    nom[NOM_LAYOUT] = float((LAYOUT_NHC_GM if nhc_gm else 0) + (LAYOUT_MOUNT if mount else 0))
+    nom[NOM_LAYOUT] = float((LAYOUT_NHC_GM if nhc_gm else 0) + (LAYOUT_MOUNT if mount else 0)
+                            + (LAYOUT_TIME_OFFSET if time_offset else 0))
 
 # ---------------------------------------------------------------------------
 # Nominal-state layout
@@ -231,8 +281,10 @@ NOM_COV_T = 39  # time the covariance has not been propagated over yet [s] (prop
 NOM_CF_ACC = 40  # CF_SIZE: the F dt coefficients (and the misalignment's Q dt) summed over that time
 NOM_NHC_GM = 91  # 2: the NHC point's lateral and vertical vehicle-frame velocity [m/s] (LAYOUT_NHC_GM)
 NOM_MOUNT = 93  # 2: the mount correction's pitch (about vehicle y) and yaw (about vehicle z) [rad] (LAYOUT_MOUNT)
-NOM_LAYOUT = 95  # the LAYOUT_* bits of the 2-state blocks (set_layout; 0: none)
-NOM_SIZE = 96
+NOM_LAYOUT = 95  # the LAYOUT_* bits of the small blocks (set_layout; 0: none)
+NOM_TIME_OFFSET = 96  # the residual IMU time offset [s] (LAYOUT_TIME_OFFSET)
+NOM_ACC_N = 97  # 3: the navigation-frame acceleration (v+ - v) / dt, low-passed [m/s^2] (LAYOUT_TIME_OFFSET)
+NOM_SIZE = 100
 
 # ---------------------------------------------------------------------------
 # Process-noise parameters
@@ -252,7 +304,10 @@ PRM_NHC_GM_SIGMA = 11  # 2: stationary sigma of the NHC Gauss-Markov states, lat
 PRM_NHC_GM_TAU = 13  # 2: their correlation times [s]
 PRM_MOUNT_SIGMA0 = 15  # 2: the mount states' initial sigma, pitch, yaw [rad] (read with LAYOUT_MOUNT only)
 PRM_MOUNT_RW = 17  # 2: their random walk [rad/sqrt(s)] (0: constants)
-PRM_SIZE = 19
+PRM_TIME_OFFSET_SIGMA = 19  # the time-offset state's prior sigma [s] (read with LAYOUT_TIME_OFFSET only)
+PRM_TIME_OFFSET_RW = 20  # its random walk [s/sqrt(s)] (0: a constant)
+PRM_TIME_OFFSET_ACC_TAU = 21  # the time constant of the low-pass of the acceleration it carries [s] (0: none)
+PRM_SIZE = 22
 
 # Status codes: the one table of hybridnav.core.status
 
@@ -408,7 +463,7 @@ CF_PHI_GM = CF_SIZE  # 2: exp(-T / tau) of the NHC Gauss-Markov states over the 
 
 
 @jit
-def _phi_apply(cf, c0, n, gm, mo, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
+def _phi_apply(cf, c0, n, gm, mo, to, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
     """``y = Phi x`` for ``n`` vectors, with ``Phi = I + F dt`` written out block by block.
 
     The error-state ``F`` (:func:`propagate_increments`, Groves 2013 eqs. 14.63-14.64 in the
@@ -420,8 +475,9 @@ def _phi_apply(cf, c0, n, gm, mo, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, up
     to ``dst[d0 + v*d_vec + k*d_el]``; each vector is read entirely before it is written, so
     ``dst`` may be ``src`` (in place).  With ``upper`` 1 only the blocks of components
     ``k >= 3 * (v // 3)`` are written (the upper triangle and the diagonal block, for a
-    symmetric result whose lower triangle the caller copies).  ``gm`` and ``mo`` are the offsets of the
-    NHC Gauss-Markov and mount states (-1: none; :func:`nhc_gm_offset`, :func:`mount_offset`).
+    symmetric result whose lower triangle the caller copies).  ``gm``, ``mo`` and ``to`` are the offsets of
+    the NHC Gauss-Markov, mount and time-offset states (-1: none; :func:`nhc_gm_offset`,
+    :func:`mount_offset`, :func:`time_offset_offset`).
     """
     kn = cf[c0 + CF_KN]
     ke = cf[c0 + CF_KE]
@@ -459,6 +515,8 @@ def _phi_apply(cf, c0, n, gm, mo, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, up
     if gm >= 0:
         pml = cf[c0 + CF_PHI_GM]
         pmv = cf[c0 + CF_PHI_GM + 1]
+    # the residual IMU time offset: Phi = 1, no coupling
+    xto = 0.0
     # scale-factor coefficients and components: zero (and unused) with 15 states
     a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
     g00 = g01 = g02 = g10 = g11 = g12 = g20 = g21 = g22 = 0.0
@@ -512,6 +570,8 @@ def _phi_apply(cf, c0, n, gm, mo, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, up
         if mo >= 0:
             xmp = src[s + mo * s_el]
             xmy = src[s + (mo + 1) * s_el]
+        if to >= 0:
+            xto = src[s + to * s_el]
         d = d0 + v * d_vec
         first = 0
         if upper == 1:
@@ -570,6 +630,9 @@ def _phi_apply(cf, c0, n, gm, mo, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, up
             # the mount misalignment: constants or a random walk (Phi = I)
             dst[d + mo * d_el] = xmp
             dst[d + (mo + 1) * d_el] = xmy
+        if to >= 0:
+            # the residual IMU time offset: a constant (or random walk)
+            dst[d + to * d_el] = xto
 
 
 @jit
@@ -630,7 +693,7 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     ----------
     nom : buffer (NOM_SIZE), nominal state, updated in place.
     P : buffer (n*n), error covariance, updated in place.
-    n : int, the state count of the scale factors and of the blocks of ``nom[NOM_LAYOUT]`` (15 to 25).
+    n : int, the state count of the scale factors and of the blocks of ``nom[NOM_LAYOUT]`` (15 to 26).
     dtheta_x, dtheta_y, dtheta_z : float, measured angle increment over ``dt_s`` [rad].
     dv_x, dv_y, dv_z : float, measured velocity increment (integrated specific force) [m/s].
     dt_s : float, > 0.
@@ -863,6 +926,13 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
         # the NHC Gauss-Markov states' nominal (their expected value) decays towards zero
         nom[NOM_NHC_GM] *= math.exp(-dt_s / prm[PRM_NHC_GM_TAU])
         nom[NOM_NHC_GM + 1] *= math.exp(-dt_s / prm[PRM_NHC_GM_TAU + 1])
+    if time_offset_offset(n, blocks) >= 0:
+        # the acceleration the GNSS rows and the solution carry over the time offset: the steps'
+        # (v+ - v) / dt through a first-order low-pass of PRM_TIME_OFFSET_ACC_TAU (module docstring)
+        w = dt_s / (prm[PRM_TIME_OFFSET_ACC_TAU] + dt_s)
+        nom[NOM_ACC_N] += w * ((vn1 - vn) / dt_s - nom[NOM_ACC_N])
+        nom[NOM_ACC_N + 1] += w * ((ve1 - ve) / dt_s - nom[NOM_ACC_N + 1])
+        nom[NOM_ACC_N + 2] += w * ((vd1 - vd) / dt_s - nom[NOM_ACC_N + 2])
     return STATUS_OK
 
 
@@ -883,13 +953,14 @@ def _bias_q(p_var, sigma, tau_s, dt_s):
 def _covariance_step(P, n, blocks, prm, dt_s, phi_acc, accumulate_phi, work):
     """``P = Phi P Phi^T + Q dt`` with ``Phi = I + F dt`` from the coefficients in ``work`` (committed
     only when finite; ``phi_acc`` left-multiplied by ``Phi`` with ``accumulate_phi`` 1), ``blocks`` the
-    2-state blocks (:func:`layout_blocks`).  Returns a status."""
+    small blocks (:func:`layout_blocks`).  Returns a status."""
     nn = n * n
     w_f = 0
     w_a = nn
     w_b = 2 * nn
     gm = nhc_gm_offset(n, blocks)
     mo = mount_offset(n, blocks)
+    to = time_offset_offset(n, blocks)
     if gm >= 0:
         # the NHC Gauss-Markov states' exact transition over the gathered time
         work[w_f + CF_PHI_GM] = math.exp(-dt_s / prm[PRM_NHC_GM_TAU])
@@ -897,8 +968,8 @@ def _covariance_step(P, n, blocks, prm, dt_s, phi_acc, accumulate_phi, work):
     # W = P Phi^T (row j of W = Phi applied to row j of P), then B = Phi W (row i of B = Phi
     # applied to column i of W; B is symmetric): only the blocks on or right of the diagonal
     # block of row i; the commit mirrors the upper triangle
-    _phi_apply(work, w_f, n, gm, mo, P, 0, n, 1, work, w_a, n, 1, 0)
-    _phi_apply(work, w_f, n, gm, mo, work, w_a, 1, n, work, w_b, n, 1, 1)
+    _phi_apply(work, w_f, n, gm, mo, to, P, 0, n, 1, work, w_a, n, 1, 0)
+    _phi_apply(work, w_f, n, gm, mo, to, work, w_a, 1, n, work, w_b, n, 1, 1)
     # + Q dt
     tau_g = prm[PRM_BG_TAU]
     tau_a = prm[PRM_BA_TAU]
@@ -922,6 +993,9 @@ def _covariance_step(P, n, blocks, prm, dt_s, phi_acc, accumulate_phi, work):
         # the mount misalignment's random walk: Q = rw^2 T
         for i in range(N_MOUNT):
             work[w_b + (mo + i) * n + mo + i] += prm[PRM_MOUNT_RW + i] * prm[PRM_MOUNT_RW + i] * dt_s
+    if to >= 0:
+        # the time offset's random walk: Q = rw^2 T
+        work[w_b + to * n + to] += prm[PRM_TIME_OFFSET_RW] * prm[PRM_TIME_OFFSET_RW] * dt_s
     # the gyro misalignment's Q dt summed over the gathered steps (misalignment_noise_b), a full 3x3 block
     if prm[PRM_GYRO_MISALIGN] > 0.0:
         _add_upper_block(work, w_b, n, ATT, work, w_f + CF_QG)
@@ -938,7 +1012,7 @@ def _covariance_step(P, n, blocks, prm, dt_s, phi_acc, accumulate_phi, work):
             P[j * n + i] = p_ij
     if accumulate_phi == 1:
         # Phi_acc <- Phi Phi_acc: Phi applied to each column of Phi_acc, in place
-        _phi_apply(work, w_f, n, gm, mo, phi_acc, 0, 1, n, phi_acc, 0, 1, n, 0)
+        _phi_apply(work, w_f, n, gm, mo, to, phi_acc, 0, 1, n, phi_acc, 0, 1, n, 0)
     return STATUS_OK
 
 
@@ -1024,7 +1098,8 @@ def inject_error(nom, dx, n):
     ``C_nb <- (I - [psi x]) C_nb`` to first order, the package convention),
     ``b += db``, ``s += ds``, the NHC Gauss-Markov states ``x += dx``, the mount angles ``mu += dmu``
     (additive: the error is defined by ``C_true = (I + [dmu x]) C(mu)``, which an added ``dmu`` matches to
-    first order up to a relative ``|mu|``, 3.5 % at 2 deg).  ``dx`` is not modified (the caller zeroes it).
+    first order up to a relative ``|mu|``, 3.5 % at 2 deg), the time offset ``tau += dtau``.  ``dx`` is not
+    modified (the caller zeroes it).
     """
     for i in range(3):
         nom[NOM_POS + i] += dx[POS + i]
@@ -1044,6 +1119,9 @@ def inject_error(nom, dx, n):
     if mo >= 0:
         nom[NOM_MOUNT] += dx[mo]
         nom[NOM_MOUNT + 1] += dx[mo + 1]
+    to = time_offset_offset(n, blocks)
+    if to >= 0:
+        nom[NOM_TIME_OFFSET] += dx[to]
     dq = quat_from_rotation_vector(-dx[ATT], -dx[ATT + 1], -dx[ATT + 2])
     q = quat_normalize(quat_multiply(dq, (nom[NOM_Q], nom[NOM_Q + 1], nom[NOM_Q + 2], nom[NOM_Q + 3])))
     # constant indices: numba indexes a tuple mixing float32 and float64 only by constants
@@ -1106,3 +1184,31 @@ def corrected_accel(nom, n, acc_x_mps2, acc_y_mps2, acc_z_mps2):
         (acc_y_mps2 - nom[NOM_BA + 1]) / (1.0 + sy),
         (acc_z_mps2 - nom[NOM_BA + 2]) / (1.0 + sz),
     )
+
+
+@jit
+def gnss_clock_offsets(nom, n):
+    """What carries the nominal position and velocity to the GNSS clock over the residual IMU time
+    offset ``tau`` (module docstring): ``(-v_n tau, -a_n tau)`` as ``(dp_n, dp_e, dp_d, dv_n, dv_e,
+    dv_d)`` [m, m/s]; zeros without the time-offset state.  The one place the GNSS rows and the
+    solution rows take the shift from."""
+    if time_offset_offset(n, layout_blocks(nom)) < 0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    tau = nom[NOM_TIME_OFFSET]
+    return (-nom[NOM_VEL] * tau, -nom[NOM_VEL + 1] * tau, -nom[NOM_VEL + 2] * tau,
+            -nom[NOM_ACC_N] * tau, -nom[NOM_ACC_N + 1] * tau, -nom[NOM_ACC_N + 2] * tau)
+
+
+@jit
+def gnss_clock_variance(nom, P, n, i):
+    """Variance of component ``i`` (0..5: position north, east, down, then velocity) of the solution at
+    the GNSS clock (:func:`gnss_clock_offsets`): ``P_ii - 2 r P_i,tau + r^2 P_tau,tau`` with ``r`` the
+    velocity (position rows) or acceleration (velocity rows), to first order (the ``tau dv`` term of
+    the position is dropped: ``tau^2 P_vv``); ``P_ii`` without the time-offset state."""
+    s = POS + i if i < 3 else VEL + i - 3
+    v = P[s * n + s]
+    to = time_offset_offset(n, layout_blocks(nom))
+    if to >= 0:
+        r = nom[NOM_VEL + i] if i < 3 else nom[NOM_ACC_N + i - 3]
+        v += -2.0 * r * P[s * n + to] + r * r * P[to * n + to]
+    return v

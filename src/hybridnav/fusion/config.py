@@ -100,7 +100,8 @@ class Ins15Config:
     fix (used by the AHRS aiding only); ``gate_chi2_prob`` None: no gate; ``ahrs_steady_s`` 0:
     the AHRS aiding on every AHRS grid sample (no steady-driving gate); ``nhc_correlation_s`` None:
     no NHC Gauss-Markov states (else they are 2 more states, :mod:`hybridnav.core.ins15`);
-    ``mount_misalignment_sigma_rad`` None: no mount misalignment states (else 2 more, pitch and yaw).
+    ``mount_misalignment_sigma_rad`` None: no mount misalignment states (else 2 more, pitch and yaw);
+    ``time_offset_sigma_s`` None: no residual IMU time-offset state (else one more, the last).
     """
 
     noise: object
@@ -165,6 +166,9 @@ class Ins15Config:
     init_sigma_vel_mps: float
     init_sigma_tilt_deg: float
     init_sigma_yaw_deg: float
+    time_offset_sigma_s: object = None  # prior sigma [s] of the residual IMU time-offset state; None: no such state
+    time_offset_rw_s_rths: float = 0.0  # its random walk [s/sqrt(s)]
+    time_offset_accel_tau_s: float = 0.1  # low-pass time constant of the acceleration it carries [s]
 
     kind = "ins15"
     model = "ins15"
