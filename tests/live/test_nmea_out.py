@@ -157,7 +157,9 @@ def test_pty_transport_through_pyserial():
             while received.count(b"$GPVTG") < 20 and time.monotonic() < end:
                 if select.select([master], [], [], 0.5)[0]:
                     received += os.read(master, 65536)
-            stats = sink.stats()["outputs"][0]
+        # after close (the sender thread joined): the count of an epoch comes after its bytes are written,
+        # so a count read as soon as the bytes arrive can lag by one
+        stats = sink.stats()["outputs"][0]
     finally:
         os.close(master)
         os.close(slave)
