@@ -180,6 +180,8 @@ def test_the_time_offset_state_finds_the_same_offset_whatever_the_run_applies(tm
     assert st["time_offset_estimate_s"] == pytest.approx(-0.125 + st["time_offset_residual_s"], abs=1e-12)
     # measured 2026-12-24: -0.171 s, sigma 0.0032 s (the data README's rate correlation: 0.075-0.125 s)
     assert -0.19 < st["time_offset_estimate_s"] < -0.15 and st["time_offset_sigma_s"] < 0.005
+    assert any(note.startswith("imu-ins15: IMU time offset estimated: %+.4f s" % st["time_offset_estimate_s"])
+               for note in res.notes)
     wide = _run("car-drive-15s.toml", tmp_path / "b", overrides=["imu.time_offset_s=0.0",
                                                                  "imu.filter.ins15.time_offset_sigma_s=0.2"])
     st0 = wide.stats["ins15"]["imu"]

@@ -704,6 +704,11 @@ def _run_into(scenario, out_dir, progress, scenario_text, overrides, smooth, sin
                     "%s-ins15: mount misalignment estimated (the IMU's further rotation in the vehicle's axes "
                     "beyond the given mount): pitch %+.3f +- %.3f deg, yaw %+.3f +- %.3f deg" % (
                         name, mount["pitch_deg"], mount["pitch_sigma_deg"], mount["yaw_deg"], mount["yaw_sigma_deg"]))
+            if "time_offset_estimate_s" in st:
+                result.notes.append(
+                    "%s-ins15: IMU time offset estimated: %+.4f s (applied %+.4f s, residual %+.4f +- %.4f s)" % (
+                        name, st["time_offset_estimate_s"], st["time_offset_applied_s"],
+                        st["time_offset_residual_s"], st["time_offset_sigma_s"]))
     for source in sources:
         key, entry = source.stats()
         if key is not None:
