@@ -1153,37 +1153,29 @@ def attitude_error(q_true, q_est):
 
 
 @jit
-def corrected_gyro(nom, n, gyro_x_radps, gyro_y_radps, gyro_z_radps):
-    """Gyro rate corrected with the nominal bias and scale factor: ``(meas - b) / (1 + s)`` [rad/s]."""
+def _corrected(nom, n, bias, scale, x, y, z):
+    """A sample corrected with the nominal bias at ``nom[bias:]`` and scale factor at ``nom[scale:]``
+    (the scale factor only with the scale-factor states): ``(meas - b) / (1 + s)``."""
     sx = 0.0
     sy = 0.0
     sz = 0.0
     if has_scale_factors(n):
-        sx = nom[NOM_SG]
-        sy = nom[NOM_SG + 1]
-        sz = nom[NOM_SG + 2]
-    return (
-        (gyro_x_radps - nom[NOM_BG]) / (1.0 + sx),
-        (gyro_y_radps - nom[NOM_BG + 1]) / (1.0 + sy),
-        (gyro_z_radps - nom[NOM_BG + 2]) / (1.0 + sz),
-    )
+        sx = nom[scale]
+        sy = nom[scale + 1]
+        sz = nom[scale + 2]
+    return (x - nom[bias]) / (1.0 + sx), (y - nom[bias + 1]) / (1.0 + sy), (z - nom[bias + 2]) / (1.0 + sz)
+
+
+@jit
+def corrected_gyro(nom, n, gyro_x_radps, gyro_y_radps, gyro_z_radps):
+    """Gyro rate corrected with the nominal bias and scale factor: ``(meas - b) / (1 + s)`` [rad/s]."""
+    return _corrected(nom, n, NOM_BG, NOM_SG, gyro_x_radps, gyro_y_radps, gyro_z_radps)
 
 
 @jit
 def corrected_accel(nom, n, acc_x_mps2, acc_y_mps2, acc_z_mps2):
     """Specific force corrected with the nominal bias and scale factor: ``(meas - b) / (1 + s)`` [m/s^2]."""
-    sx = 0.0
-    sy = 0.0
-    sz = 0.0
-    if has_scale_factors(n):
-        sx = nom[NOM_SA]
-        sy = nom[NOM_SA + 1]
-        sz = nom[NOM_SA + 2]
-    return (
-        (acc_x_mps2 - nom[NOM_BA]) / (1.0 + sx),
-        (acc_y_mps2 - nom[NOM_BA + 1]) / (1.0 + sy),
-        (acc_z_mps2 - nom[NOM_BA + 2]) / (1.0 + sz),
-    )
+    return _corrected(nom, n, NOM_BA, NOM_SA, acc_x_mps2, acc_y_mps2, acc_z_mps2)
 
 
 @jit
