@@ -20,18 +20,15 @@ import pydantic
 import pytest
 
 from hybridnav.core import ins15 as k
-from hybridnav.core.constants import STANDARD_GRAVITY_MPS2, deg_to_rad, rad_to_deg
-from hybridnav.core.frames import geodetic_from_curvilinear_offset
 from hybridnav.core.rotation import dcm_from_euler, quat_from_dcm
-from hybridnav.fusion.ins import ImuNoise, Ins15Filter, InsConfigError, filter_settings, n_state
-from hybridnav.fusion.measurements import GnssPosition, GnssVelocity, NonHolonomic
+from hybridnav.fusion.ins import InsConfigError, filter_settings, n_state
+from hybridnav.fusion.measurements import NonHolonomic
 from hybridnav.scenario import Ins15Settings, ins15_config
-from hybridnav.sensors.records import ImuSample
 from hybridnav.sim.trajectory import build_trajectory
 
-RATE_HZ = 100.0
-START = {"lat_deg": 45.2, "lon_deg": 7.6, "alt_hae_m": 250.0, "heading_deg": 30.0}
-WAIT_S = 20.0
+from sim_drive_helpers import (RATE_HZ, START, WAIT_S, gnss_update, imu_sample, make_filter, noisy_imu,
+                               start_at_rest)
+
 SPEED_MPS = 10.0
 SEGMENTS = [{"kind": "wait", "duration_s": WAIT_S}, {"kind": "accelerate", "speed_mps": SPEED_MPS, "accel_mps2": 1.0}]
 for _i in range(4):
@@ -40,8 +37,6 @@ for _i in range(4):
                  {"kind": "climb", "height_m": 4.0 * (1 if _i % 2 else -1), "length_m": 150.0}]
 TRAJ = build_trajectory(START, SEGMENTS, rate_hz=RATE_HZ)
 OUTAGE = (TRAJ.t_s[-1] - 60.0, TRAJ.t_s[-1] - 5.0)
-GYRO_ARW = deg_to_rad(0.01)
-ACC_VRW = 2e-4 * STANDARD_GRAVITY_MPS2
 SIG_POS = 0.5
 SIG_VEL = 0.05
 #: the violation: the body's slip (yaw) and pitch against the direction of travel (Gauss-Markov) [rad], [s]
@@ -107,28 +102,11 @@ class Drive:
             omega[i] = r.T @ TRAJ.omega_ib_b[i] + (-sa * d_beta[i], d_alpha[i], ca * d_beta[i])
             f_b[i] = r.T @ TRAJ.f_b[i]
             self.v_b[i] = c_nb.T @ TRAJ.vel_n[i]
-        self.gyro = omega + rng.normal(0.0, deg_to_rad(0.05), 3) + rng.normal(0.0, GYRO_ARW * math.sqrt(RATE_HZ),
-                                                                              (n, 3))
-        self.acc = f_b + rng.normal(0.0, 0.01, 3) + rng.normal(0.0, ACC_VRW * math.sqrt(RATE_HZ), (n, 3))
-
-
-def _noise():
-    return ImuNoise(gyro_arw_radps_rthz=GYRO_ARW, accel_vrw_mps2_rthz=ACC_VRW,
-                    gyro_bias_instability_radps=deg_to_rad(5.0) / 3600.0, gyro_bias_tau_s=1000.0,
-                    accel_bias_instability_mps2=2e-4, accel_bias_tau_s=1000.0,
-                    gyro_bias_sigma0_radps=deg_to_rad(0.1), accel_bias_sigma0_mps2=0.02,
-                    gyro_scale_sigma0=0.01, accel_scale_sigma0=0.01, gyro_scale_rw_rths=0.0, accel_scale_rw_rths=0.0)
-
-
-def make_filter(**keys):
-    cfg = ins15_config(Ins15Settings(**keys))
-    return Ins15Filter(dataclasses.replace(cfg, noise=_noise()), "ins15", smoother_capacity=4096)
+        self.gyro, self.acc = noisy_imu(rng, omega, f_b)
 
 
 def _sample(d, s):
-    g, a = d.gyro[s], d.acc[s]
-    return ImuSample(t_s=float(TRAJ.t_s[s]), gyro_x_radps=float(g[0]), gyro_y_radps=float(g[1]),
-                     gyro_z_radps=float(g[2]), acc_x_mps2=float(a[0]), acc_y_mps2=float(a[1]), acc_z_mps2=float(a[2]))
+    return imu_sample(TRAJ.t_s[s], d.gyro[s], d.acc[s])
 
 
 def drive(f, d, nhc_sigma_mps, nhc=True):
@@ -136,10 +114,7 @@ def drive(f, d, nhc_sigma_mps, nhc=True):
     moving; returns per 0.1 s in the outage the NED position error and its
     covariance, and the time of each record."""
     rng = np.random.default_rng(99)
-    f.initialise(0.0, START["lat_deg"], START["lon_deg"], START["alt_hae_m"], sigma_pos_m=1.0, sigma_vel_mps=0.1)
-    ns = int(WAIT_S * RATE_HZ * 0.8)
-    f.align_static(d.acc[1:ns].mean(axis=0), d.gyro[1:ns].mean(axis=0), n_samples=ns, rate_hz=RATE_HZ)
-    f.set_heading(deg_to_rad(START["heading_deg"]), deg_to_rad(0.5))
+    start_at_rest(f, d.gyro, d.acc, 0.5)
     err, cov, t_rec = [], [], []
     for i in range(1, len(TRAJ.t_s)):
         assert f.predict(_sample(d, i))
@@ -150,11 +125,7 @@ def drive(f, d, nhc_sigma_mps, nhc=True):
         if nhc and TRAJ.speed_mps[i] > 1.0:
             f.update(NonHolonomic(sigma_mps=nhc_sigma_mps))
         if i % 100 == 0 and not out and t > WAIT_S * 0.8:
-            dn, de, dd = rng.normal(0.0, SIG_POS, 3)
-            lat, lon, h = geodetic_from_curvilinear_offset(dn, de, dd, TRAJ.lat_rad[i], TRAJ.lon_rad[i],
-                                                           TRAJ.alt_hae_m[i])
-            f.update(GnssPosition(rad_to_deg(lat), rad_to_deg(lon), h, (SIG_POS,) * 3))
-            f.update(GnssVelocity(TRAJ.vel_n[i] + rng.normal(0.0, SIG_VEL, 3), (SIG_VEL,) * 3))
+            gnss_update(f, rng, TRAJ, i, SIG_POS, SIG_VEL)
         if out:
             e = f.error_vs_truth(TRAJ.lat_rad[i], TRAJ.lon_rad[i], TRAJ.alt_hae_m[i], TRAJ.vel_n[i], d.q_true[i])
             err.append(e[:3])

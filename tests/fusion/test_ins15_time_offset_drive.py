@@ -18,20 +18,19 @@ import pydantic
 import pytest
 
 from hybridnav.core import ins15 as k
-from hybridnav.core.constants import STANDARD_GRAVITY_MPS2, deg_to_rad, rad_to_deg
-from hybridnav.core.frames import curvilinear_offset_from_geodetic, geodetic_from_curvilinear_offset
-from hybridnav.fusion.ins import ImuNoise, Ins15Filter, InsConfigError, filter_settings, n_state
-from hybridnav.fusion.measurements import GnssPosition, GnssVelocity, NonHolonomic
+from hybridnav.core.constants import deg_to_rad
+from hybridnav.core.frames import curvilinear_offset_from_geodetic
+from hybridnav.fusion.ins import InsConfigError, filter_settings, n_state
+from hybridnav.fusion.measurements import NonHolonomic
 from hybridnav.scenario import Ins15Settings, ins15_config
-from hybridnav.sensors.records import ImuSample
 from hybridnav.sim.trajectory import build_trajectory
 
-RATE_HZ = 100.0
+from sim_drive_helpers import (RATE_HZ, START, WAIT_S, gnss_update, imu_sample, make_filter, noisy_imu,
+                               start_at_rest)
+
 TAU_TRUE_S = 0.05
 SHIFT = int(round(TAU_TRUE_S * RATE_HZ))  # the samples the stamps are early by
 PRIOR_SIGMA_S = 0.1
-START = {"lat_deg": 45.2, "lon_deg": 7.6, "alt_hae_m": 250.0, "heading_deg": 30.0}
-WAIT_S = 20.0
 SPEED_MPS = 12.0
 SEGMENTS = [{"kind": "wait", "duration_s": WAIT_S}, {"kind": "accelerate", "speed_mps": SPEED_MPS, "accel_mps2": 1.5}]
 for _i in range(6):
@@ -39,23 +38,8 @@ for _i in range(6):
                  {"kind": "turn", "angle_deg": 90.0 * (1 if _i % 2 else -1), "radius_m": 40.0},
                  {"kind": "accelerate", "speed_mps": 6.0 if _i % 2 else SPEED_MPS, "accel_mps2": 1.5}]
 TRAJ = build_trajectory(START, SEGMENTS, rate_hz=RATE_HZ)
-GYRO_ARW = deg_to_rad(0.01)
-ACC_VRW = 2e-4 * STANDARD_GRAVITY_MPS2
 SIG_POS = 0.3
 SIG_VEL = 0.05
-
-
-def _noise():
-    return ImuNoise(gyro_arw_radps_rthz=GYRO_ARW, accel_vrw_mps2_rthz=ACC_VRW,
-                    gyro_bias_instability_radps=deg_to_rad(5.0) / 3600.0, gyro_bias_tau_s=1000.0,
-                    accel_bias_instability_mps2=2e-4, accel_bias_tau_s=1000.0,
-                    gyro_bias_sigma0_radps=deg_to_rad(0.1), accel_bias_sigma0_mps2=0.02,
-                    gyro_scale_sigma0=0.01, accel_scale_sigma0=0.01, gyro_scale_rw_rths=0.0, accel_scale_rw_rths=0.0)
-
-
-def make_filter(**keys):
-    cfg = ins15_config(Ins15Settings(**keys))
-    return Ins15Filter(dataclasses.replace(cfg, noise=_noise()), "ins15")
 
 
 class Imu:
@@ -63,17 +47,12 @@ class Imu:
 
     def __init__(self, seed):
         rng = np.random.default_rng(seed)
-        n = len(TRAJ.t_s)
-        self.gyro = TRAJ.omega_ib_b + rng.normal(0.0, deg_to_rad(0.05), 3) + rng.normal(
-            0.0, GYRO_ARW * math.sqrt(RATE_HZ), (n, 3))
-        self.acc = TRAJ.f_b + rng.normal(0.0, 0.01, 3) + rng.normal(0.0, ACC_VRW * math.sqrt(RATE_HZ), (n, 3))
+        self.gyro, self.acc = noisy_imu(rng, TRAJ.omega_ib_b, TRAJ.f_b)
 
 
 def _sample(imu, i):
     """Sample ``i`` (taken at ``TRAJ.t_s[i]`` on the GNSS clock) stamped ``TAU_TRUE_S`` early."""
-    g, a = imu.gyro[i], imu.acc[i]
-    return ImuSample(t_s=float(TRAJ.t_s[i] - TAU_TRUE_S), gyro_x_radps=float(g[0]), gyro_y_radps=float(g[1]),
-                     gyro_z_radps=float(g[2]), acc_x_mps2=float(a[0]), acc_y_mps2=float(a[1]), acc_z_mps2=float(a[2]))
+    return imu_sample(TRAJ.t_s[i] - TAU_TRUE_S, imu.gyro[i], imu.acc[i])
 
 
 def drive(f, imu, gnss=True):
@@ -81,11 +60,7 @@ def drive(f, imu, gnss=True):
     ``t_g``) the fix of ``t_g``; the NHC at 10 Hz while moving.  Returns the horizontal error of the
     solution against the truth at its own time, every 0.1 s once moving with GNSS."""
     rng = np.random.default_rng(99)
-    f.initialise(float(TRAJ.t_s[0] - TAU_TRUE_S), START["lat_deg"], START["lon_deg"], START["alt_hae_m"],
-                 sigma_pos_m=1.0, sigma_vel_mps=0.1)
-    ns = int(WAIT_S * RATE_HZ * 0.8)
-    f.align_static(imu.acc[1:ns].mean(axis=0), imu.gyro[1:ns].mean(axis=0), n_samples=ns, rate_hz=RATE_HZ)
-    f.set_heading(deg_to_rad(START["heading_deg"]), deg_to_rad(0.5))
+    start_at_rest(f, imu.gyro, imu.acc, 0.5, t0_s=float(TRAJ.t_s[0] - TAU_TRUE_S))
     err = []
     for i in range(1, len(TRAJ.t_s)):
         assert f.predict(_sample(imu, i))
@@ -95,11 +70,7 @@ def drive(f, imu, gnss=True):
         if TRAJ.speed_mps[i] > 1.0:
             f.update(NonHolonomic(sigma_mps=0.05))
         if gnss and j % 100 == 0 and TRAJ.t_s[j] > WAIT_S * 0.8:
-            dn, de, dd = rng.normal(0.0, SIG_POS, 3)
-            lat, lon, h = geodetic_from_curvilinear_offset(dn, de, dd, TRAJ.lat_rad[j], TRAJ.lon_rad[j],
-                                                           TRAJ.alt_hae_m[j])
-            f.update(GnssPosition(rad_to_deg(lat), rad_to_deg(lon), h, (SIG_POS,) * 3))
-            f.update(GnssVelocity(TRAJ.vel_n[j] + rng.normal(0.0, SIG_VEL, 3), (SIG_VEL,) * 3))
+            gnss_update(f, rng, TRAJ, j, SIG_POS, SIG_VEL)
         if TRAJ.t_s[j] > WAIT_S + 10.0:
             sol = f.solution()
             n_m, e_m, _d = curvilinear_offset_from_geodetic(deg_to_rad(sol.lat_deg), deg_to_rad(sol.lon_deg),
@@ -153,7 +124,7 @@ def test_off_by_default_and_the_others_bit_identical_when_nothing_measures_the_s
 def test_the_rts_smoother_runs_over_the_state():
     imu = Imu(5)
     cfg = ins15_config(Ins15Settings(time_offset_sigma_s=PRIOR_SIGMA_S, smooth=True))
-    f = Ins15Filter(dataclasses.replace(cfg, noise=_noise()), "ins15", smoother_capacity=4096)
+    f = make_filter(cfg)
     drive(f, imu)
     out = f.smooth()
     assert out["smoothed_dx"].shape[1] == 16
