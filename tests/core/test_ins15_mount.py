@@ -16,6 +16,8 @@ from hybridnav.core import measurements as meas
 from hybridnav.core.rotation import dcm_from_euler, dcm_from_quat, quat_from_euler
 from hybridnav.sim.trajectory import build_trajectory
 
+from kernel_helpers import propagate_run
+
 START = {"lat_deg": 45.0, "lon_deg": 10.0, "alt_hae_m": 100.0, "heading_deg": 30.0}
 ROUTE = [{"kind": "accelerate", "speed_mps": 12.0, "accel_mps2": 1.5},
          {"kind": "turn", "angle_deg": 90.0, "radius_m": 30.0},
@@ -79,20 +81,6 @@ def _nominal(tr, gm, mount):
     return nom
 
 
-def _run(n, p0, nom0, interval_s, tr, prm):
-    nom = nom0.copy()
-    P = p0.ravel().copy()
-    prm = prm.copy()
-    prm[k.PRM_COV_INTERVAL] = interval_s
-    work = np.zeros(k.work_size(n))
-    phi = np.eye(n).ravel()
-    dt = np.concatenate([[0.0], np.diff(tr.t_s)])
-    st, kk = k.propagate_rates_batch(nom, P, n, tr.omega_ib_b, tr.f_b, dt, 1, len(tr.t_s), prm, phi, 1, work)
-    assert st == k.STATUS_OK and kk == len(tr.t_s)
-    assert k.flush_covariance(nom, P, n, prm, phi, 1, work) == k.STATUS_OK
-    return nom, P.reshape(n, n), phi.reshape(n, n)
-
-
 @pytest.mark.parametrize("n_ins,gm", [(15, False), (21, False), (15, True), (21, True)])
 @pytest.mark.parametrize("interval_s", [0.0, 0.1])
 def test_mount_states_are_random_walks_and_leave_the_other_states_alone(n_ins, gm, interval_s):
@@ -105,7 +93,7 @@ def test_mount_states_are_random_walks_and_leave_the_other_states_alone(n_ins, g
     rng = np.random.default_rng(5)
     a = rng.normal(0.0, 1e-2, (n_other, n_other))
     p_other = a @ a.T + np.eye(n_other) * 1e-4
-    nom_o, P_o, phi_o = _run(n_other, p_other, _nominal(tr, gm, False), interval_s, tr, prm)
+    nom_o, P_o, phi_o = propagate_run(n_other, p_other, _nominal(tr, gm, False), interval_s, tr, prm)
     p0 = np.zeros((n, n))
     p0[:n_other, :n_other] = p_other
     mo = k.mount_offset(n, k.LAYOUT_MOUNT | (k.LAYOUT_NHC_GM if gm else 0))
@@ -113,7 +101,7 @@ def test_mount_states_are_random_walks_and_leave_the_other_states_alone(n_ins, g
     p0[mo, mo], p0[mo + 1, mo + 1] = 0.02 ** 2, 0.03 ** 2
     nom0 = _nominal(tr, gm, True)
     nom0[k.NOM_MOUNT:k.NOM_MOUNT + 2] = MOUNT_RAD
-    nom, P, phi = _run(n, p0, nom0, interval_s, tr, prm)
+    nom, P, phi = propagate_run(n, p0, nom0, interval_s, tr, prm)
     # a random walk: the variance grows by rw^2 t, the nominal stays, Phi is 1
     assert P[mo, mo] == pytest.approx(0.02 ** 2 + rw ** 2 * t_end, rel=1e-9)
     assert P[mo + 1, mo + 1] == pytest.approx(0.03 ** 2 + 4.0 * rw ** 2 * t_end, rel=1e-9)

@@ -17,6 +17,8 @@ from hybridnav.core import measurements as meas
 from hybridnav.core.rotation import dcm_from_euler, quat_from_euler
 from hybridnav.sim.trajectory import build_trajectory
 
+from kernel_helpers import propagate_run
+
 START = {"lat_deg": 45.0, "lon_deg": 10.0, "alt_hae_m": 100.0, "heading_deg": 30.0}
 ROUTE = [{"kind": "accelerate", "speed_mps": 12.0, "accel_mps2": 1.5},
          {"kind": "turn", "angle_deg": 90.0, "radius_m": 30.0},
@@ -54,20 +56,6 @@ def _ins_p0(n_ins, rng):
     return a @ a.T + np.eye(n_ins) * 1e-4
 
 
-def _run(n, p0, nom0, interval_s, tr, prm):
-    nom = nom0.copy()
-    P = p0.ravel().copy()
-    prm = prm.copy()
-    prm[k.PRM_COV_INTERVAL] = interval_s
-    work = np.zeros(k.work_size(n))
-    phi = np.eye(n).ravel()
-    dt = np.concatenate([[0.0], np.diff(tr.t_s)])
-    st, kk = k.propagate_rates_batch(nom, P, n, tr.omega_ib_b, tr.f_b, dt, 1, len(tr.t_s), prm, phi, 1, work)
-    assert st == k.STATUS_OK and kk == len(tr.t_s)
-    assert k.flush_covariance(nom, P, n, prm, phi, 1, work) == k.STATUS_OK
-    return nom, P.reshape(n, n), phi.reshape(n, n)
-
-
 def test_layout_is_declared_once():
     assert k.state_count(False, False) == 15 and k.state_count(True, False) == 21
     assert k.state_count(False, True) == 17 and k.state_count(True, True) == 23
@@ -92,7 +80,8 @@ def test_gm_states_follow_the_closed_form_and_leave_the_ins_block_alone(n_ins, i
     rng = np.random.default_rng(3)
     p_ins = _ins_p0(n_ins, rng)
     nom0 = _nominal(tr)
-    nom_ins, P_ins, phi_ins = _run(n_ins, p_ins, _nominal(tr, with_gm=False), interval_s, tr, _prm(with_gm=False))
+    nom_ins, P_ins, phi_ins = propagate_run(n_ins, p_ins, _nominal(tr, with_gm=False), interval_s, tr,
+                                            _prm(with_gm=False))
     # from zero variance, with a nominal to decay and a cross-covariance with the north position
     p0 = np.zeros((n, n))
     p0[:n_ins, :n_ins] = p_ins
@@ -100,7 +89,7 @@ def test_gm_states_follow_the_closed_form_and_leave_the_ins_block_alone(n_ins, i
     p0[k.POS, gm] = p0[gm, k.POS] = c_pos
     nom = nom0.copy()
     nom[k.NOM_NHC_GM:k.NOM_NHC_GM + 2] = (0.3, -0.2)
-    nom_gm, P, phi = _run(n, p0, nom, interval_s, tr, _prm())
+    nom_gm, P, phi = propagate_run(n, p0, nom, interval_s, tr, _prm())
     for i in range(2):
         e = math.exp(-t_end / TAU_S[i])
         assert P[gm + i, gm + i] == pytest.approx(SIGMA_MPS[i] ** 2 * (1.0 - e * e), rel=1e-12)
@@ -113,7 +102,7 @@ def test_gm_states_follow_the_closed_form_and_leave_the_ins_block_alone(n_ins, i
     assert np.all(phi[gm:, :n_ins] == 0.0) and np.all(phi[:n_ins, gm:] == 0.0)
     # uncoupled in Phi: the INS part is the INS-only filter's, bit for bit
     p0[k.POS, gm] = p0[gm, k.POS] = 0.0
-    nom_gm, P, phi = _run(n, p0, nom, interval_s, tr, _prm())
+    nom_gm, P, phi = propagate_run(n, p0, nom, interval_s, tr, _prm())
     assert np.array_equal(P[:n_ins, :n_ins], P_ins)
     assert np.array_equal(phi[:n_ins, :n_ins], phi_ins)
     assert np.array_equal(nom_gm[:k.NOM_NHC_GM], nom_ins[:k.NOM_NHC_GM])
@@ -127,7 +116,7 @@ def test_gm_states_keep_their_stationary_variance():
     p0[:15, :15] = _ins_p0(15, np.random.default_rng(4))
     p0[15, 15] = SIGMA_MPS[0] ** 2
     p0[16, 16] = SIGMA_MPS[1] ** 2
-    _nom, P, _phi = _run(n, p0, _nominal(tr), 0.0, tr, _prm())
+    _nom, P, _phi = propagate_run(n, p0, _nominal(tr), 0.0, tr, _prm())
     assert P[15, 15] == pytest.approx(SIGMA_MPS[0] ** 2, rel=1e-12)
     assert P[16, 16] == pytest.approx(SIGMA_MPS[1] ** 2, rel=1e-12)
 

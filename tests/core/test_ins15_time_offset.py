@@ -21,6 +21,8 @@ from hybridnav.core.rotation import quat_from_euler
 from hybridnav.core.stream import ROW_ALT, ROW_LAT, ROW_LON, ROW_SIG, ROW_SIG_VEL, ROW_SIZE, ROW_VEL
 from hybridnav.sim.trajectory import build_trajectory
 
+from kernel_helpers import propagate_run
+
 LAT0 = math.radians(48.1)
 LON0 = math.radians(11.5)
 H0 = 520.0
@@ -167,20 +169,6 @@ def test_the_nominal_offset_shifts_the_prediction_and_nothing_else(model):
     assert np.all(H[:, 15] == 0.0)
 
 
-def _run(n, p0, nom0, tr, prm, interval_s=0.0):
-    nom = nom0.copy()
-    P = p0.ravel().copy()
-    prm = prm.copy()
-    prm[k.PRM_COV_INTERVAL] = interval_s
-    work = np.zeros(k.work_size(n))
-    phi = np.eye(n).ravel()
-    dt = np.concatenate([[0.0], np.diff(tr.t_s)])
-    st, kk = k.propagate_rates_batch(nom, P, n, tr.omega_ib_b, tr.f_b, dt, 1, len(tr.t_s), prm, phi, 1, work)
-    assert st == k.STATUS_OK and kk == len(tr.t_s)
-    assert k.flush_covariance(nom, P, n, prm, phi, 1, work) == k.STATUS_OK
-    return nom, P.reshape(n, n), phi.reshape(n, n)
-
-
 @pytest.mark.parametrize("n_blocks,gm,mount", [(15, False, False), (21, False, False), (23, True, False),
                                                (25, True, True)])
 @pytest.mark.parametrize("interval_s", [0.0, 0.1])
@@ -205,7 +193,7 @@ def test_the_state_is_a_random_walk_uncoupled_from_the_others(n_blocks, gm, moun
     nom0[k.NOM_VEL:k.NOM_VEL + 3] = tr.vel_n[0]
     nom0[k.NOM_Q:k.NOM_Q + 4] = quat_from_euler(tr.roll_rad[0], tr.pitch_rad[0], tr.yaw_rad[0])
     k.set_layout(nom0, gm, mount)
-    nom_b, P_b, phi_b = _run(n_blocks, p_blocks, nom0, tr, prm, interval_s)
+    nom_b, P_b, phi_b = propagate_run(n_blocks, p_blocks, nom0, interval_s, tr, prm)
     p0 = np.zeros((n, n))
     p0[:n_blocks, :n_blocks] = p_blocks
     p0[n - 1, n - 1] = 0.03 ** 2
@@ -213,7 +201,7 @@ def test_the_state_is_a_random_walk_uncoupled_from_the_others(n_blocks, gm, moun
     k.set_layout(nom, gm, mount, True)
     nom[k.NOM_TIME_OFFSET] = 0.02
     prm[k.PRM_TIME_OFFSET_RW] = 1e-3
-    nom_t, P, phi = _run(n, p0, nom, tr, prm, interval_s)
+    nom_t, P, phi = propagate_run(n, p0, nom, interval_s, tr, prm)
     assert P[n - 1, n - 1] == pytest.approx(0.03 ** 2 + 1e-6 * t_end, rel=1e-9)
     assert nom_t[k.NOM_TIME_OFFSET] == 0.02 and phi[n - 1, n - 1] == 1.0
     assert np.all(phi[n - 1, :n - 1] == 0.0) and np.all(phi[:n - 1, n - 1] == 0.0)
