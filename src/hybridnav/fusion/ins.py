@@ -356,7 +356,7 @@ _EMPTY_HISTORY = tuple(np.zeros(1) for _ in SmootherHistory.NAMES)
 class Ins15Filter:
     """Closed-loop error-state strapdown INS (15 states, 21 with ``scale_factors``, 2 more with the NHC
     Gauss-Markov states of ``nhc_correlation_s``, 2 more with the mount misalignment states of
-    ``mount_misalignment_sigma_rad``).
+    ``mount_misalignment_sigma_rad``, 1 more with the residual IMU time offset of ``time_offset_sigma_s``).
 
     Parameters
     ----------
