@@ -42,6 +42,7 @@ from hybridnav.io.run_folder import solution_name
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
 FiniteNonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+FinitePositive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 Name = Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]*$", max_length=40)]
 Vector3 = Tuple[float, float, float]
 
@@ -304,6 +305,18 @@ class Ins15Settings(_Strict):
         None, description="ZARU 1-sigma [deg/s] (default: the white-noise mean of one constraint interval)")
     odometer: bool = Field(False, description="odometer / wheel-speed updates (the IMU source's speed_mps)")
     odometer_sigma_mps: Positive = Field(0.1, description="odometer 1-sigma [m/s]")
+    odometer_scale_sigma: Optional[FinitePositive] = Field(
+        None, description="the odometer's scale factor (measured = (1 + s) true forward speed: a tyre's "
+                          "circumference, 1-3 %) as one more error state, the last, with this prior 1-sigma "
+                          "[fraction, 0.02 = 2 %]; needs odometer = true; none: no such state (the filter and its "
+                          "numbers as without the key)")
+    odometer_scale_rw_rths: FiniteNonNegative = Field(
+        0.0, description="that state's random walk [1/sqrt(s)] (0: a constant; needs odometer_scale_sigma)")
+    odometer_delay_s: FiniteNonNegative = Field(
+        0.0, description="the odometer speed describes the vehicle this long before its row [s] (a speed "
+                         "estimated over a window of samples: half the window), predicted as v_fwd - a_fwd * delay "
+                         "with the mechanisation's forward acceleration (low-passed by time_offset_accel_tau_s); "
+                         "0: the current speed")
     ahrs_aiding: Literal["off", "yaw", "attitude"] = Field(
         "off", description="the IMU's own AHRS as a measurement: its yaw, or roll, pitch and yaw (it also gives "
                            "the first heading)")
@@ -387,16 +400,33 @@ class Ins15Settings(_Strict):
     time_offset_rw_s_rths: NonNegative = Field(
         0.0, description="that state's random walk [s/sqrt(s)] (0: a constant; needs time_offset_sigma_s)")
     time_offset_accel_tau_s: NonNegative = Field(
-        0.1, description="the navigation-frame acceleration the GNSS velocity rows carry over the offset is the "
-                         "mechanisation's through a first-order low-pass of this time constant [s] (a car's "
-                         "vibration is tenths of g per sample, which as a regressor shrinks the estimate towards "
-                         "the applied offset; 0: the last step's own)")
+        0.1, description="the navigation-frame acceleration the GNSS velocity rows carry over the offset (and the "
+                         "odometer over odometer_delay_s) is the mechanisation's through a first-order low-pass of "
+                         "this time constant [s] (a car's vibration is tenths of g per sample, which as a "
+                         "regressor shrinks the estimate towards the applied offset; 0: the last step's own)")
 
     @model_validator(mode="after")
     def _time_offset_state(self):
         if self.time_offset_sigma_s is None and self.time_offset_rw_s_rths != 0.0:
             raise ValueError("time_offset_rw_s_rths is given without time_offset_sigma_s: the time-offset state "
                              "needs its prior sigma (give time_offset_sigma_s, or neither)")
+        return self
+
+    @model_validator(mode="after")
+    def _odometer_scale_state(self):
+        if self.odometer_scale_sigma is None:
+            if self.odometer_scale_rw_rths != 0.0:
+                raise ValueError("odometer_scale_rw_rths is given without odometer_scale_sigma: the odometer "
+                                 "scale-factor state needs its prior sigma (give odometer_scale_sigma, or neither)")
+        elif not self.odometer:
+            raise ValueError("odometer_scale_sigma needs odometer = true: the odometer scale factor is seen "
+                             "through the odometer updates only")
+        elif (not self.scale_factors and self.nhc_correlation_s is not None
+              and self.mount_misalignment_sigma_deg is not None and self.time_offset_sigma_s is not None):
+            raise ValueError("odometer_scale_sigma with nhc_correlation_s, mount_misalignment_sigma_deg and "
+                             "time_offset_sigma_s needs scale_factors = true (the four small blocks without the "
+                             "scale factors would be 21 states, which the filter reads as the scale factors'): "
+                             "leave one out or set scale_factors")
         return self
 
     @model_validator(mode="after")
@@ -1431,7 +1461,8 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
         init_sigma_pos_min_m=st.init_sigma_pos_min_m, init_sigma_vel_mps=st.init_sigma_vel_mps,
         init_sigma_tilt_deg=st.init_sigma_tilt_deg, init_sigma_yaw_deg=st.init_sigma_yaw_deg,
         time_offset_sigma_s=st.time_offset_sigma_s, time_offset_rw_s_rths=st.time_offset_rw_s_rths,
-        time_offset_accel_tau_s=st.time_offset_accel_tau_s)
+        time_offset_accel_tau_s=st.time_offset_accel_tau_s, odometer_scale_sigma=st.odometer_scale_sigma,
+        odometer_scale_rw_rths=st.odometer_scale_rw_rths, odometer_delay_s=st.odometer_delay_s)
 
 
 def ahrs9_config(settings, model, hcov_m2, lever_arm_b_m=(0.0, 0.0, 0.0)):

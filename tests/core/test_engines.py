@@ -83,7 +83,7 @@ from hybridnav.core.stream import (
 )
 from hybridnav.fusion.filters import Ahrs9Filter
 from hybridnav.fusion.ins import Ins15Filter
-from hybridnav.fusion.measurements import GnssFix, GnssPosition, GnssVelocity, NonHolonomic
+from hybridnav.fusion.measurements import GnssFix, GnssPosition, GnssVelocity, NonHolonomic, Odometer
 from hybridnav.fusion.runners import Ahrs9Runner, Ins15Runner
 from hybridnav.scenario import FilterSettings, Ins15Settings, ahrs9_config, ins15_config
 from hybridnav.sensors.records import ImuSample
@@ -413,7 +413,8 @@ def run_ins15_host(config, imu, fix):
     kept_acc = []
     j = 0
     t_next_grid = None
-    counts = {"pos": 0, "vel": 0, "rejected": 0, "nhc": 0, "kept": 0, "nonfinite": 0, "stale": 0, "backwards": 0}
+    counts = {"pos": 0, "vel": 0, "rejected": 0, "nhc": 0, "odometer": 0, "kept": 0, "nonfinite": 0, "stale": 0,
+              "backwards": 0}
     rows = []
     gathered = c.covariance_interval_s > 0.0
     adaptive = any(c.nhc_rate_sigma_m) or c.nhc_accel_sigma_s > 0.0
@@ -520,6 +521,9 @@ def run_ins15_host(config, imu, fix):
             interval = []
             res = filt.update(NonHolonomic(sigma_mps=sigma, lever_arm_b_m=c.nhc_lever_arm_b_m))
             counts["nhc"] += res.status == "ok"
+            if c.odometer and math.isfinite(row[IM_SPEED]):
+                res = filt.update(Odometer(row[IM_SPEED], c.odometer_sigma_mps, delay_s=c.odometer_delay_s))
+                counts["odometer"] += res.status == "ok"
         rows.append(_row_of(filt.solution()))
     return filt, np.array(rows), counts
 

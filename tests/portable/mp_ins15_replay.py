@@ -3,7 +3,8 @@
 Four cases: 15 and 21 states with the covariance propagated every step, and 15 states with it
 gathered over 30 ms (``PRM_COV_INTERVAL``) and brought up to date (``flush_covariance``) before
 each update, and so 18 (the mount states and the IMU time-offset state after them, named by the
-layout word, with a nominal offset and the acceleration's low-pass).
+layout word, with a nominal offset and the acceleration's low-pass) and 19 (those and the odometer scale
+factor, with odometer updates of a delayed speed between the GNSS ones).
 
 Runs under MicroPython (``tools/micropython/run.mjs``) and CPython alike; used by
 ``test_micropython.py`` to compare MicroPython with the numba-compiled kernels.
@@ -25,11 +26,15 @@ from hybridnav.core import ins15 as k
 from hybridnav.core import measurements as meas
 from hybridnav.core.rotation import quat_from_euler
 
-# (n, steps, covariance interval [s], the small blocks: NHC Gauss-Markov, mount, time offset)
+# (n, steps, covariance interval [s], the small blocks: NHC Gauss-Markov, mount, time offset, odometer scale)
 CASES = ((k.N_STATE_BASE, 200, 0.0, (False, False, False)), (k.N_STATE_SF, 120, 0.0, (False, False, False)),
          (k.N_STATE_BASE, 200, 0.03, (False, False, False)),
-         (k.N_STATE_BASE + k.N_MOUNT + k.N_TIME_OFFSET, 120, 0.03, (False, True, True)))
+         (k.N_STATE_BASE + k.N_MOUNT + k.N_TIME_OFFSET, 120, 0.03, (False, True, True)),
+         (k.N_STATE_BASE + k.N_MOUNT + k.N_TIME_OFFSET + k.N_ODOMETER_SCALE, 120, 0.03, (False, True, True, True)))
 UPDATE_EVERY = 50
+ODOMETER_EVERY = 10  # with the odometer scale factor: an odometer update at these steps (but the GNSS ones)
+ODOMETER_DELAY_S = 0.3
+C_VB = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
 
 def _new_array(values, dtype):
@@ -64,6 +69,9 @@ def replay(write, new_buffer=None):
             prm[i] = v
         if k.time_offset_offset(n, k.layout_blocks(nom)) >= 0:
             nom[k.NOM_TIME_OFFSET] = 0.02
+        odometer = k.odometer_scale_offset(n, k.layout_blocks(nom)) >= 0
+        if odometer:
+            nom[k.NOM_ODOMETER_SCALE] = 0.01
         phi = new_buffer([0.0] * (n * n), "d")
         work = new_buffer([0.0] * k.work_size(n), "d")
         uwork = new_buffer([0.0] * ekf.update_work_size(n, 6), "d")
@@ -77,6 +85,17 @@ def replay(write, new_buffer=None):
                 lat, lon, h = k.nominal_geodetic(nom)
                 m = meas.gnss_position(nom, n, lat + 2e-7 * math.sin(0.3 * s), lon - 1e-7, h + 0.5,
                                        1.5, 1.5, 3.0, 0.2, 0.0, -0.5, z, H, R)
+                for i in range(n):
+                    dx[i] = 0.0
+                st = k.flush_covariance(nom, P, n, prm, phi, 0, work)
+                if st == ekf.STATUS_OK:
+                    st, _nis = ekf.ekf_update(dx, P, n, z, H, R, m, 0.0, 1, uwork)
+                if st == ekf.STATUS_OK:
+                    k.inject_error(nom, dx, n)
+            elif odometer and s % ODOMETER_EVERY == ODOMETER_EVERY - 1:
+                # the speed a 2 % long tyre reads, a little late (the filter's own speed: the scale factor moves)
+                m = meas.odometer_speed(nom, n, C_VB, 1.02 * math.sqrt(nom[k.NOM_VEL] ** 2 + nom[k.NOM_VEL + 1] ** 2),
+                                        0.05, ODOMETER_DELAY_S, 0.01, 0.0, 0.02, z, H, R)
                 for i in range(n):
                     dx[i] = 0.0
                 st = k.flush_covariance(nom, P, n, prm, phi, 0, work)

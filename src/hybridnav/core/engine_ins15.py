@@ -154,7 +154,8 @@ CF_STATIC_F_TOL = 39  # static: window-mean specific force within this of the ru
 CF_NHC_RATE_K = 40  # 2: the adaptive NHC's lateral sigma per rad/s of yaw rate, vertical per rad/s of pitch rate [m]
 CF_NHC_ACCEL_K = 42  # the adaptive NHC's vertical sigma per m/s^2 of forward acceleration [s] (all three 0: off)
 CF_NHC_INNOV_ALPHA = 43  # the NHC innovations' mean test: constraint interval / window (0: off)
-CF_SIZE = 44
+CF_ODOMETER_DELAY_S = 44  # the odometer speed describes the vehicle this long before its row [s] (0: current)
+CF_SIZE = 45
 
 # runtime floats (st)
 ES_T_KEPT = 0  # time of the last kept sample
@@ -716,7 +717,8 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
         _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_NHC, EI_NHC, hist, t)
         changed = True
     if icfg[IC_ODOMETER] == 1 and math.isfinite(speed_mps):
-        m = meas.odometer_speed(nom, n, c_vb, speed_mps, cfg[CF_ODOMETER], z, H, R)
+        m = meas.odometer_speed(nom, n, c_vb, speed_mps, cfg[CF_ODOMETER], cfg[CF_ODOMETER_DELAY_S],
+                                fs[f.FS_LAST_GYRO], fs[f.FS_LAST_GYRO + 1], fs[f.FS_LAST_GYRO + 2], z, H, R)
         _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ODOMETER, EI_ODOMETER, hist, t)
         changed = True
     return changed

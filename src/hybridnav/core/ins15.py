@@ -1,4 +1,4 @@
-"""15-state (up to 26-state) error-state strapdown INS: mechanisation, error-state propagation, feedback.
+"""15-state (up to 27-state) error-state strapdown INS: mechanisation, error-state propagation, feedback.
 
 Conventions in :mod:`hybridnav`.  The filter is closed-loop (Groves 2013
 section 14.1.1): a *nominal* state is integrated by the strapdown
@@ -8,7 +8,7 @@ is injected into the nominal state (:func:`inject_error`) and reset to zero.
 
 Error state (offsets declared once below): the 15 base states, then the optional blocks in a fixed
 order, the scale factors (6), the NHC Gauss-Markov states (2), the mount misalignment (2), the
-residual IMU time offset (1, always the last)::
+residual IMU time offset (1), the odometer scale factor (1, always the last)::
 
     POS  0..2   curvilinear NED offset error [m] (true - estimated)
     VEL  3..5   NED velocity error [m/s]
@@ -24,15 +24,20 @@ residual IMU time offset (1, always the last)::
     MO  2       the residual mount misalignment, pitch about vehicle y and yaw about vehicle z [rad]
                 (LAYOUT_MOUNT: offset mount_offset(n, blocks), after GM when both)
     TO  1       the residual IMU time offset [s]
-                (LAYOUT_TIME_OFFSET: offset time_offset_offset(n, blocks), n - 1: after every other block)
+                (LAYOUT_TIME_OFFSET: offset time_offset_offset(n, blocks), after GM and MO)
+    OS  1       the odometer scale factor [-]: measured speed = (1 + s_odo) true forward speed
+                (LAYOUT_ODOMETER_SCALE: offset odometer_scale_offset(n, blocks), n - 1: after every other block)
 
-The layout: ``n`` tells the scale factors (the small blocks, GM, MO and TO, together add 5 states,
-fewer than the scale factors' 6, so a filter without them has at most 20 states and one with them
-at least 21: ``n >= 21``), not which small blocks a filter has (17 states are GM or MO, 16 or 18
-may hold TO), so the nominal state names its small blocks in a word, ``nom[NOM_LAYOUT]``
-(``LAYOUT_*`` bits), which the host writes once (:func:`set_layout`) and every kernel reads
-(:func:`layout_blocks`); a propagation with an ``n`` that does not match it is refused
-(``STATUS_BAD_SIZE``).
+The layout: ``n`` tells the scale factors (the small blocks, GM, MO, TO and OS, together add 6
+states, as many as the scale factors, so all four without the scale factors, 21 states, is refused
+by the host (:func:`state_count`); every other filter without them has at most 20 states and one
+with them at least 21: ``n >= 21``), not which small blocks a filter has (17 states are GM or MO,
+16 or 18 may hold TO or OS), so the nominal state names its small blocks in a word,
+``nom[NOM_LAYOUT]`` (``LAYOUT_*`` bits), which the host writes once (:func:`set_layout`) and every
+kernel reads (:func:`layout_blocks`); a propagation with an ``n`` that does not match it is refused
+(``STATUS_BAD_SIZE``).  The word's ``LAYOUT_ACC_N`` bit is no state: it keeps the low-passed
+navigation-frame acceleration ``nom[NOM_ACC_N:]`` without the time-offset state (for the
+odometer's delay, :func:`hybridnav.core.measurements.odometer_speed`).
 
 The NHC Gauss-Markov states: a car's NHC point does not move exactly along its x axis; its
 lateral and vertical vehicle-frame velocity (sideslip, suspension, a pitch misalignment times the
@@ -61,7 +66,8 @@ scenario's ``[imu] time_offset_s``) to put them on the GNSS clock, so that a sam
 holds at time ``t`` was taken at GNSS time ``t + tau``: the INS state at the filter's time ``t``
 is the true state at ``t + tau``, and the one at a fix's time ``t_g`` is the INS state at
 ``t_g - tau``: position ``p - v_n tau``, velocity ``v_n - a_n tau`` to first order, with ``a_n``
-the navigation-frame acceleration (``nom[NOM_ACC_N:]``, written only with the state): the steps'
+the navigation-frame acceleration (``nom[NOM_ACC_N:]``, written only with the state or
+``LAYOUT_ACC_N``): the steps'
 ``(v+ - v) / dt`` through a first-order low-pass of time constant ``PRM_TIME_OFFSET_ACC_TAU``
 (0: the last step's own).  Why a low-pass: ``a_n`` is the regressor of ``tau`` in the velocity
 rows, and a car's vibration (tenths of g per 100 Hz sample) in it biases the estimate towards the
@@ -73,7 +79,16 @@ the solution rows (:func:`gnss_clock_offsets`) apply the nominal ``tau`` (``nom[
 which takes the feedback like the others) and the GNSS rows carry the Jacobian ``-v_n``, ``-a_n``.
 A random constant, optionally a random walk (``PRM_TIME_OFFSET_RW``); ``Phi = 1``, no coupling in
 ``F``; its prior sigma ``PRM_TIME_OFFSET_SIGMA``.  The constraints (NHC, ZUPT, ZARU) are in the
-IMU's own time and do not see it.
+IMU's own time and do not see it.  The same low-passed ``a_n`` (one implementation) carries the
+odometer's speed back over its delay (:func:`hybridnav.core.measurements.odometer_speed`): it is
+kept with the time-offset state or with the layout word's ``LAYOUT_ACC_N`` bit, and nowhere else.
+
+The odometer scale factor ``s_odo`` [-]: an odometer (wheel ticks, a CAN speed, a speed from the
+IMU's vibration) measures ``(1 + s_odo)`` times the forward speed, ``s_odo`` the tyre's
+circumference error (1-3 %).  A random constant, optionally a random walk
+(``PRM_ODOMETER_SCALE_RW``, ``Q = rw^2 T``); ``Phi = 1``, no coupling in ``F``; its prior sigma
+``PRM_ODOMETER_SCALE_SIGMA``; nominal ``nom[NOM_ODOMETER_SCALE]``, additive feedback.  Only the
+odometer row sees it (:func:`hybridnav.core.measurements.odometer_speed`: ``H_s = v_fwd``).
 
 IMU sensor model per axis: ``meas = (1 + s) true + b + w``; the mechanisation
 uses ``true = (meas - b) / (1 + s)`` with the nominal ``b`` and ``s``.
@@ -86,7 +101,8 @@ velocity; the quaternion ``q_nb`` (w, x, y, z); biases and scale factors; and
 the previous corrected increments used by the two-sample coning and sculling
 corrections; the NHC point's lateral and vertical velocity (with the NHC Gauss-Markov states); the
 mount angles (with the mount states); the residual IMU time offset and the last step's
-navigation-frame acceleration (with the time-offset state); the layout word.
+navigation-frame acceleration and how long it lags (with the time-offset state or ``LAYOUT_ACC_N``);
+the odometer scale factor (with its state); the layout word.
 
 Process noise parameters (``prm`` buffer, offsets ``PRM_*``), documented units:
 
@@ -109,7 +125,9 @@ Process noise parameters (``prm`` buffer, offsets ``PRM_*``), documented units:
   walk [rad/sqrt(s)], pitch then yaw (read with ``LAYOUT_MOUNT`` only);
 * ``PRM_TIME_OFFSET_SIGMA``, ``PRM_TIME_OFFSET_RW``, ``PRM_TIME_OFFSET_ACC_TAU``  the time-offset
   state's prior sigma [s], random walk [s/sqrt(s)] (0: a constant) and the time constant of its
-  acceleration's low-pass [s] (read with ``LAYOUT_TIME_OFFSET`` only).
+  acceleration's low-pass [s] (read with ``LAYOUT_TIME_OFFSET`` or ``LAYOUT_ACC_N`` only);
+* ``PRM_ODOMETER_SCALE_SIGMA``, ``PRM_ODOMETER_SCALE_RW``  the odometer scale-factor state's prior
+  sigma [-] and random walk [1/sqrt(s)] (0: a constant; read with ``LAYOUT_ODOMETER_SCALE`` only).
 
 The nominal bias is held between updates while its error decays as
 ``-db/tau``: the usual closed-loop treatment, right for the in-run part of the
@@ -175,22 +193,27 @@ N_NHC_GM = 2  # the NHC Gauss-Markov states (lateral, vertical), appended after 
 N_MOUNT = 2  # the residual mount misalignment (pitch about vehicle y, yaw about vehicle z), after the NHC's
 N_STATE_GM = N_STATE_BASE + N_NHC_GM  # 17
 N_STATE_SF_GM = N_STATE_SF + N_NHC_GM  # 23
-N_TIME_OFFSET = 1  # the residual IMU time offset, after every other block (the last state)
-N_STATE_MAX = N_STATE_SF + N_NHC_GM + N_MOUNT + N_TIME_OFFSET  # 26
+N_TIME_OFFSET = 1  # the residual IMU time offset, after the NHC's and the mount's
+N_ODOMETER_SCALE = 1  # the odometer scale factor, after every other block (the last state)
+N_STATE_MAX = N_STATE_SF + N_NHC_GM + N_MOUNT + N_TIME_OFFSET + N_ODOMETER_SCALE  # 27
 
 # The small blocks present (the bits of the layout word nom[NOM_LAYOUT]): the block order is fixed
-# (base, scale factors, NHC Gauss-Markov, mount, time offset), and n tells the scale factors (the
-# small blocks together add 5 states, fewer than their 6), but not which small blocks a filter has
+# (base, scale factors, NHC Gauss-Markov, mount, time offset, odometer scale), and n tells the scale
+# factors (the small blocks together add 6 states, as many as theirs: all four without the scale factors
+# is refused), but not which small blocks a filter has
 LAYOUT_NHC_GM = 1
 LAYOUT_MOUNT = 2
 LAYOUT_TIME_OFFSET = 4
+LAYOUT_ODOMETER_SCALE = 8
+LAYOUT_ACC_N = 16  # no state: nom[NOM_ACC_N:] kept without the time offset (the odometer's delay)
 
 
 @jit
 def has_scale_factors(n):
     """Whether an ``n``-state filter has the scale-factor states ``SG``, ``SA`` (21 states or more: the
-    small blocks add at most ``N_NHC_GM + N_MOUNT + N_TIME_OFFSET`` = 5 states, so without the scale
-    factors ``n`` is at most 20)."""
+    small blocks add at most ``N_NHC_GM + N_MOUNT + N_TIME_OFFSET + N_ODOMETER_SCALE`` = 6 states, and
+    all four without the scale factors is refused (:func:`state_count`), so without the scale factors
+    ``n`` is at most 20)."""
     return n >= N_STATE_SF
 
 
@@ -210,6 +233,8 @@ def layout_state_count(n, blocks):
         m += N_MOUNT
     if blocks & LAYOUT_TIME_OFFSET:
         m += N_TIME_OFFSET
+    if blocks & LAYOUT_ODOMETER_SCALE:
+        m += N_ODOMETER_SCALE
     return m
 
 
@@ -236,8 +261,8 @@ def mount_offset(n, blocks):
 
 @jit
 def time_offset_offset(n, blocks):
-    """Offset of the residual IMU time-offset state of an ``n``-state filter with ``blocks`` (the last
-    state, ``n - 1``); -1 without it."""
+    """Offset of the residual IMU time-offset state of an ``n``-state filter with ``blocks`` (after the
+    NHC Gauss-Markov and mount states; ``n - 1`` without the odometer scale factor); -1 without it."""
     if not blocks & LAYOUT_TIME_OFFSET:
         return -1
     o = N_STATE_SF if has_scale_factors(n) else N_STATE_BASE
@@ -248,18 +273,43 @@ def time_offset_offset(n, blocks):
     return o
 
 
-def state_count(scale_factors, nhc_gm, mount=False, time_offset=False):
-    """The number of error states with the optional scale-factor, NHC Gauss-Markov, mount and time-offset
-    states."""
-    return ((N_STATE_SF if scale_factors else N_STATE_BASE) + (N_NHC_GM if nhc_gm else 0)
-            + (N_MOUNT if mount else 0) + (N_TIME_OFFSET if time_offset else 0))
+@jit
+def odometer_scale_offset(n, blocks):
+    """Offset of the odometer scale-factor state of an ``n``-state filter with ``blocks`` (the last
+    state, ``n - 1``); -1 without it."""
+    if not blocks & LAYOUT_ODOMETER_SCALE:
+        return -1
+    return n - N_ODOMETER_SCALE
 
 
-def set_layout(nom, nhc_gm, mount, time_offset=False):
+@jit
+def keeps_acceleration(blocks):
+    """Whether the propagation keeps the low-passed navigation-frame acceleration ``nom[NOM_ACC_N:]``
+    (with the time-offset state or the ``LAYOUT_ACC_N`` bit)."""
+    return (blocks & (LAYOUT_TIME_OFFSET | LAYOUT_ACC_N)) != 0
+
+
+def state_count(scale_factors, nhc_gm, mount=False, time_offset=False, odometer_scale=False):
+    """The number of error states with the optional scale-factor, NHC Gauss-Markov, mount, time-offset and
+    odometer scale-factor states.  Raises ValueError for the four small blocks without the scale factors
+    (21 states, which ``n`` alone could not tell from the scale factors: module docstring)."""
+    small = ((N_NHC_GM if nhc_gm else 0) + (N_MOUNT if mount else 0) + (N_TIME_OFFSET if time_offset else 0)
+             + (N_ODOMETER_SCALE if odometer_scale else 0))
+    if not scale_factors and N_STATE_BASE + small >= N_STATE_SF:
+        raise ValueError("the NHC Gauss-Markov, mount, time-offset and odometer scale-factor states together need "
+                         "the scale-factor states too (%d states without them would read as the scale factors'): "
+                         "leave one block out or add the scale factors" % (N_STATE_BASE + small))
+    return (N_STATE_SF if scale_factors else N_STATE_BASE) + small
+
+
+def set_layout(nom, nhc_gm, mount, time_offset=False, odometer_scale=False, acceleration=False):
     """Write the layout word of a nominal state (host side, once, before :func:`hybridnav.core.ins15_filter.
-    filter_initialise`, which keeps it)."""
+    filter_initialise`, which keeps it); ``acceleration`` keeps ``nom[NOM_ACC_N:]`` without the time-offset
+    state (``LAYOUT_ACC_N``: an odometer with a delay; the time-offset state keeps it anyway)."""
     nom[NOM_LAYOUT] = float((LAYOUT_NHC_GM if nhc_gm else 0) + (LAYOUT_MOUNT if mount else 0)
-                            + (LAYOUT_TIME_OFFSET if time_offset else 0))
+                            + (LAYOUT_TIME_OFFSET if time_offset else 0)
+                            + (LAYOUT_ODOMETER_SCALE if odometer_scale else 0)
+                            + (LAYOUT_ACC_N if acceleration and not time_offset else 0))
 
 # ---------------------------------------------------------------------------
 # Nominal-state layout
@@ -283,8 +333,10 @@ NOM_NHC_GM = 91  # 2: the NHC point's lateral and vertical vehicle-frame velocit
 NOM_MOUNT = 93  # 2: the mount correction's pitch (about vehicle y) and yaw (about vehicle z) [rad] (LAYOUT_MOUNT)
 NOM_LAYOUT = 95  # the LAYOUT_* bits of the small blocks (set_layout; 0: none)
 NOM_TIME_OFFSET = 96  # the residual IMU time offset [s] (LAYOUT_TIME_OFFSET)
-NOM_ACC_N = 97  # 3: the navigation-frame acceleration (v+ - v) / dt, low-passed [m/s^2] (LAYOUT_TIME_OFFSET)
-NOM_SIZE = 100
+NOM_ACC_N = 97  # 3: the navigation-frame acceleration (v+ - v) / dt, low-passed [m/s^2] (keeps_acceleration)
+NOM_ODOMETER_SCALE = 100  # the odometer scale factor [-] (LAYOUT_ODOMETER_SCALE)
+NOM_ACC_N_LAG = 101  # how long nom[NOM_ACC_N:] lags the present: the low-pass's tau plus half a step [s]
+NOM_SIZE = 102
 
 # ---------------------------------------------------------------------------
 # Process-noise parameters
@@ -306,8 +358,11 @@ PRM_MOUNT_SIGMA0 = 15  # 2: the mount states' initial sigma, pitch, yaw [rad] (r
 PRM_MOUNT_RW = 17  # 2: their random walk [rad/sqrt(s)] (0: constants)
 PRM_TIME_OFFSET_SIGMA = 19  # the time-offset state's prior sigma [s] (read with LAYOUT_TIME_OFFSET only)
 PRM_TIME_OFFSET_RW = 20  # its random walk [s/sqrt(s)] (0: a constant)
-PRM_TIME_OFFSET_ACC_TAU = 21  # the time constant of the low-pass of the acceleration it carries [s] (0: none)
-PRM_SIZE = 22
+PRM_TIME_OFFSET_ACC_TAU = 21  # the time constant of the low-pass of nom[NOM_ACC_N:], which it and the odometer's
+# delay carry [s] (0: none)
+PRM_ODOMETER_SCALE_SIGMA = 22  # the odometer scale-factor state's prior sigma [-] (read with LAYOUT_ODOMETER_SCALE)
+PRM_ODOMETER_SCALE_RW = 23  # its random walk [1/sqrt(s)] (0: a constant)
+PRM_SIZE = 24
 
 # Status codes: the one table of hybridnav.core.status
 
@@ -463,7 +518,7 @@ CF_PHI_GM = CF_SIZE  # 2: exp(-T / tau) of the NHC Gauss-Markov states over the 
 
 
 @jit
-def _phi_apply(cf, c0, n, gm, mo, to, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
+def _phi_apply(cf, c0, n, gm, mo, to, od, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
     """``y = Phi x`` for ``n`` vectors, with ``Phi = I + F dt`` written out block by block.
 
     The error-state ``F`` (:func:`propagate_increments`, Groves 2013 eqs. 14.63-14.64 in the
@@ -475,9 +530,9 @@ def _phi_apply(cf, c0, n, gm, mo, to, src, s0, s_vec, s_el, dst, d0, d_vec, d_el
     to ``dst[d0 + v*d_vec + k*d_el]``; each vector is read entirely before it is written, so
     ``dst`` may be ``src`` (in place).  With ``upper`` 1 only the blocks of components
     ``k >= 3 * (v // 3)`` are written (the upper triangle and the diagonal block, for a
-    symmetric result whose lower triangle the caller copies).  ``gm``, ``mo`` and ``to`` are the offsets of
-    the NHC Gauss-Markov, mount and time-offset states (-1: none; :func:`nhc_gm_offset`,
-    :func:`mount_offset`, :func:`time_offset_offset`).
+    symmetric result whose lower triangle the caller copies).  ``gm``, ``mo``, ``to`` and ``od`` are the
+    offsets of the NHC Gauss-Markov, mount, time-offset and odometer scale-factor states (-1: none;
+    :func:`nhc_gm_offset`, :func:`mount_offset`, :func:`time_offset_offset`, :func:`odometer_scale_offset`).
     """
     kn = cf[c0 + CF_KN]
     ke = cf[c0 + CF_KE]
@@ -515,8 +570,9 @@ def _phi_apply(cf, c0, n, gm, mo, to, src, s0, s_vec, s_el, dst, d0, d_vec, d_el
     if gm >= 0:
         pml = cf[c0 + CF_PHI_GM]
         pmv = cf[c0 + CF_PHI_GM + 1]
-    # the residual IMU time offset: Phi = 1, no coupling
+    # the residual IMU time offset and the odometer scale factor: Phi = 1, no coupling
     xto = 0.0
+    xod = 0.0
     # scale-factor coefficients and components: zero (and unused) with 15 states
     a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
     g00 = g01 = g02 = g10 = g11 = g12 = g20 = g21 = g22 = 0.0
@@ -572,6 +628,8 @@ def _phi_apply(cf, c0, n, gm, mo, to, src, s0, s_vec, s_el, dst, d0, d_vec, d_el
             xmy = src[s + (mo + 1) * s_el]
         if to >= 0:
             xto = src[s + to * s_el]
+        if od >= 0:
+            xod = src[s + od * s_el]
         d = d0 + v * d_vec
         first = 0
         if upper == 1:
@@ -633,6 +691,9 @@ def _phi_apply(cf, c0, n, gm, mo, to, src, s0, s_vec, s_el, dst, d0, d_vec, d_el
         if to >= 0:
             # the residual IMU time offset: a constant (or random walk)
             dst[d + to * d_el] = xto
+        if od >= 0:
+            # the odometer scale factor: a constant (or random walk)
+            dst[d + od * d_el] = xod
 
 
 @jit
@@ -693,7 +754,7 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     ----------
     nom : buffer (NOM_SIZE), nominal state, updated in place.
     P : buffer (n*n), error covariance, updated in place.
-    n : int, the state count of the scale factors and of the blocks of ``nom[NOM_LAYOUT]`` (15 to 26).
+    n : int, the state count of the scale factors and of the blocks of ``nom[NOM_LAYOUT]`` (15 to 27).
     dtheta_x, dtheta_y, dtheta_z : float, measured angle increment over ``dt_s`` [rad].
     dv_x, dv_y, dv_z : float, measured velocity increment (integrated specific force) [m/s].
     dt_s : float, > 0.
@@ -926,13 +987,16 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
         # the NHC Gauss-Markov states' nominal (their expected value) decays towards zero
         nom[NOM_NHC_GM] *= math.exp(-dt_s / prm[PRM_NHC_GM_TAU])
         nom[NOM_NHC_GM + 1] *= math.exp(-dt_s / prm[PRM_NHC_GM_TAU + 1])
-    if time_offset_offset(n, blocks) >= 0:
-        # the acceleration the GNSS rows and the solution carry over the time offset: the steps'
-        # (v+ - v) / dt through a first-order low-pass of PRM_TIME_OFFSET_ACC_TAU (module docstring)
+    if keeps_acceleration(blocks):
+        # the acceleration the GNSS rows and the solution carry over the time offset (and the odometer
+        # over its delay): the steps' (v+ - v) / dt through a first-order low-pass of
+        # PRM_TIME_OFFSET_ACC_TAU (module docstring)
         w = dt_s / (prm[PRM_TIME_OFFSET_ACC_TAU] + dt_s)
         nom[NOM_ACC_N] += w * ((vn1 - vn) / dt_s - nom[NOM_ACC_N])
         nom[NOM_ACC_N + 1] += w * ((ve1 - ve) / dt_s - nom[NOM_ACC_N + 1])
         nom[NOM_ACC_N + 2] += w * ((vd1 - vd) / dt_s - nom[NOM_ACC_N + 2])
+        # a step's (v+ - v) / dt is the acceleration of its middle, and the low-pass delays a ramp by tau
+        nom[NOM_ACC_N_LAG] = prm[PRM_TIME_OFFSET_ACC_TAU] + 0.5 * dt_s
     return STATUS_OK
 
 
@@ -961,6 +1025,7 @@ def _covariance_step(P, n, blocks, prm, dt_s, phi_acc, accumulate_phi, work):
     gm = nhc_gm_offset(n, blocks)
     mo = mount_offset(n, blocks)
     to = time_offset_offset(n, blocks)
+    od = odometer_scale_offset(n, blocks)
     if gm >= 0:
         # the NHC Gauss-Markov states' exact transition over the gathered time
         work[w_f + CF_PHI_GM] = math.exp(-dt_s / prm[PRM_NHC_GM_TAU])
@@ -968,8 +1033,8 @@ def _covariance_step(P, n, blocks, prm, dt_s, phi_acc, accumulate_phi, work):
     # W = P Phi^T (row j of W = Phi applied to row j of P), then B = Phi W (row i of B = Phi
     # applied to column i of W; B is symmetric): only the blocks on or right of the diagonal
     # block of row i; the commit mirrors the upper triangle
-    _phi_apply(work, w_f, n, gm, mo, to, P, 0, n, 1, work, w_a, n, 1, 0)
-    _phi_apply(work, w_f, n, gm, mo, to, work, w_a, 1, n, work, w_b, n, 1, 1)
+    _phi_apply(work, w_f, n, gm, mo, to, od, P, 0, n, 1, work, w_a, n, 1, 0)
+    _phi_apply(work, w_f, n, gm, mo, to, od, work, w_a, 1, n, work, w_b, n, 1, 1)
     # + Q dt
     tau_g = prm[PRM_BG_TAU]
     tau_a = prm[PRM_BA_TAU]
@@ -996,6 +1061,9 @@ def _covariance_step(P, n, blocks, prm, dt_s, phi_acc, accumulate_phi, work):
     if to >= 0:
         # the time offset's random walk: Q = rw^2 T
         work[w_b + to * n + to] += prm[PRM_TIME_OFFSET_RW] * prm[PRM_TIME_OFFSET_RW] * dt_s
+    if od >= 0:
+        # the odometer scale factor's random walk: Q = rw^2 T
+        work[w_b + od * n + od] += prm[PRM_ODOMETER_SCALE_RW] * prm[PRM_ODOMETER_SCALE_RW] * dt_s
     # the gyro misalignment's Q dt summed over the gathered steps (misalignment_noise_b), a full 3x3 block
     if prm[PRM_GYRO_MISALIGN] > 0.0:
         _add_upper_block(work, w_b, n, ATT, work, w_f + CF_QG)
@@ -1012,7 +1080,7 @@ def _covariance_step(P, n, blocks, prm, dt_s, phi_acc, accumulate_phi, work):
             P[j * n + i] = p_ij
     if accumulate_phi == 1:
         # Phi_acc <- Phi Phi_acc: Phi applied to each column of Phi_acc, in place
-        _phi_apply(work, w_f, n, gm, mo, to, phi_acc, 0, 1, n, phi_acc, 0, 1, n, 0)
+        _phi_apply(work, w_f, n, gm, mo, to, od, phi_acc, 0, 1, n, phi_acc, 0, 1, n, 0)
     return STATUS_OK
 
 
@@ -1098,8 +1166,8 @@ def inject_error(nom, dx, n):
     ``C_nb <- (I - [psi x]) C_nb`` to first order, the package convention),
     ``b += db``, ``s += ds``, the NHC Gauss-Markov states ``x += dx``, the mount angles ``mu += dmu``
     (additive: the error is defined by ``C_true = (I + [dmu x]) C(mu)``, which an added ``dmu`` matches to
-    first order up to a relative ``|mu|``, 3.5 % at 2 deg), the time offset ``tau += dtau``.  ``dx`` is not
-    modified (the caller zeroes it).
+    first order up to a relative ``|mu|``, 3.5 % at 2 deg), the time offset ``tau += dtau``, the odometer
+    scale factor ``s_odo += ds_odo``.  ``dx`` is not modified (the caller zeroes it).
     """
     for i in range(3):
         nom[NOM_POS + i] += dx[POS + i]
@@ -1122,6 +1190,9 @@ def inject_error(nom, dx, n):
     to = time_offset_offset(n, blocks)
     if to >= 0:
         nom[NOM_TIME_OFFSET] += dx[to]
+    od = odometer_scale_offset(n, blocks)
+    if od >= 0:
+        nom[NOM_ODOMETER_SCALE] += dx[od]
     dq = quat_from_rotation_vector(-dx[ATT], -dx[ATT + 1], -dx[ATT + 2])
     q = quat_normalize(quat_multiply(dq, (nom[NOM_Q], nom[NOM_Q + 1], nom[NOM_Q + 2], nom[NOM_Q + 3])))
     # constant indices: numba indexes a tuple mixing float32 and float64 only by constants

@@ -318,7 +318,8 @@ def filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t_s, lat_deg, lon_deg
     :func:`set_heading` or a GNSS velocity above the heading speed.  Biases start at zero with
     the turn-on sigmas (floored at 1e-9), the NHC Gauss-Markov states at zero with their stationary
     sigma, the mount states at zero with ``prm[PRM_MOUNT_SIGMA0:]``, the residual IMU time offset at
-    zero with ``prm[PRM_TIME_OFFSET_SIGMA]``; the smoother history restarts with its first epoch.  The
+    zero with ``prm[PRM_TIME_OFFSET_SIGMA]``, the odometer scale factor at zero with
+    ``prm[PRM_ODOMETER_SCALE_SIGMA]``; the smoother history restarts with its first epoch.  The
     layout word ``nom[NOM_LAYOUT]`` (:func:`hybridnav.core.ins15.set_layout`) is kept.
     """
     blocks = k.layout_blocks(nom)
@@ -361,6 +362,10 @@ def filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t_s, lat_deg, lon_deg
     if to >= 0:
         # the residual IMU time offset starts at zero with its prior sigma
         P[to * n + to] = max(prm[k.PRM_TIME_OFFSET_SIGMA], SIGMA_FLOOR_1E9) ** 2
+    od = k.odometer_scale_offset(n, blocks)
+    if od >= 0:
+        # the odometer scale factor starts at zero (the speed as given) with its prior sigma
+        P[od * n + od] = max(prm[k.PRM_ODOMETER_SCALE_SIGMA], SIGMA_FLOOR_1E9) ** 2
     P[k.ATT * n + k.ATT] = sigma_tilt_rad * sigma_tilt_rad
     P[(k.ATT + 1) * n + k.ATT + 1] = sigma_tilt_rad * sigma_tilt_rad
     P[(k.ATT + 2) * n + k.ATT + 2] = sigma_yaw_rad * sigma_yaw_rad

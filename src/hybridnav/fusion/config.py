@@ -101,7 +101,10 @@ class Ins15Config:
     the AHRS aiding on every AHRS grid sample (no steady-driving gate); ``nhc_correlation_s`` None:
     no NHC Gauss-Markov states (else they are 2 more states, :mod:`hybridnav.core.ins15`);
     ``mount_misalignment_sigma_rad`` None: no mount misalignment states (else 2 more, pitch and yaw);
-    ``time_offset_sigma_s`` None: no residual IMU time-offset state (else one more, the last).
+    ``time_offset_sigma_s`` None: no residual IMU time-offset state (else one more);
+    ``odometer_scale_sigma`` None: no odometer scale-factor state (else one more, the last);
+    ``odometer_delay_s`` 0: the odometer speed is the current one (else it describes the vehicle that
+    long before its row, carried forward with the filter's low-passed acceleration).
     """
 
     noise: object
@@ -168,7 +171,10 @@ class Ins15Config:
     init_sigma_yaw_deg: float
     time_offset_sigma_s: object = None  # prior sigma [s] of the residual IMU time-offset state; None: no such state
     time_offset_rw_s_rths: float = 0.0  # its random walk [s/sqrt(s)]
-    time_offset_accel_tau_s: float = 0.1  # low-pass time constant of the acceleration it carries [s]
+    time_offset_accel_tau_s: float = 0.1  # low-pass time constant of the acceleration it (and odometer_delay_s) carries [s]
+    odometer_scale_sigma: object = None  # prior sigma [-] of the odometer scale-factor state; None: no such state
+    odometer_scale_rw_rths: float = 0.0  # its random walk [1/sqrt(s)]
+    odometer_delay_s: float = 0.0  # the odometer speed describes the vehicle this long before its row [s]
 
     kind = "ins15"
     model = "ins15"

@@ -281,20 +281,40 @@ def filter_settings(config):
     if config.time_offset_sigma_s is not None:
         prm[k.PRM_TIME_OFFSET_SIGMA] = _finite("time_offset_sigma_s", config.time_offset_sigma_s, positive=True)
         prm[k.PRM_TIME_OFFSET_RW] = _finite("time_offset_rw_s_rths", config.time_offset_rw_s_rths, nonneg=True)
-        prm[k.PRM_TIME_OFFSET_ACC_TAU] = _finite("time_offset_accel_tau_s", config.time_offset_accel_tau_s,
-                                                 nonneg=True)
     elif config.time_offset_rw_s_rths != 0.0:
         raise InsConfigError("time_offset_rw_s_rths: given (%r) without time_offset_sigma_s"
                              % (config.time_offset_rw_s_rths,))
+    if _odometer_delay_s(config) > 0.0 or config.time_offset_sigma_s is not None:
+        # the low-pass of the acceleration the time offset and the odometer's delay carry
+        prm[k.PRM_TIME_OFFSET_ACC_TAU] = _finite("time_offset_accel_tau_s", config.time_offset_accel_tau_s,
+                                                 nonneg=True)
+    if config.odometer_scale_sigma is not None:
+        if not config.odometer:
+            raise InsConfigError("odometer_scale_sigma: the odometer scale-factor state needs odometer = true")
+        prm[k.PRM_ODOMETER_SCALE_SIGMA] = _finite("odometer_scale_sigma", config.odometer_scale_sigma, positive=True)
+        prm[k.PRM_ODOMETER_SCALE_RW] = _finite("odometer_scale_rw_rths", config.odometer_scale_rw_rths, nonneg=True)
+    elif config.odometer_scale_rw_rths != 0.0:
+        raise InsConfigError("odometer_scale_rw_rths: given (%r) without odometer_scale_sigma"
+                             % (config.odometer_scale_rw_rths,))
     return fcfg, prm, gate_thresholds(config.gate_chi2_prob)
+
+
+def _odometer_delay_s(config):
+    """The odometer's delay [s] of an :class:`Ins15Config`, checked finite and >= 0."""
+    return _finite("odometer_delay_s", config.odometer_delay_s, nonneg=True)
 
 
 def n_state(config):
     """The number of error states of an :class:`Ins15Config`: 15, 21 with the scale factors, 2 more with
     the NHC Gauss-Markov states, 2 more with the mount misalignment states, 1 more with the residual IMU
-    time offset."""
-    return k.state_count(config.scale_factors, config.nhc_correlation_s is not None,
-                         config.mount_misalignment_sigma_rad is not None, config.time_offset_sigma_s is not None)
+    time offset, 1 more with the odometer scale factor (all four small blocks need the scale factors:
+    :func:`hybridnav.core.ins15.state_count`)."""
+    try:
+        return k.state_count(config.scale_factors, config.nhc_correlation_s is not None,
+                             config.mount_misalignment_sigma_rad is not None, config.time_offset_sigma_s is not None,
+                             config.odometer_scale_sigma is not None)
+    except ValueError as exc:
+        raise InsConfigError("odometer_scale_sigma: %s" % exc) from None
 
 
 # ---------------------------------------------------------------------------
@@ -356,7 +376,8 @@ _EMPTY_HISTORY = tuple(np.zeros(1) for _ in SmootherHistory.NAMES)
 class Ins15Filter:
     """Closed-loop error-state strapdown INS (15 states, 21 with ``scale_factors``, 2 more with the NHC
     Gauss-Markov states of ``nhc_correlation_s``, 2 more with the mount misalignment states of
-    ``mount_misalignment_sigma_rad``, 1 more with the residual IMU time offset of ``time_offset_sigma_s``).
+    ``mount_misalignment_sigma_rad``, 1 more with the residual IMU time offset of ``time_offset_sigma_s``, 1
+    more with the odometer scale factor of ``odometer_scale_sigma``).
 
     Parameters
     ----------
@@ -381,7 +402,8 @@ class Ins15Filter:
         self.n = n = n_state(config)
         self.nom = np.zeros(k.NOM_SIZE)
         k.set_layout(self.nom, config.nhc_correlation_s is not None, config.mount_misalignment_sigma_rad is not None,
-                     config.time_offset_sigma_s is not None)
+                     config.time_offset_sigma_s is not None, config.odometer_scale_sigma is not None,
+                     _odometer_delay_s(config) > 0.0)
         self.P = np.zeros(n * n)
         self.fs = np.full(f.FS_SIZE, 0.0)
         self.fs[f.FS_T] = math.nan
@@ -702,6 +724,18 @@ class Ins15Filter:
         rw = self.prm[k.PRM_TIME_OFFSET_RW]
         var = float(self.P[to * self.n + to] + rw * rw * self.nom[k.NOM_COV_T])
         return float(self.nom[k.NOM_TIME_OFFSET]), math.sqrt(var) if var > 0.0 else 0.0
+
+    def odometer_scale_estimate(self):
+        """``(scale, sigma)``: the odometer scale factor the filter estimates (measured speed = ``(1 + scale)``
+        times the true forward speed, :mod:`hybridnav.core.ins15`) and its 1-sigma; None without the state.
+        Read without bringing ``P`` up to date, as :meth:`time_offset_estimate` (uncoupled in ``Phi``: the
+        gathered steps add exactly its random walk's ``q T``)."""
+        od = k.odometer_scale_offset(self.n, k.layout_blocks(self.nom))
+        if od < 0:
+            return None
+        rw = self.prm[k.PRM_ODOMETER_SCALE_RW]
+        var = float(self.P[od * self.n + od] + rw * rw * self.nom[k.NOM_COV_T])
+        return float(self.nom[k.NOM_ODOMETER_SCALE]), math.sqrt(var) if var > 0.0 else 0.0
 
     def error_vs_truth(self, lat_rad, lon_rad, alt_hae_m, vel_n_mps, q_nb_true):
         """Error state ``true - estimated`` (position, velocity, attitude psi) from a truth point."""

@@ -16,6 +16,7 @@ import numpy as np
 
 from hybridnav.core import measurements as meas
 from hybridnav.core.constants import deg_to_rad
+from hybridnav.core.ins15 import keeps_acceleration, layout_blocks
 from hybridnav.core.ins15_filter import drop_last_row
 
 GNSS_KINDS = ("gnss_position", "gnss_velocity")
@@ -238,17 +239,27 @@ class ZeroAngularRate(Measurement):
 
 
 class Odometer(Measurement):
-    """Odometer forward speed [m/s] in the vehicle frame (``C_vb`` as :class:`NonHolonomic`)."""
+    """Odometer forward speed [m/s] in the vehicle frame (``C_vb`` as :class:`NonHolonomic`), describing the
+    vehicle ``delay_s`` before the update's time (0: current; :func:`hybridnav.core.measurements.odometer_speed`,
+    which also applies the filter's odometer scale-factor state when it has one).  A delay needs the
+    filter to keep its acceleration (``Ins15Config.odometer_delay_s`` > 0, or the time-offset state)."""
 
     kind = "odometer"
 
-    def __init__(self, speed_mps, sigma_mps, C_vb=None):
+    def __init__(self, speed_mps, sigma_mps, C_vb=None, delay_s=0.0):
         self.speed_mps = finite("Odometer.speed_mps", speed_mps)
         self.sigma_mps = finite("Odometer.sigma_mps", sigma_mps, positive=True)
         self.C_vb = np.eye(3).ravel() if C_vb is None else rotation3("Odometer.C_vb", C_vb)
+        self.delay_s = finite("Odometer.delay_s", delay_s)
+        if self.delay_s < 0.0:
+            raise MeasurementError("Odometer.delay_s: expected >= 0, got %r" % (delay_s,))
 
     def fill_ins15(self, nom, n, z, H, R, gyro_radps):
-        return meas.odometer_speed(nom, n, self.C_vb, self.speed_mps, self.sigma_mps, z, H, R)
+        if self.delay_s != 0.0 and not keeps_acceleration(layout_blocks(nom)):
+            raise MeasurementError("Odometer.delay_s = %r: the filter keeps no acceleration to carry the speed back "
+                                   "with (configure it with odometer_delay_s > 0)" % (self.delay_s,))
+        return meas.odometer_speed(nom, n, self.C_vb, self.speed_mps, self.sigma_mps, self.delay_s,
+                                   float(gyro_radps[0]), float(gyro_radps[1]), float(gyro_radps[2]), z, H, R)
 
 
 class AttitudeMeasurement(Measurement):

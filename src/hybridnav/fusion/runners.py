@@ -674,6 +674,9 @@ class Ins15Runner(Runner):
         est = self.filter.time_offset_estimate() if self.filter.initialised else None
         if est is not None:  # the residual IMU time-offset state (the last segment's)
             out["time_offset_residual_s"], out["time_offset_sigma_s"] = est
+        est = self.filter.odometer_scale_estimate() if self.filter.initialised else None
+        if est is not None:  # the odometer scale-factor state (the last segment's)
+            out["odometer_scale"], out["odometer_scale_sigma"] = est
         for reason in ("updates_off", "too_late", "late_rewound"):
             if self.counts.get(reason):
                 out[reason] = self.counts[reason]
@@ -730,6 +733,7 @@ def ins15_runtime_settings(config, euler_convention, rate_hz):
     cfg[ei.CF_ZARU] = (c.zaru_sigma_radps if c.zaru_sigma_radps is not None
                        else noise.gyro_arw_radps_rthz * math.sqrt(rate / step))
     cfg[ei.CF_ODOMETER] = c.odometer_sigma_mps
+    cfg[ei.CF_ODOMETER_DELAY_S] = c.odometer_delay_s
     cfg[ei.CF_AHRS_TILT] = deg_to_rad(c.ahrs_tilt_sigma_deg)
     cfg[ei.CF_AHRS_YAW] = deg_to_rad(c.ahrs_yaw_sigma_deg)
     cfg[ei.CF_AHRS_STEADY_S] = c.ahrs_steady_s

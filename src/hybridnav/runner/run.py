@@ -388,7 +388,8 @@ def _smoother_storage(scenario, sources, n_fixes, stats, tmpdirs, out_dir):
         epochs = smoother_epochs_bound(imu, source, n_fixes)
         st = imu.filter.ins15
         n = state_count(st.scale_factors, st.nhc_correlation_s is not None,
-                        st.mount_misalignment_sigma_deg is not None, st.time_offset_sigma_s is not None)
+                        st.mount_misalignment_sigma_deg is not None, st.time_offset_sigma_s is not None,
+                        st.odometer_scale_sigma is not None)
         need = smoother_bytes(epochs, n)
         path = None
         if need > SMOOTHER_MEMORY_LIMIT_BYTES:
@@ -709,6 +710,12 @@ def _run_into(scenario, out_dir, progress, scenario_text, overrides, smooth, sin
                     "%s-ins15: IMU time offset estimated: %+.4f s (applied %+.4f s, residual %+.4f +- %.4f s)" % (
                         name, st["time_offset_estimate_s"], st["time_offset_applied_s"],
                         st["time_offset_residual_s"], st["time_offset_sigma_s"]))
+            if "odometer_scale" in st:
+                result.notes.append(
+                    "%s-ins15: odometer scale factor estimated: %+.4f +- %.4f (the odometer reads %.2f %% %s the "
+                    "forward speed)" % (name, st["odometer_scale"], st["odometer_scale_sigma"],
+                                        abs(st["odometer_scale"]) * 100.0,
+                                        "above" if st["odometer_scale"] >= 0.0 else "below"))
     for source in sources:
         key, entry = source.stats()
         if key is not None:
