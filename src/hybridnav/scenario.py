@@ -518,10 +518,46 @@ class Odometer(_Strict):
     ``[imu.filter.ins15] odometer = true``): a generic IMU CSV's ``speed_mps`` column, a file of its
     own (``t_s, speed_mps``, the latest value at or before each IMU sample), or the simulator."""
 
+    source: Optional[Literal["file", "vibration"]] = Field(
+        None, description="file: the odometer CSV `file`; vibration: the wheel rotation tracked in the IMU's own "
+                          "vibration (sensors/wheel_vibration.py; needs wheel_circumference_m); none: `file` when "
+                          "given, else the IMU log's speed column")
     file: Optional[str] = Field(None, description="odometer CSV (t_s, speed_mps); default: the IMU log's speed column")
     max_age_s: Positive = Field(0.2, description="an odometer value older than this at an IMU sample is not used")
     noise_mps: NonNegative = Field(0.05, description="sim: 1-sigma white speed noise [m/s]")
     scale_error: float = Field(0.002, description="sim: scale-factor error of the wheel speed [-]")
+    wheel_circumference_m: Optional[Positive] = Field(
+        None, description="vibration: the tyre's rolling circumference [m] (speed = wheel rotation rate x it)")
+    vibration_window_s: Positive = Field(4.0, description="vibration: the spectrum window [s]")
+    vibration_hop_s: Positive = Field(0.5, description="vibration: time between windows (estimates) [s]")
+    vibration_min_quality: Annotated[float, Field(ge=0, le=1)] = Field(
+        0.95, description="vibration: the least probability of a wheel line (the tracker's) for an estimate")
+    vibration_max_sigma_mps: Positive = Field(
+        0.5, description="vibration: the largest tracker sigma for an estimate [m/s]")
+
+    @model_validator(mode="after")
+    def _one_source(self):
+        vibration_keys = sorted(k for k in self.model_fields_set
+                                if k.startswith("vibration_") or k == "wheel_circumference_m")
+        if self.source == "vibration":
+            if self.file is not None:
+                raise ValueError("source = 'vibration' and file = %r: exactly one speed source (leave out file, or "
+                                 "source = 'file')" % self.file)
+            if self.wheel_circumference_m is None:
+                raise ValueError("source = 'vibration' needs wheel_circumference_m: the tyre's rolling "
+                                 "circumference [m] (e.g. 1.9 for a 205/55 R16)")
+            if "max_age_s" in self.model_fields_set:
+                raise ValueError("max_age_s is for a file or column odometer: each vibration estimate is used "
+                                 "once, at the first constraint update after its window")
+            if self.vibration_hop_s > self.vibration_window_s:
+                raise ValueError("vibration_hop_s = %g s is longer than vibration_window_s = %g s: expected "
+                                 "windows that overlap or touch" % (self.vibration_hop_s, self.vibration_window_s))
+        else:
+            if vibration_keys:
+                raise ValueError("%s: only with source = 'vibration'" % ", ".join(vibration_keys))
+            if self.source == "file" and self.file is None:
+                raise ValueError("source = 'file' needs file: the odometer CSV (t_s, speed_mps)")
+        return self
 
 
 class DataQuality(_Strict):
@@ -986,6 +1022,9 @@ class Scenario(_Strict):
                                     "samples the truth" % (i, imu.nominal_rate_hz, self.trajectory.rate_hz))
             if imu.odometer.file is not None and imu.preset is not None:
                 problems.append("imu[%d].odometer.file: a simulated IMU's odometer is simulated" % i)
+            if imu.odometer.source == "vibration" and imu.preset is not None:
+                problems.append("imu[%d].odometer.source: a simulated IMU has no wheel vibration (its odometer is "
+                                "simulated)" % i)
         device_imus = [i for i, imu in enumerate(self.imus) if imu.source is not None]
         gnss_device = self.gnss.source in DEVICE_SOURCES
         if device_imus:

@@ -713,6 +713,9 @@ def _run_into(scenario, out_dir, progress, scenario_text, overrides, smooth, sin
         key, entry = source.stats()
         if key is not None:
             stats.setdefault(key, {})[source.name] = entry
+        wheel = source.wheel_vibration_stats()
+        if wheel is not None:
+            stats.setdefault("wheel_vibration", {})[source.name] = wheel
     errors = {}
     for name in pipe.solution_names:
         sink = folder.sinks.get(name)

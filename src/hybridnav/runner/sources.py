@@ -3,7 +3,8 @@
 An IMU source (:class:`ImuSource`) yields blocks of IMU sample rows (``IM_*`` of
 :mod:`hybridnav.core.stream`) in time order, in vehicle axes (the scenario's mounting and
 misalignment applied to the rates, the specific force and the AHRS attitude), on the GNSS
-clock (``time_offset_s`` added), with the odometer speed where there is one and, when the
+clock (``time_offset_s`` added), with the odometer speed where there is one (a file, the log's
+column, or the wheel vibration: :class:`VibrationOdometer`) and, when the
 scenario asks for it or the seed's filter needs angles a raw IMU does not give, Euler angles
 computed by our AHRS (the Mahony filter the simulator models: :mod:`hybridnav.core.mahony`).
 Before any of that, every source's rows pass the scenario's data-quality policy
@@ -56,6 +57,7 @@ from hybridnav.sensors.records import ImuSample
 from hybridnav.sensors.rtklib import RtklibFormatError, gpst_to_utc, iter_pos_fixes, read_pos
 from hybridnav.sensors.sources import NmeaFileSource, SourceError
 from hybridnav.sensors.time_offset import TimeOffsetError, estimate_time_offset
+from hybridnav.sensors.wheel_vibration import WheelVibrationEstimator
 
 #: Rows per chunk of an IMU log read by a run (about 1 MB of rows).
 CHUNK_ROWS = 8192
@@ -164,6 +166,7 @@ class ImuSource:
         self.odometer = None
         if imu.odometer.file is not None:
             self.odometer = _read_odometer(scenario, k, imu)
+        self.wheel_speed = None  # the vibration speedometer (made at the first rows: it needs rate_hz)
         self._ahrs = None
         self.n_rows = 0
         self.quality = None  # the data-quality policy on the stream (blocks())
@@ -210,6 +213,10 @@ class ImuSource:
             age = np.where(ok, rows[:, IM_T] - t_odo[np.maximum(i, 0)], np.inf)
             use = ok & (age <= self.imu.odometer.max_age_s)
             rows[:, IM_SPEED] = np.where(use, v_odo[np.maximum(i, 0)], np.nan)
+        if self.imu.odometer.source == "vibration":
+            if self.wheel_speed is None:
+                self.wheel_speed = VibrationOdometer(self.imu, self.rate_hz)
+            self.wheel_speed.fill(rows)
         self.n_rows += len(rows)
         return rows
 
@@ -243,6 +250,8 @@ class ImuSource:
             for rows, k in self.quality.segments(self._raw_blocks()):
                 if k != segment and self._ahrs is not None:
                     self._ahrs.restart()
+                if k != segment and self.wheel_speed is not None:
+                    self.wheel_speed.estimator.restart()
                 segment = k
                 mag = np.ascontiguousarray(rows[:, IM_SIZE:]) if rows.shape[1] > IM_SIZE else None
                 out = self._finish_rows(np.ascontiguousarray(rows[:, :IM_SIZE]), mag)
@@ -267,15 +276,64 @@ class ImuSource:
         """``(run.json stats key, entry)``."""
         return None, None
 
+    def wheel_vibration_stats(self):
+        """The vibration speedometer's counts (run.json ``stats.wheel_vibration``), None without one."""
+        return None if self.wheel_speed is None else self.wheel_speed.stats()
+
     def notes(self):
         """Remarks for run.json about how the samples were made."""
         out = []
+        odo = self.imu.odometer
+        if odo.source == "vibration":
+            delay_s = 0.5 * (round(odo.vibration_window_s * self.rate_hz) - 1) / self.rate_hz
+            out.append("imu %s: odometer from the wheel vibration (circumference %g m, windows of %g s every %g s; "
+                       "stats.wheel_vibration): each estimate describes its window's centre, %.3f s before the "
+                       "row it is used on (the odometer's delay)" % (self.name, odo.wheel_circumference_m,
+                                                                     odo.vibration_window_s, odo.vibration_hop_s,
+                                                                     delay_s))
         if self.ahrs_computed:
             out.append("imu %s: AHRS angles computed by our AHRS (Mahony, kp %g rad/s, ki %g rad/s^2)%s"
                        % (self.name, self.imu.ahrs_kp_radps, self.imu.ahrs_ki_radps2,
                           "" if self.has_mag else ", without a magnetometer: the yaw is the gyro integrated from 0 "
                           "at the first sample (no true heading for the seed's filter)"))
         return out
+
+
+class VibrationOdometer:
+    """``[imu.odometer] source = "vibration"``: the wheel-vibration speedometer
+    (:class:`hybridnav.sensors.wheel_vibration.WheelVibrationEstimator`) on the rows in vehicle axes.
+    Each estimate fills ``IM_SPEED`` from the row that completes its window for one constraint
+    interval (``[imu.filter.ins15] constraint_interval_s``: the ins15 filter reads the speed on its
+    constraint grid, so each estimate meets one grid sample), NaN elsewhere; an estimate still held
+    at a block's end carries over into the next block."""
+
+    def __init__(self, imu, rate_hz):
+        odo = imu.odometer
+        self.estimator = WheelVibrationEstimator(
+            odo.wheel_circumference_m, rate_hz, window_s=odo.vibration_window_s, hop_s=odo.vibration_hop_s,
+            min_quality=odo.vibration_min_quality, max_sigma_mps=odo.vibration_max_sigma_mps)
+        self.hold_s = float(imu.filter.ins15.constraint_interval_s)
+        self._held = None  # (t_from_s, speed_mps) of the last estimate
+
+    @property
+    def delay_s(self):
+        """How much older than its use an estimate is: half a window (its centre to its end) [s]."""
+        return self.estimator.delay_s
+
+    def fill(self, rows):
+        """``IM_SPEED`` of ``rows`` (in place): each estimate on the rows in [its row, + hold_s)."""
+        est = self.estimator.push(rows)
+        t = rows[:, IM_T]
+        rows[:, IM_SPEED] = np.nan
+        held = [self._held] if self._held is not None else []
+        for t_from_s, speed_mps in held + list(zip(est.t_available_s, est.speed_mps)):
+            use = (t >= t_from_s) & (t < t_from_s + self.hold_s)
+            rows[use, IM_SPEED] = speed_mps
+        if len(est):
+            self._held = (float(est.t_available_s[-1]), float(est.speed_mps[-1]))
+
+    def stats(self):
+        return self.estimator.stats()
 
 
 def _read_odometer(scenario, k, imu):

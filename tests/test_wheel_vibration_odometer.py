@@ -1,0 +1,97 @@
+"""``[imu.odometer] source = "vibration"``: the scenario's rules, the rows' IM_SPEED and a run of the
+real drive with the vibration odometer (run.json's statistics and note)."""
+
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import REPO_ROOT, shared_path
+from hybridnav.core.stream import IM_SPEED, IM_T
+from hybridnav.scenario import ScenarioError, scenario_from_dict
+
+DRIVE_15S = REPO_ROOT / "scenarios" / "car-drive-15s.toml"
+SIM = Path(__file__).resolve().parent / "data" / "scenario_sim.toml"
+VIBRATION = ["imu.odometer.source=vibration", "imu.odometer.wheel_circumference_m=1.8832"]
+
+
+def _drive_doc():
+    with open(DRIVE_15S, "rb") as fh:
+        doc = tomllib.load(fh)
+    doc["run"]["data_dir"] = str(shared_path("gnss_imu", "drive_0708"))
+    return doc
+
+
+def _error_lines(doc, tmp_path):
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(doc, str(tmp_path / "bad.toml"))
+    return str(info.value)
+
+
+@pytest.mark.parametrize("odometer, message", [
+    ({"source": "vibration"}, "imu[0].odometer: source = 'vibration' needs wheel_circumference_m"),
+    ({"source": "vibration", "wheel_circumference_m": 1.9, "file": "odo.csv"},
+     "imu[0].odometer: source = 'vibration' and file = 'odo.csv': exactly one speed source"),
+    ({"source": "vibration", "wheel_circumference_m": 1.9, "max_age_s": 0.5},
+     "imu[0].odometer: max_age_s is for a file or column odometer"),
+    ({"source": "vibration", "wheel_circumference_m": 1.9, "vibration_hop_s": 5.0},
+     "vibration_hop_s = 5 s is longer than vibration_window_s = 4 s"),
+    ({"wheel_circumference_m": 1.9, "vibration_window_s": 3.0},
+     "imu[0].odometer: vibration_window_s, wheel_circumference_m: only with source = 'vibration'"),
+    ({"source": "file"}, "source = 'file' needs file"),
+    ({"source": "vibration", "wheel_circumference_m": -1.9}, "imu[0].odometer.wheel_circumference_m: expected "
+                                                             "greater than 0 (got -1.9)"),
+    ({"source": "vibration", "wheel_circumference_m": 1.9, "vibration_min_quality": 1.2},
+     "imu[0].odometer.vibration_min_quality: expected less than or equal to 1 (got 1.2)"),
+])
+def test_bad_vibration_settings_name_the_field(tmp_path, odometer, message):
+    doc = _drive_doc()
+    doc["imu"][0]["odometer"] = odometer
+    assert message in _error_lines(doc, tmp_path)
+
+
+def test_a_simulated_imu_has_no_wheel_vibration(tmp_path):
+    with open(SIM, "rb") as fh:
+        doc = tomllib.load(fh)
+    doc["imu"][0]["odometer"] = {"source": "vibration", "wheel_circumference_m": 1.9}
+    assert "imu[0].odometer.source: a simulated IMU has no wheel vibration" in _error_lines(doc, tmp_path)
+
+
+def test_each_estimate_fills_one_constraint_interval_of_rows():
+    from hybridnav.runner import load_scenario_for_run
+    from hybridnav.runner.sources import imu_source
+    scenario, _ = load_scenario_for_run(DRIVE_15S, data_dir=shared_path("gnss_imu", "drive_0708"),
+                                        overrides=VIBRATION)
+    source = imu_source(scenario, 0, scenario.imus[0], None)
+    rows = np.concatenate(list(source.blocks()))
+    speed = rows[:, IM_SPEED]
+    filled = np.isfinite(speed)
+    starts = np.flatnonzero(filled & ~np.r_[False, filled[:-1]])
+    ends = np.flatnonzero(filled & ~np.r_[filled[1:], False])
+    stats = source.wheel_vibration_stats()
+    # hop 0.5 s > the 0.1 s interval: one run of rows per estimate, each within one interval
+    assert len(starts) == stats["estimates"] > 50
+    assert np.all(rows[ends, IM_T] - rows[starts, IM_T] < 0.1)
+    assert np.all(rows[ends, IM_T] - rows[starts, IM_T] >= 0.1 - 0.012)  # the last row before the interval's end
+    assert np.all(speed[filled] >= 3.0)
+    # and the rows' values are the estimator's, in order, on the rows that complete the windows
+    est_rows = rows[starts]
+    assert np.all(np.diff(est_rows[:, IM_T]) >= 0.5 - 0.012)
+
+
+def test_run_of_the_drive_with_the_vibration_odometer(tmp_path):
+    from hybridnav.runner import load_scenario_for_run, run_scenario
+    overrides = VIBRATION + ["imu.filter.ins15.odometer=true", "imu.filter.ins15.odometer_sigma_mps=0.3"]
+    scenario, text = load_scenario_for_run(DRIVE_15S, data_dir=shared_path("gnss_imu", "drive_0708"),
+                                           overrides=overrides)
+    result = run_scenario(scenario, tmp_path / "run", scenario_text=text, overrides=overrides)
+    run = json.loads((result.out_dir / "run.json").read_text())
+    wheel = run["stats"]["wheel_vibration"]["imu"]
+    assert wheel["windows"] > 1000 and 50 < wheel["estimates"] < wheel["windows_with_line"] <= wheel["windows"]
+    assert wheel["delay_s"] == pytest.approx(1.995)
+    assert any("odometer from the wheel vibration" in n and "1.995 s" in n for n in run["notes"])
+    # every estimate is used at most once (some fall in a standstill's or a gated update)
+    updates = run["stats"]["ins15"]["imu"]["odometer_updates"]
+    assert 0.5 * wheel["estimates"] <= updates <= wheel["estimates"]
