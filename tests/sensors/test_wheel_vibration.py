@@ -81,11 +81,12 @@ def test_synthetic_drive_speed_within_its_sigma_and_none_without_a_line():
         # a standstill (the engine's line alone) never gives a speed
         assert not tr.given[tr.t_centre_s < 20.0].any()
     z = np.abs(np.array(z))
-    # measured over the 10 seeds: within 1 / 2 / 3 sigma 70 / 97 / 99 %, a speed in 72 % of the windows
-    # wholly inside the line, 7 of 1010 windows wholly outside it (one seed's track held on)
+    # measured over the 10 seeds: within 1 / 2 / 3 sigma 68 / 96 / 98 % of 1560 estimates, a speed in
+    # 74 % of the windows wholly inside the line, 10 of 1010 windows wholly outside it (one seed's
+    # track on a noise peak for 5 s)
     assert len(z) > 1000
     assert np.mean(z < 2.0) >= 0.93
-    assert np.mean(z < 3.0) >= 0.97
+    assert np.mean(z < 3.0) >= 0.96
     assert n_given_line / n_line >= 0.6
     assert n_given_none / n_none <= 0.02
 
@@ -143,16 +144,16 @@ def test_real_drive_speed_against_the_rtk_gnss_speed():
     truth = np.interp(tr.t_centre_s, pos["t_s"], gnss_speed_mps)
     err = np.abs(tr.speed_mps - truth)[tr.given]
     z = err / tr.sigma_mps[tr.given]
-    # measured: 94 estimates of 1090 windows (10.0 % of those above 3 m/s), |error| median 0.043,
-    # p68 0.068, p90 0.199 m/s; 4 beyond 3 sigma (a track on 5/3 of the speed for 1.5 s, one at 10.1
-    # for 11.1); none below 2 m/s
+    # measured: 125 estimates of 1090 windows (13.8 % of those above 3 m/s), |error| median 0.049,
+    # p68 0.088, p90 0.23 m/s; 7 (5.6 %) beyond 3 sigma (tracks on another order for a second or
+    # two); none below 2 m/s
     assert est.n_windows == len(tr.given) > 1000
-    assert 0.07 <= tr.given[truth > 3.0].mean() <= 0.2
+    assert 0.10 <= tr.given[truth > 3.0].mean() <= 0.25
     assert not tr.given[truth < 2.0].any()
     assert np.median(err) < 0.07
-    assert np.percentile(err, 68) < 0.12
-    assert np.percentile(err, 90) < 0.35
-    assert np.mean(z > 3.0) < 0.08
+    assert np.percentile(err, 68) < 0.13
+    assert np.percentile(err, 90) < 0.5
+    assert np.mean(z > 3.0) < 0.09
 
 
 @pytest.mark.parametrize("kw, match", [

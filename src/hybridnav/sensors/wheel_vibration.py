@@ -38,6 +38,14 @@ IMU rows (``IM_*`` of :mod:`hybridnav.core.stream`, vehicle axes) into speed est
 
 The estimate describes the window's centre: it is available ``delay_s`` later (half a window),
 at the row that completes the window. Everything runs on the host (numpy), not on a board.
+
+The defaults come from the drive of ``drive_0708`` (benchmarks/drive_wheel_vibration.py): the
+weights from its order analysis; 4 s windows (3 s gave a third of the estimates, 6 s more but
+with a 3 s delay and 17 % of them beyond 3 sigma); the temperature 0.5 and the no-line level
+1.75 from a sweep (temperature 0.3-1, level 1.5-3) as the setting with the most estimates whose
+errors stay within about 3 sigma (5.6 % beyond; at temperature 0.3 or level 1.5 a third are); the
+same settings on a synthetic drive put 96 % of the estimates within 2 sigma. The drive's wheel
+line is seen in about 14 % of the windows above 3 m/s.
 """
 
 from dataclasses import dataclass
@@ -128,7 +136,7 @@ class WheelVibrationEstimator:
 
     def __init__(self, wheel_circumference_m, rate_hz, window_s=4.0, hop_s=0.5, min_quality=0.95,
                  max_sigma_mps=0.5, sigma_floor_mps=0.05, min_speed_mps=3.0, max_speed_mps=40.0, speed_step_mps=0.05,
-                 accel_sigma_mps2=1.0, switch_probability=0.02, temperature=0.5, null_score=2.0,
+                 accel_sigma_mps2=1.0, switch_probability=0.02, temperature=0.5, null_score=1.75,
                  whitening_step=0.04, whitening_quantile=0.25, whitening_warmup=20, trend_block_hz=1.0,
                  moving_level_gap=3.0, weights=DEFAULT_WEIGHTS,
                  band_hz=(0.5, 45.0), level_band_hz=(15.0, 45.0), max_gap_s=None, nfft=4096,
