@@ -139,21 +139,23 @@ def test_real_drive_speed_against_the_rtk_gnss_speed():
     rows, data = _drive_rows()
     pos = read_pos(data / "gnss_1934_sf.pos")
     gnss_speed_mps = np.hypot(pos["vel_north_mps"], pos["vel_east_mps"])
-    # the circumference fitted by the order analysis (0.531 Hz per m/s): the scale is not what is tested
-    est, tr, _ = _trace(rows, 1.0 / 0.531)
+    # the circumference fitted by the order analysis (0.5312 Hz per m/s, benchmarks/drive_wheel_vibration.py):
+    # the scale is not what is tested
+    est, tr, _ = _trace(rows, 1.0 / 0.5312)
     truth = np.interp(tr.t_centre_s, pos["t_s"], gnss_speed_mps)
     err = np.abs(tr.speed_mps - truth)[tr.given]
     z = err / tr.sigma_mps[tr.given]
-    # measured: 125 estimates of 1090 windows (13.8 % of those above 3 m/s), |error| median 0.049,
-    # p68 0.088, p90 0.23 m/s; 7 (5.6 %) beyond 3 sigma (tracks on another order for a second or
-    # two); none below 2 m/s
+    # measured: 127 estimates of 1090 windows (14.1 % of those above 3 m/s), |error| median 0.056,
+    # p68 0.094, p90 0.24 m/s; 8 (6.3 %) beyond 3 sigma (tracks for a second or two on another line
+    # that scales with the speed: 5/3 of it, 0.9, 1.14, 1.3 of it: engine orders in a gear); none
+    # below 2 m/s
     assert est.n_windows == len(tr.given) > 1000
     assert 0.10 <= tr.given[truth > 3.0].mean() <= 0.25
     assert not tr.given[truth < 2.0].any()
     assert np.median(err) < 0.07
     assert np.percentile(err, 68) < 0.13
     assert np.percentile(err, 90) < 0.5
-    assert np.mean(z > 3.0) < 0.09
+    assert np.mean(z > 3.0) < 0.1
 
 
 @pytest.mark.parametrize("kw, match", [

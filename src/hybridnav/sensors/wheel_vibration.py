@@ -42,17 +42,20 @@ at the row that completes the window. Everything runs on the host (numpy), not o
 The defaults come from the drive of ``drive_0708`` (benchmarks/drive_wheel_vibration.py): the
 weights from its order analysis; 4 s windows (3 s gave a third of the estimates, 6 s more but
 with a 3 s delay and 17 % of them beyond 3 sigma); the temperature 0.5 and the no-line level
-1.75 from a sweep (temperature 0.3-1, level 1.5-3) as the setting with the most estimates whose
-errors stay within about 3 sigma (5.6 % beyond; at temperature 0.3 or level 1.5 a third are); the
-same settings on a synthetic drive put 96 % of the estimates within 2 sigma. The drive's wheel
-line is seen in about 14 % of the windows above 3 m/s.
+1.75 from a sweep as the setting with the most estimates whose errors stay mostly within 3 sigma
+(127 estimates, 6 % beyond; level 2: 93, 3 %; level 1.5: 168, 11 %; temperature 0.4: 170, 15 %;
+0.7: 69, 1 %); on the synthetic drive of the tests 96 % of them are within 2 sigma. The drive's wheel
+line is seen in about 14 % of the windows above 3 m/s. What it gets wrong: another line that
+scales with the speed (an engine order in a gear: 0.9, 1.14, 1.3 or 5/3 of the wheel's on the
+drive) can hold the tracker for a second or two with a small sigma; the filter's innovation gate
+is the backstop.
 """
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from hybridnav.core.stream import IM_ACC, IM_GYRO, IM_T
+from hybridnav.core.stream import IM_ACC, IM_GYRO, IM_STALE, IM_T
 
 #: Channels of the rows used, in this order: specific force x, y, z, angular rate x, y, z (vehicle axes).
 CHANNELS = ("acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z")
@@ -135,12 +138,11 @@ class WheelVibrationEstimator:
     """
 
     def __init__(self, wheel_circumference_m, rate_hz, window_s=4.0, hop_s=0.5, min_quality=0.95,
-                 max_sigma_mps=0.5, sigma_floor_mps=0.05, min_speed_mps=3.0, max_speed_mps=40.0, speed_step_mps=0.05,
-                 accel_sigma_mps2=1.0, switch_probability=0.02, temperature=0.5, null_score=1.75,
-                 whitening_step=0.04, whitening_quantile=0.25, whitening_warmup=20, trend_block_hz=1.0,
-                 moving_level_gap=3.0, weights=DEFAULT_WEIGHTS,
-                 band_hz=(0.5, 45.0), level_band_hz=(15.0, 45.0), max_gap_s=None, nfft=4096,
-                 keep_trace=False):
+                 max_sigma_mps=0.5, sigma_floor_mps=0.05, min_speed_mps=3.0, max_speed_mps=40.0,
+                 speed_step_mps=0.05, accel_sigma_mps2=1.0, switch_probability=0.02, temperature=0.5,
+                 null_score=1.75, whitening_step=0.04, whitening_quantile=0.25, whitening_warmup=20,
+                 trend_block_hz=1.0, moving_level_gap=3.0, weights=DEFAULT_WEIGHTS, band_hz=(0.5, 45.0),
+                 level_band_hz=(15.0, 45.0), max_gap_s=None, nfft=4096, keep_trace=False):
         _positive("wheel_circumference_m", wheel_circumference_m)
         _positive("rate_hz", rate_hz)
         _positive("window_s", window_s)
@@ -176,7 +178,6 @@ class WheelVibrationEstimator:
         self._hann = np.hanning(self.window_n)
         self._nfft = int(nfft)
         freq_hz = np.fft.rfftfreq(self._nfft, 1.0 / self.rate_hz)
-        self._band = (freq_hz >= band_hz[0]) & (freq_hz <= band_hz[1])
         self._level_band = (freq_hz >= level_band_hz[0]) & (freq_hz <= level_band_hz[1])
         self.whitening_step = float(whitening_step)
         self.whitening_quantile = float(whitening_quantile)
@@ -187,8 +188,7 @@ class WheelVibrationEstimator:
         n_blocks = max((int(np.searchsorted(freq_hz, band_hz[1], side="right")) - first) // per_block, 1)
         self._trend_bins = first + np.arange(n_blocks * per_block).reshape(n_blocks, per_block)
         self._trend_centres_hz = freq_hz[self._trend_bins].mean(axis=1)
-        self._harmonic_sum = HarmonicSum(freq_hz, self.speed_grid_mps, self.circumference_m, weights,
-                                                  band_hz)
+        self._harmonic_sum = HarmonicSum(freq_hz, self.speed_grid_mps, self.circumference_m, weights, band_hz)
         self._transition_kernel = _gaussian_kernel(accel_sigma_mps2 * self.hop_n / self.rate_hz, speed_step_mps)
         n_grid = len(self.speed_grid_mps)
         self._posterior = np.r_[np.zeros(n_grid), 1.0]  # start in "no line"
@@ -231,18 +231,24 @@ class WheelVibrationEstimator:
         return WindowTrace(*(cols[:, i] for i in range(5)), moving=cols[:, 5] == 1.0, given=cols[:, 6] == 1.0)
 
     def restart(self):
-        """Forget the samples (a split of the log); the whitening, the quiet level and the tracker stay."""
+        """Forget the samples (a gap, a split of the log) and the line: the tracker starts in "no
+        line" (the speed after a hole is unknown); the background and the quiet level stay."""
+        if self._t_uniform0_s is None:
+            return  # nothing since the last start
         self._t_uniform0_s = None
         self._last_row = None
         self._buffer = np.zeros((0, len(CHANNELS)))
+        self._posterior = np.r_[np.zeros(len(self.speed_grid_mps)), 1.0]
         self.n_restarts += 1
 
     def push(self, rows):
         """Feed a block of rows (time order, ``IM_*`` columns); returns the :class:`SpeedEstimates` of
-        the windows the block completes. Blocks of any size give the same estimates."""
+        the windows the block completes. Blocks of any size give the same estimates. Stale rows
+        (``IM_STALE``: a repeated reading) are left out of the uniform samples."""
         out = []
-        t = np.asarray(rows[:, IM_T], dtype=float)
-        values = np.asarray(rows[:, list(_COLUMNS)], dtype=float)
+        fresh = rows[:, IM_STALE] != 1.0
+        t = np.asarray(rows[fresh, IM_T], dtype=float)
+        values = np.asarray(rows[fresh][:, list(_COLUMNS)], dtype=float)
         previous_t_s = t[0] if self._last_row is None or not len(t) else self._last_row[0]
         cuts = np.flatnonzero(np.diff(t, prepend=previous_t_s) > self.max_gap_s)
         start = 0
