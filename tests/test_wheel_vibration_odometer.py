@@ -95,3 +95,14 @@ def test_run_of_the_drive_with_the_vibration_odometer(tmp_path):
     # every estimate is used at most once (some fall in a standstill's or a gated update)
     updates = run["stats"]["ins15"]["imu"]["odometer_updates"]
     assert 0.5 * wheel["estimates"] <= updates <= wheel["estimates"]
+
+
+def test_a_live_device_has_no_vibration_odometer():
+    doc = {"run": {"name": "bench"},
+           "imu": [{"name": "mti", "source": "serial", "port": "/dev/ttyUSB0", "baud": 115200, "protocol": "xsens",
+                    "odometer": {"source": "vibration", "wheel_circumference_m": 1.9}}],
+           "gnss": {"source": "serial", "port": "/dev/ttyACM0", "baud": 9600, "protocol": "nmea"}}
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(doc, check_files=False)
+    assert ("imu[0].odometer.source", "'vibration' reads an IMU log; a live device's samples (source = 'serial') "
+            "carry no odometer") in info.value.problems

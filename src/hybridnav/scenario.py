@@ -1025,6 +1025,9 @@ class Scenario(_Strict):
             if imu.odometer.source == "vibration" and imu.preset is not None:
                 problems.append("imu[%d].odometer.source: a simulated IMU has no wheel vibration (its odometer is "
                                 "simulated)" % i)
+            if imu.odometer.source == "vibration" and imu.source is not None:
+                problems.append("imu[%d].odometer.source: 'vibration' reads an IMU log; a live device's samples "
+                                "(source = %r) carry no odometer" % (i, imu.source))
         device_imus = [i for i, imu in enumerate(self.imus) if imu.source is not None]
         gnss_device = self.gnss.source in DEVICE_SOURCES
         if device_imus:
