@@ -19,12 +19,12 @@
    schedule forward) with ``[imu.odometer] source = "vibration"`` and ``odometer = true`` at a few
    ``odometer_sigma_mps``, with a nominal circumference (1.90 m, the brief's "e.g. 1.9 m": a
    family car's tyre; 0.9 % above the fitted one) and with the fitted 1 / q0 (an upper bound: the
-   filter has no odometer scale state on this branch). The estimates are available half a window
-   (1.995 s) after the time they describe and this branch's filter has no odometer delay, so the
-   rows ``centre-stamped`` give the same estimates as an odometer file stamped at the windows'
-   centres (not causal): what a filter that predicts the speed at the window's centre
-   (``odometer_delay_s``) can approach. Settings are judged by the NEES (the adoption rule: the
-   three drive NEES in 1.0-2.5), never by the outage errors alone.
+   filter has no odometer scale state on this branch); each with both ``vibration_stamp``s:
+   ``available`` (causal: the estimate on the row that completes its window, half a window, 1.995
+   s, after the time it describes; this branch's filter has no odometer delay) and ``centre``
+   (the rows held back half a window, the estimate on the row it describes: the filter reads the
+   IMU 2 s ahead). Settings are judged by the NEES (the adoption rule: the three drive NEES in
+   1.0-2.5), never by the outage errors alone.
 
 Usage: ``.venv/bin/python benchmarks/drive_wheel_vibration.py [--no-drive]``
 """
@@ -140,13 +140,6 @@ def print_accuracy(rows, t_gnss_s, speed_mps, circumference_m):
     return est
 
 
-def centre_stamped_csv(rows, circumference_m, path):
-    """The causal estimates stamped at their windows' centres, as an odometer CSV (not causal)."""
-    est = WheelVibrationEstimator(circumference_m, RATE_HZ).push(rows)
-    np.savetxt(path, np.column_stack([est.t_centre_s, est.speed_mps]), delimiter=",", header="t_s,speed_mps",
-               comments="", fmt="%.4f")
-
-
 def print_drive_rows(rows, q0, work):
     print("\n## Drive rows (benchmarks/drive_tuning.py: 15 s schedule smoothed, 60 s forward)")
     print("| setting | 15 s median | 15 s max | 60 s median | 60 s max | NEES forward | NEES smoothed | "
@@ -159,12 +152,10 @@ def print_drive_rows(rows, q0, work):
             steps.append(("vibration, %s, sigma %s" % (label, sigma),
                           ["imu.odometer.source=vibration", "imu.odometer.wheel_circumference_m=%.5f" % c,
                            P + "odometer=true", P + "odometer_sigma_mps=" + sigma]))
-        path = work / ("centre_%.5f.csv" % c)
-        centre_stamped_csv(rows, c, path)
         for sigma in ("0.1", "0.2", "0.3"):
-            # max_age_s just under the 0.1 s constraint interval: each estimate met by one grid sample
-            steps.append(("centre-stamped, %s, sigma %s" % (label, sigma),
-                          ["imu.odometer.file=%s" % path, "imu.odometer.max_age_s=0.099", P + "odometer=true",
+            steps.append(("vibration, centre stamp, %s, sigma %s" % (label, sigma),
+                          ["imu.odometer.source=vibration", "imu.odometer.wheel_circumference_m=%.5f" % c,
+                           "imu.odometer.vibration_stamp=centre", P + "odometer=true",
                            P + "odometer_sigma_mps=" + sigma]))
     for i, (name, sets) in enumerate(steps):
         r = measure(sets, work / str(i))

@@ -106,3 +106,32 @@ def test_a_live_device_has_no_vibration_odometer():
         scenario_from_dict(doc, check_files=False)
     assert ("imu[0].odometer.source", "'vibration' reads an IMU log; a live device's samples (source = 'serial') "
             "carry no odometer") in info.value.problems
+
+
+def test_centre_stamp_puts_each_estimate_on_the_row_it_describes():
+    from hybridnav.runner import load_scenario_for_run
+    from hybridnav.runner.sources import imu_source
+    from hybridnav.sensors.wheel_vibration import WheelVibrationEstimator
+    data = shared_path("gnss_imu", "drive_0708")
+    out = {}
+    for stamp in ("available", "centre"):
+        scenario, _ = load_scenario_for_run(DRIVE_15S, data_dir=data,
+                                            overrides=VIBRATION + ["imu.odometer.vibration_stamp=" + stamp])
+        source = imu_source(scenario, 0, scenario.imus[0], None)
+        blocks = list(source.blocks())
+        out[stamp] = (np.concatenate(blocks), source.wheel_vibration_stats(), blocks)
+    (rows_a, stats_a, _), (rows_c, stats_c, blocks_c) = out["available"], out["centre"]
+    # the same rows, in order, held back but none lost; only the speed column moves
+    assert len(rows_c) == len(rows_a) and len(blocks_c) >= 2
+    others = [c for c in range(rows_a.shape[1]) if c != IM_SPEED]
+    np.testing.assert_array_equal(rows_c[:, others], rows_a[:, others])
+    assert stats_c["estimates"] == stats_a["estimates"] and stats_c["stamp"] == "centre"
+    assert stats_c["odometer_delay_s"] == 0.0 and stats_a["odometer_delay_s"] == pytest.approx(1.995)
+    # the estimator's own estimates: on the first row at or after each window's centre
+    rows_plain = rows_a.copy()
+    est = WheelVibrationEstimator(1.8832, 100.0).push(rows_plain)
+    first = np.searchsorted(rows_c[:, IM_T], est.t_centre_s)
+    np.testing.assert_array_equal(rows_c[first, IM_SPEED], est.speed_mps)
+    filled = np.isfinite(rows_c[:, IM_SPEED])
+    starts = np.flatnonzero(filled & ~np.r_[False, filled[:-1]])
+    np.testing.assert_array_equal(starts, first)

@@ -534,6 +534,10 @@ class Odometer(_Strict):
         0.95, description="vibration: the least probability of a wheel line (the tracker's) for an estimate")
     vibration_max_sigma_mps: Positive = Field(
         0.5, description="vibration: the largest tracker sigma for an estimate [m/s]")
+    vibration_stamp: Literal["available", "centre"] = Field(
+        "available", description="vibration: the row an estimate goes on: available (the row that completes its "
+                                 "window; causal, the speed half a window old) or centre (the row it describes: "
+                                 "the rows held back half a window, the filter reading the IMU that far ahead)")
 
     @model_validator(mode="after")
     def _one_source(self):

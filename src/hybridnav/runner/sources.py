@@ -213,11 +213,11 @@ class ImuSource:
             age = np.where(ok, rows[:, IM_T] - t_odo[np.maximum(i, 0)], np.inf)
             use = ok & (age <= self.imu.odometer.max_age_s)
             rows[:, IM_SPEED] = np.where(use, v_odo[np.maximum(i, 0)], np.nan)
+        self.n_rows += len(rows)
         if self.imu.odometer.source == "vibration":
             if self.wheel_speed is None:
                 self.wheel_speed = VibrationOdometer(self.imu, self.rate_hz)
-            self.wheel_speed.fill(rows)
-        self.n_rows += len(rows)
+            rows = self.wheel_speed.fill(rows)
         return rows
 
     def _angles_used(self):
@@ -251,12 +251,21 @@ class ImuSource:
                 if k != segment and self._ahrs is not None:
                     self._ahrs.restart()
                 if k != segment and self.wheel_speed is not None:
+                    held = self.wheel_speed.flush()
+                    if len(held):
+                        yield held, segment
                     self.wheel_speed.estimator.restart()
                 segment = k
                 mag = np.ascontiguousarray(rows[:, IM_SIZE:]) if rows.shape[1] > IM_SIZE else None
                 out = self._finish_rows(np.ascontiguousarray(rows[:, :IM_SIZE]), mag)
-                self.t_last_s = float(out[-1, IM_T])
-                yield out, segment
+                if len(out):
+                    self.t_last_s = float(out[-1, IM_T])
+                    yield out, segment
+            if self.wheel_speed is not None:
+                held = self.wheel_speed.flush()
+                if len(held):
+                    self.t_last_s = float(held[-1, IM_T])
+                    yield held, segment
         except DataQualityError as exc:
             raise RunError(str(exc)) from None
 
@@ -286,11 +295,15 @@ class ImuSource:
         odo = self.imu.odometer
         if odo.source == "vibration":
             delay_s = 0.5 * (round(odo.vibration_window_s * self.rate_hz) - 1) / self.rate_hz
-            out.append("imu %s: odometer from the wheel vibration (circumference %g m, windows of %g s every %g s; "
-                       "stats.wheel_vibration): each estimate describes its window's centre, %.3f s before the "
-                       "row it is used on (the odometer's delay)" % (self.name, odo.wheel_circumference_m,
-                                                                     odo.vibration_window_s, odo.vibration_hop_s,
-                                                                     delay_s))
+            head = ("imu %s: odometer from the wheel vibration (circumference %g m, windows of %g s every %g s; "
+                    "stats.wheel_vibration): " % (self.name, odo.wheel_circumference_m, odo.vibration_window_s,
+                                                  odo.vibration_hop_s))
+            if odo.vibration_stamp == "centre":
+                out.append(head + "each estimate on the row at its window's centre, the rows held back %.3f s "
+                                  "(the filter reads the IMU that far ahead; odometer delay 0)" % delay_s)
+            else:
+                out.append(head + "each estimate describes its window's centre, %.3f s before the row it is "
+                                  "used on (the odometer's delay)" % delay_s)
         if self.ahrs_computed:
             out.append("imu %s: AHRS angles computed by our AHRS (Mahony, kp %g rad/s, ki %g rad/s^2)%s"
                        % (self.name, self.imu.ahrs_kp_radps, self.imu.ahrs_ki_radps2,
@@ -302,10 +315,16 @@ class ImuSource:
 class VibrationOdometer:
     """``[imu.odometer] source = "vibration"``: the wheel-vibration speedometer
     (:class:`hybridnav.sensors.wheel_vibration.WheelVibrationEstimator`) on the rows in vehicle axes.
-    Each estimate fills ``IM_SPEED`` from the row that completes its window for one constraint
-    interval (``[imu.filter.ins15] constraint_interval_s``: the ins15 filter reads the speed on its
-    constraint grid, so each estimate meets one grid sample), NaN elsewhere; an estimate still held
-    at a block's end carries over into the next block."""
+    Each estimate fills ``IM_SPEED`` for one constraint interval (``[imu.filter.ins15]
+    constraint_interval_s``: the ins15 filter reads the speed on its constraint grid, so each
+    estimate meets one grid sample), NaN elsewhere, from the row given by ``vibration_stamp``:
+
+    - ``"available"``: the row that completes its window (causal; the speed is ``delay_s`` old);
+    - ``"centre"``: the row at its window's centre, the time it describes: the rows are held back
+      by ``delay_s`` (plus two sample periods) until the windows centred on them are done, so the
+      filter sees each sample with the IMU's next ``delay_s`` already read (a log run: no clock).
+
+    :meth:`fill` returns the rows to pass on, :meth:`flush` the rows still held (at a split, at the end)."""
 
     def __init__(self, imu, rate_hz):
         odo = imu.odometer
@@ -313,27 +332,48 @@ class VibrationOdometer:
             odo.wheel_circumference_m, rate_hz, window_s=odo.vibration_window_s, hop_s=odo.vibration_hop_s,
             min_quality=odo.vibration_min_quality, max_sigma_mps=odo.vibration_max_sigma_mps)
         self.hold_s = float(imu.filter.ins15.constraint_interval_s)
+        self.at_centre = odo.vibration_stamp == "centre"
+        self._lookback_s = self.estimator.delay_s + 2.0 / float(rate_hz)
+        self._held_rows = np.zeros((0, IM_SIZE))
         self._held = None  # (t_from_s, speed_mps) of the last estimate
 
     @property
     def delay_s(self):
-        """How much older than its use an estimate is: half a window (its centre to its end) [s]."""
-        return self.estimator.delay_s
+        """How much older than the row it is on an estimate is: half a window with ``"available"``, 0
+        with ``"centre"`` [s]."""
+        return 0.0 if self.at_centre else self.estimator.delay_s
 
     def fill(self, rows):
-        """``IM_SPEED`` of ``rows`` (in place): each estimate on the rows in [its row, + hold_s)."""
+        """The rows to pass on, ``IM_SPEED`` filled: each estimate on the rows in [its row, + hold_s)."""
         est = self.estimator.push(rows)
-        t = rows[:, IM_T]
         rows[:, IM_SPEED] = np.nan
+        if self.at_centre:
+            rows = np.vstack([self._held_rows, rows])
+        t = rows[:, IM_T]
+        t_from = est.t_centre_s if self.at_centre else est.t_available_s
         held = [self._held] if self._held is not None else []
-        for t_from_s, speed_mps in held + list(zip(est.t_available_s, est.speed_mps)):
+        for t_from_s, speed_mps in held + list(zip(t_from, est.speed_mps)):
             use = (t >= t_from_s) & (t < t_from_s + self.hold_s)
             rows[use, IM_SPEED] = speed_mps
         if len(est):
-            self._held = (float(est.t_available_s[-1]), float(est.speed_mps[-1]))
+            self._held = (float(t_from[-1]), float(est.speed_mps[-1]))
+        if not self.at_centre or not len(rows):
+            return rows
+        # a later window's centre is after the last row minus the lookback: the rows before it are done
+        keep = t >= t[-1] - self._lookback_s
+        self._held_rows = rows[keep]
+        return rows[~keep]
+
+    def flush(self):
+        """The rows still held back (``"centre"``), to pass on at a split or at the end."""
+        rows, self._held_rows = self._held_rows, np.zeros((0, IM_SIZE))
+        return rows
 
     def stats(self):
-        return self.estimator.stats()
+        out = self.estimator.stats()
+        out["stamp"] = "centre" if self.at_centre else "available"
+        out["odometer_delay_s"] = self.delay_s
+        return out
 
 
 def _read_odometer(scenario, k, imu):
