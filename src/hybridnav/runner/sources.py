@@ -3,7 +3,8 @@
 An IMU source (:class:`ImuSource`) yields blocks of IMU sample rows (``IM_*`` of
 :mod:`hybridnav.core.stream`) in time order, in vehicle axes (the scenario's mounting and
 misalignment applied to the rates, the specific force and the AHRS attitude), on the GNSS
-clock (``time_offset_s`` added), with the odometer speed where there is one and, when the
+clock (``time_offset_s`` added), with the odometer speed where there is one (a file, the log's
+column, or the wheel vibration: :class:`VibrationOdometer`) and, when the
 scenario asks for it or the seed's filter needs angles a raw IMU does not give, Euler angles
 computed by our AHRS (the Mahony filter the simulator models: :mod:`hybridnav.core.mahony`).
 Before any of that, every source's rows pass the scenario's data-quality policy
@@ -56,6 +57,7 @@ from hybridnav.sensors.records import ImuSample
 from hybridnav.sensors.rtklib import RtklibFormatError, gpst_to_utc, iter_pos_fixes, read_pos
 from hybridnav.sensors.sources import NmeaFileSource, SourceError
 from hybridnav.sensors.time_offset import TimeOffsetError, estimate_time_offset
+from hybridnav.sensors.wheel_vibration import WheelVibrationEstimator
 
 #: Rows per chunk of an IMU log read by a run (about 1 MB of rows).
 CHUNK_ROWS = 8192
@@ -164,6 +166,7 @@ class ImuSource:
         self.odometer = None
         if imu.odometer.file is not None:
             self.odometer = _read_odometer(scenario, k, imu)
+        self.wheel_speed = None  # the vibration speedometer (made at the first rows: it needs rate_hz)
         self._ahrs = None
         self.n_rows = 0
         self.quality = None  # the data-quality policy on the stream (blocks())
@@ -211,6 +214,10 @@ class ImuSource:
             use = ok & (age <= self.imu.odometer.max_age_s)
             rows[:, IM_SPEED] = np.where(use, v_odo[np.maximum(i, 0)], np.nan)
         self.n_rows += len(rows)
+        if self.imu.odometer.source == "vibration":
+            if self.wheel_speed is None:
+                self.wheel_speed = VibrationOdometer(self.imu, self.rate_hz)
+            rows = self.wheel_speed.fill(rows)
         return rows
 
     def _angles_used(self):
@@ -243,11 +250,22 @@ class ImuSource:
             for rows, k in self.quality.segments(self._raw_blocks()):
                 if k != segment and self._ahrs is not None:
                     self._ahrs.restart()
+                if k != segment and self.wheel_speed is not None:
+                    held = self.wheel_speed.flush()
+                    if len(held):
+                        yield held, segment
+                    self.wheel_speed.estimator.restart()
                 segment = k
                 mag = np.ascontiguousarray(rows[:, IM_SIZE:]) if rows.shape[1] > IM_SIZE else None
                 out = self._finish_rows(np.ascontiguousarray(rows[:, :IM_SIZE]), mag)
-                self.t_last_s = float(out[-1, IM_T])
-                yield out, segment
+                if len(out):
+                    self.t_last_s = float(out[-1, IM_T])
+                    yield out, segment
+            if self.wheel_speed is not None:
+                held = self.wheel_speed.flush()
+                if len(held):
+                    self.t_last_s = float(held[-1, IM_T])
+                    yield held, segment
         except DataQualityError as exc:
             raise RunError(str(exc)) from None
 
@@ -267,14 +285,94 @@ class ImuSource:
         """``(run.json stats key, entry)``."""
         return None, None
 
+    def wheel_vibration_stats(self):
+        """The vibration speedometer's counts (run.json ``stats.wheel_vibration``), None without one."""
+        return None if self.wheel_speed is None else self.wheel_speed.stats()
+
     def notes(self):
         """Remarks for run.json about how the samples were made."""
         out = []
+        odo = self.imu.odometer
+        if odo.source == "vibration":
+            delay_s = 0.5 * (round(odo.vibration_window_s * self.rate_hz) - 1) / self.rate_hz
+            head = ("imu %s: odometer from the wheel vibration (circumference %g m, windows of %g s every %g s; "
+                    "stats.wheel_vibration): " % (self.name, odo.wheel_circumference_m, odo.vibration_window_s,
+                                                  odo.vibration_hop_s))
+            if odo.vibration_stamp == "centre":
+                out.append(head + "each estimate on the row at its window's centre, the rows held back %.3f s "
+                                  "(the filter reads the IMU that far ahead; odometer delay 0)" % delay_s)
+            else:
+                out.append(head + "each estimate describes its window's centre, %.3f s before the row it is "
+                                  "used on (the odometer's delay)" % delay_s)
         if self.ahrs_computed:
             out.append("imu %s: AHRS angles computed by our AHRS (Mahony, kp %g rad/s, ki %g rad/s^2)%s"
                        % (self.name, self.imu.ahrs_kp_radps, self.imu.ahrs_ki_radps2,
                           "" if self.has_mag else ", without a magnetometer: the yaw is the gyro integrated from 0 "
                           "at the first sample (no true heading for the seed's filter)"))
+        return out
+
+
+class VibrationOdometer:
+    """``[imu.odometer] source = "vibration"``: the wheel-vibration speedometer
+    (:class:`hybridnav.sensors.wheel_vibration.WheelVibrationEstimator`) on the rows in vehicle axes.
+    Each estimate fills ``IM_SPEED`` for one constraint interval (``[imu.filter.ins15]
+    constraint_interval_s``: the ins15 filter reads the speed on its constraint grid, so each
+    estimate meets one grid sample), NaN elsewhere, from the row given by ``vibration_stamp``:
+
+    - ``"available"``: the row that completes its window (causal; the speed is ``delay_s`` old);
+    - ``"centre"``: the row at its window's centre, the time it describes: the rows are held back
+      by ``delay_s`` (plus two sample periods) until the windows centred on them are done, so the
+      filter sees each sample with the IMU's next ``delay_s`` already read (a log run: no clock).
+
+    :meth:`fill` returns the rows to pass on, :meth:`flush` the rows still held (at a split, at the end)."""
+
+    def __init__(self, imu, rate_hz):
+        odo = imu.odometer
+        self.estimator = WheelVibrationEstimator(
+            odo.wheel_circumference_m, rate_hz, window_s=odo.vibration_window_s, hop_s=odo.vibration_hop_s,
+            min_quality=odo.vibration_min_quality, max_sigma_mps=odo.vibration_max_sigma_mps)
+        self.hold_s = float(imu.filter.ins15.constraint_interval_s)
+        self.at_centre = odo.vibration_stamp == "centre"
+        self._lookback_s = self.estimator.delay_s + 2.0 / float(rate_hz)
+        self._held_rows = np.zeros((0, IM_SIZE))
+        self._held = None  # (t_from_s, speed_mps) of the last estimate
+
+    @property
+    def delay_s(self):
+        """How much older than the row it is on an estimate is: half a window with ``"available"``, 0
+        with ``"centre"`` [s]."""
+        return 0.0 if self.at_centre else self.estimator.delay_s
+
+    def fill(self, rows):
+        """The rows to pass on, ``IM_SPEED`` filled: each estimate on the rows in [its row, + hold_s)."""
+        est = self.estimator.push(rows)
+        rows[:, IM_SPEED] = np.nan
+        if self.at_centre:
+            rows = np.vstack([self._held_rows, rows])
+        t = rows[:, IM_T]
+        t_from = est.t_centre_s if self.at_centre else est.t_available_s
+        held = [self._held] if self._held is not None else []
+        for t_from_s, speed_mps in held + list(zip(t_from, est.speed_mps)):
+            use = (t >= t_from_s) & (t < t_from_s + self.hold_s)
+            rows[use, IM_SPEED] = speed_mps
+        if len(est):
+            self._held = (float(t_from[-1]), float(est.speed_mps[-1]))
+        if not self.at_centre or not len(rows):
+            return rows
+        # a later window's centre is after the last row minus the lookback: the rows before it are done
+        keep = t >= t[-1] - self._lookback_s
+        self._held_rows = rows[keep]
+        return rows[~keep]
+
+    def flush(self):
+        """The rows still held back (``"centre"``), to pass on at a split or at the end."""
+        rows, self._held_rows = self._held_rows, np.zeros((0, IM_SIZE))
+        return rows
+
+    def stats(self):
+        out = self.estimator.stats()
+        out["stamp"] = "centre" if self.at_centre else "available"
+        out["odometer_delay_s"] = self.delay_s
         return out
 
 
