@@ -314,9 +314,10 @@ class Ins15Settings(_Strict):
         0.0, description="that state's random walk [1/sqrt(s)] (0: a constant; needs odometer_scale_sigma)")
     odometer_delay_s: FiniteNonNegative = Field(
         0.0, description="the odometer speed describes the vehicle this long before its row [s] (a speed "
-                         "estimated over a window of samples: half the window), predicted as v_fwd - a_fwd * delay "
-                         "with the mechanisation's forward acceleration (low-passed by time_offset_accel_tau_s); "
-                         "0: the current speed")
+                         "estimated over a window of samples: half the window), predicted from the filter's own "
+                         "history of its forward speed (an entry every constraint_interval_s, the corrections "
+                         "applied since added); at most 62 constraint intervals (6.2 s at 0.1 s); 0: the current "
+                         "speed")
     ahrs_aiding: Literal["off", "yaw", "attitude"] = Field(
         "off", description="the IMU's own AHRS as a measurement: its yaw, or roll, pitch and yaw (it also gives "
                            "the first heading)")
@@ -400,8 +401,8 @@ class Ins15Settings(_Strict):
     time_offset_rw_s_rths: NonNegative = Field(
         0.0, description="that state's random walk [s/sqrt(s)] (0: a constant; needs time_offset_sigma_s)")
     time_offset_accel_tau_s: NonNegative = Field(
-        0.1, description="the navigation-frame acceleration the GNSS velocity rows carry over the offset (and the "
-                         "odometer over odometer_delay_s) is the mechanisation's through a first-order low-pass of "
+        0.1, description="the navigation-frame acceleration the GNSS velocity rows carry over the offset is the "
+                         "mechanisation's through a first-order low-pass of "
                          "this time constant [s] (a car's vibration is tenths of g per sample, which as a "
                          "regressor shrinks the estimate towards the applied offset; 0: the last step's own)")
 
@@ -427,6 +428,19 @@ class Ins15Settings(_Strict):
                              "time_offset_sigma_s needs scale_factors = true (the four small blocks without the "
                              "scale factors would be 21 states, which the filter reads as the scale factors'): "
                              "leave one out or set scale_factors")
+        return self
+
+    @model_validator(mode="after")
+    def _odometer_delay_within_history(self):
+        from hybridnav.fusion.ins import max_odometer_delay_s
+
+        limit_s = max_odometer_delay_s(self.constraint_interval_s)
+        if self.odometer_delay_s > limit_s:
+            raise ValueError("odometer_delay_s = %g s reaches further back than the filter's history of its speed: "
+                             "at most %g s (%d constraint intervals of constraint_interval_s = %g s; raise that, or "
+                             "shorten the delay)" % (self.odometer_delay_s, limit_s,
+                                                     round(limit_s / self.constraint_interval_s),
+                                                     self.constraint_interval_s))
         return self
 
     @model_validator(mode="after")

@@ -1,9 +1,8 @@
 """core/ins15.py, core/measurements.py, core/engine_ins15.py: the odometer scale factor as a state and the
-odometer's delay.
+odometer's delayed row.
 
 References: central differences of the odometer measurement function on the nominal state (perturbed
-through the filter's own error injection) with the mount and time-offset blocks on too; the measured
-speed written out with numpy from ``C_vb``, ``C_nb``, ``v_n`` and ``a_n``; the kernels without the
+through the filter's own error injection) with the mount and time-offset blocks on too; the kernels without the
 state for everything it must not touch (uncoupled in ``Phi``: the other blocks bit for bit); the
 closed form of a random constant / random walk (``P = sigma0^2 + q T``); the host filter
 (:class:`hybridnav.fusion.ins.Ins15Filter`) for the compiled loop, to the last bit.
@@ -14,9 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from scipy.spatial.transform import Rotation
-
 from hybridnav.core import ins15 as k
+from hybridnav.core import ins15_filter as f
 from hybridnav.core import measurements as meas
 from hybridnav.core.rotation import dcm_from_euler, dcm_from_quat, quat_from_euler
 from hybridnav.core.stream import IM_SPEED, IM_T
@@ -37,8 +35,6 @@ ROUTE = [{"kind": "accelerate", "speed_mps": 12.0, "accel_mps2": 1.5},
          {"kind": "turn", "angle_deg": 90.0, "radius_m": 30.0},
          {"kind": "climb", "height_m": 5.0, "length_m": 60.0}]
 C_VB = np.array(dcm_from_euler(0.01, 0.02, -0.03))
-GYRO_RADPS = (0.01, -0.02, 0.3)  # the raw gyro of the odometer's row (a right turn)
-ACC_LAG_S = 0.105
 
 # the layouts with the odometer scale factor, by state count: (NHC Gauss-Markov, mount, time offset)
 BLOCKS = {16: (False, False, False), 18: (False, True, False), 19: (False, True, True),
@@ -67,18 +63,17 @@ def _nominal(n):
     if to:
         nom[k.NOM_TIME_OFFSET] = 0.04
     nom[k.NOM_ACC_N:k.NOM_ACC_N + 3] = ACC_N
-    nom[k.NOM_ACC_N_LAG] = ACC_LAG_S
     nom[k.NOM_ODOMETER_SCALE] = SCALE_NOM
     return nom
 
 
-def _odometer(nom, n, delay_s, speed_mps=13.0):
+def _odometer(nom, n, v_then_mps=math.nan, speed_mps=13.0):
     z, H, R = np.full(1, np.nan), np.full(n, np.nan), np.full(1, np.nan)
-    assert meas.odometer_speed(nom, n, C_VB, speed_mps, 0.1, delay_s, *GYRO_RADPS, z, H, R) == 1
+    assert meas.odometer_speed(nom, n, C_VB, speed_mps, 0.1, v_then_mps, z, H, R) == 1
     return z[0], H.copy(), R[0]
 
 
-def _numeric_jacobian(nom, n, delay_s):
+def _numeric_jacobian(nom, n):
     """Central differences of ``z`` in the error state (``z(x (+) dx) = z(x) - H dx``)."""
     steps = np.array([1e-2] * 3 + [1e-3] * 3 + [1e-6] * 3 + [1e-6] * 3 + [1e-4] * 3 + [1e-5] * (n - 15))
     num = np.zeros(n)
@@ -89,7 +84,7 @@ def _numeric_jacobian(nom, n, delay_s):
             dx = np.zeros(n)
             dx[j] = sgn * steps[j]
             k.inject_error(pert, dx, n)
-            zs.append(_odometer(pert, n, delay_s)[0])
+            zs.append(_odometer(pert, n)[0])
         num[j] = -(zs[0] - zs[1]) / (2.0 * steps[j])
     return num
 
@@ -120,12 +115,8 @@ def test_the_layout_word_has_the_fourth_bit_and_the_state_is_the_last():
             assert k.has_scale_factors(n) == sf
             assert k.layout_state_count(n, k.layout_blocks(nom)) == n
             assert (k.odometer_scale_offset(n, k.layout_blocks(nom)) == n - 1) == o
-    # the acceleration bit is no state, and the time-offset state keeps the acceleration without it
-    nom = np.zeros(k.NOM_SIZE)
-    k.set_layout(nom, False, False, False, False, True)
-    assert k.layout_blocks(nom) == k.LAYOUT_ACC_N and k.layout_state_count(15, k.LAYOUT_ACC_N) == 15
-    k.set_layout(nom, False, False, True, False, True)
-    assert k.layout_blocks(nom) == to and k.keeps_acceleration(to) and not k.keeps_acceleration(od)
+    # only the time-offset state keeps the acceleration
+    assert k.keeps_acceleration(to) and not k.keeps_acceleration(od)
     assert k.NOM_ODOMETER_SCALE >= k.NOM_ACC_N + 3 and k.NOM_ODOMETER_SCALE < k.NOM_SIZE
     assert k.PRM_ODOMETER_SCALE_SIGMA > k.PRM_TIME_OFFSET_ACC_TAU and k.PRM_ODOMETER_SCALE_RW < k.PRM_SIZE
 
@@ -135,8 +126,8 @@ def test_the_odometer_jacobian_matches_central_differences(n):
     """Without a delay the row is exact to first order in every column, the scale factor's ``+v_fwd`` and the
     velocity, attitude and mount columns ``(1 + s)`` times those without the state."""
     nom = _nominal(n)
-    z, H, R = _odometer(nom, n, 0.0)
-    num = _numeric_jacobian(nom, n, 0.0)
+    z, H, R = _odometer(nom, n)
+    num = _numeric_jacobian(nom, n)
     tol = np.full(n, 1e-5 * np.max(np.abs(H)) + 1e-9)
     mo = k.mount_offset(n, k.layout_blocks(nom))
     if mo >= 0:
@@ -149,60 +140,18 @@ def test_the_odometer_jacobian_matches_central_differences(n):
     assert od == n - 1
     off = nom.copy()
     k.set_layout(off, *BLOCKS[n], False)
-    z0, H0, R0 = _odometer(off, n - 1, 0.0)
+    z0, H0, R0 = _odometer(off, n - 1)
     v_fwd = 13.0 - z0
     assert H[od] == pytest.approx(v_fwd, abs=1e-12) and R == R0
     assert np.allclose(H[:od], (1.0 + SCALE_NOM) * H0, rtol=1e-15, atol=0.0)
     assert z == pytest.approx(13.0 - (1.0 + SCALE_NOM) * v_fwd, abs=1e-12)
 
 
-@pytest.mark.parametrize("n", [16, 19, 27])
-def test_the_delayed_speed_is_carried_back_with_the_acceleration(n):
-    """``z = speed - (1 + s) (v_fwd - a_fwd delay)``, ``a_fwd`` the forward component of the nominal
-    acceleration in the mounted vehicle frame, resolved in the body axes of ``lag`` ago (scipy's rotation of
-    the body by ``-omega lag`` to first order: ``C_bn(t - lag) = exp(lag [omega x]) C_bn``); the Jacobian as
-    without the delay but for the scale factor's column (the predicted speed); the acceleration's own
-    dependence on the attitude, the mount and the gyro's bias and scale (treated as known) is all the central
-    differences add."""
-    delay_s = 0.7
-    nom = _nominal(n)
-    z, H, _R = _odometer(nom, n, delay_s)
-    z0, H0, _R0 = _odometer(nom, n, 0.0)
-    c_nb = np.array(dcm_from_quat(tuple(nom[k.NOM_Q:k.NOM_Q + 4]))).reshape(3, 3)
-    c_vb = np.array(meas.mounted_c_vb(nom, n, C_VB)).reshape(3, 3)
-    v_fwd = (c_vb @ c_nb.T @ nom[k.NOM_VEL:k.NOM_VEL + 3])[0]
-    s_g = nom[k.NOM_SG:k.NOM_SG + 3] if k.has_scale_factors(n) else np.zeros(3)
-    omega = (np.array(GYRO_RADPS) - nom[k.NOM_BG:k.NOM_BG + 3]) / (1.0 + s_g)
-    then = Rotation.from_rotvec(omega * ACC_LAG_S).as_matrix()
-    a_fwd = (c_vb @ then @ c_nb.T @ np.array(ACC_N))[0]
-    # the turn's share: the rotation over the lag moves a_fwd by lag (omega x a_b)[0]
-    assert abs(a_fwd) > 0.3 and abs(a_fwd - (c_vb @ c_nb.T @ np.array(ACC_N))[0]) > 0.01
-    # first order in omega lag (0.03 rad): to its square times |a|
-    tol = (0.3 * ACC_LAG_S) ** 2 * np.linalg.norm(ACC_N) * delay_s
-    assert z == pytest.approx(13.0 - (1.0 + SCALE_NOM) * (v_fwd - a_fwd * delay_s), abs=tol)
-    assert z - z0 == pytest.approx((1.0 + SCALE_NOM) * a_fwd * delay_s, abs=tol)
-    od = n - 1
-    assert H[od] == pytest.approx(v_fwd - a_fwd * delay_s, abs=tol)
-    assert np.array_equal(H[:od], H0[:od])
-    # central differences: the difference the delay makes is the acceleration term's, only in the attitude
-    # and mount columns (and the scale factor's: -a_fwd delay)
-    extra = _numeric_jacobian(nom, n, delay_s) - _numeric_jacobian(nom, n, 0.0)
-    mo = k.mount_offset(n, k.layout_blocks(nom))
-    seen = (list(range(k.ATT, k.ATT + 3)) + list(range(k.BG, k.BG + 3)) + ([mo, mo + 1] if mo >= 0 else [])
-            + (list(range(k.SG, k.SG + 3)) if k.has_scale_factors(n) else []))
-    others = np.delete(extra, seen + [od])
-    assert np.all(np.abs(others) < 1e-6), others
-    assert extra[od] == pytest.approx(-a_fwd * delay_s, abs=tol + 1e-6)
-    # the dropped term: bounded by (1 + s) |a_n| delay per radian (attitude, mount) and lag times that per
-    # rad/s of gyro (bias, scale factor times the rate)
-    assert np.all(np.abs(extra[seen]) <= (1.0 + SCALE_NOM) * np.linalg.norm(ACC_N) * delay_s * 1.001)
-
-
 def test_without_the_state_and_the_delay_the_row_is_todays():
     """``z = speed - v_fwd`` to the last bit, as before the state existed (written out in the kernel's order)."""
     nom = _nominal(16)
     k.set_layout(nom, False, False, False)
-    z, H, _R = _odometer(nom, 15, 0.0)
+    z, H, _R = _odometer(nom, 15)
     c = dcm_from_quat(tuple(nom[k.NOM_Q:k.NOM_Q + 4]))
     m = [C_VB[0] * c[3 * j] + C_VB[1] * c[3 * j + 1] + C_VB[2] * c[3 * j + 2] for j in range(3)]
     v = nom[k.NOM_VEL:k.NOM_VEL + 3]
@@ -254,35 +203,6 @@ def test_the_state_is_a_random_walk_uncoupled_from_the_others(n_blocks, gm, moun
                           np.delete(nom_b[:k.NOM_ODOMETER_SCALE], k.NOM_LAYOUT))
 
 
-def test_the_acceleration_bit_keeps_the_time_offsets_acceleration_and_nothing_else():
-    """With ``LAYOUT_ACC_N`` the propagation keeps the same low-passed acceleration as with the time-offset
-    state, bit for bit (one implementation), and nothing else of the run changes; without either it is
-    not written."""
-    tr = build_trajectory(START, ROUTE, rate_hz=100.0)
-    prm = np.zeros(k.PRM_SIZE)
-    prm[k.PRM_GYRO_ARW] = 1e-4
-    prm[k.PRM_ACC_VRW] = 1e-3
-    nom0 = np.zeros(k.NOM_SIZE)
-    nom0[k.NOM_ORIGIN:k.NOM_ORIGIN + 3] = (tr.lat_rad[0], tr.lon_rad[0], tr.alt_hae_m[0])
-    nom0[k.NOM_VEL:k.NOM_VEL + 3] = tr.vel_n[0]
-    nom0[k.NOM_Q:k.NOM_Q + 4] = quat_from_euler(tr.roll_rad[0], tr.pitch_rad[0], tr.yaw_rad[0])
-    p0 = np.eye(16) * 1e-4
-    runs = {}
-    for name, to, acc in (("none", False, False), ("acc", False, True), ("tofs", True, False)):
-        nom = nom0.copy()
-        k.set_layout(nom, False, False, to, False, acc)
-        n = 16 if to else 15
-        runs[name] = propagate_run(n, p0[:n, :n], nom, 0.0, tr, prm)
-    assert not runs["none"][0][k.NOM_ACC_N:k.NOM_ACC_N + 3].any()
-    acc_n = runs["acc"][0][k.NOM_ACC_N:k.NOM_ACC_N + 3]
-    assert np.array_equal(acc_n, runs["tofs"][0][k.NOM_ACC_N:k.NOM_ACC_N + 3])
-    # the last step's own (no low-pass here): the trajectory's acceleration at its end (a climb)
-    assert acc_n == pytest.approx(np.gradient(tr.vel_n, tr.t_s, axis=0)[-1], abs=2e-3)
-    assert np.array_equal(runs["acc"][1], runs["none"][1])
-    assert np.array_equal(np.delete(runs["acc"][0][:k.NOM_ACC_N], k.NOM_LAYOUT),
-                          np.delete(runs["none"][0][:k.NOM_ACC_N], k.NOM_LAYOUT))
-
-
 @pytest.mark.parametrize("n", [16, 19, 27])
 def test_inject_error_feeds_the_scale_factor_back(n):
     nom = _nominal(n)
@@ -294,15 +214,29 @@ def test_inject_error_feeds_the_scale_factor_back(n):
     assert np.array_equal(np.delete(nom, k.NOM_ODOMETER_SCALE), np.delete(before, k.NOM_ODOMETER_SCALE))
 
 
-def test_a_delay_without_the_filters_acceleration_is_refused():
-    """The host's odometer with a delay, in a filter that keeps no acceleration: an error, not a zero
-    acceleration."""
+def test_a_delay_without_the_filters_history_is_refused():
+    """The host's odometer with a delay, without the filter's history (the generic ``fill_ins15``, or a filter
+    configured without ``odometer_delay_s``): an error, not the current speed."""
     nom = _nominal(16)
     k.set_layout(nom, False, False, False, True)
     with pytest.raises(MeasurementError, match="delay_s"):
         Odometer(12.0, 0.1, delay_s=0.5).fill_ins15(nom, 16, np.zeros(6), np.zeros(6 * 16), np.zeros(36), (0, 0, 0))
+    with pytest.raises(MeasurementError, match="odometer_delay_s > 0"):
+        Odometer(12.0, 0.1, delay_s=0.5).fill_ins15_history(np.zeros(f.FC_SIZE), np.zeros(f.FS_SIZE), 3.0, nom, 16,
+                                                            np.zeros(6), np.zeros(6 * 16), np.zeros(36))
     with pytest.raises(MeasurementError, match="delay_s"):
         Odometer(12.0, 0.1, delay_s=-0.5)
+
+
+@pytest.mark.parametrize("n", [16, 19, 27])
+def test_the_delayed_row_predicts_the_given_speed_with_the_current_columns(n):
+    """A delayed speed: ``z = speed - (1 + s) v_then``, ``H_s = v_then``, every other column the current row's
+    (the errors taken as constant over the delay)."""
+    nom = _nominal(n)
+    z, H, R = _odometer(nom, n, 9.25)
+    z0, H0, R0 = _odometer(nom, n)
+    assert z == pytest.approx(13.0 - (1.0 + SCALE_NOM) * 9.25, abs=1e-12) and R == R0
+    assert H[n - 1] == 9.25 and np.array_equal(H[:n - 1], H0[:n - 1])
 
 
 def _odometer_imu(delay_s, scale):

@@ -18,6 +18,7 @@ import pytest
 
 from hybridnav.core import ins15 as k
 from hybridnav.core.constants import deg_to_rad
+from hybridnav.core.ins15_filter import FC_ODOMETER_HISTORY_S
 from hybridnav.core.frames import curvilinear_offset_from_geodetic
 from hybridnav.fusion.ins import InsConfigError, filter_settings, n_state
 from hybridnav.fusion.measurements import NonHolonomic, Odometer
@@ -123,21 +124,22 @@ def test_the_state_finds_a_two_percent_scale_error_and_shrinks_the_outages(seed)
 
 
 @pytest.mark.parametrize("seed", [4, 5])
-def test_a_delayed_odometer_is_carried_back_over_its_delay(seed):
+def test_a_delayed_odometer_is_predicted_from_the_filters_history(seed):
     """The odometer's speed 1 s late (a speed averaged over a 2 s window): told the delay, the filter's velocity
     in the outages is better and its gate refuses fewer odometer updates than taking the speed as current."""
     imu = Imu(seed)
     told = make_filter(odometer=True, odometer_delay_s=1.0)
-    assert told.n == 15 and k.layout_blocks(told.nom) == k.LAYOUT_ACC_N
+    assert told.n == 15 and k.layout_blocks(told.nom) == 0 and told.fcfg[FC_ODOMETER_HISTORY_S] == 0.1
     got_told = drive(told, imu, delay_s=1.0, filter_delay_s=1.0)
     untold = make_filter(odometer=True)
     got_untold = drive(untold, imu, delay_s=1.0)
-    # measured (seeds 4, 5): outage velocity RMS 0.027-0.032 m/s told, 0.060 m/s untold; refused 13 % of the
-    # odometer updates told (1 s after each change of acceleration, where the first-order prediction
-    # v - a delay misses the jerk's j delay^2 / 2), 55 % untold (all through the accelerations); outage ends
-    # RMS 0.63-0.65 m told, 0.68-0.72 m untold (the untold filter's gate already keeps most late speeds out)
+    # measured (seeds 4, 5): outage velocity RMS 0.023-0.026 m/s told, 0.060 m/s untold; refused none of the
+    # odometer updates told (the speed 1 s ago from the filter's history; the first-order prediction v - a delay
+    # it replaced refused 13 %, 1 s after each change of acceleration), 55 % untold (all through the
+    # accelerations); outage ends RMS 0.6 m told, 0.68-0.72 m untold (the untold filter's gate already keeps
+    # most late speeds out); 2 s late: tests/fusion/test_ins15_odometer_late_drive.py
     assert got_told.speed_rms_mps < 0.7 * got_untold.speed_rms_mps, (got_told.speed_rms_mps, got_untold.speed_rms_mps)
-    assert got_told.odometer_rejected < 0.5 * got_untold.odometer_rejected
+    assert got_told.odometer_rejected < 0.02 < 0.5 * got_untold.odometer_rejected
     assert got_told.end_rms_m < got_untold.end_rms_m, (got_told.end_errors_m, got_untold.end_errors_m)
     # and both together, a 2 % scale error on the late speed
     both = make_filter(odometer=True, odometer_delay_s=1.0, odometer_scale_sigma=SCALE_PRIOR)
@@ -212,9 +214,18 @@ def test_the_keys_are_validated_naming_the_field():
     assert n_state(cfg27) == k.N_STATE_MAX == 27
     cfg = ins15_config(Ins15Settings(odometer=True, odometer_scale_sigma=0.02, odometer_scale_rw_rths=1e-5,
                                      odometer_delay_s=0.3))
-    _fcfg, prm, _gate = filter_settings(cfg)
+    fcfg, prm, _gate = filter_settings(cfg)
     assert (prm[k.PRM_ODOMETER_SCALE_SIGMA], prm[k.PRM_ODOMETER_SCALE_RW]) == (0.02, 1e-5)
-    assert prm[k.PRM_TIME_OFFSET_ACC_TAU] == cfg.time_offset_accel_tau_s == 0.1  # the delay's low-pass
+    # the delay's history: an entry every constraint interval (and no low-pass of the time offset's)
+    assert fcfg[FC_ODOMETER_HISTORY_S] == cfg.constraint_interval_s == 0.1 and prm[k.PRM_TIME_OFFSET_ACC_TAU] == 0.0
+    assert filter_settings(dataclasses.replace(cfg, odometer_delay_s=0.0))[0][FC_ODOMETER_HISTORY_S] == 0.0
+    # the history reaches 62 constraint intervals back: 6.2 s at 0.1 s, 12.4 s at 0.2 s
+    Ins15Settings(odometer=True, odometer_delay_s=6.2)
+    Ins15Settings(odometer=True, odometer_delay_s=12.0, constraint_interval_s=0.2)
+    with pytest.raises(pydantic.ValidationError, match="odometer_delay_s = 6.3 s .* at most 6.2 s"):
+        Ins15Settings(odometer=True, odometer_delay_s=6.3)
+    with pytest.raises(InsConfigError, match="odometer_delay_s: expected at most 62 constraint intervals"):
+        filter_settings(dataclasses.replace(cfg, odometer_delay_s=6.3))
     with pytest.raises(InsConfigError, match="odometer_scale_sigma"):
         filter_settings(dataclasses.replace(cfg, odometer_scale_sigma=math.inf))
     with pytest.raises(InsConfigError, match="odometer = true"):

@@ -4,7 +4,8 @@ Four cases: 15 and 21 states with the covariance propagated every step, and 15 s
 gathered over 30 ms (``PRM_COV_INTERVAL``) and brought up to date (``flush_covariance``) before
 each update, and so 18 (the mount states and the IMU time-offset state after them, named by the
 layout word, with a nominal offset and the acceleration's low-pass) and 19 (those and the odometer scale
-factor, with odometer updates of a delayed speed between the GNSS ones).
+factor, with odometer updates of a delayed speed between the GNSS ones, predicted from the filter's history
+of its speed: ``ins15_filter.odometer_history_push`` after each step, ``odometer_rows``, ``filter_apply``).
 
 Runs under MicroPython (``tools/micropython/run.mjs``) and CPython alike; used by
 ``test_micropython.py`` to compare MicroPython with the numba-compiled kernels.
@@ -23,6 +24,7 @@ from array import array
 
 from hybridnav.core import ekf
 from hybridnav.core import ins15 as k
+from hybridnav.core import ins15_filter as f
 from hybridnav.core import measurements as meas
 from hybridnav.core.rotation import quat_from_euler
 
@@ -79,6 +81,15 @@ def replay(write, new_buffer=None):
         z = new_buffer([0.0] * 6, "d")
         H = new_buffer([0.0] * (6 * n), "d")
         R = new_buffer([0.0] * 36, "d")
+        # the odometer's history: an entry every 0.1 s, from the first step (the heading known)
+        fcfg = new_buffer([0.0] * f.FC_SIZE, "d")
+        fcfg[f.FC_ODOMETER_HISTORY_S] = 0.1 if odometer else 0.0
+        fs = new_buffer([0.0] * f.FS_SIZE, "d")
+        fs[f.FS_HEADING] = 1.0
+        fs[f.FS_T] = 0.0
+        f.odometer_history_push(fcfg, fs, nom)
+        scr = (dx, z, H, R, uwork)
+        hist = (dx, dx, dx, dx, dx, dx)  # no smoother (FC_SMOOTH 0): never read
         dt = 0.01
         for s in range(n_steps):
             if s % UPDATE_EVERY == UPDATE_EVERY - 1:
@@ -94,21 +105,21 @@ def replay(write, new_buffer=None):
                     k.inject_error(nom, dx, n)
             elif odometer and s % ODOMETER_EVERY == ODOMETER_EVERY - 1:
                 # the speed a 2 % long tyre reads, a little late (the filter's own speed: the scale factor moves)
-                m = meas.odometer_speed(nom, n, C_VB, 1.02 * math.sqrt(nom[k.NOM_VEL] ** 2 + nom[k.NOM_VEL + 1] ** 2),
-                                        0.05, ODOMETER_DELAY_S, 0.01, 0.0, 0.02, z, H, R)
-                for i in range(n):
-                    dx[i] = 0.0
+                m = f.odometer_rows(fs, nom, n, C_VB, fs[f.FS_T],
+                                    1.02 * math.sqrt(nom[k.NOM_VEL] ** 2 + nom[k.NOM_VEL + 1] ** 2), 0.05,
+                                    ODOMETER_DELAY_S, z, H, R)
                 st = k.flush_covariance(nom, P, n, prm, phi, 0, work)
-                if st == ekf.STATUS_OK:
-                    st, _nis = ekf.ekf_update(dx, P, n, z, H, R, m, 0.0, 1, uwork)
-                if st == ekf.STATUS_OK:
-                    k.inject_error(nom, dx, n)
+                if st == ekf.STATUS_OK and m > 0:
+                    # the update, and the history's sum of the velocity corrections
+                    st, _nis = f.filter_apply(fcfg, fs, nom, P, n, phi, scr, m, 0.0, hist)
             else:
                 a = 0.05 * s
                 st = k.propagate_rates(
                     nom, P, n, 0.01 * math.sin(a), 0.005 * math.cos(0.6 * a), 0.02 + 0.01 * math.sin(0.4 * a),
                     0.3 * math.sin(0.8 * a), 0.1 * math.cos(a), -9.80 + 0.05 * math.sin(2.0 * a),
                     dt, prm, phi, 0, work)
+                fs[f.FS_T] += dt
+                f.odometer_history_push(fcfg, fs, nom)
             write(struct.pack("<i", st))
             write(struct.pack("<%dd" % k.NOM_SIZE, *nom))
             write(struct.pack("<%dd" % (n * n), *P))

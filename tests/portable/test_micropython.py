@@ -332,8 +332,8 @@ def test_ins15_micropython_matches_cpython_numba_bytes(tmp_path):
         assert n_moved_by_update == n_steps // mp_ins15_replay.UPDATE_EVERY  # the updates did act
         if blocks[2]:  # the GNSS updates reached the time offset (its nominal 0.02 s fed back)
             assert prev[ins15.NOM_TIME_OFFSET] != 0.02
-        if len(blocks) > 3 and blocks[3]:  # the odometer updates reached its scale factor, and the acceleration kept
-            assert prev[ins15.NOM_ODOMETER_SCALE] != 0.01 and prev[ins15.NOM_ACC_N_LAG] > 0.1
+        if len(blocks) > 3 and blocks[3]:  # the odometer updates (from the history, 0.3 s back) reached its scale
+            assert prev[ins15.NOM_ODOMETER_SCALE] != 0.01
         # steps were gathered exactly when an interval is set (two of every three 10 ms steps)
         assert (n_pending > n_steps // 2) == (interval_s > 0.0), (n, interval_s, n_pending)
         P_end[(n, interval_s)] = P_b

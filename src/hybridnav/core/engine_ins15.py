@@ -52,7 +52,8 @@ Per IMU sample, in this order:
    velocity zeroed: nothing else holds an unaligned INS fed positions alone), else the non-holonomic
    constraint (its sigmas, with ``CF_NHC_RATE_K`` or ``CF_NHC_ACCEL_K`` set, widened by the constraint
    interval's mean yaw and pitch rate and forward acceleration: :func:`nhc_adaptive_sigmas`) and the
-   odometer; on the AHRS grid (every ``ahrs_interval_s``), if the last
+   odometer (a delayed one predicted from the filter's history: ``ins15_filter.odometer_rows``; a speed
+   older than the history reaches is counted, ``EI_ODOMETER_NO_HISTORY``); on the AHRS grid (every ``ahrs_interval_s``), if the last
    ``ahrs_steady_s`` have been steady driving (or the gate is off), the device's attitude (or
    yaw) as a measurement (it gives the heading when none is known), else it is counted as
    unsteady and not used; then the row again.
@@ -154,7 +155,8 @@ CF_STATIC_F_TOL = 39  # static: window-mean specific force within this of the ru
 CF_NHC_RATE_K = 40  # 2: the adaptive NHC's lateral sigma per rad/s of yaw rate, vertical per rad/s of pitch rate [m]
 CF_NHC_ACCEL_K = 42  # the adaptive NHC's vertical sigma per m/s^2 of forward acceleration [s] (all three 0: off)
 CF_NHC_INNOV_ALPHA = 43  # the NHC innovations' mean test: constraint interval / window (0: off)
-CF_ODOMETER_DELAY_S = 44  # the odometer speed describes the vehicle this long before its row [s] (0: current)
+CF_ODOMETER_DELAY_S = 44  # the odometer speed describes the vehicle this long before its row [s] (0: current;
+# predicted from the filter's history, ins15_filter.odometer_history_speed)
 CF_SIZE = 45
 
 # runtime floats (st)
@@ -211,7 +213,8 @@ EI_AHRS_UNSTEADY = 44  # AHRS grid samples not used: not steady for ahrs_steady_
 EI_RATE_REF = 45  # 1: ES_RATE_REF and ES_F_REF hold the means of a run a run test ended
 EI_YAW_BREAKS = 46  # static runs the vertical-rate test ended
 EI_ACC_BREAKS = 47  # static runs the specific-force test ended
-EI_SIZE = 48
+EI_ODOMETER_NO_HISTORY = 48  # odometer speeds older than the filter's history reaches (odometer_delay_s)
+EI_SIZE = 49
 
 RING_MAX = 1024
 RING_COLS = 8  # gyro (3), specific force (3), |f|, |omega| of the last `window` kept samples
@@ -717,10 +720,13 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
         _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_NHC, EI_NHC, hist, t)
         changed = True
     if icfg[IC_ODOMETER] == 1 and math.isfinite(speed_mps):
-        m = meas.odometer_speed(nom, n, c_vb, speed_mps, cfg[CF_ODOMETER], cfg[CF_ODOMETER_DELAY_S],
-                                fs[f.FS_LAST_GYRO], fs[f.FS_LAST_GYRO + 1], fs[f.FS_LAST_GYRO + 2], z, H, R)
-        _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ODOMETER, EI_ODOMETER, hist, t)
-        changed = True
+        m = f.odometer_rows(fs, nom, n, c_vb, t, speed_mps, cfg[CF_ODOMETER], cfg[CF_ODOMETER_DELAY_S], z, H, R)
+        if m == 0:
+            # the speed describes a time the filter's history does not reach yet
+            ist[EI_ODOMETER_NO_HISTORY] += 1
+        else:
+            _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ODOMETER, EI_ODOMETER, hist, t)
+            changed = True
     return changed
 
 

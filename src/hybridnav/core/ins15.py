@@ -35,9 +35,7 @@ with them at least 21: ``n >= 21``), not which small blocks a filter has (17 sta
 16 or 18 may hold TO or OS), so the nominal state names its small blocks in a word,
 ``nom[NOM_LAYOUT]`` (``LAYOUT_*`` bits), which the host writes once (:func:`set_layout`) and every
 kernel reads (:func:`layout_blocks`); a propagation with an ``n`` that does not match it is refused
-(``STATUS_BAD_SIZE``).  The word's ``LAYOUT_ACC_N`` bit is no state: it keeps the low-passed
-navigation-frame acceleration ``nom[NOM_ACC_N:]`` without the time-offset state (for the
-odometer's delay, :func:`hybridnav.core.measurements.odometer_speed`).
+(``STATUS_BAD_SIZE``).
 
 The NHC Gauss-Markov states: a car's NHC point does not move exactly along its x axis; its
 lateral and vertical vehicle-frame velocity (sideslip, suspension, a pitch misalignment times the
@@ -66,8 +64,7 @@ scenario's ``[imu] time_offset_s``) to put them on the GNSS clock, so that a sam
 holds at time ``t`` was taken at GNSS time ``t + tau``: the INS state at the filter's time ``t``
 is the true state at ``t + tau``, and the one at a fix's time ``t_g`` is the INS state at
 ``t_g - tau``: position ``p - v_n tau``, velocity ``v_n - a_n tau`` to first order, with ``a_n``
-the navigation-frame acceleration (``nom[NOM_ACC_N:]``, written only with the state or
-``LAYOUT_ACC_N``): the steps'
+the navigation-frame acceleration (``nom[NOM_ACC_N:]``, written only with the state): the steps'
 ``(v+ - v) / dt`` through a first-order low-pass of time constant ``PRM_TIME_OFFSET_ACC_TAU``
 (0: the last step's own).  Why a low-pass: ``a_n`` is the regressor of ``tau`` in the velocity
 rows, and a car's vibration (tenths of g per 100 Hz sample) in it biases the estimate towards the
@@ -79,9 +76,8 @@ the solution rows (:func:`gnss_clock_offsets`) apply the nominal ``tau`` (``nom[
 which takes the feedback like the others) and the GNSS rows carry the Jacobian ``-v_n``, ``-a_n``.
 A random constant, optionally a random walk (``PRM_TIME_OFFSET_RW``); ``Phi = 1``, no coupling in
 ``F``; its prior sigma ``PRM_TIME_OFFSET_SIGMA``.  The constraints (NHC, ZUPT, ZARU) are in the
-IMU's own time and do not see it.  The same low-passed ``a_n`` (one implementation) carries the
-odometer's speed back over its delay (:func:`hybridnav.core.measurements.odometer_speed`): it is
-kept with the time-offset state or with the layout word's ``LAYOUT_ACC_N`` bit, and nowhere else.
+IMU's own time and do not see it (nor does the odometer's delay: it reads the filter's own history of
+its speed, :func:`hybridnav.core.ins15_filter.odometer_history_speed`).
 
 The odometer scale factor ``s_odo`` [-]: an odometer (wheel ticks, a CAN speed, a speed from the
 IMU's vibration) measures ``(1 + s_odo)`` times the forward speed, ``s_odo`` the tyre's
@@ -101,7 +97,7 @@ velocity; the quaternion ``q_nb`` (w, x, y, z); biases and scale factors; and
 the previous corrected increments used by the two-sample coning and sculling
 corrections; the NHC point's lateral and vertical velocity (with the NHC Gauss-Markov states); the
 mount angles (with the mount states); the residual IMU time offset and the last step's
-navigation-frame acceleration and how long it lags (with the time-offset state or ``LAYOUT_ACC_N``);
+navigation-frame acceleration (with the time-offset state);
 the odometer scale factor (with its state); the layout word.
 
 Process noise parameters (``prm`` buffer, offsets ``PRM_*``), documented units:
@@ -125,7 +121,7 @@ Process noise parameters (``prm`` buffer, offsets ``PRM_*``), documented units:
   walk [rad/sqrt(s)], pitch then yaw (read with ``LAYOUT_MOUNT`` only);
 * ``PRM_TIME_OFFSET_SIGMA``, ``PRM_TIME_OFFSET_RW``, ``PRM_TIME_OFFSET_ACC_TAU``  the time-offset
   state's prior sigma [s], random walk [s/sqrt(s)] (0: a constant) and the time constant of its
-  acceleration's low-pass [s] (read with ``LAYOUT_TIME_OFFSET`` or ``LAYOUT_ACC_N`` only);
+  acceleration's low-pass [s] (read with ``LAYOUT_TIME_OFFSET`` only);
 * ``PRM_ODOMETER_SCALE_SIGMA``, ``PRM_ODOMETER_SCALE_RW``  the odometer scale-factor state's prior
   sigma [-] and random walk [1/sqrt(s)] (0: a constant; read with ``LAYOUT_ODOMETER_SCALE`` only).
 
@@ -205,7 +201,6 @@ LAYOUT_NHC_GM = 1
 LAYOUT_MOUNT = 2
 LAYOUT_TIME_OFFSET = 4
 LAYOUT_ODOMETER_SCALE = 8
-LAYOUT_ACC_N = 16  # no state: nom[NOM_ACC_N:] kept without the time offset (the odometer's delay)
 
 
 @jit
@@ -285,8 +280,8 @@ def odometer_scale_offset(n, blocks):
 @jit
 def keeps_acceleration(blocks):
     """Whether the propagation keeps the low-passed navigation-frame acceleration ``nom[NOM_ACC_N:]``
-    (with the time-offset state or the ``LAYOUT_ACC_N`` bit)."""
-    return (blocks & (LAYOUT_TIME_OFFSET | LAYOUT_ACC_N)) != 0
+    (with the time-offset state, its one user)."""
+    return (blocks & LAYOUT_TIME_OFFSET) != 0
 
 
 def state_count(scale_factors, nhc_gm, mount=False, time_offset=False, odometer_scale=False):
@@ -302,14 +297,12 @@ def state_count(scale_factors, nhc_gm, mount=False, time_offset=False, odometer_
     return (N_STATE_SF if scale_factors else N_STATE_BASE) + small
 
 
-def set_layout(nom, nhc_gm, mount, time_offset=False, odometer_scale=False, acceleration=False):
+def set_layout(nom, nhc_gm, mount, time_offset=False, odometer_scale=False):
     """Write the layout word of a nominal state (host side, once, before :func:`hybridnav.core.ins15_filter.
-    filter_initialise`, which keeps it); ``acceleration`` keeps ``nom[NOM_ACC_N:]`` without the time-offset
-    state (``LAYOUT_ACC_N``: an odometer with a delay; the time-offset state keeps it anyway)."""
+    filter_initialise`, which keeps it)."""
     nom[NOM_LAYOUT] = float((LAYOUT_NHC_GM if nhc_gm else 0) + (LAYOUT_MOUNT if mount else 0)
                             + (LAYOUT_TIME_OFFSET if time_offset else 0)
-                            + (LAYOUT_ODOMETER_SCALE if odometer_scale else 0)
-                            + (LAYOUT_ACC_N if acceleration and not time_offset else 0))
+                            + (LAYOUT_ODOMETER_SCALE if odometer_scale else 0))
 
 # ---------------------------------------------------------------------------
 # Nominal-state layout
@@ -335,8 +328,7 @@ NOM_LAYOUT = 95  # the LAYOUT_* bits of the small blocks (set_layout; 0: none)
 NOM_TIME_OFFSET = 96  # the residual IMU time offset [s] (LAYOUT_TIME_OFFSET)
 NOM_ACC_N = 97  # 3: the navigation-frame acceleration (v+ - v) / dt, low-passed [m/s^2] (keeps_acceleration)
 NOM_ODOMETER_SCALE = 100  # the odometer scale factor [-] (LAYOUT_ODOMETER_SCALE)
-NOM_ACC_N_LAG = 101  # how long nom[NOM_ACC_N:] lags the present: the low-pass's tau plus half a step [s]
-NOM_SIZE = 102
+NOM_SIZE = 101
 
 # ---------------------------------------------------------------------------
 # Process-noise parameters
@@ -358,8 +350,7 @@ PRM_MOUNT_SIGMA0 = 15  # 2: the mount states' initial sigma, pitch, yaw [rad] (r
 PRM_MOUNT_RW = 17  # 2: their random walk [rad/sqrt(s)] (0: constants)
 PRM_TIME_OFFSET_SIGMA = 19  # the time-offset state's prior sigma [s] (read with LAYOUT_TIME_OFFSET only)
 PRM_TIME_OFFSET_RW = 20  # its random walk [s/sqrt(s)] (0: a constant)
-PRM_TIME_OFFSET_ACC_TAU = 21  # the time constant of the low-pass of nom[NOM_ACC_N:], which it and the odometer's
-# delay carry [s] (0: none)
+PRM_TIME_OFFSET_ACC_TAU = 21  # the time constant of the low-pass of nom[NOM_ACC_N:], which it carries [s] (0: none)
 PRM_ODOMETER_SCALE_SIGMA = 22  # the odometer scale-factor state's prior sigma [-] (read with LAYOUT_ODOMETER_SCALE)
 PRM_ODOMETER_SCALE_RW = 23  # its random walk [1/sqrt(s)] (0: a constant)
 PRM_SIZE = 24
@@ -988,15 +979,12 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
         nom[NOM_NHC_GM] *= math.exp(-dt_s / prm[PRM_NHC_GM_TAU])
         nom[NOM_NHC_GM + 1] *= math.exp(-dt_s / prm[PRM_NHC_GM_TAU + 1])
     if keeps_acceleration(blocks):
-        # the acceleration the GNSS rows and the solution carry over the time offset (and the odometer
-        # over its delay): the steps' (v+ - v) / dt through a first-order low-pass of
+        # the acceleration the GNSS rows and the solution carry over the time offset: the steps' (v+ - v) / dt through a first-order low-pass of
         # PRM_TIME_OFFSET_ACC_TAU (module docstring)
         w = dt_s / (prm[PRM_TIME_OFFSET_ACC_TAU] + dt_s)
         nom[NOM_ACC_N] += w * ((vn1 - vn) / dt_s - nom[NOM_ACC_N])
         nom[NOM_ACC_N + 1] += w * ((ve1 - ve) / dt_s - nom[NOM_ACC_N + 1])
         nom[NOM_ACC_N + 2] += w * ((vd1 - vd) / dt_s - nom[NOM_ACC_N + 2])
-        # a step's (v+ - v) / dt is the acceleration of its middle, and the low-pass delays a ramp by tau
-        nom[NOM_ACC_N_LAG] = prm[PRM_TIME_OFFSET_ACC_TAU] + 0.5 * dt_s
     return STATUS_OK
 
 

@@ -157,7 +157,17 @@ VM_MIN_INTERVAL_S = 0.5
 #: the velocity matching sets the heading from this many intervals on (its residual then has 2 N - 1 >= 7
 #: degrees of freedom)
 VM_MIN_INTERVALS = 4
-FS_SIZE = FS_VM + VM_MAX * VM_ITEM
+# the odometer's history (odometer_history_push, odometer_history_speed; FC_ODOMETER_HISTORY_S > 0 only)
+FS_ODO_DV = FS_VM + VM_MAX * VM_ITEM  # 3: the NED velocity corrections injected since the ring started [m/s]
+FS_ODO_N = FS_ODO_DV + 3  # entries held in the ring
+FS_ODO_HEAD = FS_ODO_DV + 4  # the ring slot the next entry goes to
+FS_ODO = FS_ODO_DV + 5  # ODO_MAX * ODO_ITEM: the ring, oldest overwritten first
+#: entries the odometer's history holds: it reaches (ODO_MAX - 1) FC_ODOMETER_HISTORY_S back at least, and
+#: the schema allows a delay of (ODO_MAX - 2) of them (one spacing of margin: 6.2 s at 0.1 s)
+ODO_MAX = 64
+#: time [s], q_nb (4), the nominal NED velocity less FS_ODO_DV then [m/s] (3)
+ODO_ITEM = 8
+FS_SIZE = FS_ODO + ODO_MAX * ODO_ITEM
 
 #: the mean velocity of a course fit is set with at least this sigma [m/s] (the speed changes
 #: within the fitted span)
@@ -181,7 +191,8 @@ FC_SIGV_FLOOR_MPS = 11  # lower bound of a receiver's velocity sigmas [m/s]
 FC_HEADING_SIGMAS = 12  # a course gives the heading when its speed exceeds this many of its sigmas
 FC_COURSE_WINDOW_S = 13  # the course fit of positions, and the velocity matching, span at most this long [s]
 FC_HEADING_ALIGNMENT = 14  # HEADING_COURSE or HEADING_VELOCITY_MATCH: how a GNSS velocity gives the first heading
-FC_SIZE = 15
+FC_ODOMETER_HISTORY_S = 15  # the odometer's history: an entry this often [s] (the constraint interval; 0: none)
+FC_SIZE = 16
 HEADING_COURSE = 0  # the velocity's course minus FC_HEADING_OFFSET_RAD (a body tied to its travel)
 HEADING_VELOCITY_MATCH = 1  # the mechanisation's velocity changes matched to the fixes' (velocity_match_fit)
 
@@ -385,6 +396,7 @@ def filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t_s, lat_deg, lon_deg
     fs[FS_VM_T] = math.nan
     fs[FS_VM_N] = 0.0
     fs[FS_VM_HEAD] = 0.0
+    odometer_history_clear(fs)
     history_open(fcfg, fs, P, n, nom, phi, hist)
 
 
@@ -402,6 +414,7 @@ def filter_propagate(fcfg, fs, nom, P, n, prm, phi, work, hist, t_s, gx, gy, gz,
         fs[FS_LAST_GYRO] = gx
         fs[FS_LAST_GYRO + 1] = gy
         fs[FS_LAST_GYRO + 2] = gz
+        odometer_history_push(fcfg, fs, nom)
     return st
 
 
@@ -426,6 +439,10 @@ def reanchor_if_due(fcfg, fs, nom):
 def _inject(fcfg, fs, nom, n, dx, hist):
     """Closed-loop feedback of ``dx`` (and into the open epoch's ``u``); ``dx`` back to zero."""
     k.inject_error(nom, dx, n)
+    if fcfg[FC_ODOMETER_HISTORY_S] > 0.0:
+        # the corrections the odometer's history adds to the speeds it stored before them
+        for i in range(3):
+            fs[FS_ODO_DV + i] += dx[k.VEL + i]
     if fcfg[FC_SMOOTH] == 1.0:
         h_u = hist[5]
         r = int(fs[FS_HIST_COUNT]) - 1
@@ -517,6 +534,8 @@ def set_heading(fcfg, fs, nom, P, n, phi, yaw_rad, sigma_rad, hist):
         P[j * n + a] = 0.0
     P[a * n + a] = sigma_rad * sigma_rad
     fs[FS_HEADING] = 1.0
+    # the heading's initialisation is a cut: the speeds stored with the old yaw start again
+    odometer_history_clear(fs)
     history_reset_rows(fcfg, fs, n, hist, 0, n)
     history_reset_end(fcfg, fs, P, n, hist)
 
@@ -1306,3 +1325,125 @@ def update_constraint(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, rq, kind, t, 
     if st == STATUS_OK:
         accepted(fs, rq, kind, t)
     return st, nis
+
+
+# ---------------------------------------------------------------------------
+# The odometer's history: its speed at t - delay from the filter's own past
+# ---------------------------------------------------------------------------
+@jit
+def odometer_history_clear(fs):
+    """Empty the odometer's history (at the initialisation and the heading's)."""
+    fs[FS_ODO_N] = 0.0
+    fs[FS_ODO_HEAD] = 0.0
+    for i in range(3):
+        fs[FS_ODO_DV + i] = 0.0
+
+
+@jit
+def odometer_history_push(fcfg, fs, nom):
+    """Store the nominal attitude and velocity of ``fs[FS_T]`` in the odometer's history when
+    ``FC_ODOMETER_HISTORY_S`` has passed since its newest entry (every propagation step calls it; once the
+    heading is known: a vehicle-frame speed needs it).
+
+    An entry holds ``q_nb`` and ``v_n - dv_sum``, ``dv_sum`` the velocity corrections injected so far
+    (``fs[FS_ODO_DV:]``, :func:`_inject`), so that ``entry + dv_sum(now)`` is the speed then with every
+    correction applied since (:func:`odometer_history_speed`).  Why on the constraint grid's spacing and not
+    every step: the odometer reads it only there, a 2 s delay then takes 20 entries instead of 200 (8
+    doubles each: a microcontroller's RAM), and linear interpolation over 0.1 s misses the speed by
+    ``0.1^2 / 8`` times its second derivative, 2.5 mm/s at 2 m/s^3 of jerk."""
+    spacing = fcfg[FC_ODOMETER_HISTORY_S]
+    if spacing <= 0.0 or fs[FS_HEADING] != 1.0:
+        return
+    t = fs[FS_T]
+    count = int(fs[FS_ODO_N])
+    head = int(fs[FS_ODO_HEAD])
+    if count > 0:
+        newest = FS_ODO + ((head - 1) % ODO_MAX) * ODO_ITEM
+        if t - fs[newest] < spacing - 1e-9:
+            return
+    o = FS_ODO + head * ODO_ITEM
+    fs[o] = t
+    for i in range(4):
+        fs[o + 1 + i] = nom[k.NOM_Q + i]
+    for i in range(3):
+        fs[o + 5 + i] = nom[k.NOM_VEL + i] - fs[FS_ODO_DV + i]
+    fs[FS_ODO_HEAD] = float((head + 1) % ODO_MAX)
+    if count < ODO_MAX:
+        fs[FS_ODO_N] = float(count + 1)
+
+
+@jit
+def odometer_history_speed(fs, nom, n, c_vb, t_then_s):
+    """The filter's forward vehicle-frame speed at ``t_then_s`` [m/s] (in the past) with every correction
+    applied since: the nominal velocity and attitude of the history (:func:`odometer_history_push`, the
+    current state as its newest point) interpolated linearly in time (the quaternion normalised), the
+    velocity corrections injected after it added, resolved with that time's attitude and today's
+    ``C_vb`` (:func:`hybridnav.core.measurements.mounted_c_vb`: the mount states' newest estimate).  NaN
+    when the history does not reach back to ``t_then_s`` (the first seconds after the heading).
+
+    Why not ``v_fwd - a_fwd delay``: the first-order prediction misses ``jerk delay^2 / 2`` whenever the
+    acceleration changes within the delay (braking, entering a turn: metres per second at 2 s)."""
+    dv0 = fs[FS_ODO_DV]
+    dv1 = fs[FS_ODO_DV + 1]
+    dv2 = fs[FS_ODO_DV + 2]
+    # the newer point of the bracket: first the current state
+    tb = fs[FS_T]
+    qb0 = nom[k.NOM_Q]
+    qb1 = nom[k.NOM_Q + 1]
+    qb2 = nom[k.NOM_Q + 2]
+    qb3 = nom[k.NOM_Q + 3]
+    wb0 = nom[k.NOM_VEL] - dv0
+    wb1 = nom[k.NOM_VEL + 1] - dv1
+    wb2 = nom[k.NOM_VEL + 2] - dv2
+    count = int(fs[FS_ODO_N])
+    head = int(fs[FS_ODO_HEAD])
+    for i in range(count):
+        o = FS_ODO + ((head - 1 - i) % ODO_MAX) * ODO_ITEM
+        ta = fs[o]
+        if ta <= t_then_s:
+            span = tb - ta
+            a = (t_then_s - ta) / span if span > 0.0 else 0.0
+            qa0 = fs[o + 1]
+            qa1 = fs[o + 2]
+            qa2 = fs[o + 3]
+            qa3 = fs[o + 4]
+            if qa0 * qb0 + qa1 * qb1 + qa2 * qb2 + qa3 * qb3 < 0.0:
+                # q and -q are one attitude: interpolate along the short way
+                qb0 = -qb0
+                qb1 = -qb1
+                qb2 = -qb2
+                qb3 = -qb3
+            q0 = qa0 + a * (qb0 - qa0)
+            q1 = qa1 + a * (qb1 - qa1)
+            q2 = qa2 + a * (qb2 - qa2)
+            q3 = qa3 + a * (qb3 - qa3)
+            qn = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+            # v_n(then) = (v_n - dv_sum)(then) + dv_sum(now)
+            v0 = fs[o + 5] + a * (wb0 - fs[o + 5]) + dv0
+            v1 = fs[o + 6] + a * (wb1 - fs[o + 6]) + dv1
+            v2 = fs[o + 7] + a * (wb2 - fs[o + 7]) + dv2
+            return meas.vehicle_forward_speed(meas.mounted_c_vb(nom, n, c_vb), q0 / qn, q1 / qn, q2 / qn, q3 / qn,
+                                              v0, v1, v2)
+        tb = ta
+        qb0 = fs[o + 1]
+        qb1 = fs[o + 2]
+        qb2 = fs[o + 3]
+        qb3 = fs[o + 4]
+        wb0 = fs[o + 5]
+        wb1 = fs[o + 6]
+        wb2 = fs[o + 7]
+    return math.nan
+
+
+@jit
+def odometer_rows(fs, nom, n, c_vb, t_s, speed_mps, sigma_mps, delay_s, z, H, R):
+    """The odometer's ``(z, H, R)`` at ``t_s`` for a speed that describes the vehicle ``delay_s`` earlier
+    (:func:`hybridnav.core.measurements.odometer_speed`; 0: the current speed, the prediction from
+    :func:`odometer_history_speed` otherwise).  Returns the row count, 0 when the history does not reach
+    ``t_s - delay_s`` (nothing filled: the caller counts it)."""
+    if delay_s == 0.0:
+        return meas.odometer_speed(nom, n, c_vb, speed_mps, sigma_mps, math.nan, z, H, R)
+    v_then = odometer_history_speed(fs, nom, n, c_vb, t_s - delay_s)
+    if math.isnan(v_then):
+        return 0
+    return meas.odometer_speed(nom, n, c_vb, speed_mps, sigma_mps, v_then, z, H, R)

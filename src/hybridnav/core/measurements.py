@@ -34,7 +34,6 @@ from hybridnav.core.ins15 import (
     ATT,
     BG,
     NOM_ACC_N,
-    NOM_ACC_N_LAG,
     NOM_BG,
     NOM_MOUNT,
     NOM_NHC_GM,
@@ -383,36 +382,40 @@ def non_holonomic(nom, n, c_vb, sigma_lateral_mps, sigma_vertical_mps, lever_x_m
 
 
 @jit
-def odometer_speed(nom, n, c_vb, speed_mps, sigma_mps, delay_s, gyro_x_radps, gyro_y_radps, gyro_z_radps, z, H,
-                   R):
+def vehicle_forward_speed(c_vb, q0, q1, q2, q3, vel_north_mps, vel_east_mps, vel_down_mps):
+    """The forward vehicle-frame speed ``(C_vb C_nb^T v_n)[0]`` [m/s] of an attitude ``q_nb = (q0, q1, q2,
+    q3)`` and a NED velocity, ``c_vb`` the IMU-to-vehicle rotation (9, row-major; :func:`mounted_c_vb`)."""
+    c = dcm_from_quat((q0, q1, q2, q3))
+    # row 0 of C_vb C_nb^T: M_0[j] = sum_k C_vb[0, k] C_nb[j, k]
+    m0 = c_vb[0] * c[0] + c_vb[1] * c[1] + c_vb[2] * c[2]
+    m1 = c_vb[0] * c[3] + c_vb[1] * c[4] + c_vb[2] * c[5]
+    m2 = c_vb[0] * c[6] + c_vb[1] * c[7] + c_vb[2] * c[8]
+    return m0 * vel_north_mps + m1 * vel_east_mps + m2 * vel_down_mps
+
+
+@jit
+def odometer_speed(nom, n, c_vb, speed_mps, sigma_mps, v_fwd_then_mps, z, H, R):
     """Odometer (Groves section 16.3): forward vehicle-frame speed ``v_fwd = (C_vb C_nb^T v_n)[0]``,
     with a scale factor and a delay.
 
-    The speed describes the vehicle ``delay_s`` before the row's time (a speed estimated over a
-    window of samples describes the window's centre), predicted to first order as ``v_fwd - a_fwd
-    delay``, ``a_fwd`` the vehicle-frame forward acceleration.  It comes from the low-passed
-    navigation-frame acceleration of the mechanisation, ``a_n`` (``nom[NOM_ACC_N:]``,
-    :mod:`hybridnav.core.ins15`: kept with the time-offset state or the layout word's
-    ``LAYOUT_ACC_N``), which is the acceleration ``lag = nom[NOM_ACC_N_LAG]`` ago, resolved in the body
-    axes of then, ``C_bn(t - lag) = (I + lag [omega x]) C_bn`` to first order (``omega`` the raw gyro
-    ``gyro_*`` corrected with the nominal bias and scale factor): ``a_fwd = (C_vb (a_b + lag omega x
-    a_b))[0]``, ``a_b = C_nb^T a_n``.  Why the turn: in a curve the centripetal acceleration (several
-    m/s^2) turns with the heading, and its low-passed copy, ``omega lag`` behind, has a forward
-    component of ``|a| omega lag`` (0.1 m/s^2 at 12 m/s on a 40 m radius with 0.1 s), which times
-    the delay is a speed error the odometer's sigma does not allow; resolved in the body axes of
-    its own time only the jerk's ``lag`` remains.  (The vehicle frame's own turn adds ``(omega x
-    v_v)[0]`` to ``d v_fwd / dt``, which the NHC keeps near 0.)  With the odometer scale-factor state
-    (``LAYOUT_ODOMETER_SCALE``) the measured speed is ``(1 + s) (v_fwd - a_fwd delay)``, ``s`` the
-    nominal ``nom[NOM_ODOMETER_SCALE]``.  So, with ``dx = true - estimated``:
+    ``v_fwd_then_mps``: NaN for an odometer that reads the current speed; for one whose speed
+    describes the vehicle a delay ``d`` before its row (a speed estimated over a window of samples
+    describes the window's centre), the filter's prediction of the forward speed at ``t - d`` from its
+    own history (:func:`hybridnav.core.ins15_filter.odometer_history_speed`: the nominal speed stored
+    then plus the corrections applied since).  With the odometer scale-factor state
+    (``LAYOUT_ODOMETER_SCALE``) the measured speed is ``(1 + s) v_pred``, ``s`` the nominal
+    ``nom[NOM_ODOMETER_SCALE]``, ``v_pred`` the current ``v_fwd`` or ``v_fwd_then_mps``.  So, with
+    ``dx = true - estimated``:
 
-        ``z = speed - (1 + s) (v_fwd - a_fwd delay)``
-        ``H_vel, H_psi, H_mount = (1 + s)`` times those of ``v_fwd`` (:func:`non_holonomic`'s row 0:
-        the mount columns ``(v_z, -v_y)``); ``H_s = +(v_fwd - a_fwd delay)`` (a larger true scale
-        factor makes the measured speed larger, so ``z`` grows with it)
+        ``z = speed - (1 + s) v_pred``
+        ``H_vel, H_psi, H_mount = (1 + s)`` times those of the current ``v_fwd`` (:func:`non_holonomic`'s
+        row 0: the mount columns ``(v_z, -v_y)``); ``H_s = +v_pred`` (a larger true scale factor makes
+        the measured speed larger, so ``z`` grows with it)
 
-    The acceleration term is taken as known (its own errors, ``[f_n x] psi delay`` and the mount's,
-    are dropped: 1 s of delay and 0.01 rad of tilt make 0.1 m/s^2 s, below an odometer's noise).  With
-    ``delay_s`` 0 and without the state, exactly ``z = speed - v_fwd``.
+    The delayed row takes the current columns: the velocity, attitude and mount errors are taken as
+    constant over the delay (their growth over 2 s of GNSS-aided driving is below an odometer's
+    noise; the corrections applied meanwhile are in ``v_fwd_then_mps`` already).  With
+    ``v_fwd_then_mps`` NaN and without the state, exactly ``z = speed - v_fwd``.
     """
     m = 1
     _clear(z, H, R, m, n)
@@ -421,22 +424,8 @@ def odometer_speed(nom, n, c_vb, speed_mps, sigma_mps, delay_s, gyro_x_radps, gy
     _mount_columns(nom, n, cv, 0, 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, H)
     # _vehicle_velocity_rows wrote z[0] = -v_fwd
     v_fwd = -z[0]
-    if delay_s != 0.0:
-        c = _c_nb(nom)
-        an = nom[NOM_ACC_N]
-        ae = nom[NOM_ACC_N + 1]
-        ad = nom[NOM_ACC_N + 2]
-        # a_b = C_nb^T a_n, then in the body axes of lag ago: a_b + lag omega x a_b
-        bx = c[0] * an + c[3] * ae + c[6] * ad
-        by = c[1] * an + c[4] * ae + c[7] * ad
-        bz = c[2] * an + c[5] * ae + c[8] * ad
-        wx, wy, wz = corrected_gyro(nom, n, gyro_x_radps, gyro_y_radps, gyro_z_radps)
-        lag = nom[NOM_ACC_N_LAG]
-        lx = bx + lag * (wy * bz - wz * by)
-        ly = by + lag * (wz * bx - wx * bz)
-        lz = bz + lag * (wx * by - wy * bx)
-        # a_fwd = row 0 of C_vb times it
-        v_fwd -= (cv[0] * lx + cv[1] * ly + cv[2] * lz) * delay_s
+    if not math.isnan(v_fwd_then_mps):
+        v_fwd = v_fwd_then_mps
     od = odometer_scale_offset(n, layout_blocks(nom))
     if od >= 0:
         k_scale = 1.0 + nom[NOM_ODOMETER_SCALE]

@@ -34,6 +34,7 @@ from hybridnav.fusion.measurements import (
     GnssPosition,
     GnssVelocity,
     Measurement,
+    Odometer,
     UpdateResult,
 )
 
@@ -284,8 +285,17 @@ def filter_settings(config):
     elif config.time_offset_rw_s_rths != 0.0:
         raise InsConfigError("time_offset_rw_s_rths: given (%r) without time_offset_sigma_s"
                              % (config.time_offset_rw_s_rths,))
-    if _odometer_delay_s(config) > 0.0 or config.time_offset_sigma_s is not None:
-        # the low-pass of the acceleration the time offset and the odometer's delay carry
+    delay_s = _odometer_delay_s(config)
+    if delay_s > 0.0:
+        # the odometer's history, an entry every constraint interval, reaching back over the delay
+        interval_s = _finite("constraint_interval_s", config.constraint_interval_s, positive=True)
+        if delay_s > max_odometer_delay_s(interval_s):
+            raise InsConfigError("odometer_delay_s: expected at most %d constraint intervals (%g s with "
+                                 "constraint_interval_s = %g), got %r" % (f.ODO_MAX - 2, max_odometer_delay_s(interval_s),
+                                                                         interval_s, delay_s))
+        fcfg[f.FC_ODOMETER_HISTORY_S] = interval_s
+    if config.time_offset_sigma_s is not None:
+        # the low-pass of the acceleration the time offset carries
         prm[k.PRM_TIME_OFFSET_ACC_TAU] = _finite("time_offset_accel_tau_s", config.time_offset_accel_tau_s,
                                                  nonneg=True)
     if config.odometer_scale_sigma is not None:
@@ -297,6 +307,13 @@ def filter_settings(config):
         raise InsConfigError("odometer_scale_rw_rths: given (%r) without odometer_scale_sigma"
                              % (config.odometer_scale_rw_rths,))
     return fcfg, prm, gate_thresholds(config.gate_chi2_prob)
+
+
+def max_odometer_delay_s(constraint_interval_s):
+    """The longest odometer delay [s] the filter's history reaches with ``constraint_interval_s`` [s]:
+    ``ODO_MAX - 2`` of its entries (:mod:`hybridnav.core.ins15_filter`; one of margin for the steps'
+    jitter)."""
+    return (f.ODO_MAX - 2) * constraint_interval_s
 
 
 def _odometer_delay_s(config):
@@ -402,8 +419,7 @@ class Ins15Filter:
         self.n = n = n_state(config)
         self.nom = np.zeros(k.NOM_SIZE)
         k.set_layout(self.nom, config.nhc_correlation_s is not None, config.mount_misalignment_sigma_rad is not None,
-                     config.time_offset_sigma_s is not None, config.odometer_scale_sigma is not None,
-                     _odometer_delay_s(config) > 0.0)
+                     config.time_offset_sigma_s is not None, config.odometer_scale_sigma is not None)
         self.P = np.zeros(n * n)
         self.fs = np.full(f.FS_SIZE, 0.0)
         self.fs[f.FS_T] = math.nan
@@ -630,7 +646,15 @@ class Ins15Filter:
                 # vehicle-frame constraints are meaningless with an unknown yaw
                 self._count("unaligned")
                 return UpdateResult("unaligned", None, 0)
-        m = measurement.fill_ins15(self.nom, self.n, self.z, self.H, self.R, self.fs[f.FS_LAST_GYRO:f.FS_LAST_GYRO + 3])
+        if isinstance(measurement, Odometer):
+            # a delayed speed reads the filter's history (fs)
+            m = measurement.fill_ins15_history(self.fcfg, self.fs, t, self.nom, self.n, self.z, self.H, self.R)
+            if m == 0:
+                self._count("odometer_no_history")
+                return UpdateResult("no_history", None, 0)
+        else:
+            m = measurement.fill_ins15(self.nom, self.n, self.z, self.H, self.R,
+                                       self.fs[f.FS_LAST_GYRO:f.FS_LAST_GYRO + 3])
         st, nis = f.update_constraint(*args, m, self.gate[m], self.rq, KIND_SLOTS.get(measurement.kind, 0), t, h)
         if st != STATUS_OK:
             self._count(status_name(st))
@@ -736,6 +760,18 @@ class Ins15Filter:
         rw = self.prm[k.PRM_ODOMETER_SCALE_RW]
         var = float(self.P[od * self.n + od] + rw * rw * self.nom[k.NOM_COV_T])
         return float(self.nom[k.NOM_ODOMETER_SCALE]), math.sqrt(var) if var > 0.0 else 0.0
+
+    def odometer_history_speed(self, t_s, C_vb=None):
+        """The forward vehicle-frame speed [m/s] the filter predicts for an earlier time ``t_s`` from its history
+        (what a delayed odometer row compares with: :func:`hybridnav.core.ins15_filter.odometer_history_speed`,
+        ``C_vb`` as :class:`hybridnav.fusion.measurements.Odometer`'s); None when the history does not reach
+        ``t_s`` or the filter keeps none (``odometer_delay_s`` 0)."""
+        self._require("odometer_history_speed")
+        if self.fcfg[f.FC_ODOMETER_HISTORY_S] <= 0.0:
+            return None
+        c_vb = Odometer(0.0, 1.0, C_vb).C_vb
+        v = f.odometer_history_speed(self.fs, self.nom, self.n, c_vb, float(t_s))
+        return None if math.isnan(v) else float(v)
 
     def error_vs_truth(self, lat_rad, lon_rad, alt_hae_m, vel_n_mps, q_nb_true):
         """Error state ``true - estimated`` (position, velocity, attitude psi) from a truth point."""

@@ -16,8 +16,7 @@ import numpy as np
 
 from hybridnav.core import measurements as meas
 from hybridnav.core.constants import deg_to_rad
-from hybridnav.core.ins15 import keeps_acceleration, layout_blocks
-from hybridnav.core.ins15_filter import drop_last_row
+from hybridnav.core.ins15_filter import FC_ODOMETER_HISTORY_S, drop_last_row, odometer_rows
 
 GNSS_KINDS = ("gnss_position", "gnss_velocity")
 
@@ -241,8 +240,10 @@ class ZeroAngularRate(Measurement):
 class Odometer(Measurement):
     """Odometer forward speed [m/s] in the vehicle frame (``C_vb`` as :class:`NonHolonomic`), describing the
     vehicle ``delay_s`` before the update's time (0: current; :func:`hybridnav.core.measurements.odometer_speed`,
-    which also applies the filter's odometer scale-factor state when it has one).  A delay needs the
-    filter to keep its acceleration (``Ins15Config.odometer_delay_s`` > 0, or the time-offset state)."""
+    which also applies the filter's odometer scale-factor state when it has one).  A delayed speed is
+    predicted from the filter's own history of its speed (:func:`hybridnav.core.ins15_filter.odometer_rows`),
+    which a filter keeps when configured with ``Ins15Config.odometer_delay_s`` > 0, up to
+    :func:`hybridnav.fusion.ins.max_odometer_delay_s` back."""
 
     kind = "odometer"
 
@@ -255,11 +256,19 @@ class Odometer(Measurement):
             raise MeasurementError("Odometer.delay_s: expected >= 0, got %r" % (delay_s,))
 
     def fill_ins15(self, nom, n, z, H, R, gyro_radps):
-        if self.delay_s != 0.0 and not keeps_acceleration(layout_blocks(nom)):
-            raise MeasurementError("Odometer.delay_s = %r: the filter keeps no acceleration to carry the speed back "
-                                   "with (configure it with odometer_delay_s > 0)" % (self.delay_s,))
-        return meas.odometer_speed(nom, n, self.C_vb, self.speed_mps, self.sigma_mps, self.delay_s,
-                                   float(gyro_radps[0]), float(gyro_radps[1]), float(gyro_radps[2]), z, H, R)
+        """The current speed's rows (a delayed one needs the filter's history: :meth:`fill_ins15_history`)."""
+        if self.delay_s != 0.0:
+            raise MeasurementError("Odometer.delay_s = %r: a delayed speed is predicted from the filter's history "
+                                   "(Ins15Filter.update)" % (self.delay_s,))
+        return meas.odometer_speed(nom, n, self.C_vb, self.speed_mps, self.sigma_mps, math.nan, z, H, R)
+
+    def fill_ins15_history(self, fcfg, fs, t_s, nom, n, z, H, R):
+        """The rows at ``t_s`` with the filter's history (``fcfg``, ``fs``: :mod:`hybridnav.core.ins15_filter`);
+        0 when the history does not reach ``t_s - delay_s`` yet."""
+        if self.delay_s != 0.0 and fcfg[FC_ODOMETER_HISTORY_S] <= 0.0:
+            raise MeasurementError("Odometer.delay_s = %r: the filter keeps no history of its speed to predict it "
+                                   "from (configure it with odometer_delay_s > 0)" % (self.delay_s,))
+        return odometer_rows(fs, nom, n, self.C_vb, t_s, self.speed_mps, self.sigma_mps, self.delay_s, z, H, R)
 
 
 class AttitudeMeasurement(Measurement):
