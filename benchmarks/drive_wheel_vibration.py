@@ -19,14 +19,19 @@
    schedule forward) with ``[imu.odometer] source = "vibration"`` and ``odometer = true`` at a few
    ``odometer_sigma_mps``, with a nominal circumference (1.90 m, the brief's "e.g. 1.9 m": a
    family car's tyre; 0.9 % above the fitted one) and with the fitted 1 / q0 (an upper bound: the
-   filter has no odometer scale state on this branch); each with both ``vibration_stamp``s:
+   filter has no odometer scale state in these rows); each with both ``vibration_stamp``s:
    ``available`` (causal: the estimate on the row that completes its window, half a window, 1.995
-   s, after the time it describes; this branch's filter has no odometer delay) and ``centre``
+   s, after the time it describes; the filter not told the delay in these rows) and ``centre``
    (the rows held back half a window, the estimate on the row it describes: the filter reads the
    IMU 2 s ahead). Settings are judged by the NEES (the adoption rule: the three drive NEES in
    1.0-2.5), never by the outage errors alone.
+4. **Drive rows with the odometer scale state and the delay** (``--delayed``: only these, beside the
+   bundled row): the nominal circumference with ``odometer_scale_sigma = 0.02`` at odometer sigma 0.1 /
+   0.2 / 0.3, causal (``available``, the filter told ``odometer_delay_s`` = the estimator's delay, its
+   speed then predicted from the filter's own history) and centre-stamped; with the scale estimate
+   and the odometer updates the filter refused for want of history.
 
-Usage: ``.venv/bin/python benchmarks/drive_wheel_vibration.py [--no-drive]``
+Usage: ``.venv/bin/python benchmarks/drive_wheel_vibration.py [--no-drive] [--delayed]``
 """
 
 import argparse
@@ -140,12 +145,43 @@ def print_accuracy(rows, t_gnss_s, speed_mps, circumference_m):
     return est
 
 
-def print_drive_rows(rows, q0, work):
+def print_drive_rows(rows, q0, work, delay_s, delayed_only=False):
     print("\n## Drive rows (benchmarks/drive_tuning.py: 15 s schedule smoothed, 60 s forward)")
     print("| setting | 15 s median | 15 s max | 60 s median | 60 s max | NEES forward | NEES smoothed | "
-          "NEES forward (60 s sched.) | odometer updates |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "NEES forward (60 s sched.) | odometer updates | no history | scale (15 s run) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     steps = [("bundled (no odometer)", [])]
+    if not delayed_only:
+        steps += _circumference_steps(q0)
+    steps += _delayed_steps(delay_s)
+    for i, (name, sets) in enumerate(steps):
+        r = measure(sets, work / str(i))
+        st = _ins15_stats(work / str(i) / "15s" / "run.json")
+        scale = ("%+.4f +- %.4f" % (st["odometer_scale"], st["odometer_scale_sigma"]) if "odometer_scale" in st
+                 else "")
+        print("| %s | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %s | %s | %s |" % (
+            name, np.median(r["15s"]), r["15s"].max(), np.median(r["60s"]), r["60s"].max(), r["nees_forward"],
+            r["nees_smoothed"], r["nees_forward_60s"], st.get("odometer_updates"), st.get("odometer_no_history"),
+            scale), flush=True)
+
+
+def _delayed_steps(delay_s):
+    """The nominal circumference with the odometer scale state, causal with the delay told and centre-stamped."""
+    steps = []
+    base = ["imu.odometer.source=vibration", "imu.odometer.wheel_circumference_m=%.5f" % NOMINAL_CIRCUMFERENCE_M,
+            P + "odometer=true", P + "odometer_scale_sigma=0.02"]
+    for sigma in ("0.1", "0.2", "0.3"):
+        steps.append(("vibration, causal, delay %.3f s, scale state 0.02, sigma %s" % (delay_s, sigma),
+                      base + ["imu.odometer.vibration_stamp=available", P + "odometer_delay_s=%.6f" % delay_s,
+                              P + "odometer_sigma_mps=" + sigma]))
+    for sigma in ("0.1", "0.2", "0.3"):
+        steps.append(("vibration, centre stamp, scale state 0.02, sigma %s" % sigma,
+                      base + ["imu.odometer.vibration_stamp=centre", P + "odometer_sigma_mps=" + sigma]))
+    return steps
+
+
+def _circumference_steps(q0):
+    steps = []
     for label, c in (("nominal %.2f m" % NOMINAL_CIRCUMFERENCE_M, NOMINAL_CIRCUMFERENCE_M),
                      ("fitted %.4f m" % (1.0 / q0), 1.0 / q0)):
         for sigma in ("0.1", "0.2", "0.3"):
@@ -157,31 +193,27 @@ def print_drive_rows(rows, q0, work):
                           ["imu.odometer.source=vibration", "imu.odometer.wheel_circumference_m=%.5f" % c,
                            "imu.odometer.vibration_stamp=centre", P + "odometer=true",
                            P + "odometer_sigma_mps=" + sigma]))
-    for i, (name, sets) in enumerate(steps):
-        r = measure(sets, work / str(i))
-        updates = _odometer_updates(work / str(i) / "15s" / "run.json")
-        print("| %s | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %s |" % (
-            name, np.median(r["15s"]), r["15s"].max(), np.median(r["60s"]), r["60s"].max(), r["nees_forward"],
-            r["nees_smoothed"], r["nees_forward_60s"], updates), flush=True)
+    return steps
 
 
-def _odometer_updates(run_json):
+def _ins15_stats(run_json):
     import json
-    stats = json.loads(Path(run_json).read_text())["stats"]["ins15"]["imu"]
-    return stats.get("odometer_updates")
+    return json.loads(Path(run_json).read_text())["stats"]["ins15"]["imu"]
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-drive", action="store_true", help="only the order analysis and the accuracy")
+    ap.add_argument("--delayed", action="store_true",
+                    help="of the drive rows only the bundled one and those with the scale state and the delay")
     args = ap.parse_args(argv)
     rows, t_gnss_s, speed_mps = drive_rows()
     q, curves, n = order_analysis(rows, t_gnss_s, speed_mps)
     q0 = print_order_analysis(q, curves, n)
-    print_accuracy(rows, t_gnss_s, speed_mps, 1.0 / q0)
+    est = print_accuracy(rows, t_gnss_s, speed_mps, 1.0 / q0)
     if not args.no_drive:
         with tempfile.TemporaryDirectory() as tmp:
-            print_drive_rows(rows, q0, Path(tmp))
+            print_drive_rows(rows, q0, Path(tmp), est.delay_s, delayed_only=args.delayed)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,8 @@ walk (variance ``sigma0^2 + rw^2 t``), and the kernels without the states for ev
 mount states are uncoupled in ``Phi``: the INS block must come out bit for bit the same).
 """
 
+import math
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -166,7 +168,7 @@ def test_nhc_and_odometer_jacobians_of_the_mount_are_finite_differences(n_ins, g
     z, H, R = np.zeros(2), np.zeros(2 * n), np.zeros(4)
     assert meas.non_holonomic(nom, n, c_vb, 0.1, 0.05, *LEVER_M, *GYRO_RADPS, z, H, R) == 2
     zo, Ho, Ro = np.zeros(1), np.zeros(n), np.zeros(1)
-    assert meas.odometer_speed(nom, n, c_vb, 11.0, 0.2, 0.0, 0.0, 0.0, 0.0, zo, Ho, Ro) == 1
+    assert meas.odometer_speed(nom, n, c_vb, 11.0, 0.2, math.nan, zo, Ho, Ro) == 1
     H = H.reshape(2, n)
     v0 = _vehicle_velocity(nom, n, c_vb, LEVER_M, (0.0, 0.0))
     assert z == pytest.approx(-v0[1:3], abs=1e-12)

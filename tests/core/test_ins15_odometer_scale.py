@@ -239,28 +239,31 @@ def test_the_delayed_row_predicts_the_given_speed_with_the_current_columns(n):
     assert H[n - 1] == 9.25 and np.array_equal(H[:n - 1], H0[:n - 1])
 
 
-def _odometer_imu(delay_s, scale):
-    """The engine tests' IMU rows with an odometer column: the truth's speed ``delay_s`` earlier, times
-    ``1 + scale``, with white noise."""
+def _odometer_imu(delay_s, scale, first_row=200):
+    """The engine tests' IMU rows with an odometer column from ``first_row`` on: the truth's speed ``delay_s``
+    earlier, times ``1 + scale``, with white noise."""
     imu = imu_rows(seed=5)
     rng = np.random.default_rng(12)
     t = imu[:, IM_T] - T0_S
     speed = np.interp(t - delay_s, TRAJ.t_s, TRAJ.speed_mps)
     imu[:, IM_SPEED] = (1.0 + scale) * speed + rng.normal(0.0, 0.05, len(t))
-    imu[:200, IM_SPEED] = np.nan  # a start without the odometer
+    imu[:first_row, IM_SPEED] = np.nan  # a start without the odometer
     return imu
 
 
 @pytest.mark.parametrize("scale_factors,interval_s,nhc_gm,mount,tofs,scale,delay_s", [
     (False, 0.0, False, False, False, True, 0.0), (False, 0.05, False, False, False, False, 0.4),
     (False, 0.0, False, True, True, True, 0.4), (True, 0.05, False, False, False, True, 0.0),
-    (True, 0.0, True, True, True, True, 0.4)])
+    (True, 0.0, True, True, True, True, 0.4), (False, 0.05, False, True, False, True, 2.0)])
 def test_the_compiled_loop_is_the_host_filter_to_the_last_bit(scale_factors, interval_s, nhc_gm, mount, tofs, scale,
                                                               delay_s):
     """The pipeline's loop (:class:`hybridnav.fusion.runners.Ins15Runner`) against the host filter driven
-    sample by sample with the same odometer updates (tests/core/test_engines.py), at 16, 15, 19, 22 and 27
-    states; the runner's stats report the host filter's estimate."""
-    imu = _odometer_imu(delay_s, 0.02)
+    sample by sample with the same odometer updates (tests/core/test_engines.py), at 16, 15, 19, 22, 27 and 18
+    states, the delayed speeds predicted from the same history (0.4 s and 2 s back); the runner's stats report
+    the host filter's estimate and the speeds the history did not reach yet."""
+    # the 2 s delay's speeds from 1 s after the start (the initialisation, with the heading): its first second
+    # of them describes a time before the history
+    imu = _odometer_imu(delay_s, 0.02, 100 if delay_s > 1.0 else 200)
     fix = fix_rows(seed=6, outlier=9)
     keys = {"odometer": True, "odometer_sigma_mps": 0.1, "odometer_delay_s": delay_s}
     if scale:
@@ -277,8 +280,14 @@ def test_the_compiled_loop_is_the_host_filter_to_the_last_bit(scale_factors, int
     n = host.n
     assert n == 15 + 6 * scale_factors + 2 * nhc_gm + 2 * mount + tofs + scale
     st = runner.stats()
-    assert st["odometer_updates"] == counts["odometer"] > 9.0 * (TRAJ.t_s[-1] - 5.0)
+    # with the 2 s delay the gate refuses the odometer while this IMU drifts in the fixes' gap (32-37 s, its velocity
+    # 3 m/s off): the speed of 2 s ago sees the error of then, the row's Jacobian the current one (taken as
+    # constant over the delay); the first-order prediction this replaced kept 53 of 463 here
+    per_s = 9.0 if delay_s < 1.0 else 6.0
+    assert st["odometer_updates"] == counts["odometer"] > per_s * (TRAJ.t_s[-1] - 5.0)
     assert (st["position_updates"], st["nhc_updates"]) == (counts["pos"], counts["nhc"])
+    assert st["odometer_no_history"] == host.rejected.get("odometer_no_history", 0)
+    assert (st["odometer_no_history"] > 0) == (delay_s > 1.0)
     _close(runner.filter.nom, host.nom, floor=1e-6, what="nominal state")
     _cov_close(runner.filter.P, host.P, n)
     assert np.array_equal(runner.filter.nom, host.nom) and np.array_equal(runner.filter.P, host.P)

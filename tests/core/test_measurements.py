@@ -54,7 +54,7 @@ def _models(rng):
         ("nhc", lambda nom, n, z, H, R: meas.non_holonomic(nom, n, C_VB, 0.1, 0.05, 0, 0, 0, *gyro, z, H, R)),
         ("nhc_lever_arm", lambda nom, n, z, H, R: meas.non_holonomic(nom, n, C_VB, 0.1, 0.05, -1.3, 0.2, 1.4, *gyro,
                                                                      z, H, R)),
-        ("odometer", lambda nom, n, z, H, R: meas.odometer_speed(nom, n, C_VB, 13.0, 0.1, 0.0, 0.0, 0.0, 0.0, z, H, R)),
+        ("odometer", lambda nom, n, z, H, R: meas.odometer_speed(nom, n, C_VB, 13.0, 0.1, math.nan, z, H, R)),
         ("zupt", lambda nom, n, z, H, R: meas.zero_velocity(nom, n, 0.01, z, H, R)),
         ("zaru", lambda nom, n, z, H, R: meas.zero_angular_rate(nom, n, 1e-3, -2e-3, 5e-4, 1e-4, z, H, R)),
         ("attitude", lambda nom, n, z, H, R: meas.attitude_euler(
@@ -107,7 +107,7 @@ def test_measurement_values_at_truth_are_zero():
     assert np.max(np.abs(z)) < 1e-6
     c = np.array(dcm_from_quat(tuple(nom[k.NOM_Q:k.NOM_Q + 4]))).reshape(3, 3)
     v_b = c.T @ nom[k.NOM_VEL:k.NOM_VEL + 3]
-    z, _, _ = _fill(lambda nm, n, z, H, R: meas.odometer_speed(nm, n, np.eye(3).ravel(), v_b[0], 0.1, 0.0, 0.0, 0.0, 0.0, z, H, R),
+    z, _, _ = _fill(lambda nm, n, z, H, R: meas.odometer_speed(nm, n, np.eye(3).ravel(), v_b[0], 0.1, math.nan, z, H, R),
                     nom, 15)
     assert abs(z[0]) < 1e-12
     z, _, _ = _fill(lambda nm, n, z, H, R: meas.non_holonomic(nm, n, np.eye(3).ravel(), 0.1, 0.1, 0, 0, 0, 0.3, 0.1,

@@ -11,7 +11,8 @@ Buffers (allocated by the host, sizes below):
 * ``nom`` (``ins15.NOM_SIZE``), ``P`` (n*n), ``prm`` (``ins15.PRM_SIZE``): nominal state,
   error covariance, process noise (layouts in :mod:`hybridnav.core.ins15`);
 * ``fs`` (``FS_SIZE``): the filter's scalars (time, flags, last gyro sample, counts, the last
-  accepted time of each measurement kind, the smoother-epoch bookkeeping);
+  accepted time of each measurement kind, the smoother-epoch bookkeeping) and its rings (the course
+  fit's fixes, the velocity matching's intervals, the odometer's history);
 * ``fcfg`` (``FC_SIZE``): settings the steps read (re-anchoring distance, heading speed and
   offset, re-acquisition, noise figures for the alignment);
 * ``rq`` (``RQ_SIZE``): gate-rejected GNSS position and velocity fixes kept for re-acquisition;
@@ -79,6 +80,20 @@ fixes' noise, the accelerometer's, the filter's own tilt and bias uncertainty, t
 the intervals' age, scaled up by a residual larger than expected) is within ``atan(1 /
 FC_HEADING_SIGMAS)``, the course rule's largest heading sigma (:func:`velocity_match_push`).
 Fixes without a velocity still take the course of the positions.
+
+The odometer's history (``FC_ODOMETER_HISTORY_S`` > 0: a filter told ``odometer_delay_s``): a speed
+estimated over a window of samples describes the window's centre, ``d`` before the row it arrives on
+(the wheel-vibration speedometer's 1.995 s).  The propagation stores the nominal ``q_nb`` and ``v_n``
+every ``FC_ODOMETER_HISTORY_S`` (the constraint interval) in a ring of ``ODO_MAX`` entries
+(:func:`odometer_history_push`), each less the sum of the velocity corrections injected so far
+(:func:`_inject` adds every ``dv`` to ``fs[FS_ODO_DV:]``), so that an entry plus the sum at a later time
+is the speed then with every correction applied since: the row at ``t`` compares the speed with
+``(1 + s) (C_vb C_nb(t - d)^T (v_n(t - d) + dv since))[0]``, interpolated between the entries (the
+current state the newest; :func:`odometer_history_speed`, :func:`odometer_rows`), and its Jacobian is
+the current row's (the errors taken as constant over the delay).  Why not the first-order
+``v_fwd - a_fwd d`` it replaced: that misses ``jerk d^2 / 2`` whenever the acceleration changes within
+the delay (braking, entering a turn), metres per second at 2 s.  The heading's initialisation starts the
+history again (a cut).
 
 References: Groves (2013) sections 14.1.1 (closed-loop error-state filter), 5.6.1 (levelling,
 gyro bias from a static mean), 14.2.x (covariance), 16.2 (constraints); Rauch, Tung and

@@ -104,7 +104,8 @@ class Ins15Config:
     ``time_offset_sigma_s`` None: no residual IMU time-offset state (else one more);
     ``odometer_scale_sigma`` None: no odometer scale-factor state (else one more, the last);
     ``odometer_delay_s`` 0: the odometer speed is the current one (else it describes the vehicle that
-    long before its row, carried forward with the filter's low-passed acceleration).
+    long before its row, compared with the filter's speed then from its history of it:
+    :func:`hybridnav.core.ins15_filter.odometer_history_speed`).
     """
 
     noise: object
@@ -171,7 +172,7 @@ class Ins15Config:
     init_sigma_yaw_deg: float
     time_offset_sigma_s: object = None  # prior sigma [s] of the residual IMU time-offset state; None: no such state
     time_offset_rw_s_rths: float = 0.0  # its random walk [s/sqrt(s)]
-    time_offset_accel_tau_s: float = 0.1  # low-pass time constant of the acceleration it (and odometer_delay_s) carries [s]
+    time_offset_accel_tau_s: float = 0.1  # low-pass time constant of the acceleration it carries [s]
     odometer_scale_sigma: object = None  # prior sigma [-] of the odometer scale-factor state; None: no such state
     odometer_scale_rw_rths: float = 0.0  # its random walk [1/sqrt(s)]
     odometer_delay_s: float = 0.0  # the odometer speed describes the vehicle this long before its row [s]
