@@ -117,6 +117,8 @@ def test_a_bad_key_exits_2_naming_the_file_and_the_field_and_writes_no_folder(tm
     cases = [("imu.filter.ins15.odometer_scale_sigma=-0.02", "imu[0].filter.ins15.odometer_scale_sigma"),
              ("imu.filter.ins15.odometer_delay_s=-1", "imu[0].filter.ins15.odometer_delay_s"),
              ("imu.filter.ins15.odometer_delay_s=inf", "imu[0].filter.ins15.odometer_delay_s"),
+             # beyond the filter's history of its speed (62 constraint intervals)
+             ("imu.filter.ins15.odometer_delay_s=7", "odometer_delay_s = 7 s reaches further back"),
              ("imu.filter.ins15.odometer_scale_rw_rths=1e-5", "odometer_scale_sigma"),
              ("imu.filter.ins15.odometer=false", "odometer = true")]
     runner = CliRunner()
