@@ -8,13 +8,11 @@ with the truth's own speed and acceleration (the best that model could do); the 
 (the level the prediction cannot beat); the outages' velocity and the gate's refusals, told the delay or not.
 """
 
-import math
-
 import numpy as np
 
 from hybridnav.fusion.measurements import NonHolonomic, Odometer
 
-from sim_drive_helpers import RATE_HZ, WAIT_S, gnss_update, imu_sample, make_filter, start_at_rest
+from sim_drive_helpers import WAIT_S, gnss_update, imu_sample, make_filter, start_at_rest
 from test_ins15_odometer_drive import ODO_SIGMA_MPS, SIG_POS, SIG_VEL, TRAJ, Imu, drive
 
 DELAY_S = 2.0  # the wheel-vibration speedometer's: its 4 s window's centre, 1.995 s before the row
