@@ -27,6 +27,20 @@ def _run(name, tmp_path, overrides=()):
     return run_scenario(scenario, tmp_path, scenario_text=text, overrides=overrides)
 
 
+def _run_without_odometer(name, tmp_path):
+    """The bundled scenario ``name`` with its wheel-vibration odometer taken out (the ``[imu.odometer]`` table
+    and the four ``odometer*`` keys of ``[imu.filter.ins15]``): the scenario as it was before it."""
+    text = (SCENARIOS / name).read_text()
+    head, rest = text.split("\n[imu.odometer]\n", 1)
+    rest = rest[rest.index("\n[imu.filter]\n"):]
+    lines = [ln for ln in (head + rest).splitlines() if not ln.startswith("odometer")]
+    assert len((head + rest).splitlines()) - len(lines) == 4
+    path = tmp_path / name
+    path.write_text("\n".join(lines) + "\n")
+    scenario, text = load_scenario_for_run(path, data_dir=shared_path("gnss_imu", "drive_0708"))
+    return run_scenario(scenario, tmp_path / "run", scenario_text=text)
+
+
 def _end_errors(result, name, t_end):
     return np.array([c["horizontal_m"] for c in result.metrics["checkpoints"]
                      if c["imu"] == name and c["t_into_outage_s"] == t_end])
@@ -37,25 +51,34 @@ def drive_15s(tmp_path_factory):
     return _run("car-drive-15s.toml", tmp_path_factory.mktemp("car15"))
 
 
-def test_15s_outages_with_nhc_meet_the_median_target(drive_15s):
+def test_15s_outages_meet_both_targets(drive_15s):
     res = drive_15s
     e = _end_errors(res, "imu-ins15", 15.0)
     assert len(res.windows) == 11 and len(e) == 11  # no outage excluded, the first one included
-    # issue 12's targets: median < 2.0 m (met: 1.56 m measured) and max < 5 m (NOT met since the
-    # levelling's tilt follows the accelerometer bias, 2026-12-24: 6.92 m, outage #1, along-track,
-    # 7.00 m with the detector's vertical-rate test, 7.53 m (median 1.56 m) with the turn-on bias
-    # variance held as well (docs/results.md, "The drive as merged");
-    # it was 4.17 m with the uncorrelated levelling that diverged in the seeded Monte Carlo, whose
-    # worse forward-bias estimate happened to cancel part of the same pitch error at the outage's
-    # start; docs/results.md, "The first 15 s outage after the levelling fix").  Asserted: the
-    # median target and the max we reach.
+    # issue 12's targets: median < 2.0 m and max < 5 m, met with the wheel-vibration odometer of the
+    # bundled scenario (1.28 / 4.45 m measured; without it 1.56 / 7.53 m, outage #1's pitch error:
+    # docs/results.md, "The wheels in the IMU's vibration")
     assert np.median(e) < 2.0
-    assert np.max(e) < 8.0
+    assert np.max(e) < 5.0
     # the upstream filter (15 states, ZUPT + NHC): median 5.1 m, max 10.3 m
     assert np.median(e) < 5.1 / 2 and np.max(e) < 10.3
     # every checkpoint 5 and 10 s in exists and is smaller on the median than at 15 s
     e5, e10 = _end_errors(res, "imu-ins15", 5.0), _end_errors(res, "imu-ins15", 10.0)
     assert len(e5) == len(e10) == 11 and np.median(e5) < np.median(e10) < np.median(e)
+    # the odometer is the speedometer's: its estimates used, the tyre's scale learnt (measured +1.2 %:
+    # 1.90 m nominal against 1.877 m; the order analysis's 1 / 0.5312 = 1.8825 m)
+    st = res.stats["ins15"]["imu"]
+    assert st["odometer_updates"] > 80 and st["odometer_no_history"] == 0
+    assert 0.0 < st["odometer_scale"] < 0.025 and st["odometer_scale_sigma"] < 0.005
+
+
+def test_15s_outage_1_without_the_vibration_odometer(tmp_path):
+    """The same drive with the speedometer off: outage #1's pitch error (docs/results.md, "The first 15 s
+    outage after the levelling fix") is back, 7.53 m measured, and the max target is missed."""
+    res = _run_without_odometer("car-drive-15s.toml", tmp_path)
+    e = _end_errors(res, "imu-ins15", 15.0)
+    assert res.stats["ins15"]["imu"]["odometer_updates"] == 0
+    assert np.median(e) < 2.0 and 5.0 < e[1] < 8.0
 
 
 def test_15s_run_is_consistent_and_counts_the_bad_data(drive_15s, tmp_path):
@@ -97,20 +120,28 @@ def test_60s_outages_with_nhc_meet_the_median_target(tmp_path):
 
 
 def test_60s_first_outage_keeps_its_heading_after_the_move_off(tmp_path):
-    res = _run("car-drive-60s.toml", tmp_path)
+    res = _run_without_odometer("car-drive-60s.toml", tmp_path)
     first = [c for c in res.metrics["checkpoints"] if c["imu"] == "imu-ins15" and c["outage_index"] == 0
              and c["t_into_outage_s"] == 60.0][0]
     # the static run ends as the move-off's first turn begins (static_yaw_rate_tol_degps; docs/results.md,
     # "The z-gyro bias at the move-off"): the idle's z-gyro bias, not one that took in 0.6 deg of the
     # turn, so the first 60 s outage keeps its heading: cross-track +0.53 m at 60 s measured (-13.4 m
-    # with the turn in the bias, 0.047 deg/s of yaw drift)
+    # with the turn in the bias, 0.047 deg/s of yaw drift); without the vibration odometer its error is
+    # along-track (-22.0 m), made 52-57 s into it by the NHC updates' position corrections on a crest
     assert res.stats["ins15"]["imu"]["static_yaw_breaks"] >= 1
     assert abs(first["cross_track_m"]) < 2.0
-    # its error is now along-track (-22.0 m), made 52-57 s into it by the NHC updates' position
-    # corrections on a crest: the 60 s max target (< 15 m) is not met; asserted: what we reach
-    # (22.05 m measured; 23.06 m with the held turn-on bias variance)
     e = _end_errors(res, "imu-ins15", 60.0)
-    assert len(e) == 3 and np.max(e) < 23.5
+    assert len(e) == 3 and 15.0 < np.max(e) < 23.5
+
+
+def test_60s_outages_with_the_vibration_odometer_meet_the_max_target(tmp_path):
+    res = _run("car-drive-60s.toml", tmp_path)
+    e = _end_errors(res, "imu-ins15", 60.0)
+    # issue 12's 60 s targets: max < 15 m met (7.33 m measured: 7.33, 2.28, 4.55 m), median < 3 m not
+    # (4.55 m); the first outage's error is now +4.6 m along and -5.7 m across (a heading drift the
+    # odometer does not see: docs/results.md, "The wheels in the IMU's vibration")
+    assert len(e) == 3 and np.max(e) < 15.0 and np.median(e) < 5.0
+    assert 1.0 < res.metrics["summary"]["imu-ins15"]["nees_horizontal_mean"] < 2.5
 
 
 @pytest.mark.parametrize("tol, bound_m", [(None, 15.0), (0.15, 5.0)])
