@@ -29,12 +29,12 @@ def _run(name, tmp_path, overrides=()):
 
 def _run_without_odometer(name, tmp_path):
     """The bundled scenario ``name`` with its wheel-vibration odometer taken out (the ``[imu.odometer]`` table
-    and the four ``odometer*`` keys of ``[imu.filter.ins15]``): the scenario as it was before it."""
+    and the three ``odometer*`` keys of ``[imu.filter.ins15]``): the scenario as it was before it."""
     text = (SCENARIOS / name).read_text()
     head, rest = text.split("\n[imu.odometer]\n", 1)
     rest = rest[rest.index("\n[imu.filter]\n"):]
     lines = [ln for ln in (head + rest).splitlines() if not ln.startswith("odometer")]
-    assert len((head + rest).splitlines()) - len(lines) == 4
+    assert len((head + rest).splitlines()) - len(lines) == 3
     path = tmp_path / name
     path.write_text("\n".join(lines) + "\n")
     scenario, text = load_scenario_for_run(path, data_dir=shared_path("gnss_imu", "drive_0708"))

@@ -135,3 +135,37 @@ def test_centre_stamp_puts_each_estimate_on_the_row_it_describes():
     filled = np.isfinite(rows_c[:, IM_SPEED])
     starts = np.flatnonzero(filled & ~np.r_[False, filled[:-1]])
     np.testing.assert_array_equal(starts, first)
+
+
+@pytest.mark.parametrize("odometer, ins15, rate_hz, delay_s", [
+    ({}, {}, 100.0, 1.995),  # the bundled drive: the speedometer's own delay, half of 400 samples
+    ({}, {"odometer_delay_s": 0.0}, 100.0, 0.0),  # given: the key's value, even 0
+    ({}, {"odometer_delay_s": 1.0}, 100.0, 1.0),
+    ({"vibration_window_s": 3.0}, {}, 100.0, 1.495),
+    ({}, {}, 152.0, 0.5 * 607 / 152.0),  # the walk's rate: round(4 s x 152 Hz) = 608 samples
+    ({"vibration_stamp": "centre"}, {}, 100.0, 0.0),  # the estimate on the row it describes
+    ({}, {"odometer": False, "odometer_scale_sigma": None}, 100.0, 0.0),  # no odometer, no delay
+])
+def test_ins15_takes_the_speedometer_delay_unless_told(odometer, ins15, rate_hz, delay_s):
+    from hybridnav.scenario import pipeline_config
+
+    doc = _drive_doc()
+    doc["imu"][0]["odometer"].update(odometer)
+    for key, value in ins15.items():
+        if value is None:
+            doc["imu"][0]["filter"]["ins15"].pop(key)
+        else:
+            doc["imu"][0]["filter"]["ins15"][key] = value
+    config = pipeline_config(scenario_from_dict(doc, str(DRIVE_15S)), imu_facts={"imu": {"rate_hz": rate_hz}})
+    (ins15,) = [f for f in config.imus[0].filters if hasattr(f, "odometer_delay_s")]
+    assert ins15.odometer_delay_s == pytest.approx(delay_s, abs=1e-12)
+
+
+def test_a_speedometer_window_beyond_the_filter_history_names_the_key():
+    from hybridnav.scenario import pipeline_config
+
+    doc = _drive_doc()
+    doc["imu"][0]["odometer"]["vibration_window_s"] = 14.0  # 7 s old, the history holds 6.2 s
+    with pytest.raises(ScenarioError) as info:
+        pipeline_config(scenario_from_dict(doc, str(DRIVE_15S)), imu_facts={"imu": {"rate_hz": 100.0}})
+    assert "imu[0].odometer.vibration_window_s: the speedometer's estimates are 6.995 s old" in str(info.value)

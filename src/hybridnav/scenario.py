@@ -317,7 +317,8 @@ class Ins15Settings(_Strict):
                          "estimated over a window of samples: half the window), predicted from the filter's own "
                          "history of its forward speed (an entry every constraint_interval_s, the corrections "
                          "applied since added); at most 62 constraint intervals (6.2 s at 0.1 s); 0: the current "
-                         "speed")
+                         "speed; not given: 0, or with [imu.odometer] source = 'vibration' read causally "
+                         "(vibration_stamp = 'available') the speedometer's own delay, half its window")
     ahrs_aiding: Literal["off", "yaw", "attitude"] = Field(
         "off", description="the IMU's own AHRS as a measurement: its yaw, or roll, pitch and yaw (it also gives "
                            "the first heading)")
@@ -1445,9 +1446,33 @@ def simulated_inputs(scenario):
 # --------------------------------------------------------------------------------------------
 
 
-def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, preset=None):
+def _speedometer_delay_s(scenario, i, rate_hz):
+    """The odometer delay ins15 takes for ``imu[i]`` when ``odometer_delay_s`` is not given: with the
+    wheel-vibration speedometer read causally (``source = "vibration"``, ``vibration_stamp = "available"``)
+    and ``odometer = true``, its estimates' age (half its window at the IMU's rate); else None (the key's
+    value).  Raises :class:`ScenarioError` when that age is beyond the filter's history of its speed."""
+    from hybridnav.fusion.ins import max_odometer_delay_s
+    from hybridnav.sensors.wheel_vibration import estimate_delay_s
+
+    imu = scenario.imus[i]
+    st = imu.filter.ins15
+    if ("odometer_delay_s" in st.model_fields_set or not st.odometer or imu.odometer.source != "vibration"
+            or imu.odometer.vibration_stamp != "available"):
+        return None
+    delay_s = estimate_delay_s(imu.odometer.vibration_window_s, rate_hz)
+    limit_s = max_odometer_delay_s(st.constraint_interval_s)
+    if delay_s > limit_s:
+        raise ScenarioError(scenario.path or "<scenario>", [(
+            "imu[%d].odometer.vibration_window_s" % i,
+            "the speedometer's estimates are %.3f s old (half its window), beyond the filter's history of its "
+            "speed (%.2f s: 62 constraint_interval_s); shorten the window or set odometer_delay_s" % (delay_s, limit_s))])
+    return delay_s
+
+
+def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, preset=None, odometer_delay_s=None):
     """The :class:`hybridnav.fusion.config.Ins15Config` of an ``[imu.filter.ins15]`` table (an
-    :class:`Ins15Settings`); ``lever_arm_b_m`` is the antenna relative to the IMU in body axes.
+    :class:`Ins15Settings`); ``lever_arm_b_m`` is the antenna relative to the IMU in body axes;
+    ``odometer_delay_s`` replaces the table's when given (:func:`_speedometer_delay_s`).
 
     The noise figures not given in the table come from the simulated IMU's ``preset`` (its error
     model: :meth:`hybridnav.fusion.ins.ImuNoise.from_error_model`), else from
@@ -1522,7 +1547,8 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
         init_sigma_tilt_deg=st.init_sigma_tilt_deg, init_sigma_yaw_deg=st.init_sigma_yaw_deg,
         time_offset_sigma_s=st.time_offset_sigma_s, time_offset_rw_s_rths=st.time_offset_rw_s_rths,
         time_offset_accel_tau_s=st.time_offset_accel_tau_s, odometer_scale_sigma=st.odometer_scale_sigma,
-        odometer_scale_rw_rths=st.odometer_scale_rw_rths, odometer_delay_s=st.odometer_delay_s)
+        odometer_scale_rw_rths=st.odometer_scale_rw_rths,
+        odometer_delay_s=st.odometer_delay_s if odometer_delay_s is None else odometer_delay_s)
 
 
 def ahrs9_config(settings, model, hcov_m2, lever_arm_b_m=(0.0, 0.0, 0.0)):
@@ -1580,7 +1606,8 @@ def pipeline_config(scenario, t0_s=None, imu_facts=None):
         lever = tuple(a - b for a, b in zip(antenna, imu.lever_arm_b_m))  # IMU -> antenna, body axes
         filters = [ahrs9_config(fs, model, scenario.gnss.hcov_m2, lever) for model in fs.ahrs9_models]
         if "ins15" in fs.models:
-            filters.append(ins15_config(fs.ins15, lever, fs.declination_deg, imu.preset))
+            filters.append(ins15_config(fs.ins15, lever, fs.declination_deg, imu.preset,
+                                        _speedometer_delay_s(scenario, i, fact.get("rate_hz", imu.nominal_rate_hz))))
         calibration = None
         if fs.calibration is not None:
             try:

@@ -75,6 +75,12 @@ DEFAULT_WEIGHTS = np.array([
 ])
 
 
+def estimate_delay_s(window_s, rate_hz):
+    """How long after the time it describes (its window's centre) an estimate of ``window_s`` windows of
+    samples at ``rate_hz`` is available [s]: half the window, between its first and last sample."""
+    return 0.5 * (int(round(window_s * rate_hz)) - 1) / rate_hz
+
+
 class WheelVibrationError(ValueError):
     """A setting the estimator cannot work with (names it and what was expected)."""
 
@@ -213,7 +219,7 @@ class WheelVibrationEstimator:
     @property
     def delay_s(self):
         """How long after the time it describes (the window's centre) an estimate is available [s]."""
-        return 0.5 * (self.window_n - 1) / self.rate_hz
+        return estimate_delay_s(self.window_n / self.rate_hz, self.rate_hz)
 
     def stats(self):
         """The counts for run.json: windows, moving, with a line, estimates, restarts at gaps."""
