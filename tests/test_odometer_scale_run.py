@@ -8,70 +8,20 @@ the file and the field, no run folder).
 """
 
 import json
+import sys
 
 import pytest
 from typer.testing import CliRunner
 
+from conftest import REPO_ROOT
 from hybridnav.cli import app
 from hybridnav.runner import run_scenario
 from hybridnav.scenario import load_scenario
 
+sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
+from odometer_scale_sim import SCENARIO  # noqa: E402  (the benchmark's drive: one scenario text)
+
 SCALE_ERROR = 0.02
-SCENARIO = """
-[run]
-name = "odometer_scale"
-seed = {seed}
-t0_utc = 2012-06-15T10:00:00Z
-
-[trajectory]
-start = {{ lat_deg = 43.70, lon_deg = 10.40, alt_hae_m = 50.0, heading_deg = 30.0 }}
-rate_hz = 100.0
-segments = [
-  {{ kind = "wait", duration_s = 20.0 }},
-  {{ kind = "accelerate", speed_mps = 12.0, accel_mps2 = 1.5 }},
-  {{ kind = "straight", duration_s = 15.0 }},
-  {{ kind = "turn", angle_deg = 90.0, radius_m = 40.0 }},
-  {{ kind = "straight", duration_s = 15.0 }},
-  {{ kind = "turn", angle_deg = -90.0, radius_m = 40.0 }},
-  {{ kind = "accelerate", speed_mps = 16.0, accel_mps2 = 1.0 }},
-  {{ kind = "straight", duration_s = 30.0 }},
-  {{ kind = "turn", angle_deg = 120.0, radius_m = 60.0 }},
-  {{ kind = "straight", duration_s = 30.0 }},
-  {{ kind = "turn", angle_deg = -60.0, radius_m = 60.0 }},
-  {{ kind = "straight", duration_s = 25.0 }},
-  {{ kind = "stop", decel_mps2 = 1.5 }},
-  {{ kind = "wait", duration_s = 3.0 }},
-]
-
-[[imu]]
-name = "imu"
-preset = "mti"
-rate_hz = 100.0
-  [imu.odometer]
-  noise_mps = 0.05
-  scale_error = {scale_error}
-  [imu.filter]
-  models = ["ins15"]
-  [imu.filter.ins15]
-  odometer = true
-{keys}
-
-[gnss]
-latency_s = 0.0
-gnss_delay_s = 0.0
-noise_h_m = 1.0
-
-[[outage]]
-start_s = 95.0
-end_s = 125.5
-
-[[outage]]
-start_s = 140.0
-end_s = 170.5
-
-[evaluation]
-checkpoints_s = [30.0]
-"""
 
 
 def _scenario(tmp_path, name, seed, keys=""):

@@ -20,3 +20,33 @@ def propagate_run(n, p0, nom0, interval_s, tr, prm):
     assert st == k.STATUS_OK and kk == len(tr.t_s)
     assert k.flush_covariance(nom, P, n, prm, phi, 1, work) == k.STATUS_OK
     return nom, P.reshape(n, n), phi.reshape(n, n)
+
+
+def noise_prm():
+    """A parameter buffer with the INS's own noise (rates, specific force, biases as Gauss-Markov over 300 s);
+    every optional block's slots 0."""
+    prm = np.zeros(k.PRM_SIZE)
+    prm[k.PRM_GYRO_ARW] = 1e-4
+    prm[k.PRM_ACC_VRW] = 1e-3
+    prm[k.PRM_BG_SIGMA] = 1e-5
+    prm[k.PRM_BG_TAU] = 300.0
+    prm[k.PRM_BA_SIGMA] = 1e-3
+    prm[k.PRM_BA_TAU] = 300.0
+    return prm
+
+
+def start_nominal(tr):
+    """A nominal state at the start of trajectory ``tr`` (position, velocity, attitude; layout word 0)."""
+    from hybridnav.core.rotation import quat_from_euler
+
+    nom = np.zeros(k.NOM_SIZE)
+    nom[k.NOM_ORIGIN:k.NOM_ORIGIN + 3] = (tr.lat_rad[0], tr.lon_rad[0], tr.alt_hae_m[0])
+    nom[k.NOM_VEL:k.NOM_VEL + 3] = tr.vel_n[0]
+    nom[k.NOM_Q:k.NOM_Q + 4] = quat_from_euler(tr.roll_rad[0], tr.pitch_rad[0], tr.yaw_rad[0])
+    return nom
+
+
+def random_covariance(n, rng):
+    """A random symmetric positive-definite ``n`` x ``n`` covariance (entries of order 1e-4)."""
+    a = rng.normal(0.0, 1e-2, (n, n))
+    return a @ a.T + np.eye(n) * 1e-4

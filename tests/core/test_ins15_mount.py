@@ -18,7 +18,7 @@ from hybridnav.core import measurements as meas
 from hybridnav.core.rotation import dcm_from_euler, dcm_from_quat, quat_from_euler
 from hybridnav.sim.trajectory import build_trajectory
 
-from kernel_helpers import propagate_run
+from kernel_helpers import noise_prm, propagate_run, start_nominal
 
 START = {"lat_deg": 45.0, "lon_deg": 10.0, "alt_hae_m": 100.0, "heading_deg": 30.0}
 ROUTE = [{"kind": "accelerate", "speed_mps": 12.0, "accel_mps2": 1.5},
@@ -60,13 +60,7 @@ def test_a_state_count_that_is_not_the_words_is_refused():
 
 
 def _prm(rw=0.0):
-    prm = np.zeros(k.PRM_SIZE)
-    prm[k.PRM_GYRO_ARW] = 1e-4
-    prm[k.PRM_ACC_VRW] = 1e-3
-    prm[k.PRM_BG_SIGMA] = 1e-5
-    prm[k.PRM_BG_TAU] = 300.0
-    prm[k.PRM_BA_SIGMA] = 1e-3
-    prm[k.PRM_BA_TAU] = 300.0
+    prm = noise_prm()
     prm[k.PRM_NHC_GM_SIGMA:k.PRM_NHC_GM_SIGMA + 2] = (0.05, 0.1)
     prm[k.PRM_NHC_GM_TAU:k.PRM_NHC_GM_TAU + 2] = (2.0, 7.0)
     prm[k.PRM_MOUNT_SIGMA0:k.PRM_MOUNT_SIGMA0 + 2] = (0.02, 0.03)
@@ -75,11 +69,8 @@ def _prm(rw=0.0):
 
 
 def _nominal(tr, gm, mount):
-    nom = np.zeros(k.NOM_SIZE)
+    nom = start_nominal(tr)
     k.set_layout(nom, gm, mount)
-    nom[k.NOM_ORIGIN:k.NOM_ORIGIN + 3] = (tr.lat_rad[0], tr.lon_rad[0], tr.alt_hae_m[0])
-    nom[k.NOM_VEL:k.NOM_VEL + 3] = tr.vel_n[0]
-    nom[k.NOM_Q:k.NOM_Q + 4] = quat_from_euler(tr.roll_rad[0], tr.pitch_rad[0], tr.yaw_rad[0])
     return nom
 
 

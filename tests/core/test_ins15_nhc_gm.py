@@ -17,7 +17,7 @@ from hybridnav.core import measurements as meas
 from hybridnav.core.rotation import dcm_from_euler, quat_from_euler
 from hybridnav.sim.trajectory import build_trajectory
 
-from kernel_helpers import propagate_run
+from kernel_helpers import noise_prm, propagate_run, random_covariance, start_nominal
 
 START = {"lat_deg": 45.0, "lon_deg": 10.0, "alt_hae_m": 100.0, "heading_deg": 30.0}
 ROUTE = [{"kind": "accelerate", "speed_mps": 12.0, "accel_mps2": 1.5},
@@ -28,13 +28,7 @@ TAU_S = (2.0, 7.0)
 
 
 def _prm(with_gm=True):
-    prm = np.zeros(k.PRM_SIZE)
-    prm[k.PRM_GYRO_ARW] = 1e-4
-    prm[k.PRM_ACC_VRW] = 1e-3
-    prm[k.PRM_BG_SIGMA] = 1e-5
-    prm[k.PRM_BG_TAU] = 300.0
-    prm[k.PRM_BA_SIGMA] = 1e-3
-    prm[k.PRM_BA_TAU] = 300.0
+    prm = noise_prm()
     if with_gm:
         prm[k.PRM_NHC_GM_SIGMA:k.PRM_NHC_GM_SIGMA + 2] = SIGMA_MPS
         prm[k.PRM_NHC_GM_TAU:k.PRM_NHC_GM_TAU + 2] = TAU_S
@@ -42,18 +36,14 @@ def _prm(with_gm=True):
 
 
 def _nominal(tr, with_gm=True):
-    nom = np.zeros(k.NOM_SIZE)
+    nom = start_nominal(tr)
     k.set_layout(nom, with_gm, False)
-    nom[k.NOM_ORIGIN:k.NOM_ORIGIN + 3] = (tr.lat_rad[0], tr.lon_rad[0], tr.alt_hae_m[0])
-    nom[k.NOM_VEL:k.NOM_VEL + 3] = tr.vel_n[0]
-    nom[k.NOM_Q:k.NOM_Q + 4] = quat_from_euler(tr.roll_rad[0], tr.pitch_rad[0], tr.yaw_rad[0])
     return nom
 
 
 def _ins_p0(n_ins, rng):
     """A random symmetric positive-definite INS block."""
-    a = rng.normal(0.0, 1e-2, (n_ins, n_ins))
-    return a @ a.T + np.eye(n_ins) * 1e-4
+    return random_covariance(n_ins, rng)
 
 
 def test_layout_is_declared_once():

@@ -21,7 +21,7 @@ from hybridnav.core.rotation import quat_from_euler
 from hybridnav.core.stream import ROW_ALT, ROW_LAT, ROW_LON, ROW_SIG, ROW_SIG_VEL, ROW_SIZE, ROW_VEL
 from hybridnav.sim.trajectory import build_trajectory
 
-from kernel_helpers import propagate_run
+from kernel_helpers import noise_prm, propagate_run, random_covariance, start_nominal
 
 LAT0 = math.radians(48.1)
 LON0 = math.radians(11.5)
@@ -176,22 +176,12 @@ def test_the_state_is_a_random_walk_uncoupled_from_the_others(n_blocks, gm, moun
     tr = build_trajectory(START, ROUTE, rate_hz=100.0)
     t_end = tr.t_s[-1] - tr.t_s[0]
     n = n_blocks + 1
-    prm = np.zeros(k.PRM_SIZE)
-    prm[k.PRM_GYRO_ARW] = 1e-4
-    prm[k.PRM_ACC_VRW] = 1e-3
-    prm[k.PRM_BG_SIGMA] = 1e-5
-    prm[k.PRM_BG_TAU] = 300.0
-    prm[k.PRM_BA_SIGMA] = 1e-3
-    prm[k.PRM_BA_TAU] = 300.0
+    prm = noise_prm()
     prm[k.PRM_NHC_GM_SIGMA:k.PRM_NHC_GM_SIGMA + 2] = (0.05, 0.1)
     prm[k.PRM_NHC_GM_TAU:k.PRM_NHC_GM_TAU + 2] = (2.0, 7.0)
     rng = np.random.default_rng(3)
-    a = rng.normal(0.0, 1e-2, (n_blocks, n_blocks))
-    p_blocks = a @ a.T + np.eye(n_blocks) * 1e-4
-    nom0 = np.zeros(k.NOM_SIZE)
-    nom0[k.NOM_ORIGIN:k.NOM_ORIGIN + 3] = (tr.lat_rad[0], tr.lon_rad[0], tr.alt_hae_m[0])
-    nom0[k.NOM_VEL:k.NOM_VEL + 3] = tr.vel_n[0]
-    nom0[k.NOM_Q:k.NOM_Q + 4] = quat_from_euler(tr.roll_rad[0], tr.pitch_rad[0], tr.yaw_rad[0])
+    p_blocks = random_covariance(n_blocks, rng)
+    nom0 = start_nominal(tr)
     k.set_layout(nom0, gm, mount)
     nom_b, P_b, phi_b = propagate_run(n_blocks, p_blocks, nom0, interval_s, tr, prm)
     p0 = np.zeros((n, n))
