@@ -65,3 +65,20 @@ def gnss_update(f, rng, traj, i, sigma_pos_m, sigma_vel_mps):
     lat, lon, h = geodetic_from_curvilinear_offset(dn, de, dd, traj.lat_rad[i], traj.lon_rad[i], traj.alt_hae_m[i])
     f.update(GnssPosition(rad_to_deg(lat), rad_to_deg(lon), h, (sigma_pos_m,) * 3))
     f.update(GnssVelocity(traj.vel_n[i] + rng.normal(0.0, sigma_vel_mps, 3), (sigma_vel_mps,) * 3))
+
+
+def smoothed_errors_after(out, traj, t_from_s):
+    """The RTS smoother's output ``out`` (:meth:`Ins15Filter.smooth`) against trajectory ``traj`` at its epochs
+    after ``t_from_s``: ``(err, sigma)``, each ``(N, 2)``: north/east error [m] and the smoother's sigmas."""
+    import numpy as np
+
+    from hybridnav.core.frames import curvilinear_offset_from_geodetic
+
+    t = out["t_s"]
+    after = t > t_from_s
+    j = np.searchsorted(traj.t_s, t[after] - 1e-9)
+    s = out["smoothed"]
+    err = np.array([curvilinear_offset_from_geodetic(deg_to_rad(la), deg_to_rad(lo), h, traj.lat_rad[i],
+                                                     traj.lon_rad[i], traj.alt_hae_m[i])[:2]
+                    for la, lo, h, i in zip(s["lat_deg"][after], s["lon_deg"][after], s["alt_hae_m"][after], j)])
+    return err, s["sigma_pos_ned_m"][after][:, :2]

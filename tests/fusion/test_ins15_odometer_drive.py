@@ -25,7 +25,8 @@ from hybridnav.fusion.measurements import NonHolonomic, Odometer
 from hybridnav.scenario import Ins15Settings, ins15_config
 from hybridnav.sim.trajectory import build_trajectory
 
-from sim_drive_helpers import RATE_HZ, START, WAIT_S, gnss_update, imu_sample, make_filter, noisy_imu, start_at_rest
+from sim_drive_helpers import (RATE_HZ, START, WAIT_S, gnss_update, imu_sample, make_filter, noisy_imu,
+                               smoothed_errors_after, start_at_rest)
 
 SEGMENTS = [{"kind": "wait", "duration_s": WAIT_S}, {"kind": "accelerate", "speed_mps": 12.0, "accel_mps2": 1.5}]
 for _i in range(8):
@@ -179,14 +180,7 @@ def test_the_rts_smoother_runs_over_the_state():
     drive(f, imu, scale=SCALE_TRUE, delay_s=0.5, filter_delay_s=0.5)
     out = f.smooth()
     assert out["smoothed_dx"].shape[1] == 16
-    t = out["t_s"]
-    moving = t > WAIT_S + 10.0
-    j = np.searchsorted(TRAJ.t_s, t[moving] - 1e-9)
-    s = out["smoothed"]
-    err = np.array([curvilinear_offset_from_geodetic(deg_to_rad(la), deg_to_rad(lo), h, TRAJ.lat_rad[i],
-                                                     TRAJ.lon_rad[i], TRAJ.alt_hae_m[i])[:2]
-                    for la, lo, h, i in zip(s["lat_deg"][moving], s["lon_deg"][moving], s["alt_hae_m"][moving], j)])
-    sig = s["sigma_pos_ned_m"][moving][:, :2]
+    err, sig = smoothed_errors_after(out, TRAJ, WAIT_S + 10.0)
     # measured: RMS 0.22 m, mean NEES 1.4 (2 degrees of freedom), outages included
     assert float(np.sqrt(np.mean(np.sum(err ** 2, axis=1)))) < 0.6
     assert 0.5 < float(np.mean(np.sum((err / sig) ** 2, axis=1))) < 4.0

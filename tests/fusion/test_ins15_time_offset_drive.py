@@ -26,7 +26,7 @@ from hybridnav.scenario import Ins15Settings, ins15_config
 from hybridnav.sim.trajectory import build_trajectory
 
 from sim_drive_helpers import (RATE_HZ, START, WAIT_S, gnss_update, imu_sample, make_filter, noisy_imu,
-                               start_at_rest)
+                               smoothed_errors_after, start_at_rest)
 
 TAU_TRUE_S = 0.05
 SHIFT = int(round(TAU_TRUE_S * RATE_HZ))  # the samples the stamps are early by
@@ -130,14 +130,7 @@ def test_the_rts_smoother_runs_over_the_state():
     assert out["smoothed_dx"].shape[1] == 16
     # the smoothed solution at the GNSS clock too: its positions within a few sigma of the truth's at
     # their own times (the stamps' times are the GNSS clock's, as the solution's)
-    t = out["t_s"]
-    moving = t > WAIT_S + 10.0
-    j = np.searchsorted(TRAJ.t_s, t[moving] - 1e-9)
-    s = out["smoothed"]
-    err = np.array([curvilinear_offset_from_geodetic(deg_to_rad(la), deg_to_rad(lo), h, TRAJ.lat_rad[i],
-                                                     TRAJ.lon_rad[i], TRAJ.alt_hae_m[i])[:2]
-                    for la, lo, h, i in zip(s["lat_deg"][moving], s["lon_deg"][moving], s["alt_hae_m"][moving], j)])
-    sig = s["sigma_pos_ned_m"][moving][:, :2]
+    err, sig = smoothed_errors_after(out, TRAJ, WAIT_S + 10.0)
     # measured: RMS 0.079 m, mean NEES 1.75 (2 degrees of freedom)
     assert float(np.sqrt(np.mean(np.sum(err ** 2, axis=1)))) < 0.15
     assert 0.8 < float(np.mean(np.sum((err / sig) ** 2, axis=1))) < 3.5
