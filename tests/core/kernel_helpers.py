@@ -50,3 +50,21 @@ def random_covariance(n, rng):
     """A random symmetric positive-definite ``n`` x ``n`` covariance (entries of order 1e-4)."""
     a = rng.normal(0.0, 1e-2, (n, n))
     return a @ a.T + np.eye(n) * 1e-4
+
+
+def assert_last_state_is_an_uncoupled_walk(run, run_without, nom_slot, value, var0, q_per_s, t_end_s):
+    """The last error state of ``run`` (``(nom, P, phi)`` of :func:`propagate_run`) is a random walk from
+    ``var0`` by ``q_per_s`` over ``t_end_s``, its nominal ``nom[nom_slot]`` held at ``value``, coupled to no
+    other state; the other blocks are ``run_without``'s (the filter without the state) bit for bit."""
+    import pytest
+
+    nom_t, P, phi = run
+    nom_b, P_b, phi_b = run_without
+    n = P.shape[0]
+    m = P_b.shape[0]
+    assert P[n - 1, n - 1] == pytest.approx(var0 + q_per_s * t_end_s, rel=1e-9)
+    assert nom_t[nom_slot] == value and phi[n - 1, n - 1] == 1.0
+    assert np.all(phi[n - 1, :n - 1] == 0.0) and np.all(phi[:n - 1, n - 1] == 0.0)
+    assert np.all(P[n - 1, :n - 1] == 0.0)
+    assert np.array_equal(P[:m, :m], P_b) and np.array_equal(phi[:m, :m], phi_b)
+    assert np.array_equal(np.delete(nom_t[:nom_slot], k.NOM_LAYOUT), np.delete(nom_b[:nom_slot], k.NOM_LAYOUT))

@@ -21,7 +21,7 @@ from hybridnav.core.stream import IM_SPEED, IM_T
 from hybridnav.fusion.measurements import MeasurementError, Odometer
 from hybridnav.sim.trajectory import build_trajectory
 
-from kernel_helpers import noise_prm, propagate_run, random_covariance, start_nominal
+from kernel_helpers import assert_last_state_is_an_uncoupled_walk, noise_prm, propagate_run, random_covariance, start_nominal
 from test_engines import (T0_S, TRAJ, _close, _compare_rows, _cov_close, fix_rows, imu_rows, ins15_settings,
                           run_ins15_host, run_ins15_runner)
 
@@ -174,7 +174,7 @@ def test_the_state_is_a_random_walk_uncoupled_from_the_others(n_blocks, gm, moun
     p_blocks = random_covariance(n_blocks, rng)
     nom0 = start_nominal(tr)
     k.set_layout(nom0, gm, mount, tofs)
-    nom_b, P_b, phi_b = propagate_run(n_blocks, p_blocks, nom0, interval_s, tr, prm)
+    without = propagate_run(n_blocks, p_blocks, nom0, interval_s, tr, prm)
     p0 = np.zeros((n, n))
     p0[:n_blocks, :n_blocks] = p_blocks
     p0[n - 1, n - 1] = 0.02 ** 2
@@ -182,15 +182,8 @@ def test_the_state_is_a_random_walk_uncoupled_from_the_others(n_blocks, gm, moun
     k.set_layout(nom, gm, mount, tofs, True)
     nom[k.NOM_ODOMETER_SCALE] = 0.013
     prm[k.PRM_ODOMETER_SCALE_RW] = 1e-4
-    nom_t, P, phi = propagate_run(n, p0, nom, interval_s, tr, prm)
-    assert P[n - 1, n - 1] == pytest.approx(0.02 ** 2 + 1e-8 * t_end, rel=1e-9)
-    assert nom_t[k.NOM_ODOMETER_SCALE] == 0.013 and phi[n - 1, n - 1] == 1.0
-    assert np.all(phi[n - 1, :n - 1] == 0.0) and np.all(phi[:n - 1, n - 1] == 0.0)
-    assert np.all(P[n - 1, :n - 1] == 0.0)
-    # the other blocks are those of the filter without the state, bit for bit
-    assert np.array_equal(P[:n_blocks, :n_blocks], P_b) and np.array_equal(phi[:n_blocks, :n_blocks], phi_b)
-    assert np.array_equal(np.delete(nom_t[:k.NOM_ODOMETER_SCALE], k.NOM_LAYOUT),
-                          np.delete(nom_b[:k.NOM_ODOMETER_SCALE], k.NOM_LAYOUT))
+    run = propagate_run(n, p0, nom, interval_s, tr, prm)
+    assert_last_state_is_an_uncoupled_walk(run, without, k.NOM_ODOMETER_SCALE, 0.013, 0.02 ** 2, 1e-8, t_end)
 
 
 @pytest.mark.parametrize("n", [16, 19, 27])

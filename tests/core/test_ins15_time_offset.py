@@ -21,7 +21,7 @@ from hybridnav.core.rotation import quat_from_euler
 from hybridnav.core.stream import ROW_ALT, ROW_LAT, ROW_LON, ROW_SIG, ROW_SIG_VEL, ROW_SIZE, ROW_VEL
 from hybridnav.sim.trajectory import build_trajectory
 
-from kernel_helpers import noise_prm, propagate_run, random_covariance, start_nominal
+from kernel_helpers import assert_last_state_is_an_uncoupled_walk, noise_prm, propagate_run, random_covariance, start_nominal
 
 LAT0 = math.radians(48.1)
 LON0 = math.radians(11.5)
@@ -183,7 +183,7 @@ def test_the_state_is_a_random_walk_uncoupled_from_the_others(n_blocks, gm, moun
     p_blocks = random_covariance(n_blocks, rng)
     nom0 = start_nominal(tr)
     k.set_layout(nom0, gm, mount)
-    nom_b, P_b, phi_b = propagate_run(n_blocks, p_blocks, nom0, interval_s, tr, prm)
+    without = propagate_run(n_blocks, p_blocks, nom0, interval_s, tr, prm)
     p0 = np.zeros((n, n))
     p0[:n_blocks, :n_blocks] = p_blocks
     p0[n - 1, n - 1] = 0.03 ** 2
@@ -191,15 +191,9 @@ def test_the_state_is_a_random_walk_uncoupled_from_the_others(n_blocks, gm, moun
     k.set_layout(nom, gm, mount, True)
     nom[k.NOM_TIME_OFFSET] = 0.02
     prm[k.PRM_TIME_OFFSET_RW] = 1e-3
-    nom_t, P, phi = propagate_run(n, p0, nom, interval_s, tr, prm)
-    assert P[n - 1, n - 1] == pytest.approx(0.03 ** 2 + 1e-6 * t_end, rel=1e-9)
-    assert nom_t[k.NOM_TIME_OFFSET] == 0.02 and phi[n - 1, n - 1] == 1.0
-    assert np.all(phi[n - 1, :n - 1] == 0.0) and np.all(phi[:n - 1, n - 1] == 0.0)
-    assert np.all(P[n - 1, :n - 1] == 0.0)
-    # the other blocks are those of the filter without the state, bit for bit
-    assert np.array_equal(P[:n_blocks, :n_blocks], P_b) and np.array_equal(phi[:n_blocks, :n_blocks], phi_b)
-    assert np.array_equal(np.delete(nom_t[:k.NOM_TIME_OFFSET], k.NOM_LAYOUT),
-                          np.delete(nom_b[:k.NOM_TIME_OFFSET], k.NOM_LAYOUT))
+    run = propagate_run(n, p0, nom, interval_s, tr, prm)
+    assert_last_state_is_an_uncoupled_walk(run, without, k.NOM_TIME_OFFSET, 0.02, 0.03 ** 2, 1e-6, t_end)
+    nom_t = run[0]
     # the last step's navigation-frame acceleration (no low-pass): the trajectory's at its end (a climb)
     assert nom_t[k.NOM_ACC_N:k.NOM_ACC_N + 3] == pytest.approx(np.gradient(tr.vel_n, tr.t_s, axis=0)[-1],
                                                                abs=2e-3)
