@@ -433,7 +433,7 @@ class Ins15Settings(_Strict):
 
     @model_validator(mode="after")
     def _odometer_delay_within_history(self):
-        from hybridnav.fusion.ins import max_odometer_delay_s
+        from hybridnav.core.constants import max_odometer_delay_s
 
         limit_s = max_odometer_delay_s(self.constraint_interval_s)
         if self.odometer_delay_s > limit_s:
@@ -1451,7 +1451,7 @@ def _speedometer_delay_s(scenario, i, rate_hz):
     wheel-vibration speedometer read causally (``source = "vibration"``, ``vibration_stamp = "available"``)
     and ``odometer = true``, its estimates' age (half its window at the IMU's rate); else None (the key's
     value).  Raises :class:`ScenarioError` when that age is beyond the filter's history of its speed."""
-    from hybridnav.fusion.ins import max_odometer_delay_s
+    from hybridnav.core.constants import max_odometer_delay_s
     from hybridnav.sensors.wheel_vibration import estimate_delay_s
 
     imu = scenario.imus[i]

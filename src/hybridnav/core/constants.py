@@ -87,3 +87,15 @@ def gauss_to_ut(x_gauss):
 
 def nt_to_ut(x_nt):
     return x_nt / 1000.0
+
+
+#: Entries of the ins15 filter's history of its own speed (the late odometer: ``ODO_MAX`` of
+#: :mod:`hybridnav.core.ins15_filter`, one every constraint interval); here so that reading a scenario,
+#: which checks ``odometer_delay_s`` against it, loads no kernel.
+ODOMETER_HISTORY_ENTRIES = 64
+
+
+def max_odometer_delay_s(constraint_interval_s):
+    """The longest odometer delay [s] the filter's history reaches with ``constraint_interval_s`` [s]:
+    ``ODOMETER_HISTORY_ENTRIES - 2`` of its entries (one of margin for the steps' jitter)."""
+    return (ODOMETER_HISTORY_ENTRIES - 2) * constraint_interval_s

@@ -768,9 +768,7 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     if not (dt_s > 0.0 and math.isfinite(dt_s)):
         return STATUS_BAD_DT
     nn = n * n
-    w_f = 0
-    w_a = nn
-    w_b = 2 * nn
+    w_f = 0  # work: F at 0, two n x n blocks (flush_covariance uses them), then the scratch
     w_s = 3 * nn  # 16 scratch floats: the new nominal
     # --- corrected increments
     sgx = 0.0

@@ -107,7 +107,7 @@ import math
 from hybridnav.core import ins15 as k
 from hybridnav.core import measurements as meas
 from hybridnav.core._jit import jit
-from hybridnav.core.constants import RAD_DEG, STANDARD_GRAVITY_MPS2, WGS84_OMEGA_IE_RADPS
+from hybridnav.core.constants import ODOMETER_HISTORY_ENTRIES, RAD_DEG, STANDARD_GRAVITY_MPS2, WGS84_OMEGA_IE_RADPS
 from hybridnav.core.earth import earth_rate_n
 from hybridnav.core.ekf import ekf_update
 from hybridnav.core.frames import curvilinear_offset_from_geodetic, geodetic_from_curvilinear_offset
@@ -179,7 +179,7 @@ FS_ODO_HEAD = FS_ODO_DV + 4  # the ring slot the next entry goes to
 FS_ODO = FS_ODO_DV + 5  # ODO_MAX * ODO_ITEM: the ring, oldest overwritten first
 #: entries the odometer's history holds: it reaches (ODO_MAX - 1) FC_ODOMETER_HISTORY_S back at least, and
 #: the schema allows a delay of (ODO_MAX - 2) of them (one spacing of margin: 6.2 s at 0.1 s)
-ODO_MAX = 64
+ODO_MAX = ODOMETER_HISTORY_ENTRIES
 #: time [s], q_nb (4), the nominal NED velocity less FS_ODO_DV then [m/s] (3)
 ODO_ITEM = 8
 FS_SIZE = FS_ODO + ODO_MAX * ODO_ITEM

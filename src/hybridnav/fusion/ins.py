@@ -20,7 +20,7 @@ import numpy as np
 from hybridnav.core import ekf
 from hybridnav.core import ins15 as k
 from hybridnav.core import ins15_filter as f
-from hybridnav.core.constants import STANDARD_GRAVITY_MPS2, deg_to_rad, degps_to_radps, rad_to_deg
+from hybridnav.core.constants import STANDARD_GRAVITY_MPS2, deg_to_rad, degps_to_radps, max_odometer_delay_s, rad_to_deg
 from hybridnav.core.frames import curvilinear_offset_from_geodetic
 from hybridnav.core.rotation import euler_from_quat
 from hybridnav.core.smoother import rts_backward_step, rts_work_size
@@ -307,13 +307,6 @@ def filter_settings(config):
         raise InsConfigError("odometer_scale_rw_rths: given (%r) without odometer_scale_sigma"
                              % (config.odometer_scale_rw_rths,))
     return fcfg, prm, gate_thresholds(config.gate_chi2_prob)
-
-
-def max_odometer_delay_s(constraint_interval_s):
-    """The longest odometer delay [s] the filter's history reaches with ``constraint_interval_s`` [s]:
-    ``ODO_MAX - 2`` of its entries (:mod:`hybridnav.core.ins15_filter`; one of margin for the steps'
-    jitter)."""
-    return (f.ODO_MAX - 2) * constraint_interval_s
 
 
 def _odometer_delay_s(config):

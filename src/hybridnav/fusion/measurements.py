@@ -243,7 +243,7 @@ class Odometer(Measurement):
     which also applies the filter's odometer scale-factor state when it has one).  A delayed speed is
     predicted from the filter's own history of its speed (:func:`hybridnav.core.ins15_filter.odometer_rows`),
     which a filter keeps when configured with ``Ins15Config.odometer_delay_s`` > 0, up to
-    :func:`hybridnav.fusion.ins.max_odometer_delay_s` back."""
+    :func:`hybridnav.core.constants.max_odometer_delay_s` back."""
 
     kind = "odometer"
 
