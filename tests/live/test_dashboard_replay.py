@@ -131,6 +131,10 @@ def test_replay_at_max_speed_shows_the_sessions_solutions_and_recorded_controls(
         # the page may still be working through what it was sent: wait for the last line
         wait_js(page, "document.getElementById('log').textContent.includes('run finished')", timeout=60_000)
         log = page.locator("#log").inner_text()
+        # the server said it was closing: the page asked for nothing more (no tile, no reconnect)
+        wait_js(page, "document.getElementById('connection').textContent.startsWith('closed')", timeout=30_000)
+        page.wait_for_timeout(2500)  # past the page's 2 s reconnect delay
+        assert page.locator("#connection").inner_text() == "closed (the server ended)"
         assert not [c for c in console if c[0] in ("error", "pageerror")], console
         assert "replayed from the session: vcov_scale = 0.01 (imu mti)" in log, log
         assert "replayed from the session: updates_enabled = False" in log, log

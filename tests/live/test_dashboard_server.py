@@ -248,6 +248,50 @@ def test_a_page_that_acknowledges_gets_at_most_two_updates_ahead_and_then_one_me
         assert len(ours(got[MAX_IN_FLIGHT])) >= 3  # the held ones went out merged, at the acknowledgement
 
 
+def test_the_last_update_before_the_server_stops_says_it_is_closing(provider):
+    """``stop`` sends one more update, marked ``closing``, and waits for its acknowledgement: a page
+    that has it asks for nothing more (no tiles, no reconnecting), so nothing meets the closed port."""
+    import asyncio
+    import threading
+
+    import websockets
+
+    server = serve_dashboard(provider, "127.0.0.1", _free_port(), TOKEN)
+    stopper = threading.Thread(target=server.stop, kwargs={"flush_timeout_s": 10.0})
+
+    async def talk():
+        async with websockets.connect("ws://127.0.0.1:%d/ws?token=%s" % (server.port, TOKEN),
+                                      origin="http://127.0.0.1:%d" % server.port) as ws:
+            assert json.loads(await ws.recv())["type"] == "hello"
+            await ws.send(json.dumps({"type": "ack", "seq": 0}, separators=(",", ":")))
+            provider.feed.log("message", "before the stop")
+            updates = []
+            while not updates or "before the stop" not in [x["text"] for u in updates for x in u.get("log", [])]:
+                updates.append(json.loads(await asyncio.wait_for(ws.recv(), 5.0)))
+                await ws.send(json.dumps({"type": "ack", "seq": updates[-1]["seq"]}, separators=(",", ":")))
+            assert not any(u.get("closing") for u in updates)
+            stopper.start()
+            try:
+                while True:
+                    update = json.loads(await asyncio.wait_for(ws.recv(), 5.0))
+                    await ws.send(json.dumps({"type": "ack", "seq": update["seq"]}, separators=(",", ":")))
+                    if update.get("closing"):
+                        return update
+            except websockets.exceptions.ConnectionClosed:
+                pytest.fail("the server closed without an update saying so")
+
+    try:
+        last = asyncio.run(talk())
+        assert last["type"] == "update" and last["closing"] is True
+        stopper.join(timeout=15.0)
+        assert not stopper.is_alive()
+    finally:
+        if not stopper.is_alive():
+            server.stop()
+    with pytest.raises(httpx.ConnectError):
+        httpx.get(server.url, timeout=1.0)
+
+
 def _positions(provider, lat_deg=43.7200, lon_deg=10.4000):
     """Two solution rows 300 m apart written to the provider's feed: the map has an origin and an extent."""
     rows = np.zeros((2, ROW_SIZE))

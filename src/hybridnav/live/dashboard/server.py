@@ -320,6 +320,7 @@ class _Hub:
         self.held = {}  # WebSocket -> the update merged for it while MAX_IN_FLIGHT were unacknowledged
         self.seq = 0
         self.map_tiles = False  # the page may ask for map tiles (create_app: a tile server is set)
+        self.closing = False  # DashboardServer.stop: the updates say so, the pages ask for nothing more
         self._task = None
         self._wake = None
         self._loop = None
@@ -391,6 +392,8 @@ class _Hub:
                 continue
             self.seq += 1
             message.update({"type": "update", "seq": self.seq, "status": self.provider.status()})
+            if self.closing:
+                message["closing"] = True
             text = dumps(message)
             for ws, lock in list(self.clients.items()):
                 out = text
@@ -474,8 +477,12 @@ class DashboardServer:
     def stop(self, flush_timeout_s=5.0):
         """Stop serving (closes the pages' WebSockets), once the connected pages have had one more
         ``update`` (what the feed holds now: the run's last rows and log lines) and those that
-        acknowledge have taken in everything (nothing held back for them), or after ``flush_timeout_s``."""
+        acknowledge have taken in everything (nothing held back for them), or after ``flush_timeout_s``.
+
+        That update says ``"closing": true``: a page that has it asks for no more map tiles and does
+        not reconnect, so that nothing it asks for meets a closed port."""
         hub = self.app.state.hub
+        hub.closing = True  # before ``sent``: every update the wait below counts carries it
         if hub.clients and self._thread is not None and self._thread.is_alive():
             sent = hub.seq
             hub.poke()

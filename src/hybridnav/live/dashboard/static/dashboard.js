@@ -18,6 +18,7 @@
     ws: null, nextId: 1, t0: null, paused: false, windowS: 60, imus: [], solutions: [], colour: {},
     traces: {}, status: null, rawImu: null, show: "", recording: false, pending: {}, noAttitudeSigma: [],
     switchSent: {},  // switch name -> the id of its control not yet replied to (the box shows the user's click)
+    closing: false,  // an update said the server is stopping: no tile requests, no reconnecting
   };
   const $ = (id) => document.getElementById(id);
 
@@ -185,7 +186,7 @@
     if (!tiles.on) return;
     if (tiles.busy) { tiles.again = true; return; }  // asked again once the answer is in
     if (!xr || !yr || !div.data.some((d) => d.x.length)) return;
-    if (!state.ws || state.ws.readyState !== WebSocket.OPEN) return;  // the server is gone (a run's end)
+    if (state.closing || !state.ws || state.ws.readyState !== WebSocket.OPEN) return;  // the server is going
     const step = Math.max(xr[1] - xr[0], yr[1] - yr[0], 1) / 4;
     const q = (v) => Math.round(v / step);
     const key = [xr[0], xr[1], yr[0], yr[1]].map(q).join(",") + "@" + Math.round(Math.log2(step));
@@ -468,6 +469,7 @@
       return;
     }
     if (msg.type !== "update") return;
+    if (msg.closing) state.closing = true;  // the server stops once this is acknowledged: ask it for nothing more
     for (const [name, cols] of Object.entries(msg.solutions || {})) drawSolution(name, cols);
     if (msg.fixes) extend("map", {"GPS fixes": [msg.fixes.east_m, msg.fixes.north_m]});
     for (const [imu, cols] of Object.entries(msg.imu || {})) drawRaw(imu, cols);
@@ -489,9 +491,9 @@
     ws.onopen = () => { $("connection").textContent = "connected"; $("connection").className = "badge ok"; };
     ws.onclose = () => {
       state.switchSent = {};  // no reply will come: the next status sets the boxes
-      $("connection").textContent = "disconnected";
+      $("connection").textContent = state.closing ? "closed (the server ended)" : "disconnected";
       $("connection").className = "badge off";
-      setTimeout(connect, 2000);
+      if (!state.closing) setTimeout(connect, 2000);
     };
     ws.onmessage = onMessage;
   }
