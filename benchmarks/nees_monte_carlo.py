@@ -20,13 +20,15 @@ the GNSS position sigma from the HDOP written in GGA (0.375, written "0.38": 1.5
 1.5 m drawn), the down sigma (3 m) and the velocity sigma (0.1 m/s) written in the scenario.
 What the filter does not estimate are the preset's scale factors (1 %; the 21-state filter,
 ``--scale-factors``, does) and its misalignments (0.01 rad per cross-axis term, gyro and
-accelerometer; no state in either filter).  ``--misalignment`` gives the filter the preset's
+accelerometer; no state in either filter, except the gyro's x and y coupling to the z rate with
+``--gyro-coupling``: two more states, docs/results.md "The gyro's coupling to the turn rate as
+states").  ``--misalignment`` gives the filter the preset's
 misalignment as ``gyro_misalignment_rad`` / ``accel_misalignment_rad`` (the gyro's a process
 noise on the attitude, the accelerometer's gravity part in its turn-on bias sigma); without it
 (the default since the turn-on bias variance holds, docs/results.md "The Monte Carlo as merged")
 both are 0: with the held turn-on variance the noise leaves the outage pessimistic.
 
-Usage: ``.venv/bin/python benchmarks/nees_monte_carlo.py [--runs N] [--scale-factors] [--misalignment] [--breakdown] [--set KEY=VALUE ...]``
+Usage: ``.venv/bin/python benchmarks/nees_monte_carlo.py [--runs N] [--scale-factors] [--gyro-coupling] [--misalignment] [--breakdown] [--set KEY=VALUE ...]``
 (``--set``: ``hybridnav run --set`` overrides of the scenario below, e.g.
 ``imu.filter.ins15.bias_tau_s=1e6``)
 """
@@ -106,6 +108,8 @@ reference = "sim"
 
 #: the filter's misalignment sigma, gyro and accelerometer: the ``consumer`` preset's ``misalignment_rad``
 MISALIGNMENT_RAD = 0.01
+#: ``--gyro-coupling``: the gyro coupling states (x and y from the z rate) with that prior sigma
+GYRO_COUPLING_OVERRIDE = "imu.filter.ins15.gyro_coupling_sigma_rad=%r" % MISALIGNMENT_RAD
 
 
 def one_run(seed, work, scale_factors=False, overrides=(), breakdown=False, misalignment=False, time_offsets=None):
@@ -194,12 +198,22 @@ def phases(ref, windows, t_head_s):
     return np.where(t < t_head_s, 0, phase)
 
 
+def phase_average(runs, phase_index, comp):
+    """The run-average of component ``comp``'s squared normalised error at the epochs of phase ``phase_index``
+    (into :data:`PHASES`; the first run's phases: the heading's time differs by a second or so between runs),
+    the epochs with a finite average only (runs of :func:`one_run` with ``breakdown``)."""
+    n = min(len(r[0]) for r in runs)
+    sel = runs[0][4][:n] == phase_index
+    avg = np.mean([r[3][comp][:n][sel] for r in runs], axis=0)
+    return avg[np.isfinite(avg)]
+
+
 def print_breakdown(name, runs, n_runs):
     """The run-average of each component's squared normalised error by phase: its mean over the
     phase's epochs and (in brackets) the share of them inside the 95 % band of that component's
     degrees of freedom."""
     n = min(len(r[0]) for r in runs)
-    phase = runs[0][4][:n]  # the first run's phases (the heading's time differs by a second or so between runs)
+    phase = runs[0][4][:n]
     bands = {k: nees_band(n_runs, k) for k in (1, 2)}
     print("%s: run-average NEES by phase, mean over the phase's epochs [share inside the 95 %% band]" % name)
     print("| phase | epochs | " + " | ".join("%s (%d dof)" % kv for kv in COMPONENTS.items()) + " |")
@@ -208,13 +222,12 @@ def print_breakdown(name, runs, n_runs):
         sel = phase == p
         cells = []
         for comp, dof in COMPONENTS.items():
-            avg = np.mean([r[3][comp][:n][sel] for r in runs], axis=0)
-            good = np.isfinite(avg)
-            if not good.any():
+            avg = phase_average(runs, p, comp)
+            if not len(avg):
                 cells.append("-")
                 continue
             lo, hi = bands[dof]
-            cells.append("%.2f [%.0f %%]" % (avg[good].mean(), 100 * np.mean((avg[good] >= lo) & (avg[good] <= hi))))
+            cells.append("%.2f [%.0f %%]" % (avg.mean(), 100 * np.mean((avg >= lo) & (avg <= hi))))
         print("| %s | %d | %s |" % (label, sel.sum(), " | ".join(cells)))
 
 
@@ -260,10 +273,14 @@ def main(argv=None):
     ap.add_argument("--scale-factors", action="store_true", help="the 21-state filter (scale-factor states)")
     ap.add_argument("--misalignment", action="store_true",
                     help="the filter given the preset's misalignment (gyro_misalignment_rad, accel_misalignment_rad)")
+    ap.add_argument("--gyro-coupling", action="store_true",
+                    help="the gyro coupling states (x and y from the z rate), prior sigma the preset's misalignment")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override (repeatable)")
     ap.add_argument("--breakdown", action="store_true",
                     help="also the NEES by phase and component (position, velocity, attitude)")
     args = ap.parse_args(argv)
+    if args.gyro_coupling:
+        args.set.append(GYRO_COUPLING_OVERRIDE)
     time_offsets = []
     per = monte_carlo(args.runs, args.scale_factors, args.set, args.breakdown, misalignment=args.misalignment,
                       time_offsets=time_offsets)

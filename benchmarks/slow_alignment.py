@@ -14,10 +14,11 @@ Two simulated experiments, each a scenario written here and run through ``run_sc
 2. **NMEA alone** (RMC speed and course the only velocity, GGA HDOP the only sigma): a 10 m/s drive
    with the ``consumer`` preset and a 40 s tunnel (GNSS withheld), ins15 and the seed's corrected
    filter (on the simulated device AHRS): the error at the tunnel's end and at the first three
-   fixes after it.
+   fixes after it.  ins15 there estimates the preset's scale factors and the gyro's coupling to the
+   z rate (``TUNNEL_ERROR_STATES``, 23 states; ``--tunnel-15-states``: the 15 states alone).
 
 Usage: ``.venv/bin/python benchmarks/slow_alignment.py [--seeds N] [--only robot|tunnel] [--preset P]
-[--speeds S ...] [--windows W ...] [--per-seed] [--set KEY=VALUE ...]`` (``--per-seed``: also a row per seed, after each
+[--speeds S ...] [--windows W ...] [--per-seed] [--tunnel-15-states] [--set KEY=VALUE ...]`` (``--per-seed``: also a row per seed, after each
 table row, with that seed's figures: the robot's seeds are 100.., the tunnel's 300..)
 """
 
@@ -125,6 +126,7 @@ rate_hz = 100.0
   [imu.filter.ins15]
   static_gyro_mean_max_radps = 0.1
   static_acc_tol_mps2 = 0.6
+{tunnel_error_states}
 
 [gnss]
 source = "sim"
@@ -142,6 +144,11 @@ end_s = {tunnel_end}
 checkpoints_s = [10.0, 20.0, 30.0, 40.0]
 reference = "sim"
 """
+#: ins15's error states on the tunnel (``--tunnel-15-states``: none of them): the consumer preset's 1 % scale
+#: factors and its 0.01 rad cross-axis terms, the gyro's coupling to the z rate (21 + 2 states; docs/results.md,
+#: "The gyro's coupling to the turn rate as states"), the errors of the IMU the simulator draws
+TUNNEL_ERROR_STATES = """  scale_factors = true
+  gyro_coupling_sigma_rad = 0.01"""
 TUNNEL_START_S = 110.0
 TUNNEL_S = 40.0
 
@@ -218,7 +225,7 @@ def robot(seeds, work, preset="consumer", speeds=SPEEDS_MPS, windows=WINDOWS_S, 
                 print("\n".join(seed_rows), flush=True)
 
 
-def tunnel(seeds, work, per_seed=False):
+def tunnel(seeds, work, per_seed=False, error_states=True):
     print("NMEA alone (RMC speed/course, GGA HDOP 0.8), 10 m/s, consumer IMU, a %.0f s tunnel at %.0f s"
           % (TUNNEL_S, TUNNEL_START_S))
     print("| solution | runs | error at the tunnel's end [m] (median / max) | "
@@ -226,7 +233,8 @@ def tunnel(seeds, work, per_seed=False):
     print("|---|---|---|---|")
     rows = {}
     for seed in range(seeds):
-        text = TUNNEL.format(seed=300 + seed, tunnel_start=TUNNEL_START_S, tunnel_end=TUNNEL_START_S + TUNNEL_S)
+        text = TUNNEL.format(seed=300 + seed, tunnel_start=TUNNEL_START_S, tunnel_end=TUNNEL_START_S + TUNNEL_S,
+                             tunnel_error_states=TUNNEL_ERROR_STATES if error_states else "")
         result = run_text(text, work, "tunnel")
         fixes = dict(read_gnss_csv(result.out_dir / "gnss.csv").columns)["t_s"]
         a, b, _ = result.windows[0]
@@ -256,6 +264,8 @@ def main(argv=None):
     ap.add_argument("--speeds", type=float, nargs="+", default=SPEEDS_MPS)
     ap.add_argument("--windows", type=float, nargs="+", default=WINDOWS_S)
     ap.add_argument("--per-seed", action="store_true", help="also a row per seed after each table row")
+    ap.add_argument("--tunnel-15-states", action="store_true",
+                    help="the tunnel's ins15 without the scale-factor and gyro coupling states")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="scenario override for every run (repeatable), e.g. imu.filter.ins15.gyro_misalignment_rad=0.01")
     args = ap.parse_args(argv)
@@ -264,7 +274,7 @@ def main(argv=None):
         if args.only != "tunnel":
             robot(args.seeds, Path(tmp), args.preset, args.speeds, args.windows, args.per_seed)
         if args.only != "robot":
-            tunnel(args.seeds, Path(tmp), args.per_seed)
+            tunnel(args.seeds, Path(tmp), args.per_seed, error_states=not args.tunnel_15_states)
 
 
 if __name__ == "__main__":

@@ -10,11 +10,11 @@ own thresholds (found 2026-12-24 in brackets):
 - the MTi's faithful horizontal error below the iNemo's at 10, 20 and 30 s (2.96 / 3.67,
   5.89 / 7.43, 8.33 / 10.75 m);
 - the corrected model below the faithful one, both IMUs, at 10, 20 and 30 s;
-- ins15 below the faithful model at 10 and 30 s, both IMUs.
+- ins15 below the faithful model at 10, 20 and 30 s, both IMUs (with its gyro coupling states,
+  2026-12-24: at 20 s MTi 4.90 against 5.89 m, iNemo 6.67 against 7.43 m; 6.23 / 8.97 m before).
 
-Not asserted, because the scenario does not meet them and docs/results.md says why with the
-numbers: the iNemo's faithful cross-track at 20 s inside 7.5-30 m (5.29 m median) and ins15
-below the faithful model at 20 s (MTi 6.23 against 5.89 m, iNemo 8.62 against 7.43 m).
+Not asserted, because the scenario does not meet it and docs/results.md says why with the
+numbers: the iNemo's faithful cross-track at 20 s inside 7.5-30 m (5.29 m median).
 """
 
 import sys
@@ -69,7 +69,7 @@ def test_corrected_drifts_less_than_faithful(medians, imu, t):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("imu", ["mti", "inemo"])
-@pytest.mark.parametrize("t", [10, 30])
-def test_ins15_drifts_less_than_faithful_at_10_and_30_s(medians, imu, t):
+@pytest.mark.parametrize("t", CHECKPOINTS_S)
+def test_ins15_drifts_less_than_faithful(medians, imu, t):
     horizontal = medians["horizontal"]
     assert horizontal[imu + "-ins15", t] < horizontal[imu + "-faithful", t]

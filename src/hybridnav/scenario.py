@@ -257,6 +257,11 @@ class Ins15Settings(_Strict):
         0.0, description="sigma of each gyro cross-axis (misalignment) term [rad], not a state but a process noise "
                          "on the attitude from the turn rate (0: none, also on a simulated IMU, whose preset's "
                          "misalignment_rad is the figure to set); a data sheet's cross-axis sensitivity of 1 % is 0.01")
+    gyro_coupling_sigma_rad: Optional[FinitePositive] = Field(
+        None, description="the gyro x and y axes' coupling to the z (turn) rate, m_xz and m_yz, as two more error "
+                          "states with this prior 1-sigma [rad] (a data sheet's cross-axis sensitivity: 1 % is 0.01): "
+                          "each turn's angle times them tilts the attitude; none: no such states (the filter and its "
+                          "numbers as without the key)")
     gyro_misalignment_correlation_s: Positive = Field(
         5.0, description="that noise equals a constant misalignment's tilt after a constant-rate turn this long "
                          "(about one corner: 90 deg at 8 m/s on a 25 m radius takes 4.9 s) [s]")
@@ -423,12 +428,25 @@ class Ins15Settings(_Strict):
         elif not self.odometer:
             raise ValueError("odometer_scale_sigma needs odometer = true: the odometer scale factor is seen "
                              "through the odometer updates only")
-        elif (not self.scale_factors and self.nhc_correlation_s is not None
-              and self.mount_misalignment_sigma_deg is not None and self.time_offset_sigma_s is not None):
-            raise ValueError("odometer_scale_sigma with nhc_correlation_s, mount_misalignment_sigma_deg and "
-                             "time_offset_sigma_s needs scale_factors = true (the four small blocks without the "
-                             "scale factors would be 21 states, which the filter reads as the scale factors'): "
-                             "leave one out or set scale_factors")
+        return self
+
+    @model_validator(mode="after")
+    def _small_blocks_need_the_scale_factors(self):
+        from hybridnav.core.constants import state_count  # not core.ins15: reading a scenario loads no kernel
+
+        keys = [key for key, on in (("nhc_correlation_s", self.nhc_correlation_s is not None),
+                                    ("mount_misalignment_sigma_deg", self.mount_misalignment_sigma_deg is not None),
+                                    ("time_offset_sigma_s", self.time_offset_sigma_s is not None),
+                                    ("gyro_coupling_sigma_rad", self.gyro_coupling_sigma_rad is not None),
+                                    ("odometer_scale_sigma", self.odometer_scale_sigma is not None)) if on]
+        try:
+            state_count(self.scale_factors, *(key in keys for key in (
+                "nhc_correlation_s", "mount_misalignment_sigma_deg", "time_offset_sigma_s", "odometer_scale_sigma",
+                "gyro_coupling_sigma_rad")))
+        except ValueError:
+            raise ValueError("%s together need scale_factors = true (their states without the scale factors' would "
+                             "make 21 or more, which the filter reads as the scale factors'): leave one out or set "
+                             "scale_factors" % ", ".join(keys)) from None
         return self
 
     @model_validator(mode="after")
@@ -1547,7 +1565,7 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
         init_sigma_tilt_deg=st.init_sigma_tilt_deg, init_sigma_yaw_deg=st.init_sigma_yaw_deg,
         time_offset_sigma_s=st.time_offset_sigma_s, time_offset_rw_s_rths=st.time_offset_rw_s_rths,
         time_offset_accel_tau_s=st.time_offset_accel_tau_s, odometer_scale_sigma=st.odometer_scale_sigma,
-        odometer_scale_rw_rths=st.odometer_scale_rw_rths,
+        odometer_scale_rw_rths=st.odometer_scale_rw_rths, gyro_coupling_sigma_rad=st.gyro_coupling_sigma_rad,
         odometer_delay_s=st.odometer_delay_s if odometer_delay_s is None else odometer_delay_s)
 
 

@@ -52,7 +52,7 @@ def test_layout_is_declared_once():
     gm = k.LAYOUT_NHC_GM
     assert [k.nhc_gm_offset(n, b) for n, b in ((15, 0), (17, gm), (21, 0), (23, gm))] == [-1, 15, -1, 21]
     assert [k.has_scale_factors(n) for n in (15, 17, 21, 23)] == [False, False, True, True]
-    assert k.N_STATE_MAX == 27  # 21, the NHC's 2, the mount's 2, the time offset and the odometer scale factor
+    assert k.N_STATE_MAX == 29  # 21, the NHC's 2, the mount's 2, the time offset, the gyro coupling's 2 and the odometer scale factor
     # the nominal, the parameters and the summed coefficients do not overlap
     assert k.NOM_NHC_GM >= k.NOM_CF_ACC + k.CF_SIZE and k.NOM_NHC_GM + 2 <= k.NOM_SIZE
     assert k.PRM_NHC_GM_TAU + 2 <= k.PRM_SIZE and k.PRM_NHC_GM_SIGMA + 2 <= k.PRM_NHC_GM_TAU

@@ -91,7 +91,7 @@ def _numeric_jacobian(nom, n):
 
 def test_the_layout_word_has_the_fourth_bit_and_the_state_is_the_last():
     gm, mo, to, od = k.LAYOUT_NHC_GM, k.LAYOUT_MOUNT, k.LAYOUT_TIME_OFFSET, k.LAYOUT_ODOMETER_SCALE
-    assert k.N_STATE_MAX == 27 and k.N_ODOMETER_SCALE == 1
+    assert k.N_STATE_MAX == 29 and k.N_ODOMETER_SCALE == 1
     assert [k.state_count(False, False, False, False, True), k.state_count(True, False, False, False, True),
             k.state_count(False, False, True, True, True), k.state_count(True, True, True, True, True)] == [
         16, 22, 19, 27]

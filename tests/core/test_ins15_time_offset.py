@@ -82,7 +82,7 @@ def test_layout_is_the_words_third_bit_and_the_state_the_last():
     gm, mo, to = k.LAYOUT_NHC_GM, k.LAYOUT_MOUNT, k.LAYOUT_TIME_OFFSET
     assert [k.state_count(sf, g, m, True) for sf in (False, True) for g in (False, True) for m in (False, True)] == [
         16, 18, 18, 20, 22, 24, 24, 26]
-    assert k.N_STATE_MAX - k.N_ODOMETER_SCALE == 26  # the odometer scale factor after it (test_ins15_odometer_scale)
+    assert k.N_STATE_MAX - k.N_ODOMETER_SCALE - k.N_GYRO_COUPLING == 26  # the gyro coupling and the odometer scale factor after it
     # the word tells the blocks; the time offset is the last state whatever comes before it (but the odometer's)
     assert [k.time_offset_offset(n, b) for n, b in ((15, 0), (17, gm), (16, to), (18, gm | to), (18, mo | to),
                                                     (20, gm | mo | to), (22, to), (24, mo | to),

@@ -36,3 +36,25 @@ def test_ins15_21_states_nees_inside_its_band_over_50_seeded_runs():
     assert smoothed["inside"] >= 0.99
     # the forward filter's misses lie on both sides, as a consistent filter's (2.5 % each)
     assert forward["below"] <= 0.04 and forward["above"] <= 0.04
+
+
+@pytest.mark.slow
+def test_with_the_gyro_coupling_states_the_attitude_is_consistent_too():
+    """The same 50 drives with the gyro's x and y coupling to the z rate as states (the preset's 0.01 rad prior):
+    the roll and pitch NEES moving straight with GNSS, 20.8 and 8.7 without the states (docs/results.md, "The
+    Monte Carlo as merged"), come to 2.00 and 0.94 (1 dof: 1 is consistent; the accelerometer's cross-axis terms
+    are still not modelled); the horizontal position stays inside its band on average, the smoother at 99 %."""
+    from nees_monte_carlo import GYRO_COUPLING_OVERRIDE, PHASES, phase_average
+
+    per = monte_carlo(50, scale_factors=True, overrides=[GYRO_COUPLING_OVERRIDE], breakdown=True)
+    lo, hi = nees_band(50)
+    forward = band_summary(per["imu-ins15"])
+    smoothed = band_summary(per["imu-ins15_smoothed"])
+    straight = PHASES.index("moving straight, GNSS")
+    roll = phase_average(per["imu-ins15"], straight, "roll").mean()
+    pitch = phase_average(per["imu-ins15"], straight, "pitch").mean()
+    print("forward", {k: v for k, v in forward.items() if k != "per_run"}, "roll", roll, "pitch", pitch)
+    assert 0.5 <= roll <= 3.0 and 0.5 <= pitch <= 2.0
+    assert lo <= forward["mean"] <= hi and lo <= forward["with_gnss"] <= hi
+    assert forward["inside"] >= 0.80 and forward["above"] <= 0.05
+    assert smoothed["inside"] >= 0.99

@@ -205,7 +205,7 @@ def test_the_keys_are_validated_naming_the_field():
     every = dict(odometer=True, odometer_scale_sigma=0.02, nhc_correlation_s=[2.0, 6.0], nhc_gm_sigma_mps=[0.04, 0.12],
                  mount_misalignment_sigma_deg=[1.0, 1.0], time_offset_sigma_s=0.05)
     cfg27 = ins15_config(Ins15Settings(scale_factors=True, **every))
-    assert n_state(cfg27) == k.N_STATE_MAX == 27
+    assert n_state(cfg27) == k.N_STATE_MAX - k.N_GYRO_COUPLING == 27
     cfg = ins15_config(Ins15Settings(odometer=True, odometer_scale_sigma=0.02, odometer_scale_rw_rths=1e-5,
                                      odometer_delay_s=0.3))
     fcfg, prm, _gate = filter_settings(cfg)
@@ -226,5 +226,5 @@ def test_the_keys_are_validated_naming_the_field():
         filter_settings(dataclasses.replace(cfg, odometer=False))
     with pytest.raises(InsConfigError, match="odometer_delay_s"):
         filter_settings(dataclasses.replace(cfg, odometer_delay_s=-1.0))
-    with pytest.raises(InsConfigError, match="odometer_scale_sigma"):
+    with pytest.raises(InsConfigError, match="scale_factors: .* add 6 states, which need the scale-factor states"):
         n_state(dataclasses.replace(cfg27, scale_factors=False))

@@ -118,7 +118,7 @@ def test_off_by_default_and_the_others_bit_identical_when_nothing_measures_the_s
                                               nhc_gm_sigma_mps=[0.04, 0.12], time_offset_sigma_s=0.05))) == 24
     assert n_state(ins15_config(Ins15Settings(scale_factors=True, nhc_correlation_s=[2.0, 6.0],
                                               nhc_gm_sigma_mps=[0.04, 0.12], mount_misalignment_sigma_deg=[1.0, 1.0],
-                                              time_offset_sigma_s=0.05))) == k.N_STATE_MAX - k.N_ODOMETER_SCALE == 26
+                                              time_offset_sigma_s=0.05))) == k.N_STATE_MAX - k.N_ODOMETER_SCALE - k.N_GYRO_COUPLING == 26
 
 
 def test_the_rts_smoother_runs_over_the_state():

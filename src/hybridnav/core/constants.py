@@ -99,3 +99,30 @@ def max_odometer_delay_s(constraint_interval_s):
     """The longest odometer delay [s] the filter's history reaches with ``constraint_interval_s`` [s]:
     ``ODOMETER_HISTORY_ENTRIES - 2`` of its entries (one of margin for the steps' jitter)."""
     return (ODOMETER_HISTORY_ENTRIES - 2) * constraint_interval_s
+
+
+# The ins15 error-state layout's block sizes (the offsets and the layout word are hybridnav.core.ins15's, which
+# re-exports these): here so that reading a scenario, which checks the blocks it asks for, loads no kernel.
+N_STATE_BASE = 15
+N_STATE_SF = 21
+N_NHC_GM = 2  # the NHC Gauss-Markov states (lateral, vertical), appended after the others
+N_MOUNT = 2  # the residual mount misalignment (pitch about vehicle y, yaw about vehicle z), after the NHC's
+N_TIME_OFFSET = 1  # the residual IMU time offset, after the NHC's and the mount's
+N_ODOMETER_SCALE = 1  # the odometer scale factor, after every other block (the last state)
+N_GYRO_COUPLING = 2  # the gyro's x and y axes' coupling to the z rate, after the time offset, before the odometer's
+N_STATE_MAX = N_STATE_SF + N_NHC_GM + N_MOUNT + N_TIME_OFFSET + N_GYRO_COUPLING + N_ODOMETER_SCALE  # 29
+
+
+def state_count(scale_factors, nhc_gm, mount=False, time_offset=False, odometer_scale=False, gyro_coupling=False):
+    """The number of error states with the optional scale-factor, NHC Gauss-Markov, mount, time-offset,
+    gyro coupling and odometer scale-factor states.  Raises ValueError for small blocks of 6 states or
+    more without the scale factors (21 states or more, which ``n`` alone could not tell from the scale
+    factors: :mod:`hybridnav.core.ins15`'s docstring, "The layout")."""
+    small = ((N_NHC_GM if nhc_gm else 0) + (N_MOUNT if mount else 0) + (N_TIME_OFFSET if time_offset else 0)
+             + (N_GYRO_COUPLING if gyro_coupling else 0) + (N_ODOMETER_SCALE if odometer_scale else 0))
+    if not scale_factors and N_STATE_BASE + small >= N_STATE_SF:
+        raise ValueError("the NHC Gauss-Markov, mount, time-offset, gyro coupling and odometer scale-factor states "
+                         "asked for add %d states, which need the scale-factor states too (%d states without them "
+                         "would read as the scale factors'): leave a block out or add the scale factors"
+                         % (small, N_STATE_BASE + small))
+    return (N_STATE_SF if scale_factors else N_STATE_BASE) + small

@@ -1,4 +1,4 @@
-"""15-state (up to 27-state) error-state strapdown INS: mechanisation, error-state propagation, feedback.
+"""15-state (up to 29-state) error-state strapdown INS: mechanisation, error-state propagation, feedback.
 
 Conventions in :mod:`hybridnav`.  The filter is closed-loop (Groves 2013
 section 14.1.1): a *nominal* state is integrated by the strapdown
@@ -8,7 +8,8 @@ is injected into the nominal state (:func:`inject_error`) and reset to zero.
 
 Error state (offsets declared once below): the 15 base states, then the optional blocks in a fixed
 order, the scale factors (6), the NHC Gauss-Markov states (2), the mount misalignment (2), the
-residual IMU time offset (1), the odometer scale factor (1, always the last)::
+residual IMU time offset (1), the gyro coupling to the z rate (2), the odometer scale factor (1,
+always the last)::
 
     POS  0..2   curvilinear NED offset error [m] (true - estimated)
     VEL  3..5   NED velocity error [m/s]
@@ -25,13 +26,15 @@ residual IMU time offset (1), the odometer scale factor (1, always the last)::
                 (LAYOUT_MOUNT: offset mount_offset(n, blocks), after GM when both)
     TO  1       the residual IMU time offset [s]
                 (LAYOUT_TIME_OFFSET: offset time_offset_offset(n, blocks), after GM and MO)
+    ZC  2       the gyro x and y axes' coupling to the z rate, m_xz and m_yz [rad]
+                (LAYOUT_GYRO_COUPLING: offset gyro_coupling_offset(n, blocks), after GM, MO and TO)
     OS  1       the odometer scale factor [-]: measured speed = (1 + s_odo) true forward speed
                 (LAYOUT_ODOMETER_SCALE: offset odometer_scale_offset(n, blocks), n - 1: after every other block)
 
-The layout: ``n`` tells the scale factors (the small blocks, GM, MO, TO and OS, together add 6
-states, as many as the scale factors, so all four without the scale factors, 21 states, is refused
-by the host (:func:`state_count`); every other filter without them has at most 20 states and one
-with them at least 21: ``n >= 21``), not which small blocks a filter has (17 states are GM or MO,
+The layout: ``n`` tells the scale factors (the small blocks, GM, MO, TO, ZC and OS, together add 8
+states; without the scale factors those that add 6 or more, 21 states or more, are refused by the
+host (:func:`state_count`), so every filter without them has at most 20 states and one with them
+at least 21: ``n >= 21``), not which small blocks a filter has (17 states are GM, MO or ZC,
 16 or 18 may hold TO or OS), so the nominal state names its small blocks in a word,
 ``nom[NOM_LAYOUT]`` (``LAYOUT_*`` bits), which the host writes once (:func:`set_layout`) and every
 kernel reads (:func:`layout_blocks`); a propagation with an ``n`` that does not match it is refused
@@ -79,6 +82,21 @@ A random constant, optionally a random walk (``PRM_TIME_OFFSET_RW``); ``Phi = 1`
 IMU's own time and do not see it (nor does the odometer's delay: it reads the filter's own history of
 its speed, :func:`hybridnav.core.ins15_filter.odometer_history_speed`).
 
+The gyro coupling states: a MEMS triad's axes are not orthogonal nor aligned with its case (the
+cross-axis sensitivity: +-1 % in the Bosch BMI160 data sheet, the `consumer` preset's figure), so each
+axis also measures a share of the others' rates, ``(I + M) omega``.  On a land vehicle the one
+large rate is the turn's, about the vertical: ``m_xz omega_z`` and ``m_yz omega_z`` in the x
+and y gyros tilt the attitude by ``m`` times every turn's angle (0.9 deg per 90 deg turn at
+1 %), which a 15- or 21-state filter cannot hold (docs/results.md, "The gyro's coupling to the
+turn rate as states").  These two states are those terms in the axes the filter integrates: the
+mechanisation takes ``w_x - m_xz w_z``, ``w_y - m_yz w_z`` from the bias- and scale-corrected
+rates, and the error ``dm`` enters the attitude like a bias error times ``w_z``: ``d(psi)/dt +=
+C_nb[:, x] w_z dm_xz + C_nb[:, y] w_z dm_yz``.  The other four terms (x and y rates into the
+other axes) multiply a road vehicle's small roll and pitch rates and are left out.  Random
+constants (``Phi = 1``, no process noise); prior sigma ``PRM_GYRO_COUPLING_SIGMA``; nominal
+``nom[NOM_GYRO_COUPLING:]``, additive feedback.  Observable through the turns: the tilt they
+leave shows as ``g`` times it in the velocity the GNSS measures.
+
 The odometer scale factor ``s_odo`` [-]: an odometer (wheel ticks, a CAN speed, a speed from the
 IMU's vibration) measures ``(1 + s_odo)`` times the forward speed, ``s_odo`` the tyre's
 circumference error (1-3 %).  A random constant, optionally a random walk
@@ -123,7 +141,9 @@ Process noise parameters (``prm`` buffer, offsets ``PRM_*``), documented units:
   state's prior sigma [s], random walk [s/sqrt(s)] (0: a constant) and the time constant of its
   acceleration's low-pass [s] (read with ``LAYOUT_TIME_OFFSET`` only);
 * ``PRM_ODOMETER_SCALE_SIGMA``, ``PRM_ODOMETER_SCALE_RW``  the odometer scale-factor state's prior
-  sigma [-] and random walk [1/sqrt(s)] (0: a constant; read with ``LAYOUT_ODOMETER_SCALE`` only).
+  sigma [-] and random walk [1/sqrt(s)] (0: a constant; read with ``LAYOUT_ODOMETER_SCALE`` only);
+* ``PRM_GYRO_COUPLING_SIGMA``  the gyro coupling states' prior sigma [rad] (read with
+  ``LAYOUT_GYRO_COUPLING`` only).
 
 The nominal bias is held between updates while its error decays as
 ``-db/tau``: the usual closed-loop treatment, right for the in-run part of the
@@ -161,6 +181,17 @@ compensation ``(1/2) dtheta x dv``); Titterton and Weston (2004) section 11.2.
 import math
 
 from hybridnav.core._jit import jit
+from hybridnav.core.constants import (  # noqa: F401 (the layout's sizes and state_count, read as ins15's)
+    N_GYRO_COUPLING,
+    N_MOUNT,
+    N_NHC_GM,
+    N_ODOMETER_SCALE,
+    N_STATE_BASE,
+    N_STATE_MAX,
+    N_STATE_SF,
+    N_TIME_OFFSET,
+    state_count,
+)
 from hybridnav.core.earth import earth_rate_n, normal_gravity, radii_of_curvature, transport_rate_n
 from hybridnav.core.frames import curvilinear_offset_rate, geodetic_from_curvilinear_offset
 from hybridnav.core.linalg import all_finite
@@ -183,24 +214,20 @@ BG = 9
 BA = 12
 SG = 15
 SA = 18
-N_STATE_BASE = 15
-N_STATE_SF = 21
-N_NHC_GM = 2  # the NHC Gauss-Markov states (lateral, vertical), appended after the others
-N_MOUNT = 2  # the residual mount misalignment (pitch about vehicle y, yaw about vehicle z), after the NHC's
+# the state counts of the blocks and state_count: in core/constants.py, so that reading a scenario (which
+# checks the blocks it asks for) loads no kernel
 N_STATE_GM = N_STATE_BASE + N_NHC_GM  # 17
 N_STATE_SF_GM = N_STATE_SF + N_NHC_GM  # 23
-N_TIME_OFFSET = 1  # the residual IMU time offset, after the NHC's and the mount's
-N_ODOMETER_SCALE = 1  # the odometer scale factor, after every other block (the last state)
-N_STATE_MAX = N_STATE_SF + N_NHC_GM + N_MOUNT + N_TIME_OFFSET + N_ODOMETER_SCALE  # 27
 
 # The small blocks present (the bits of the layout word nom[NOM_LAYOUT]): the block order is fixed
-# (base, scale factors, NHC Gauss-Markov, mount, time offset, odometer scale), and n tells the scale
-# factors (the small blocks together add 6 states, as many as theirs: all four without the scale factors
-# is refused), but not which small blocks a filter has
+# (base, scale factors, NHC Gauss-Markov, mount, time offset, gyro coupling, odometer scale), and n tells the
+# scale factors (small blocks of 6 states or more without the scale factors are refused), but not which
+# small blocks a filter has
 LAYOUT_NHC_GM = 1
 LAYOUT_MOUNT = 2
 LAYOUT_TIME_OFFSET = 4
 LAYOUT_ODOMETER_SCALE = 8
+LAYOUT_GYRO_COUPLING = 16
 
 
 @jit
@@ -228,6 +255,8 @@ def layout_state_count(n, blocks):
         m += N_MOUNT
     if blocks & LAYOUT_TIME_OFFSET:
         m += N_TIME_OFFSET
+    if blocks & LAYOUT_GYRO_COUPLING:
+        m += N_GYRO_COUPLING
     if blocks & LAYOUT_ODOMETER_SCALE:
         m += N_ODOMETER_SCALE
     return m
@@ -269,6 +298,23 @@ def time_offset_offset(n, blocks):
 
 
 @jit
+def gyro_coupling_offset(n, blocks):
+    """Offset of the gyro coupling states (x from z, y from z) of an ``n``-state filter with ``blocks``
+    (after the NHC Gauss-Markov, mount and time-offset states, before the odometer scale factor); -1
+    without them."""
+    if not blocks & LAYOUT_GYRO_COUPLING:
+        return -1
+    o = N_STATE_SF if has_scale_factors(n) else N_STATE_BASE
+    if blocks & LAYOUT_NHC_GM:
+        o += N_NHC_GM
+    if blocks & LAYOUT_MOUNT:
+        o += N_MOUNT
+    if blocks & LAYOUT_TIME_OFFSET:
+        o += N_TIME_OFFSET
+    return o
+
+
+@jit
 def odometer_scale_offset(n, blocks):
     """Offset of the odometer scale-factor state of an ``n``-state filter with ``blocks`` (the last
     state, ``n - 1``); -1 without it."""
@@ -284,24 +330,12 @@ def keeps_acceleration(blocks):
     return (blocks & LAYOUT_TIME_OFFSET) != 0
 
 
-def state_count(scale_factors, nhc_gm, mount=False, time_offset=False, odometer_scale=False):
-    """The number of error states with the optional scale-factor, NHC Gauss-Markov, mount, time-offset and
-    odometer scale-factor states.  Raises ValueError for the four small blocks without the scale factors
-    (21 states, which ``n`` alone could not tell from the scale factors: module docstring)."""
-    small = ((N_NHC_GM if nhc_gm else 0) + (N_MOUNT if mount else 0) + (N_TIME_OFFSET if time_offset else 0)
-             + (N_ODOMETER_SCALE if odometer_scale else 0))
-    if not scale_factors and N_STATE_BASE + small >= N_STATE_SF:
-        raise ValueError("the NHC Gauss-Markov, mount, time-offset and odometer scale-factor states together need "
-                         "the scale-factor states too (%d states without them would read as the scale factors'): "
-                         "leave one block out or add the scale factors" % (N_STATE_BASE + small))
-    return (N_STATE_SF if scale_factors else N_STATE_BASE) + small
-
-
-def set_layout(nom, nhc_gm, mount, time_offset=False, odometer_scale=False):
+def set_layout(nom, nhc_gm, mount, time_offset=False, odometer_scale=False, gyro_coupling=False):
     """Write the layout word of a nominal state (host side, once, before :func:`hybridnav.core.ins15_filter.
     filter_initialise`, which keeps it)."""
     nom[NOM_LAYOUT] = float((LAYOUT_NHC_GM if nhc_gm else 0) + (LAYOUT_MOUNT if mount else 0)
                             + (LAYOUT_TIME_OFFSET if time_offset else 0)
+                            + (LAYOUT_GYRO_COUPLING if gyro_coupling else 0)
                             + (LAYOUT_ODOMETER_SCALE if odometer_scale else 0))
 
 # ---------------------------------------------------------------------------
@@ -322,13 +356,14 @@ NOM_PREV_RATE = 32  # previous raw gyro (3) and accelerometer (3) sample of the 
 NOM_HAVE_PREV_RATE = 38
 NOM_COV_T = 39  # time the covariance has not been propagated over yet [s] (propagate_increments)
 NOM_CF_ACC = 40  # CF_SIZE: the F dt coefficients (and the misalignment's Q dt) summed over that time
-NOM_NHC_GM = 91  # 2: the NHC point's lateral and vertical vehicle-frame velocity [m/s] (LAYOUT_NHC_GM)
-NOM_MOUNT = 93  # 2: the mount correction's pitch (about vehicle y) and yaw (about vehicle z) [rad] (LAYOUT_MOUNT)
-NOM_LAYOUT = 95  # the LAYOUT_* bits of the small blocks (set_layout; 0: none)
-NOM_TIME_OFFSET = 96  # the residual IMU time offset [s] (LAYOUT_TIME_OFFSET)
-NOM_ACC_N = 97  # 3: the navigation-frame acceleration (v+ - v) / dt, low-passed [m/s^2] (keeps_acceleration)
-NOM_ODOMETER_SCALE = 100  # the odometer scale factor [-] (LAYOUT_ODOMETER_SCALE)
-NOM_SIZE = 101
+NOM_NHC_GM = 97  # 2: the NHC point's lateral and vertical vehicle-frame velocity [m/s] (LAYOUT_NHC_GM)
+NOM_MOUNT = 99  # 2: the mount correction's pitch (about vehicle y) and yaw (about vehicle z) [rad] (LAYOUT_MOUNT)
+NOM_LAYOUT = 101  # the LAYOUT_* bits of the small blocks (set_layout; 0: none)
+NOM_TIME_OFFSET = 102  # the residual IMU time offset [s] (LAYOUT_TIME_OFFSET)
+NOM_ACC_N = 103  # 3: the navigation-frame acceleration (v+ - v) / dt, low-passed [m/s^2] (keeps_acceleration)
+NOM_ODOMETER_SCALE = 106  # the odometer scale factor [-] (LAYOUT_ODOMETER_SCALE)
+NOM_GYRO_COUPLING = 107  # 2: the gyro x and y axes' coupling to the z rate, m_xz, m_yz [rad] (LAYOUT_GYRO_COUPLING)
+NOM_SIZE = 109
 
 # ---------------------------------------------------------------------------
 # Process-noise parameters
@@ -353,7 +388,8 @@ PRM_TIME_OFFSET_RW = 20  # its random walk [s/sqrt(s)] (0: a constant)
 PRM_TIME_OFFSET_ACC_TAU = 21  # the time constant of the low-pass of nom[NOM_ACC_N:], which it carries [s] (0: none)
 PRM_ODOMETER_SCALE_SIGMA = 22  # the odometer scale-factor state's prior sigma [-] (read with LAYOUT_ODOMETER_SCALE)
 PRM_ODOMETER_SCALE_RW = 23  # its random walk [1/sqrt(s)] (0: a constant)
-PRM_SIZE = 24
+PRM_GYRO_COUPLING_SIGMA = 24  # the gyro coupling states' prior sigma [rad] (read with LAYOUT_GYRO_COUPLING only)
+PRM_SIZE = 25
 
 # Status codes: the one table of hybridnav.core.status
 
@@ -501,15 +537,16 @@ CF_TD = 24  # d(psi_D)/d(dv_E) dt = -tan(lat) dt / (R_E + h)
 CF_PHI_BG = 25  # dt / tau of the gyro biases: their Phi is 1 - this (a random walk: 0)
 CF_PHI_BA = 26  # the same for the accelerometer biases
 CF_QG = 27  # the gyro misalignment's attitude noise Q dt in n, 6: the upper triangle xx xy xz yy yz zz
-CF_CF = 33  # C_nb diag(f_b) dt, 9: d(dv)/d(dsa) = -(.)  (n_state 21, 23)
-CF_CG = 42  # C_nb diag(omega_b) dt, 9: d(psi)/d(dsg) = +(.)  (n_state 21, 23)
-CF_SIZE = 51  # the coefficients summed over the gathered steps (nom[NOM_CF_ACC:])
+CF_CZ = 33  # C_nb columns x and y times omega_z dt, 6 (row-major, 3 x 2): d(psi)/d(dm) = +(.)  (LAYOUT_GYRO_COUPLING)
+CF_CF = 39  # C_nb diag(f_b) dt, 9: d(dv)/d(dsa) = -(.)  (n_state 21 or more)
+CF_CG = 48  # C_nb diag(omega_b) dt, 9: d(psi)/d(dsg) = +(.)  (n_state 21 or more)
+CF_SIZE = 57  # the coefficients summed over the gathered steps (nom[NOM_CF_ACC:])
 CF_PHI_GM = CF_SIZE  # 2: exp(-T / tau) of the NHC Gauss-Markov states over the gathered time T (not summed:
 # _covariance_step writes them from T)
 
 
 @jit
-def _phi_apply(cf, c0, n, gm, mo, to, od, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
+def _phi_apply(cf, c0, n, gm, mo, to, od, zc, src, s0, s_vec, s_el, dst, d0, d_vec, d_el, upper):
     """``y = Phi x`` for ``n`` vectors, with ``Phi = I + F dt`` written out block by block.
 
     The error-state ``F`` (:func:`propagate_increments`, Groves 2013 eqs. 14.63-14.64 in the
@@ -521,9 +558,10 @@ def _phi_apply(cf, c0, n, gm, mo, to, od, src, s0, s_vec, s_el, dst, d0, d_vec, 
     to ``dst[d0 + v*d_vec + k*d_el]``; each vector is read entirely before it is written, so
     ``dst`` may be ``src`` (in place).  With ``upper`` 1 only the blocks of components
     ``k >= 3 * (v // 3)`` are written (the upper triangle and the diagonal block, for a
-    symmetric result whose lower triangle the caller copies).  ``gm``, ``mo``, ``to`` and ``od`` are the
-    offsets of the NHC Gauss-Markov, mount, time-offset and odometer scale-factor states (-1: none;
-    :func:`nhc_gm_offset`, :func:`mount_offset`, :func:`time_offset_offset`, :func:`odometer_scale_offset`).
+    symmetric result whose lower triangle the caller copies).  ``gm``, ``mo``, ``to``, ``od`` and ``zc`` are
+    the offsets of the NHC Gauss-Markov, mount, time-offset, odometer scale-factor and gyro coupling states
+    (-1: none; :func:`nhc_gm_offset`, :func:`mount_offset`, :func:`time_offset_offset`,
+    :func:`odometer_scale_offset`, :func:`gyro_coupling_offset`).
     """
     kn = cf[c0 + CF_KN]
     ke = cf[c0 + CF_KE]
@@ -564,6 +602,16 @@ def _phi_apply(cf, c0, n, gm, mo, to, od, src, s0, s_vec, s_el, dst, d0, d_vec, 
     # the residual IMU time offset and the odometer scale factor: Phi = 1, no coupling
     xto = 0.0
     xod = 0.0
+    # the gyro coupling states: Phi = 1, into the attitude by C_nb's x and y columns times omega_z dt
+    z00 = z01 = z10 = z11 = z20 = z21 = 0.0
+    xzx = xzy = 0.0
+    if zc >= 0:
+        z00 = cf[c0 + CF_CZ]
+        z01 = cf[c0 + CF_CZ + 1]
+        z10 = cf[c0 + CF_CZ + 2]
+        z11 = cf[c0 + CF_CZ + 3]
+        z20 = cf[c0 + CF_CZ + 4]
+        z21 = cf[c0 + CF_CZ + 5]
     # scale-factor coefficients and components: zero (and unused) with 15 states
     a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
     g00 = g01 = g02 = g10 = g11 = g12 = g20 = g21 = g22 = 0.0
@@ -621,6 +669,9 @@ def _phi_apply(cf, c0, n, gm, mo, to, od, src, s0, s_vec, s_el, dst, d0, d_vec, 
             xto = src[s + to * s_el]
         if od >= 0:
             xod = src[s + od * s_el]
+        if zc >= 0:
+            xzx = src[s + zc * s_el]
+            xzy = src[s + (zc + 1) * s_el]
         d = d0 + v * d_vec
         first = 0
         if upper == 1:
@@ -646,6 +697,10 @@ def _phi_apply(cf, c0, n, gm, mo, to, od, src, s0, s_vec, s_el, dst, d0, d_vec, 
                 y6 += g00 * x15 + g01 * x16 + g02 * x17
                 y7 += g10 * x15 + g11 * x16 + g12 * x17
                 y8 += g20 * x15 + g21 * x16 + g22 * x17
+            if zc >= 0:
+                y6 += z00 * xzx + z01 * xzy
+                y7 += z10 * xzx + z11 * xzy
+                y8 += z20 * xzx + z21 * xzy
             if first < 6:
                 dst[d + 3 * d_el] = y3
                 dst[d + 4 * d_el] = y4
@@ -685,6 +740,10 @@ def _phi_apply(cf, c0, n, gm, mo, to, od, src, s0, s_vec, s_el, dst, d0, d_vec, 
         if od >= 0:
             # the odometer scale factor: a constant (or random walk)
             dst[d + od * d_el] = xod
+        if zc >= 0:
+            # the gyro coupling: constants (Phi = I)
+            dst[d + zc * d_el] = xzx
+            dst[d + (zc + 1) * d_el] = xzy
 
 
 @jit
@@ -720,7 +779,8 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
         d(dv)/dt   = [f_n x] psi - (2 omega_ie + omega_en) x dv + (dg/dd) dp_D e_D
                      - C_nb dba - C_nb diag(f_b) dsa
         d(psi)/dt  = -omega_in x psi + d(omega_en)/d(v) dv + C_nb dbg + C_nb diag(omega_b) dsg
-        d(db)/dt   = -db / tau + w ;  d(ds)/dt = w
+                     + C_nb[:, x] omega_z dm_xz + C_nb[:, y] omega_z dm_yz
+        d(db)/dt   = -db / tau + w ;  d(ds)/dt = w ;  d(dm)/dt = 0
 
     The process noise ``Q`` is diagonal (white noise, bias and scale-factor drives: module
     docstring) plus, with ``PRM_GYRO_MISALIGN`` set, the gyro's unmodelled cross-axis terms as a
@@ -745,7 +805,7 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     ----------
     nom : buffer (NOM_SIZE), nominal state, updated in place.
     P : buffer (n*n), error covariance, updated in place.
-    n : int, the state count of the scale factors and of the blocks of ``nom[NOM_LAYOUT]`` (15 to 27).
+    n : int, the state count of the scale factors and of the blocks of ``nom[NOM_LAYOUT]`` (15 to 29).
     dtheta_x, dtheta_y, dtheta_z : float, measured angle increment over ``dt_s`` [rad].
     dv_x, dv_y, dv_z : float, measured velocity increment (integrated specific force) [m/s].
     dt_s : float, > 0.
@@ -787,6 +847,11 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
     tx = (dtheta_x - nom[NOM_BG] * dt_s) / (1.0 + sgx)
     ty = (dtheta_y - nom[NOM_BG + 1] * dt_s) / (1.0 + sgy)
     tz = (dtheta_z - nom[NOM_BG + 2] * dt_s) / (1.0 + sgz)
+    zc = gyro_coupling_offset(n, blocks)
+    if zc >= 0:
+        # the x and y axes' coupling to the z rate (module docstring, "The gyro coupling states")
+        tx -= nom[NOM_GYRO_COUPLING] * tz
+        ty -= nom[NOM_GYRO_COUPLING + 1] * tz
     ux = (dv_x - nom[NOM_BA] * dt_s) / (1.0 + sax)
     uy = (dv_y - nom[NOM_BA + 1] * dt_s) / (1.0 + say)
     uz = (dv_z - nom[NOM_BA + 2] * dt_s) / (1.0 + saz)
@@ -909,6 +974,17 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
         work[w_f + CF_PHI_BG] = dt_s / tau_g
     if tau_a > 0.0:
         work[w_f + CF_PHI_BA] = dt_s / tau_a
+    if zc >= 0:
+        # d(psi)/d(dm) = C_nb's x and y columns times omega_z (the corrected rate)
+        work[w_f + CF_CZ + 0] = c[0] * tz
+        work[w_f + CF_CZ + 1] = c[1] * tz
+        work[w_f + CF_CZ + 2] = c[3] * tz
+        work[w_f + CF_CZ + 3] = c[4] * tz
+        work[w_f + CF_CZ + 4] = c[6] * tz
+        work[w_f + CF_CZ + 5] = c[7] * tz
+    else:
+        for i in range(CF_CZ, CF_CF):
+            work[w_f + i] = 0.0
     if has_scale_factors(n):
         # d(dv)/d(dsa) = -C_nb diag(f_b), d(psi)/d(dsg) = C_nb diag(omega_b)
         gbx = tx / dt_s
@@ -935,7 +1011,7 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
 
     # --- the gyro's cross-axis (misalignment) process noise of this step, from the corrected rate:
     # Q dt in n = C diag(q_b) C^T dt (misalignment_noise_b)
-    for i in range(CF_QG, CF_CF):
+    for i in range(CF_QG, CF_CZ):
         work[w_f + i] = 0.0
     if prm[PRM_GYRO_MISALIGN] > 0.0:
         qx, qy, qz = misalignment_noise_b(prm[PRM_GYRO_MISALIGN], prm[PRM_GYRO_MISALIGN_CORR_S],
@@ -1012,6 +1088,7 @@ def _covariance_step(P, n, blocks, prm, dt_s, phi_acc, accumulate_phi, work):
     mo = mount_offset(n, blocks)
     to = time_offset_offset(n, blocks)
     od = odometer_scale_offset(n, blocks)
+    zc = gyro_coupling_offset(n, blocks)
     if gm >= 0:
         # the NHC Gauss-Markov states' exact transition over the gathered time
         work[w_f + CF_PHI_GM] = math.exp(-dt_s / prm[PRM_NHC_GM_TAU])
@@ -1019,8 +1096,8 @@ def _covariance_step(P, n, blocks, prm, dt_s, phi_acc, accumulate_phi, work):
     # W = P Phi^T (row j of W = Phi applied to row j of P), then B = Phi W (row i of B = Phi
     # applied to column i of W; B is symmetric): only the blocks on or right of the diagonal
     # block of row i; the commit mirrors the upper triangle
-    _phi_apply(work, w_f, n, gm, mo, to, od, P, 0, n, 1, work, w_a, n, 1, 0)
-    _phi_apply(work, w_f, n, gm, mo, to, od, work, w_a, 1, n, work, w_b, n, 1, 1)
+    _phi_apply(work, w_f, n, gm, mo, to, od, zc, P, 0, n, 1, work, w_a, n, 1, 0)
+    _phi_apply(work, w_f, n, gm, mo, to, od, zc, work, w_a, 1, n, work, w_b, n, 1, 1)
     # + Q dt
     tau_g = prm[PRM_BG_TAU]
     tau_a = prm[PRM_BA_TAU]
@@ -1066,7 +1143,7 @@ def _covariance_step(P, n, blocks, prm, dt_s, phi_acc, accumulate_phi, work):
             P[j * n + i] = p_ij
     if accumulate_phi == 1:
         # Phi_acc <- Phi Phi_acc: Phi applied to each column of Phi_acc, in place
-        _phi_apply(work, w_f, n, gm, mo, to, od, phi_acc, 0, 1, n, phi_acc, 0, 1, n, 0)
+        _phi_apply(work, w_f, n, gm, mo, to, od, zc, phi_acc, 0, 1, n, phi_acc, 0, 1, n, 0)
     return STATUS_OK
 
 
@@ -1153,7 +1230,8 @@ def inject_error(nom, dx, n):
     ``b += db``, ``s += ds``, the NHC Gauss-Markov states ``x += dx``, the mount angles ``mu += dmu``
     (additive: the error is defined by ``C_true = (I + [dmu x]) C(mu)``, which an added ``dmu`` matches to
     first order up to a relative ``|mu|``, 3.5 % at 2 deg), the time offset ``tau += dtau``, the odometer
-    scale factor ``s_odo += ds_odo``.  ``dx`` is not modified (the caller zeroes it).
+    scale factor ``s_odo += ds_odo``, the gyro coupling ``m += dm``.  ``dx`` is not modified (the caller
+    zeroes it).
     """
     for i in range(3):
         nom[NOM_POS + i] += dx[POS + i]
@@ -1179,6 +1257,10 @@ def inject_error(nom, dx, n):
     od = odometer_scale_offset(n, blocks)
     if od >= 0:
         nom[NOM_ODOMETER_SCALE] += dx[od]
+    zc = gyro_coupling_offset(n, blocks)
+    if zc >= 0:
+        nom[NOM_GYRO_COUPLING] += dx[zc]
+        nom[NOM_GYRO_COUPLING + 1] += dx[zc + 1]
     dq = quat_from_rotation_vector(-dx[ATT], -dx[ATT + 1], -dx[ATT + 2])
     q = quat_normalize(quat_multiply(dq, (nom[NOM_Q], nom[NOM_Q + 1], nom[NOM_Q + 2], nom[NOM_Q + 3])))
     # constant indices: numba indexes a tuple mixing float32 and float64 only by constants
@@ -1225,8 +1307,13 @@ def _corrected(nom, n, bias, scale, x, y, z):
 
 @jit
 def corrected_gyro(nom, n, gyro_x_radps, gyro_y_radps, gyro_z_radps):
-    """Gyro rate corrected with the nominal bias and scale factor: ``(meas - b) / (1 + s)`` [rad/s]."""
-    return _corrected(nom, n, NOM_BG, NOM_SG, gyro_x_radps, gyro_y_radps, gyro_z_radps)
+    """Gyro rate corrected with the nominal bias and scale factor, ``w = (meas - b) / (1 + s)``, and with the
+    gyro coupling states the x and y axes' coupling to the z rate, ``w_x - m_xz w_z``, ``w_y - m_yz w_z`` [rad/s]."""
+    wx, wy, wz = _corrected(nom, n, NOM_BG, NOM_SG, gyro_x_radps, gyro_y_radps, gyro_z_radps)
+    if gyro_coupling_offset(n, layout_blocks(nom)) >= 0:
+        wx -= nom[NOM_GYRO_COUPLING] * wz
+        wy -= nom[NOM_GYRO_COUPLING + 1] * wz
+    return wx, wy, wz
 
 
 @jit

@@ -345,7 +345,7 @@ def filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t_s, lat_deg, lon_deg
     the turn-on sigmas (floored at 1e-9), the NHC Gauss-Markov states at zero with their stationary
     sigma, the mount states at zero with ``prm[PRM_MOUNT_SIGMA0:]``, the residual IMU time offset at
     zero with ``prm[PRM_TIME_OFFSET_SIGMA]``, the odometer scale factor at zero with
-    ``prm[PRM_ODOMETER_SCALE_SIGMA]``; the smoother history restarts with its first epoch.  The
+    ``prm[PRM_ODOMETER_SCALE_SIGMA]``, the gyro coupling at zero with ``prm[PRM_GYRO_COUPLING_SIGMA]``; the smoother history restarts with its first epoch.  The
     layout word ``nom[NOM_LAYOUT]`` (:func:`hybridnav.core.ins15.set_layout`) is kept.
     """
     blocks = k.layout_blocks(nom)
@@ -392,6 +392,11 @@ def filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t_s, lat_deg, lon_deg
     if od >= 0:
         # the odometer scale factor starts at zero (the speed as given) with its prior sigma
         P[od * n + od] = max(prm[k.PRM_ODOMETER_SCALE_SIGMA], SIGMA_FLOOR_1E9) ** 2
+    zc = k.gyro_coupling_offset(n, blocks)
+    if zc >= 0:
+        # the gyro coupling starts at zero (the axes as given) with its prior sigma
+        for i in range(k.N_GYRO_COUPLING):
+            P[(zc + i) * n + zc + i] = max(prm[k.PRM_GYRO_COUPLING_SIGMA], SIGMA_FLOOR_1E9) ** 2
     P[k.ATT * n + k.ATT] = sigma_tilt_rad * sigma_tilt_rad
     P[(k.ATT + 1) * n + k.ATT + 1] = sigma_tilt_rad * sigma_tilt_rad
     P[(k.ATT + 2) * n + k.ATT + 2] = sigma_yaw_rad * sigma_yaw_rad

@@ -103,6 +103,8 @@ class Ins15Config:
     ``mount_misalignment_sigma_rad`` None: no mount misalignment states (else 2 more, pitch and yaw);
     ``time_offset_sigma_s`` None: no residual IMU time-offset state (else one more);
     ``odometer_scale_sigma`` None: no odometer scale-factor state (else one more, the last);
+    ``gyro_coupling_sigma_rad`` None: no gyro coupling states (else 2 more, the x and y axes' coupling to
+    the z rate);
     ``odometer_delay_s`` 0: the odometer speed is the current one (else it describes the vehicle that
     long before its row, compared with the filter's speed then from its history of it:
     :func:`hybridnav.core.ins15_filter.odometer_history_speed`).
@@ -175,6 +177,7 @@ class Ins15Config:
     time_offset_accel_tau_s: float = 0.1  # low-pass time constant of the acceleration it carries [s]
     odometer_scale_sigma: object = None  # prior sigma [-] of the odometer scale-factor state; None: no such state
     odometer_scale_rw_rths: float = 0.0  # its random walk [1/sqrt(s)]
+    gyro_coupling_sigma_rad: object = None  # prior sigma [rad] of the gyro coupling states; None: no such states
     odometer_delay_s: float = 0.0  # the odometer speed describes the vehicle this long before its row [s]
 
     kind = "ins15"

@@ -306,6 +306,9 @@ def filter_settings(config):
     elif config.odometer_scale_rw_rths != 0.0:
         raise InsConfigError("odometer_scale_rw_rths: given (%r) without odometer_scale_sigma"
                              % (config.odometer_scale_rw_rths,))
+    if config.gyro_coupling_sigma_rad is not None:
+        prm[k.PRM_GYRO_COUPLING_SIGMA] = _finite("gyro_coupling_sigma_rad", config.gyro_coupling_sigma_rad,
+                                                 positive=True)
     return fcfg, prm, gate_thresholds(config.gate_chi2_prob)
 
 
@@ -317,14 +320,14 @@ def _odometer_delay_s(config):
 def n_state(config):
     """The number of error states of an :class:`Ins15Config`: 15, 21 with the scale factors, 2 more with
     the NHC Gauss-Markov states, 2 more with the mount misalignment states, 1 more with the residual IMU
-    time offset, 1 more with the odometer scale factor (all four small blocks need the scale factors:
-    :func:`hybridnav.core.ins15.state_count`)."""
+    time offset, 2 more with the gyro coupling, 1 more with the odometer scale factor (small blocks of 6
+    states or more need the scale factors: :func:`hybridnav.core.ins15.state_count`)."""
     try:
         return k.state_count(config.scale_factors, config.nhc_correlation_s is not None,
                              config.mount_misalignment_sigma_rad is not None, config.time_offset_sigma_s is not None,
-                             config.odometer_scale_sigma is not None)
+                             config.odometer_scale_sigma is not None, config.gyro_coupling_sigma_rad is not None)
     except ValueError as exc:
-        raise InsConfigError("odometer_scale_sigma: %s" % exc) from None
+        raise InsConfigError("scale_factors: %s" % exc) from None
 
 
 # ---------------------------------------------------------------------------
@@ -412,7 +415,8 @@ class Ins15Filter:
         self.n = n = n_state(config)
         self.nom = np.zeros(k.NOM_SIZE)
         k.set_layout(self.nom, config.nhc_correlation_s is not None, config.mount_misalignment_sigma_rad is not None,
-                     config.time_offset_sigma_s is not None, config.odometer_scale_sigma is not None)
+                     config.time_offset_sigma_s is not None, config.odometer_scale_sigma is not None,
+                     config.gyro_coupling_sigma_rad is not None)
         self.P = np.zeros(n * n)
         self.fs = np.full(f.FS_SIZE, 0.0)
         self.fs[f.FS_T] = math.nan
@@ -753,6 +757,19 @@ class Ins15Filter:
         rw = self.prm[k.PRM_ODOMETER_SCALE_RW]
         var = float(self.P[od * self.n + od] + rw * rw * self.nom[k.NOM_COV_T])
         return float(self.nom[k.NOM_ODOMETER_SCALE]), math.sqrt(var) if var > 0.0 else 0.0
+
+    def gyro_coupling_estimate(self):
+        """``(m_xz, m_yz, sigma_xz, sigma_yz)`` [rad]: the gyro x and y axes' coupling to the z rate the filter
+        estimates (:mod:`hybridnav.core.ins15`, "The gyro coupling states") and their 1-sigmas; None without
+        the states.  The sigmas are those of the last covariance propagation (nothing is flushed: reading
+        the estimate does not change the run)."""
+        zc = k.gyro_coupling_offset(self.n, k.layout_blocks(self.nom))
+        if zc < 0:
+            return None
+        P = self.P
+        n = self.n
+        return (float(self.nom[k.NOM_GYRO_COUPLING]), float(self.nom[k.NOM_GYRO_COUPLING + 1]),
+                math.sqrt(max(float(P[zc * n + zc]), 0.0)), math.sqrt(max(float(P[(zc + 1) * n + zc + 1]), 0.0)))
 
     def odometer_history_speed(self, t_s, C_vb=None):
         """The forward vehicle-frame speed [m/s] the filter predicts for an earlier time ``t_s`` from its history

@@ -678,6 +678,9 @@ class Ins15Runner(Runner):
         est = self.filter.odometer_scale_estimate() if self.filter.initialised else None
         if est is not None:  # the odometer scale-factor state (the last segment's)
             out["odometer_scale"], out["odometer_scale_sigma"] = est
+        est = self.filter.gyro_coupling_estimate() if self.filter.initialised else None
+        if est is not None:  # the gyro coupling states (the last segment's)
+            out["gyro_coupling_rad"] = {"xz": est[0], "yz": est[1], "xz_sigma": est[2], "yz_sigma": est[3]}
         for reason in ("updates_off", "too_late", "late_rewound"):
             if self.counts.get(reason):
                 out[reason] = self.counts[reason]

@@ -389,7 +389,7 @@ def _smoother_storage(scenario, sources, n_fixes, stats, tmpdirs, out_dir):
         st = imu.filter.ins15
         n = state_count(st.scale_factors, st.nhc_correlation_s is not None,
                         st.mount_misalignment_sigma_deg is not None, st.time_offset_sigma_s is not None,
-                        st.odometer_scale_sigma is not None)
+                        st.odometer_scale_sigma is not None, st.gyro_coupling_sigma_rad is not None)
         need = smoother_bytes(epochs, n)
         path = None
         if need > SMOOTHER_MEMORY_LIMIT_BYTES:
@@ -716,6 +716,12 @@ def _run_into(scenario, out_dir, progress, scenario_text, overrides, smooth, sin
                     "forward speed)" % (name, st["odometer_scale"], st["odometer_scale_sigma"],
                                         abs(st["odometer_scale"]) * 100.0,
                                         "above" if st["odometer_scale"] >= 0.0 else "below"))
+            if "gyro_coupling_rad" in st:
+                zc = st["gyro_coupling_rad"]
+                result.notes.append(
+                    "%s-ins15: gyro coupling to the z rate estimated: x %+.5f +- %.5f rad, y %+.5f +- %.5f rad "
+                    "(the x and y gyros read these shares of the z rate)" % (
+                        name, zc["xz"], zc["xz_sigma"], zc["yz"], zc["yz_sigma"]))
     for source in sources:
         key, entry = source.stats()
         if key is not None:
