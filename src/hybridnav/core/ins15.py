@@ -245,21 +245,26 @@ def layout_blocks(nom):
     return int(nom[NOM_LAYOUT])
 
 
+#: The small blocks in their fixed order in the state vector, and their sizes
+_BLOCK_ORDER = (LAYOUT_NHC_GM, LAYOUT_MOUNT, LAYOUT_TIME_OFFSET, LAYOUT_GYRO_COUPLING, LAYOUT_ODOMETER_SCALE)
+_BLOCK_SIZES = (N_NHC_GM, N_MOUNT, N_TIME_OFFSET, N_GYRO_COUPLING, N_ODOMETER_SCALE)
+
+
+@jit
+def _blocks_start(n, blocks, before):
+    """The base states (and the scale factors of ``n``) plus the small blocks of ``blocks`` among the first
+    ``before`` of :data:`_BLOCK_ORDER`: the offset of the next one, or with all five the state count."""
+    o = N_STATE_SF if has_scale_factors(n) else N_STATE_BASE
+    for i in range(before):
+        if blocks & _BLOCK_ORDER[i]:
+            o += _BLOCK_SIZES[i]
+    return o
+
+
 @jit
 def layout_state_count(n, blocks):
     """The state count the blocks ``blocks`` and the scale factors of ``n`` make (``n`` is valid when equal)."""
-    m = N_STATE_SF if has_scale_factors(n) else N_STATE_BASE
-    if blocks & LAYOUT_NHC_GM:
-        m += N_NHC_GM
-    if blocks & LAYOUT_MOUNT:
-        m += N_MOUNT
-    if blocks & LAYOUT_TIME_OFFSET:
-        m += N_TIME_OFFSET
-    if blocks & LAYOUT_GYRO_COUPLING:
-        m += N_GYRO_COUPLING
-    if blocks & LAYOUT_ODOMETER_SCALE:
-        m += N_ODOMETER_SCALE
-    return m
+    return _blocks_start(n, blocks, 5)
 
 
 @jit
@@ -268,33 +273,25 @@ def nhc_gm_offset(n, blocks):
     without them."""
     if not blocks & LAYOUT_NHC_GM:
         return -1
-    return N_STATE_SF if has_scale_factors(n) else N_STATE_BASE
+    return _blocks_start(n, blocks, 0)
 
 
 @jit
 def mount_offset(n, blocks):
-    """Offset of the mount misalignment states (pitch, yaw) of an ``n``-state filter with ``blocks``; -1
-    without them."""
+    """Offset of the mount misalignment states (pitch, yaw) of an ``n``-state filter with ``blocks`` (after the
+    NHC Gauss-Markov states); -1 without them."""
     if not blocks & LAYOUT_MOUNT:
         return -1
-    o = N_STATE_SF if has_scale_factors(n) else N_STATE_BASE
-    if blocks & LAYOUT_NHC_GM:
-        o += N_NHC_GM
-    return o
+    return _blocks_start(n, blocks, 1)
 
 
 @jit
 def time_offset_offset(n, blocks):
     """Offset of the residual IMU time-offset state of an ``n``-state filter with ``blocks`` (after the
-    NHC Gauss-Markov and mount states; ``n - 1`` without the odometer scale factor); -1 without it."""
+    NHC Gauss-Markov and mount states); -1 without it."""
     if not blocks & LAYOUT_TIME_OFFSET:
         return -1
-    o = N_STATE_SF if has_scale_factors(n) else N_STATE_BASE
-    if blocks & LAYOUT_NHC_GM:
-        o += N_NHC_GM
-    if blocks & LAYOUT_MOUNT:
-        o += N_MOUNT
-    return o
+    return _blocks_start(n, blocks, 2)
 
 
 @jit
@@ -304,14 +301,7 @@ def gyro_coupling_offset(n, blocks):
     without them."""
     if not blocks & LAYOUT_GYRO_COUPLING:
         return -1
-    o = N_STATE_SF if has_scale_factors(n) else N_STATE_BASE
-    if blocks & LAYOUT_NHC_GM:
-        o += N_NHC_GM
-    if blocks & LAYOUT_MOUNT:
-        o += N_MOUNT
-    if blocks & LAYOUT_TIME_OFFSET:
-        o += N_TIME_OFFSET
-    return o
+    return _blocks_start(n, blocks, 3)
 
 
 @jit
