@@ -86,8 +86,8 @@ The gyro coupling states: a MEMS triad's axes are not orthogonal nor aligned wit
 cross-axis sensitivity: +-1 % in the Bosch BMI160 data sheet, the `consumer` preset's figure), so each
 axis also measures a share of the others' rates, ``(I + M) omega``.  On a land vehicle the one
 large rate is the turn's, about the vertical: ``m_xz omega_z`` and ``m_yz omega_z`` in the x
-and y gyros tilt the attitude by ``m`` times every turn's angle (0.9 deg per 90 deg turn at
-1 %), which a 15- or 21-state filter cannot hold (docs/results.md, "The gyro's coupling to the
+and y gyros tilt the attitude by ``|m|`` times every turn's chord, ``2 sin(theta / 2)`` (0.8 deg
+for a 90 deg turn at 1 %), which a 15- or 21-state filter cannot hold (docs/results.md, "The gyro's coupling to the
 turn rate as states").  These two states are those terms in the axes the filter integrates: the
 mechanisation takes ``w_x - m_xz w_z``, ``w_y - m_yz w_z`` from the bias- and scale-corrected
 rates, and the error ``dm`` enters the attitude like a bias error times ``w_z``: ``d(psi)/dt +=
