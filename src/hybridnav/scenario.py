@@ -260,8 +260,8 @@ class Ins15Settings(_Strict):
     gyro_coupling_sigma_rad: Optional[FinitePositive] = Field(
         None, description="the gyro x and y axes' coupling to the z (turn) rate, m_xz and m_yz, as two more error "
                           "states with this prior 1-sigma [rad] (a data sheet's cross-axis sensitivity: 1 % is 0.01): "
-                          "each turn's angle times them tilts the attitude; none: no such states (the filter and its "
-                          "numbers as without the key)")
+                          "each turn tilts the attitude by them times its chord; none: no such states (the filter and "
+                          "its numbers as without the key)")
     gyro_misalignment_correlation_s: Positive = Field(
         5.0, description="that noise equals a constant misalignment's tilt after a constant-rate turn this long "
                          "(about one corner: 90 deg at 8 m/s on a 25 m radius takes 4.9 s) [s]")
@@ -434,19 +434,18 @@ class Ins15Settings(_Strict):
     def _small_blocks_need_the_scale_factors(self):
         from hybridnav.core.constants import state_count  # not core.ins15: reading a scenario loads no kernel
 
-        keys = [key for key, on in (("nhc_correlation_s", self.nhc_correlation_s is not None),
-                                    ("mount_misalignment_sigma_deg", self.mount_misalignment_sigma_deg is not None),
-                                    ("time_offset_sigma_s", self.time_offset_sigma_s is not None),
-                                    ("gyro_coupling_sigma_rad", self.gyro_coupling_sigma_rad is not None),
-                                    ("odometer_scale_sigma", self.odometer_scale_sigma is not None)) if on]
+        on = {"nhc_correlation_s": self.nhc_correlation_s is not None,
+              "mount_misalignment_sigma_deg": self.mount_misalignment_sigma_deg is not None,
+              "time_offset_sigma_s": self.time_offset_sigma_s is not None,
+              "gyro_coupling_sigma_rad": self.gyro_coupling_sigma_rad is not None,
+              "odometer_scale_sigma": self.odometer_scale_sigma is not None}
         try:
-            state_count(self.scale_factors, *(key in keys for key in (
-                "nhc_correlation_s", "mount_misalignment_sigma_deg", "time_offset_sigma_s", "odometer_scale_sigma",
-                "gyro_coupling_sigma_rad")))
+            state_count(self.scale_factors, on["nhc_correlation_s"], on["mount_misalignment_sigma_deg"],
+                        on["time_offset_sigma_s"], on["odometer_scale_sigma"], on["gyro_coupling_sigma_rad"])
         except ValueError:
-            raise ValueError("%s together need scale_factors = true (their states without the scale factors' would "
+            raise ValueError("%s together need scale_factors = true (without the scale factors their states would "
                              "make 21 or more, which the filter reads as the scale factors'): leave one out or set "
-                             "scale_factors" % ", ".join(keys)) from None
+                             "scale_factors" % ", ".join(key for key, given in on.items() if given)) from None
         return self
 
     @model_validator(mode="after")

@@ -345,8 +345,9 @@ def filter_initialise(fcfg, fs, nom, P, n, prm, phi, hist, t_s, lat_deg, lon_deg
     the turn-on sigmas (floored at 1e-9), the NHC Gauss-Markov states at zero with their stationary
     sigma, the mount states at zero with ``prm[PRM_MOUNT_SIGMA0:]``, the residual IMU time offset at
     zero with ``prm[PRM_TIME_OFFSET_SIGMA]``, the odometer scale factor at zero with
-    ``prm[PRM_ODOMETER_SCALE_SIGMA]``, the gyro coupling at zero with ``prm[PRM_GYRO_COUPLING_SIGMA]``; the smoother history restarts with its first epoch.  The
-    layout word ``nom[NOM_LAYOUT]`` (:func:`hybridnav.core.ins15.set_layout`) is kept.
+    ``prm[PRM_ODOMETER_SCALE_SIGMA]``, the gyro coupling at zero with ``prm[PRM_GYRO_COUPLING_SIGMA]``;
+    the smoother history restarts with its first epoch.  The layout word ``nom[NOM_LAYOUT]``
+    (:func:`hybridnav.core.ins15.set_layout`) is kept.
     """
     blocks = k.layout_blocks(nom)
     for i in range(k.NOM_SIZE):
