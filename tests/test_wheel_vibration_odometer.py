@@ -169,3 +169,80 @@ def test_a_speedometer_window_beyond_the_filter_history_names_the_key():
     with pytest.raises(ScenarioError) as info:
         pipeline_config(scenario_from_dict(doc, str(DRIVE_15S)), imu_facts={"imu": {"rate_hz": 100.0}})
     assert "imu[0].odometer.vibration_window_s: the speedometer's estimates are 6.995 s old" in str(info.value)
+
+
+def test_every_tracker_setting_is_a_scenario_key_with_the_estimators_default():
+    """``[imu.odometer] vibration_<name>`` for each of the estimator's settings, its default the
+    constructor's (the weights: none, read as DEFAULT_WEIGHTS)."""
+    import inspect
+    from hybridnav.scenario import Odometer
+    from hybridnav.sensors.wheel_vibration import TUNABLE_PARAMETERS, WheelVibrationEstimator
+    signature = inspect.signature(WheelVibrationEstimator.__init__).parameters
+    tunable = set(signature) - {"self", "wheel_circumference_m", "rate_hz", "keep_trace"}
+    assert set(TUNABLE_PARAMETERS) == tunable
+    for name in TUNABLE_PARAMETERS:
+        default = Odometer.model_fields["vibration_" + name].default
+        if name == "weights":
+            assert default is None
+        else:
+            assert default == signature[name].default, name
+
+
+def _vibration_source(overrides):
+    from hybridnav.runner import load_scenario_for_run
+    from hybridnav.runner.sources import imu_source
+    scenario, _ = load_scenario_for_run(DRIVE_15S, data_dir=shared_path("gnss_imu", "drive_0708"),
+                                        overrides=VIBRATION + overrides)
+    source = imu_source(scenario, 0, scenario.imus[0], None)
+    rows = np.concatenate(list(source.blocks()))
+    return rows, source.wheel_vibration_stats()
+
+
+def test_the_tracker_settings_reach_the_estimator():
+    rows, stats = _vibration_source([])
+    assert stats["estimates"] > 50
+    # a "no line" level no harmonic sum reaches: no estimate at all, and no speed on the rows
+    rows_none, stats_none = _vibration_source(["imu.odometer.vibration_null_score=1000"])
+    assert stats_none["estimates"] == stats_none["windows_with_line"] == 0
+    assert stats_none["windows"] == stats["windows"] and not np.isfinite(rows_none[:, IM_SPEED]).any()
+    # a speed grid that ends below the drive's cruise: every estimate inside it
+    rows_low, stats_low = _vibration_source(["imu.odometer.vibration_max_speed_mps=8"])
+    speed = rows_low[:, IM_SPEED]
+    assert stats_low["estimates"] > 0 and np.nanmax(speed) <= 8.0 and np.nanmax(rows[:, IM_SPEED]) > 8.0
+    # the weights as the scenario's rows: the first harmonic of the yaw rate alone
+    only_yaw = [[0.0] * 5 for _ in range(5)] + [[1.0, 0.0, 0.0, 0.0, 0.0]]
+    _rows, stats_yaw = _vibration_source(["imu.odometer.vibration_weights=%s" % only_yaw])
+    assert stats_yaw["estimates"] != stats["estimates"]
+
+
+@pytest.mark.parametrize("override, message", [
+    ("vibration_band_hz=[0.5,60]", "imu[0].odometer.vibration_band_hz = (0.5, 60.0): expected (low, high) with "
+                                   "0 <= low < high <= 50 Hz (half the rate) (the IMU at 100 Hz)"),
+    ("vibration_nfft=100", "imu[0].odometer.vibration_nfft = 100: expected a whole number of points >= the "
+                           "window's 400 samples"),
+    ("vibration_min_speed_mps=50", "imu[0].odometer.vibration_min_speed_mps = 50.0: expected 0 < min_speed_mps < "
+                                   "max_speed_mps (40.0 m/s)"),
+    ("vibration_weights=[[1,2],[1]]", "imu[0].odometer.vibration_weights: expected a (6, harmonics) array of finite "
+                                      "weights >= 0, not all 0 (rows acc_x, acc_y, acc_z, gyro_x, gyro_y, gyro_z, "
+                                      "columns harmonics 1, 2, ...); got rows of different lengths or not numbers"),
+    ("vibration_weights=[[0,0],[0,0],[0,0],[0,0],[0,0],[0,0]]", "imu[0].odometer.vibration_weights: expected"),
+])
+def test_a_tracker_setting_the_estimator_refuses_names_the_key(override, message):
+    from hybridnav.runner import RunError
+    with pytest.raises(RunError) as info:
+        _vibration_source(["imu.odometer." + override])
+    assert message in str(info.value)
+
+
+@pytest.mark.parametrize("odometer, message", [
+    ({"vibration_temperature": float("nan")}, "imu[0].odometer.vibration_temperature: expected a finite number"),
+    ({"vibration_switch_probability": 1.0}, "imu[0].odometer.vibration_switch_probability: expected less than 1"),
+    ({"vibration_whitening_warmup": 0}, "imu[0].odometer.vibration_whitening_warmup: expected greater than or "
+                                        "equal to 1"),
+    ({"vibration_band_hz": [0.5]}, "imu[0].odometer.vibration_band_hz"),
+    ({"vibration_weights": [[1.0, -1.0]] * 6}, "imu[0].odometer.vibration_weights"),
+])
+def test_a_bad_tracker_setting_is_refused_with_the_scenario(tmp_path, odometer, message):
+    doc = _drive_doc()
+    doc["imu"][0]["odometer"] = dict({"source": "vibration", "wheel_circumference_m": 1.9}, **odometer)
+    assert message in _error_lines(doc, tmp_path)

@@ -596,6 +596,41 @@ class Odometer(_Strict):
         0.95, description="vibration: the least probability of a wheel line (the tracker's) for an estimate")
     vibration_max_sigma_mps: Positive = Field(
         0.5, description="vibration: the largest tracker sigma for an estimate [m/s]")
+    vibration_sigma_floor_mps: FiniteNonNegative = Field(
+        0.05, description="vibration: added in quadrature to the tracker's posterior deviation [m/s]")
+    vibration_min_speed_mps: FinitePositive = Field(3.0, description="vibration: the speed grid's lowest speed [m/s]")
+    vibration_max_speed_mps: FinitePositive = Field(40.0, description="vibration: the speed grid's highest speed [m/s]")
+    vibration_speed_step_mps: FinitePositive = Field(0.05, description="vibration: the speed grid's step [m/s]")
+    vibration_accel_sigma_mps2: FinitePositive = Field(
+        1.0, description="vibration: the tracker's random walk, 1-sigma acceleration [m/s^2]")
+    vibration_switch_probability: Annotated[float, Field(gt=0, lt=1)] = Field(
+        0.02, description="vibration: the probability per window that the line is lost (and that it is found)")
+    vibration_temperature: FinitePositive = Field(
+        0.5, description="vibration: the emission's temperature, in units of the harmonic sum")
+    vibration_null_score: Annotated[float, Field(allow_inf_nan=False)] = Field(
+        1.75, description="vibration: the 'no line' level, in units of the harmonic sum")
+    vibration_whitening_step: FinitePositive = Field(
+        0.04, description="vibration: the background's running-quantile step [ln power per window]")
+    vibration_whitening_quantile: Annotated[float, Field(gt=0, lt=1)] = Field(
+        0.25, description="vibration: the background's quantile")
+    vibration_whitening_warmup: Annotated[int, Field(ge=1)] = Field(
+        20, description="vibration: windows of the background's plain-mean start")
+    vibration_trend_block_hz: FinitePositive = Field(
+        1.0, description="vibration: the blocks of the spectrum's trend over frequency [Hz]")
+    vibration_moving_level_gap: Annotated[float, Field(allow_inf_nan=False)] = Field(
+        3.0, description="vibration: the road noise's excess over the quietest window for 'moving' [ln power]")
+    vibration_band_hz: Tuple[FiniteNonNegative, FiniteNonNegative] = Field(
+        (0.5, 45.0), description="vibration: the frequencies of the harmonic sum and the trend (low, high) [Hz]")
+    vibration_level_band_hz: Tuple[FiniteNonNegative, FiniteNonNegative] = Field(
+        (15.0, 45.0), description="vibration: the road noise's frequencies for the moving gate (low, high) [Hz]")
+    vibration_weights: Optional[List[List[FiniteNonNegative]]] = Field(
+        None, description="vibration: the harmonic sum's weights, 6 rows (acc_x, acc_y, acc_z, gyro_x, gyro_y, "
+                          "gyro_z) of one weight per harmonic 1, 2, ...; none: the drive_0708 order analysis's "
+                          "(hybridnav.sensors.wheel_vibration.DEFAULT_WEIGHTS)")
+    vibration_max_gap_s: Optional[FinitePositive] = Field(
+        None, description="vibration: a longer step between IMU rows starts the windows again [s]; none: 5 periods")
+    vibration_nfft: Annotated[int, Field(ge=16)] = Field(
+        4096, description="vibration: the FFT length (the window zero-padded to it)")
     vibration_stamp: Literal["available", "centre"] = Field(
         "available", description="vibration: the row an estimate goes on: available (the row that completes its "
                                  "window; causal, the speed half a window old) or centre (the row it describes: "

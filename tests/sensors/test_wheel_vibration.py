@@ -162,11 +162,25 @@ def test_real_drive_speed_against_the_rtk_gnss_speed():
     (dict(wheel_circumference_m=0.0), "wheel_circumference_m = 0.0: expected a number > 0"),
     (dict(window_s=0.1), "expected at least 16 samples per window"),
     (dict(min_quality=1.5), "min_quality = 1.5: expected a probability"),
-    (dict(min_speed_mps=5.0, max_speed_mps=4.0), "expected 0 < min < max"),
+    (dict(min_speed_mps=5.0, max_speed_mps=4.0), r"min_speed_mps = 5.0: expected 0 < min_speed_mps < max_speed_mps"),
     (dict(weights=np.ones((3, 5))), r"weights: expected a \(6, harmonics\) array"),
+    (dict(weights=[[1.0, 2.0], [1.0]] + [[1.0]] * 4), "got rows of different lengths or not numbers"),
+    (dict(weights=np.full((6, 5), np.nan)), "array of finite weights"),
+    (dict(nfft=256), r"nfft = 256: expected a whole number of points >= the window's 400 samples \(4 s at 100 Hz\)"),
+    (dict(band_hz=(0.5, 60.0)), r"band_hz = \(0.5, 60.0\): expected \(low, high\) with 0 <= low < high <= 50 Hz"),
+    (dict(level_band_hz=(40.0, 20.0)), r"level_band_hz = \(40.0, 20.0\): expected"),
+    (dict(trend_block_hz=50.0), "trend_block_hz = 50.0: expected at most the width of band_hz"),
+    (dict(switch_probability=0.0), r"switch_probability = 0.0: expected a probability in \(0, 1\)"),
+    (dict(whitening_quantile=1.0), r"whitening_quantile = 1.0: expected a quantile in \(0, 1\)"),
+    (dict(whitening_warmup=2.5), "whitening_warmup = 2.5: expected a whole number of windows >= 1"),
+    (dict(temperature=float("nan")), "temperature = nan: expected a number > 0"),
+    (dict(null_score=float("inf")), "null_score = inf: expected a finite number"),
+    (dict(sigma_floor_mps=-0.1), "sigma_floor_mps = -0.1: expected a number >= 0"),
+    (dict(max_gap_s=0.0), "max_gap_s = 0.0: expected a number > 0"),
 ])
 def test_bad_settings_name_themselves(kw, match):
     args = dict(wheel_circumference_m=1.9, rate_hz=RATE_HZ)
     args.update(kw)
-    with pytest.raises(WheelVibrationError, match=match):
+    with pytest.raises(WheelVibrationError, match=match) as info:
         WheelVibrationEstimator(**args)
+    assert info.value.parameter in args

@@ -57,7 +57,8 @@ from hybridnav.sensors.records import ImuSample
 from hybridnav.sensors.rtklib import RtklibFormatError, gpst_to_utc, iter_pos_fixes, read_pos
 from hybridnav.sensors.sources import NmeaFileSource, SourceError
 from hybridnav.sensors.time_offset import TimeOffsetError, estimate_time_offset
-from hybridnav.sensors.wheel_vibration import WheelVibrationEstimator
+from hybridnav.sensors.wheel_vibration import (DEFAULT_WEIGHTS, TUNABLE_PARAMETERS, WheelVibrationError,
+                                               WheelVibrationEstimator)
 
 #: Rows per chunk of an IMU log read by a run (about 1 MB of rows).
 CHUNK_ROWS = 8192
@@ -216,7 +217,7 @@ class ImuSource:
         self.n_rows += len(rows)
         if self.imu.odometer.source == "vibration":
             if self.wheel_speed is None:
-                self.wheel_speed = VibrationOdometer(self.imu, self.rate_hz)
+                self.wheel_speed = VibrationOdometer(self.imu, self.rate_hz, self.k)
             rows = self.wheel_speed.fill(rows)
         return rows
 
@@ -326,11 +327,18 @@ class VibrationOdometer:
 
     :meth:`fill` returns the rows to pass on, :meth:`flush` the rows still held (at a split, at the end)."""
 
-    def __init__(self, imu, rate_hz):
+    def __init__(self, imu, rate_hz, k=0):
         odo = imu.odometer
-        self.estimator = WheelVibrationEstimator(
-            odo.wheel_circumference_m, rate_hz, window_s=odo.vibration_window_s, hop_s=odo.vibration_hop_s,
-            min_quality=odo.vibration_min_quality, max_sigma_mps=odo.vibration_max_sigma_mps)
+        settings = {name: getattr(odo, "vibration_" + name) for name in TUNABLE_PARAMETERS}
+        if settings["weights"] is None:
+            settings["weights"] = DEFAULT_WEIGHTS
+        try:
+            self.estimator = WheelVibrationEstimator(odo.wheel_circumference_m, rate_hz, **settings)
+        except WheelVibrationError as exc:
+            key = exc.parameter if exc.parameter == "wheel_circumference_m" else "vibration_" + exc.parameter
+            message = str(exc)
+            message = message[len(exc.parameter):] if message.startswith(exc.parameter) else ": " + message
+            raise RunError("imu[%d].odometer.%s%s (the IMU at %g Hz)" % (k, key, message, rate_hz)) from None
         self.hold_s = float(imu.filter.ins15.constraint_interval_s)
         self.at_centre = odo.vibration_stamp == "centre"
         self._lookback_s = self.estimator.delay_s + 2.0 / float(rate_hz)

@@ -57,6 +57,12 @@ import numpy as np
 
 from hybridnav.core.stream import IM_ACC, IM_GYRO, IM_STALE, IM_T
 
+#: The constructor's settings a scenario sets (``[imu.odometer] vibration_<name>``, docs/formats.md).
+TUNABLE_PARAMETERS = ("window_s", "hop_s", "min_quality", "max_sigma_mps", "sigma_floor_mps", "min_speed_mps",
+                      "max_speed_mps", "speed_step_mps", "accel_sigma_mps2", "switch_probability", "temperature",
+                      "null_score", "whitening_step", "whitening_quantile", "whitening_warmup", "trend_block_hz",
+                      "moving_level_gap", "weights", "band_hz", "level_band_hz", "max_gap_s", "nfft")
+
 #: Channels of the rows used, in this order: specific force x, y, z, angular rate x, y, z (vehicle axes).
 CHANNELS = ("acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z")
 _COLUMNS = (IM_ACC, IM_ACC + 1, IM_ACC + 2, IM_GYRO, IM_GYRO + 1, IM_GYRO + 2)
@@ -82,7 +88,12 @@ def estimate_delay_s(window_s, rate_hz):
 
 
 class WheelVibrationError(ValueError):
-    """A setting the estimator cannot work with (names it and what was expected)."""
+    """A setting the estimator cannot work with (names it and what was expected); ``parameter`` is the
+    constructor argument at fault."""
+
+    def __init__(self, message, parameter=None):
+        super().__init__(message)
+        self.parameter = parameter
 
 
 @dataclass(frozen=True)
@@ -141,6 +152,9 @@ class WheelVibrationEstimator:
     max_gap_s : a longer step of the rows starts the window buffer again [s] (default 5 periods).
     nfft : FFT length (zero padding).
     keep_trace : keep every window's output (:meth:`trace`).
+
+    A scenario sets each of :data:`TUNABLE_PARAMETERS` as ``[imu.odometer] vibration_<name>``. A setting
+    the estimator cannot work with raises :class:`WheelVibrationError` naming it (``parameter``).
     """
 
     def __init__(self, wheel_circumference_m, rate_hz, window_s=4.0, hop_s=0.5, min_quality=0.95,
@@ -149,28 +163,60 @@ class WheelVibrationEstimator:
                  null_score=1.75, whitening_step=0.04, whitening_quantile=0.25, whitening_warmup=20,
                  trend_block_hz=1.0, moving_level_gap=3.0, weights=DEFAULT_WEIGHTS, band_hz=(0.5, 45.0),
                  level_band_hz=(15.0, 45.0), max_gap_s=None, nfft=4096, keep_trace=False):
-        _positive("wheel_circumference_m", wheel_circumference_m)
-        _positive("rate_hz", rate_hz)
-        _positive("window_s", window_s)
-        _positive("hop_s", hop_s)
+        positive = [("wheel_circumference_m", wheel_circumference_m), ("rate_hz", rate_hz), ("window_s", window_s),
+                    ("hop_s", hop_s), ("speed_step_mps", speed_step_mps), ("accel_sigma_mps2", accel_sigma_mps2),
+                    ("temperature", temperature), ("whitening_step", whitening_step),
+                    ("trend_block_hz", trend_block_hz)]
+        if max_gap_s is not None:
+            positive.append(("max_gap_s", max_gap_s))
+        for name, value in positive:
+            _check(name, value, _is_number(value) and value > 0, "a number > 0")
+        _check("max_sigma_mps", max_sigma_mps, _is_number(max_sigma_mps, allow_inf=True) and max_sigma_mps > 0,
+               "a number > 0 (inf: no limit)")
+        _check("sigma_floor_mps", sigma_floor_mps, _is_number(sigma_floor_mps) and sigma_floor_mps >= 0,
+               "a number >= 0")
+        _check("null_score", null_score, _is_number(null_score), "a finite number")
+        _check("moving_level_gap", moving_level_gap, _is_number(moving_level_gap), "a finite number")
+        _check("min_quality", min_quality, _is_number(min_quality) and 0.0 <= min_quality <= 1.0,
+               "a probability in [0, 1]")
+        _check("switch_probability", switch_probability,
+               _is_number(switch_probability) and 0.0 < switch_probability < 1.0, "a probability in (0, 1)")
+        _check("whitening_quantile", whitening_quantile,
+               _is_number(whitening_quantile) and 0.0 < whitening_quantile < 1.0, "a quantile in (0, 1)")
+        _check("whitening_warmup", whitening_warmup,
+               isinstance(whitening_warmup, (int, np.integer)) and not isinstance(whitening_warmup, bool)
+               and whitening_warmup >= 1, "a whole number of windows >= 1")
         self.circumference_m = float(wheel_circumference_m)
         self.rate_hz = float(rate_hz)
         self.window_n = int(round(window_s * rate_hz))
         self.hop_n = int(round(hop_s * rate_hz))
         if self.window_n < 16 or self.hop_n < 1:
             raise WheelVibrationError("window_s = %g s and hop_s = %g s at %g Hz: expected at least 16 samples per "
-                                      "window and 1 per hop" % (window_s, hop_s, rate_hz))
-        if nfft < self.window_n:
-            nfft = 1 << int(np.ceil(np.log2(self.window_n)))
-        if not 0.0 <= min_quality <= 1.0:
-            raise WheelVibrationError("min_quality = %r: expected a probability in [0, 1]" % (min_quality,))
-        if not 0.0 < min_speed_mps < max_speed_mps:
-            raise WheelVibrationError("speed grid %r to %r m/s: expected 0 < min < max" % (min_speed_mps,
-                                                                                         max_speed_mps))
-        weights = np.asarray(weights, dtype=float)
-        if weights.ndim != 2 or weights.shape[0] != len(CHANNELS) or np.any(weights < 0) or not weights.any():
-            raise WheelVibrationError("weights: expected a (6, harmonics) array of weights >= 0, not all 0; got "
-                                      "shape %s" % (weights.shape,))
+                                      "window and 1 per hop" % (window_s, hop_s, rate_hz), "window_s")
+        _check("nfft", nfft, isinstance(nfft, (int, np.integer)) and not isinstance(nfft, bool)
+               and nfft >= self.window_n, "a whole number of points >= the window's %d samples (%g s at %g Hz)"
+               % (self.window_n, window_s, rate_hz))
+        _check("min_speed_mps", min_speed_mps, _is_number(min_speed_mps) and _is_number(max_speed_mps)
+               and 0.0 < min_speed_mps < max_speed_mps - speed_step_mps,
+               "0 < min_speed_mps < max_speed_mps (%r m/s) by more than one speed_step_mps (%r m/s)"
+               % (max_speed_mps, speed_step_mps))
+        nyquist_hz = 0.5 * self.rate_hz
+        for name, band in (("band_hz", band_hz), ("level_band_hz", level_band_hz)):
+            ok = (np.shape(band) == (2,) and all(_is_number(b) for b in band)
+                  and 0.0 <= band[0] < band[1] <= nyquist_hz)
+            _check(name, band, ok, "(low, high) with 0 <= low < high <= %g Hz (half the rate)" % nyquist_hz)
+        _check("trend_block_hz", trend_block_hz, trend_block_hz <= band_hz[1] - band_hz[0],
+               "at most the width of band_hz (%g Hz)" % (band_hz[1] - band_hz[0]))
+        try:
+            weights = np.asarray(weights, dtype=float)
+            got = "shape %s" % (weights.shape,)
+        except (TypeError, ValueError):
+            weights, got = np.zeros(0), "rows of different lengths or not numbers"
+        if (weights.ndim != 2 or weights.shape[0] != len(CHANNELS) or weights.shape[1] < 1
+                or not np.all(np.isfinite(weights)) or np.any(weights < 0) or not weights.any()):
+            raise WheelVibrationError("weights: expected a (6, harmonics) array of finite weights >= 0, not all 0 "
+                                      "(rows %s, columns harmonics 1, 2, ...); got %s"
+                                      % (", ".join(CHANNELS), got), "weights")
         self.min_quality = float(min_quality)
         self.max_sigma_mps = float(max_sigma_mps)
         self.sigma_floor_mps = float(sigma_floor_mps)
@@ -232,7 +278,7 @@ class WheelVibrationEstimator:
     def trace(self):
         """Every window's output so far (:class:`WindowTrace`); needs ``keep_trace=True``."""
         if self._trace is None:
-            raise WheelVibrationError("trace(): the estimator was made without keep_trace=True")
+            raise WheelVibrationError("trace(): the estimator was made without keep_trace=True", "keep_trace")
         cols = np.array(self._trace, dtype=float).reshape(-1, 7)
         return WindowTrace(*(cols[:, i] for i in range(5)), moving=cols[:, 5] == 1.0, given=cols[:, 6] == 1.0)
 
@@ -427,6 +473,13 @@ def _gaussian_kernel(sigma_mps, step_mps):
     return kernel / kernel.sum()
 
 
-def _positive(name, value):
-    if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-        raise WheelVibrationError("%s = %r: expected a number > 0" % (name, value))
+def _is_number(value, allow_inf=False):
+    """A real number (not a bool), finite unless ``allow_inf`` (never NaN)."""
+    if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, bool):
+        return False
+    return bool(np.isfinite(value)) or (allow_inf and not np.isnan(value))
+
+
+def _check(name, value, ok, expected):
+    if not ok:
+        raise WheelVibrationError("%s = %r: expected %s" % (name, value, expected), name)
