@@ -223,3 +223,23 @@ def test_the_time_offset_state_finds_the_same_offset_whatever_the_run_applies(tm
     assert abs(st0["time_offset_estimate_s"] - st["time_offset_estimate_s"]) < 0.2 * 0.125
     assert st0["time_offset_sigma_s"] < 0.005
     assert 1.0 < res.metrics["summary"]["imu-ins15"]["nees_horizontal_mean"] < 2.5
+
+
+def test_the_scale_factor_figures_reach_the_filter_and_run_json_reports_the_estimates(tmp_path):
+    """``[imu.filter.ins15] gyro_scale_sigma0`` / ``accel_scale_sigma0`` set the scale-factor states' priors
+    (a log's default 1 %); ``stats.ins15.<imu>.scale_factors`` and a note report the estimates. On this
+    drive the x gyro's scale factor (the roll rate) is barely seen, so its sigma stays near its prior;
+    the z gyro's (the turns) is learnt well below it."""
+    runs = {}
+    for name, keys in (("default", []), ("tight", ["imu.filter.ins15.gyro_scale_sigma0=0.003",
+                                                   "imu.filter.ins15.accel_scale_sigma0=0.002"])):
+        result = _run("car-drive-15s.toml", tmp_path / name, ["imu.filter.ins15.scale_factors=true"] + keys)
+        run = json.loads((result.out_dir / "run.json").read_text())
+        runs[name] = run["stats"]["ins15"]["imu"]["scale_factors"]
+        assert any(n.startswith("imu-ins15: scale factors estimated [%]: gyro x ") for n in run["notes"])
+    default, tight = runs["default"], runs["tight"]
+    assert 0.008 < default["gyro_sigma"][0] <= 0.01 and 0.0024 < tight["gyro_sigma"][0] <= 0.003
+    assert default["gyro_sigma"][2] < 0.3 * 0.01 and tight["gyro_sigma"][2] < tight["gyro_sigma"][0]
+    assert all(s <= 0.002 for s in tight["accel_sigma"]) and max(default["accel_sigma"]) > 0.002
+    for est in runs.values():
+        assert all(abs(v) < 4.0 * s for v, s in zip(est["gyro"] + est["accel"], est["gyro_sigma"] + est["accel_sigma"]))

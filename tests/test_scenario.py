@@ -282,3 +282,27 @@ def test_shape_errors_get_plain_messages(tmp_path):
     doc = _doc()
     doc["outage"] = doc["outage"][0]  # [outage] instead of [[outage]]
     assert _errors(doc, tmp_path) == ["outage: expected a list of tables: write each as [[outage]]"]
+
+
+@pytest.mark.parametrize("keys, message", [
+    ({"gyro_scale_sigma0": 0.01}, "imu[0].filter.ins15: gyro_scale_sigma0: only with scale_factors = true"),
+    ({"accel_scale_rw_rths": 1e-5, "gyro_scale_sigma0": 0.01},
+     "imu[0].filter.ins15: gyro_scale_sigma0, accel_scale_rw_rths: only with scale_factors = true"),
+    ({"scale_factors": True, "gyro_scale_sigma0": 0.0}, "imu[0].filter.ins15.gyro_scale_sigma0: expected greater than 0"),
+    ({"scale_factors": True, "accel_scale_sigma0": float("inf")}, "imu[0].filter.ins15.accel_scale_sigma0: expected a "
+                                                                  "finite number"),
+])
+def test_the_scale_factor_figures_need_the_states_and_sane_values(tmp_path, keys, message):
+    doc = _log_doc(tmp_path)
+    doc["imu"][0]["filter"] = {"kind": "ins15", "ins15": keys}
+    assert message in "\n".join(_errors(doc, tmp_path))
+
+
+def test_the_scale_factor_figures_go_into_the_filters_noise(tmp_path):
+    from hybridnav.scenario import ins15_config
+    doc = _log_doc(tmp_path)
+    doc["imu"][0]["filter"] = {"kind": "ins15", "ins15": dict(scale_factors=True, gyro_scale_sigma0=0.004,
+                                                             accel_scale_rw_rths=2e-6)}
+    noise = ins15_config(scenario_from_dict(doc, str(tmp_path / "s.toml")).imus[0].filter.ins15).noise
+    assert (noise.gyro_scale_sigma0, noise.accel_scale_sigma0) == (0.004, 0.01)  # the log's default accel 1 %
+    assert (noise.gyro_scale_rw_rths, noise.accel_scale_rw_rths) == (0.0, 2e-6)

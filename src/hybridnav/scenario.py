@@ -244,6 +244,16 @@ class Ins15Settings(_Strict):
     zaru: bool = Field(True, description="zero-angular-rate updates while static")
     smooth: bool = Field(False, description="also write the RTS-smoothed solution (<imu>-ins15_smoothed)")
     scale_factors: bool = Field(False, description="estimate gyro and accelerometer scale-factor errors (21 states)")
+    gyro_scale_sigma0: Optional[FinitePositive] = Field(
+        None, description="with scale_factors: each gyro scale-factor error's prior 1-sigma [fraction: 0.01 is 1 %]; "
+                          "none: the IMU's (a preset's error model, 0.01 for a log)")
+    accel_scale_sigma0: Optional[FinitePositive] = Field(
+        None, description="with scale_factors: each accelerometer scale-factor error's prior 1-sigma [fraction]; "
+                          "none: the IMU's (a preset's error model, 0.01 for a log)")
+    gyro_scale_rw_rths: Optional[FiniteNonNegative] = Field(
+        None, description="with scale_factors: the gyro scale factors' random walk [1/sqrt(s)]; none: 0 (constants)")
+    accel_scale_rw_rths: Optional[FiniteNonNegative] = Field(
+        None, description="with scale_factors: the accelerometer scale factors' random walk [1/sqrt(s)]; none: 0")
     update_qualities: Literal["thesis", "any_valid"] = Field(
         "any_valid", description="which fixes update (as [imu.filter] update_qualities for the seed's filter)")
     gyro_arw_degps_rthz: Optional[Positive] = Field(None, description="gyro white-noise density [deg/s/sqrt(Hz)]")
@@ -417,6 +427,15 @@ class Ins15Settings(_Strict):
         if self.time_offset_sigma_s is None and self.time_offset_rw_s_rths != 0.0:
             raise ValueError("time_offset_rw_s_rths is given without time_offset_sigma_s: the time-offset state "
                              "needs its prior sigma (give time_offset_sigma_s, or neither)")
+        return self
+
+    @model_validator(mode="after")
+    def _scale_factor_figures_need_the_states(self):
+        given = [k for k in ("gyro_scale_sigma0", "accel_scale_sigma0", "gyro_scale_rw_rths", "accel_scale_rw_rths")
+                 if getattr(self, k) is not None]
+        if given and not self.scale_factors:
+            raise ValueError("%s: only with scale_factors = true (the figures of the scale-factor states)"
+                             % ", ".join(given))
         return self
 
     @model_validator(mode="after")
@@ -1556,6 +1575,9 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
         changes["gyro_bias_sigma0_radps"] = degps_to_radps(st.gyro_bias_sigma0_degps)
     if st.accel_bias_sigma0_mg is not None:
         changes["accel_bias_sigma0_mps2"] = g_to_mps2(st.accel_bias_sigma0_mg * 1e-3)
+    for key in ("gyro_scale_sigma0", "accel_scale_sigma0", "gyro_scale_rw_rths", "accel_scale_rw_rths"):
+        if getattr(st, key) is not None:
+            changes[key] = float(getattr(st, key))
     changes["gyro_misalignment_rad"] = st.gyro_misalignment_rad
     changes["accel_misalignment_rad"] = st.accel_misalignment_rad
     return Ins15Config(

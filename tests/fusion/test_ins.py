@@ -370,6 +370,11 @@ def test_bias_and_scale_factor_errors_are_recovered_with_gnss_and_motion():
     }
     for name, (e, t, s) in est.items():
         assert np.all(np.abs(e - t) < 3.5 * s), (name, e, t, s)
+    # what run.json reports (stats.ins15.<imu>.scale_factors): the same estimates and sigmas
+    gyro, accel, gyro_sigma, accel_sigma = f.scale_factor_estimate()
+    np.testing.assert_array_equal(gyro + accel, np.r_[est["sg"][0], est["sa"][0]])
+    np.testing.assert_allclose(gyro_sigma + accel_sigma, np.r_[est["sg"][2], est["sa"][2]], rtol=1e-12)
+    assert make_filter(noise).scale_factor_estimate() is None
     # observable ones are really recovered (well below the initial uncertainty):
     # every gyro bias, the horizontal accelerometer biases, the yaw-rate scale factor
     assert np.all(np.abs(est["bg"][0] - est["bg"][1]) < deg_to_rad(0.01))

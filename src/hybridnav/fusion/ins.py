@@ -758,6 +758,17 @@ class Ins15Filter:
         var = float(self.P[od * self.n + od] + rw * rw * self.nom[k.NOM_COV_T])
         return float(self.nom[k.NOM_ODOMETER_SCALE]), math.sqrt(var) if var > 0.0 else 0.0
 
+    def scale_factor_estimate(self):
+        """``(gyro, accel, gyro_sigma, accel_sigma)``: the gyro and accelerometer scale-factor errors the filter
+        estimates per axis (a sensor reads ``(1 + s)`` times the true value on its axis, :mod:`hybridnav.core.ins15`)
+        and their 1-sigmas, each a list of three; None without ``scale_factors``.  The sigmas are those of the
+        last covariance propagation (nothing is flushed: reading the estimate does not change the run)."""
+        if not k.has_scale_factors(self.n):
+            return None
+        n = self.n
+        sigma = [math.sqrt(max(float(self.P[i * n + i]), 0.0)) for i in range(k.SG, k.SA + 3)]
+        return self.gyro_scale().tolist(), self.accel_scale().tolist(), sigma[:3], sigma[3:]
+
     def gyro_coupling_estimate(self):
         """``(m_xz, m_yz, sigma_xz, sigma_yz)`` [rad]: the gyro x and y axes' coupling to the z rate the filter
         estimates (:mod:`hybridnav.core.ins15`, "The gyro coupling states") and their 1-sigmas; None without

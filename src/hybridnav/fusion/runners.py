@@ -678,6 +678,9 @@ class Ins15Runner(Runner):
         est = self.filter.odometer_scale_estimate() if self.filter.initialised else None
         if est is not None:  # the odometer scale-factor state (the last segment's)
             out["odometer_scale"], out["odometer_scale_sigma"] = est
+        est = self.filter.scale_factor_estimate() if self.filter.initialised else None
+        if est is not None:  # the scale-factor states (the last segment's)
+            out["scale_factors"] = {"gyro": est[0], "accel": est[1], "gyro_sigma": est[2], "accel_sigma": est[3]}
         est = self.filter.gyro_coupling_estimate() if self.filter.initialised else None
         if est is not None:  # the gyro coupling states (the last segment's)
             out["gyro_coupling_rad"] = {"xz": est[0], "yz": est[1], "xz_sigma": est[2], "yz_sigma": est[3]}

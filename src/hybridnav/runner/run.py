@@ -716,6 +716,13 @@ def _run_into(scenario, out_dir, progress, scenario_text, overrides, smooth, sin
                     "forward speed)" % (name, st["odometer_scale"], st["odometer_scale_sigma"],
                                         abs(st["odometer_scale"]) * 100.0,
                                         "above" if st["odometer_scale"] >= 0.0 else "below"))
+            if "scale_factors" in st:
+                sf = st["scale_factors"]
+                result.notes.append(
+                    "%s-ins15: scale factors estimated [%%]: gyro x %s, y %s, z %s; accelerometer x %s, y %s, z %s "
+                    "(each sensor reads 1 + s times the true value)" % ((name,) + tuple(
+                        "%+.3f +- %.3f" % (100.0 * v, 100.0 * e)
+                        for v, e in zip(sf["gyro"] + sf["accel"], sf["gyro_sigma"] + sf["accel_sigma"]))))
             if "gyro_coupling_rad" in st:
                 zc = st["gyro_coupling_rad"]
                 result.notes.append(
