@@ -256,7 +256,9 @@ class Ins15Settings(_Strict):
         None, description="with scale_factors: the accelerometer scale factors' random walk [1/sqrt(s)]; none: 0")
     update_qualities: Literal["thesis", "any_valid"] = Field(
         "any_valid", description="which fixes update (as [imu.filter] update_qualities for the seed's filter)")
-    gyro_arw_degps_rthz: Optional[Positive] = Field(None, description="gyro white-noise density [deg/s/sqrt(Hz)]")
+    gyro_arw_degps_rthz: Optional[Union[Positive, Tuple[FinitePositive, FinitePositive, FinitePositive]]] = Field(
+        None, description="gyro white-noise density [deg/s/sqrt(Hz)]: one for every axis, or [x, y, z] in the vehicle's "
+                          "axes (a vibration that differs between the axes)")
     accel_vrw_ug_rthz: Optional[Positive] = Field(None, description="accelerometer white-noise density [ug/sqrt(Hz)]")
     gyro_bias_instability_degph: Optional[Positive] = Field(None, description="in-run gyro bias sigma [deg/h]")
     accel_bias_instability_ug: Optional[Positive] = Field(None, description="in-run accelerometer bias sigma [ug]")
@@ -1561,7 +1563,10 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
 
         noise = ImuNoise.from_error_model(PRESETS[preset])
     changes = {}
-    if st.gyro_arw_degps_rthz is not None:
+    if isinstance(st.gyro_arw_degps_rthz, tuple):
+        changes["gyro_arw_axes_radps_rthz"] = tuple(degps_to_radps(v) for v in st.gyro_arw_degps_rthz)
+        changes["gyro_arw_radps_rthz"] = max(changes["gyro_arw_axes_radps_rthz"])
+    elif st.gyro_arw_degps_rthz is not None:
         changes["gyro_arw_radps_rthz"] = degps_to_radps(st.gyro_arw_degps_rthz)
     if st.accel_vrw_ug_rthz is not None:
         changes["accel_vrw_mps2_rthz"] = g_to_mps2(st.accel_vrw_ug_rthz * 1e-6)

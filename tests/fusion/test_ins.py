@@ -259,6 +259,27 @@ def test_static_levelling_matches_accel_bias_over_g_and_gyro_bias():
     assert not f.heading_aligned
 
 
+def test_static_alignment_gives_each_gyro_bias_its_own_axis_sigma():
+    """With the white noise per axis (``gyro_arw_axes_radps_rthz``) each gyro bias's sigma after the static
+    alignment is its own axis's mean of white noise (plus the unknown-heading Earth rate), not the largest
+    axis's: a roof IMU's yaw-rate bias is known far better than its pitch rate's."""
+    imu = Imu(1)
+    axes = (GYRO_ARW, 4.0 * GYRO_ARW, 0.25 * GYRO_ARW)
+    f = make_filter(_noise(gyro_arw_radps_rthz=max(axes), gyro_arw_axes_radps_rthz=axes))
+    f.initialise(0.0, START["lat_deg"], START["lon_deg"], START["alt_hae_m"])
+    ns = 1500
+    f.align_static(imu.acc[1:ns].mean(axis=0), imu.gyro[1:ns].mean(axis=0), n_samples=ns, rate_hz=RATE_HZ)
+    P = f.covariance()
+    e_h = 7.292115e-5 * math.cos(deg_to_rad(START["lat_deg"]))
+    for i, arw in enumerate(axes):
+        assert P[9 + i, 9 + i] == pytest.approx(arw ** 2 * RATE_HZ / ns + e_h ** 2, rel=1e-6)
+    # the same densities on every axis: the isotropic filter's sigma
+    g = make_filter(_noise(gyro_arw_axes_radps_rthz=(GYRO_ARW,) * 3))
+    g.initialise(0.0, START["lat_deg"], START["lon_deg"], START["alt_hae_m"])
+    g.align_static(imu.acc[1:ns].mean(axis=0), imu.gyro[1:ns].mean(axis=0), n_samples=ns, rate_hz=RATE_HZ)
+    assert g.covariance()[11, 11] == pytest.approx(GYRO_ARW ** 2 * RATE_HZ / ns + e_h ** 2, rel=1e-12)
+
+
 def test_levelling_again_gives_the_tilt_the_bias_rows_through_gravity_and_no_new_information():
     """Levelling a tilted, headed IMU with a bias estimate: the tilt error's covariance rows are
     J times the bias rows, J the numerical derivative of the levelled attitude's error

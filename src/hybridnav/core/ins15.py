@@ -130,6 +130,10 @@ Process noise parameters (``prm`` buffer, offsets ``PRM_*``), documented units:
   random walk of PSD ``sigma^2`` per second (``sigma`` then in [rad/s/sqrt(s)]);
 * ``PRM_BA_SIGMA``, ``PRM_BA_TAU``  the same for the accelerometers [m/s^2], [s];
 * ``PRM_SG_RW``, ``PRM_SA_RW``  scale-factor random walk [1/sqrt(s)] (0: constant);
+* ``PRM_GYRO_ARW_EXTRA`` (3)  the gyro white noise's PSD beyond ``PRM_GYRO_ARW^2`` on the body's x, y
+  and z axes [rad^2/s] (0, 0, 0: the same density on every axis): a vehicle's vibration is seldom alike on
+  the three axes (a roof IMU's roll and pitch rates shake far more than its yaw rate); added to the
+  attitude's ``Q`` as ``C diag(q) C^T`` summed over the gathered steps, as the misalignment's below;
 * ``PRM_GYRO_MISALIGN``  sigma of each cross-axis (misalignment) term of the gyro triad [rad]
   (0: none), not states but a process noise on the attitude (:func:`misalignment_noise_b`),
   taken as correlated over ``PRM_GYRO_MISALIGN_CORR_S`` [s];
@@ -379,7 +383,8 @@ PRM_TIME_OFFSET_ACC_TAU = 21  # the time constant of the low-pass of nom[NOM_ACC
 PRM_ODOMETER_SCALE_SIGMA = 22  # the odometer scale-factor state's prior sigma [-] (read with LAYOUT_ODOMETER_SCALE)
 PRM_ODOMETER_SCALE_RW = 23  # its random walk [1/sqrt(s)] (0: a constant)
 PRM_GYRO_COUPLING_SIGMA = 24  # the gyro coupling states' prior sigma [rad] (read with LAYOUT_GYRO_COUPLING only)
-PRM_SIZE = 25
+PRM_GYRO_ARW_EXTRA = 25  # 3: the gyro white noise's PSD beyond PRM_GYRO_ARW^2 per body axis x, y, z [rad^2/s] (0: isotropic)
+PRM_SIZE = 28
 
 # Status codes: the one table of hybridnav.core.status
 
@@ -497,6 +502,14 @@ def _rotated_diagonal(c, q_x, q_y, q_z, out, o):
     out[o + 3] = c[3] * c[3] * q_x + c[4] * c[4] * q_y + c[5] * c[5] * q_z
     out[o + 4] = c[3] * c[6] * q_x + c[4] * c[7] * q_y + c[5] * c[8] * q_z
     out[o + 5] = c[6] * c[6] * q_x + c[7] * c[7] * q_y + c[8] * c[8] * q_z
+
+
+@jit
+def _has_attitude_block_q(prm):
+    """Whether the attitude's ``Q`` has a full 3x3 block (``CF_QG``): the gyro misalignment's noise, or a
+    white noise that differs between the body axes."""
+    return (prm[PRM_GYRO_MISALIGN] > 0.0 or prm[PRM_GYRO_ARW_EXTRA] > 0.0 or prm[PRM_GYRO_ARW_EXTRA + 1] > 0.0
+            or prm[PRM_GYRO_ARW_EXTRA + 2] > 0.0)
 
 
 @jit
@@ -1001,11 +1014,19 @@ def propagate_increments(nom, P, n, dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv
 
     # --- the gyro's cross-axis (misalignment) process noise of this step, from the corrected rate:
     # Q dt in n = C diag(q_b) C^T dt (misalignment_noise_b)
+    # and the gyro white noise's share beyond the isotropic one (PRM_GYRO_ARW_EXTRA), in the same block
     for i in range(CF_QG, CF_CZ):
         work[w_f + i] = 0.0
-    if prm[PRM_GYRO_MISALIGN] > 0.0:
-        qx, qy, qz = misalignment_noise_b(prm[PRM_GYRO_MISALIGN], prm[PRM_GYRO_MISALIGN_CORR_S],
-                                          tx / dt_s, ty / dt_s, tz / dt_s)
+    if _has_attitude_block_q(prm):
+        qx = prm[PRM_GYRO_ARW_EXTRA]
+        qy = prm[PRM_GYRO_ARW_EXTRA + 1]
+        qz = prm[PRM_GYRO_ARW_EXTRA + 2]
+        if prm[PRM_GYRO_MISALIGN] > 0.0:
+            mx, my, mz = misalignment_noise_b(prm[PRM_GYRO_MISALIGN], prm[PRM_GYRO_MISALIGN_CORR_S],
+                                              tx / dt_s, ty / dt_s, tz / dt_s)
+            qx += mx
+            qy += my
+            qz += mz
         _rotated_diagonal(c, qx * dt_s, qy * dt_s, qz * dt_s, work, w_f + CF_QG)
 
     # --- this step's F dt with those of the steps whose covariance propagation is still due
@@ -1118,7 +1139,7 @@ def _covariance_step(P, n, blocks, prm, dt_s, phi_acc, accumulate_phi, work):
         # the odometer scale factor's random walk: Q = rw^2 T
         work[w_b + od * n + od] += prm[PRM_ODOMETER_SCALE_RW] * prm[PRM_ODOMETER_SCALE_RW] * dt_s
     # the gyro misalignment's Q dt summed over the gathered steps (misalignment_noise_b), a full 3x3 block
-    if prm[PRM_GYRO_MISALIGN] > 0.0:
+    if _has_attitude_block_q(prm):
         _add_upper_block(work, w_b, n, ATT, work, w_f + CF_QG)
     # the finiteness check keeps a bad sample (or an overflow) out of the state: the upper
     # triangle is all of the new P

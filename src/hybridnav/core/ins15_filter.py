@@ -207,7 +207,9 @@ FC_HEADING_SIGMAS = 12  # a course gives the heading when its speed exceeds this
 FC_COURSE_WINDOW_S = 13  # the course fit of positions, and the velocity matching, span at most this long [s]
 FC_HEADING_ALIGNMENT = 14  # HEADING_COURSE or HEADING_VELOCITY_MATCH: how a GNSS velocity gives the first heading
 FC_ODOMETER_HISTORY_S = 15  # the odometer's history: an entry this often [s] (the constraint interval; 0: none)
-FC_SIZE = 16
+FC_ARW_AXES = 16  # 3: the gyro white-noise density per body axis [rad/s/sqrt(Hz)] (the static gyro-bias sigma per
+#                  axis; all 0: FC_ARW on each)
+FC_SIZE = 19
 HEADING_COURSE = 0  # the velocity's course minus FC_HEADING_OFFSET_RAD (a body tied to its travel)
 HEADING_VELOCITY_MATCH = 1  # the mechanisation's velocity changes matched to the fixes' (velocity_match_fit)
 
@@ -587,10 +589,14 @@ def align_static(fcfg, fs, nom, P, n, phi, fx, fy, fz, wx, wy, wz, n_samples, ra
     nom[k.NOM_BG + 1] = wy - (c[1] * w[0] + c[4] * w[1] + c[7] * w[2])
     nom[k.NOM_BG + 2] = wz - (c[2] * w[0] + c[5] * w[1] + c[8] * w[2])
     g = max(math.sqrt(ux * ux + uy * uy + uz * uz), 1.0)  # the levelled specific force [m/s^2]
-    bg_var = fcfg[FC_ARW] * fcfg[FC_ARW] * rate_hz / n_samples
+    # each axis's bias is the mean of its n samples: the variance of their white noise's mean, per axis
+    # when the densities differ (FC_ARW_AXES), and, before the heading, the Earth rate's horizontal part
+    # that the unknown yaw puts on any axis
+    earth_var = 0.0
     if fs[FS_HEADING] != 1.0:
         e = WGS84_OMEGA_IE_RADPS * math.cos(lat)
-        bg_var += e * e
+        earth_var = e * e
+    per_axis = fcfg[FC_ARW_AXES] > 0.0 or fcfg[FC_ARW_AXES + 1] > 0.0 or fcfg[FC_ARW_AXES + 2] > 0.0
     # The levelled tilt error is the accelerometer-bias error seen through gravity: with
     # C_true = (I - [psi x]) C_est and dba = true - est, levelling f - ba gives
     #   psi_x = -(C_E . dba) / g,   psi_y = (C_N . dba) / g   (C_N, C_E the rows of C_nb, g the
@@ -644,7 +650,8 @@ def align_static(fcfg, fs, nom, P, n, phi, fx, fy, fz, wx, wy, wz, n_samples, ra
         for j in range(n):
             P[b * n + j] = 0.0
             P[j * n + b] = 0.0
-        P[b * n + b] = max(bg_var, 1e-14)
+        arw = fcfg[FC_ARW_AXES + i] if per_axis else fcfg[FC_ARW]
+        P[b * n + b] = max(arw * arw * rate_hz / n_samples + earth_var, 1e-14)
     history_reset_rows(fcfg, fs, n, hist, k.ATT, 2)
     history_reset_rows(fcfg, fs, n, hist, k.BG, 3)
     if fcfg[FC_SMOOTH] == 1.0:

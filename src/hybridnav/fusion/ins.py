@@ -96,6 +96,12 @@ class ImuNoise:
         Initial scale-factor uncertainty [-] (21 states).
     gyro_scale_rw_rths, accel_scale_rw_rths : float
         Scale-factor random walk [1/sqrt(s)] (0: constant).
+    gyro_arw_axes_radps_rthz : 3 floats or None, optional
+        The gyro white-noise density per body axis x, y, z [rad/s/sqrt(Hz)] when the axes differ (a
+        vehicle's vibration); default None (``gyro_arw_radps_rthz`` on every axis).  When given,
+        ``gyro_arw_radps_rthz`` is their largest (what the static alignment's bias sigma and the
+        ZARU's sigma take) and the attitude's process noise is per axis
+        (:data:`hybridnav.core.ins15.PRM_GYRO_ARW_EXTRA`).
     gyro_misalignment_rad, accel_misalignment_rad : float, optional
         Sigma of each cross-axis (misalignment) term of the triad [rad], not estimated; default
         0 (none).  The gyro's: a process noise on the attitude from the turn rate
@@ -115,12 +121,23 @@ class ImuNoise:
     #: fields that may be left out, with their value then
     OPTIONAL = {"gyro_misalignment_rad": 0.0, "accel_misalignment_rad": 0.0}
 
-    def __init__(self, **values):
+    def __init__(self, gyro_arw_axes_radps_rthz=None, **values):
         for name in self.FIELDS:
             if name not in values and name not in self.OPTIONAL:
                 raise InsConfigError("ImuNoise: missing %s" % name)
             value = values.pop(name) if name in values else self.OPTIONAL[name]
             setattr(self, name, _finite("ImuNoise.%s" % name, value, nonneg=True))
+        if gyro_arw_axes_radps_rthz is not None:
+            axes = tuple(gyro_arw_axes_radps_rthz)
+            if len(axes) != 3:
+                raise InsConfigError("ImuNoise.gyro_arw_axes_radps_rthz: expected 3 densities (x, y, z), got %r"
+                                     % (gyro_arw_axes_radps_rthz,))
+            axes = tuple(_finite("ImuNoise.gyro_arw_axes_radps_rthz", v, positive=True) for v in axes)
+            if self.gyro_arw_radps_rthz != max(axes):
+                raise InsConfigError("ImuNoise: gyro_arw_radps_rthz (%r) must be the largest of "
+                                     "gyro_arw_axes_radps_rthz %r" % (self.gyro_arw_radps_rthz, axes))
+            gyro_arw_axes_radps_rthz = axes
+        self.gyro_arw_axes_radps_rthz = gyro_arw_axes_radps_rthz
         if values:
             raise InsConfigError("ImuNoise has no field(s) %s" % ", ".join(sorted(values)))
         for name in ("gyro_bias_tau_s", "accel_bias_tau_s"):
@@ -187,7 +204,10 @@ class ImuNoise:
         return math.hypot(self.accel_bias_sigma0_mps2, STANDARD_GRAVITY_MPS2 * self.accel_misalignment_rad)
 
     def as_dict(self):
-        return {name: getattr(self, name) for name in self.FIELDS}
+        out = {name: getattr(self, name) for name in self.FIELDS}
+        if self.gyro_arw_axes_radps_rthz is not None:
+            out["gyro_arw_axes_radps_rthz"] = self.gyro_arw_axes_radps_rthz
+        return out
 
     def replace(self, **changes):
         """A copy with some fields changed (e.g. densities raised for vehicle vibration)."""
@@ -246,6 +266,8 @@ def filter_settings(config):
     fcfg[f.FC_REACQUIRE_TOL_SIGMA] = _finite("reacquire_tol_sigma", config.reacquire_tol_sigma, positive=True)
     fcfg[f.FC_SMOOTHER_INTERVAL_S] = _finite("smoother_interval_s", config.smoother_interval_s, positive=True)
     fcfg[f.FC_ARW] = s.gyro_arw_radps_rthz
+    if s.gyro_arw_axes_radps_rthz is not None:
+        fcfg[f.FC_ARW_AXES:f.FC_ARW_AXES + 3] = s.gyro_arw_axes_radps_rthz
     fcfg[f.FC_BG_INSTABILITY] = s.gyro_bias_instability_radps
     fcfg[f.FC_VRW] = s.accel_vrw_mps2_rthz
     fcfg[f.FC_SMOOTH] = 1.0 if config.smooth else 0.0
@@ -253,6 +275,12 @@ def filter_settings(config):
     fcfg[f.FC_SIGV_FLOOR_MPS] = _finite("vel_sigma_floor_mps", config.vel_sigma_floor_mps, positive=True)
     prm = np.zeros(k.PRM_SIZE)
     prm[k.PRM_GYRO_ARW] = s.gyro_arw_radps_rthz
+    if s.gyro_arw_axes_radps_rthz is not None:
+        # the least axis as the isotropic part, the other axes' excess as PRM_GYRO_ARW_EXTRA
+        low = min(s.gyro_arw_axes_radps_rthz)
+        prm[k.PRM_GYRO_ARW] = low
+        for i, density in enumerate(s.gyro_arw_axes_radps_rthz):
+            prm[k.PRM_GYRO_ARW_EXTRA + i] = density * density - low * low
     prm[k.PRM_ACC_VRW] = s.accel_vrw_mps2_rthz
     prm[k.PRM_BG_SIGMA] = s.gyro_bias_instability_radps
     prm[k.PRM_BG_TAU] = s.gyro_bias_tau_s
