@@ -36,6 +36,7 @@ from pydantic import (
     model_validator,
 )
 
+from hybridnav.core.constants import HEADING_SIDESLIP_DEG
 from hybridnav.sensors.imu_units import check_imu_mapping
 from hybridnav.io.run_folder import solution_name
 
@@ -358,6 +359,11 @@ class Ins15Settings(_Strict):
                          "that of the velocity fitted to the positions): the heading sigma is then at most "
                          "atan(1 / heading_sigmas); a vehicle at rest passes 3 sigmas by chance within 30 s of "
                          "1 Hz fixes in 73 % of runs, 4 in 6 %, 5 in under 0.05 %")
+    heading_sideslip_deg: Annotated[float, Field(ge=0, le=45, allow_inf_nan=False)] = Field(
+        HEADING_SIDESLIP_DEG, description="the first heading from a course (a GNSS velocity's, RMC's or the positions'): "
+                                          "the sideslip the course may hold beside the body's heading, added in "
+                                          "quadrature to the course's sigma [deg] (a car in a turn; a body not tied to "
+                                          "its travel aligns by velocity matching instead)")
     heading_window_s: Positive = Field(
         45.0, description="the course of the positions (fixes without a velocity, or gnss_velocity = false) is "
                           "fitted over at most this long [s] (45: a vehicle at 0.2 m/s with 2 m of noise passes 5 "
@@ -1593,6 +1599,7 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
         vel_sigma_floor_mps=st.vel_sigma_floor_mps, vel_sigma_default_mps=st.vel_sigma_default_mps,
         sigma_horizontal_default_m=st.sigma_horizontal_default_m, sigma_down_default_m=st.sigma_down_default_m,
         heading_speed_mps=st.heading_speed_mps, heading_sigmas=st.heading_sigmas,
+        heading_sideslip_deg=st.heading_sideslip_deg,
         heading_window_s=st.heading_window_s, heading_offset_deg=st.heading_offset_deg,
         heading_alignment=st.heading_alignment, constraint_interval_s=st.constraint_interval_s,
         nhc_sigma_mps=(st.nhc_sigma_mps,

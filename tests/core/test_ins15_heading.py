@@ -27,6 +27,7 @@ def _fcfg(heading_sigmas=3.0, window_s=30.0, speed_mps=0.0):
     fcfg[f.FC_HEADING_SIGMAS] = heading_sigmas
     fcfg[f.FC_COURSE_WINDOW_S] = window_s
     fcfg[f.FC_HEADING_SPEED_MPS] = speed_mps
+    fcfg[f.FC_HEADING_SIDESLIP_RAD] = f.SIDESLIP_RAD
     return fcfg
 
 
@@ -218,6 +219,32 @@ def test_a_slow_gnss_velocity_gives_the_heading_once_above_its_noise():
     assert out == f.OUT_HEADING_INIT and fs[f.FS_HEADING] == 1.0
     expected = math.hypot(math.atan2(math.sqrt(0.02), 0.45), f.SIDESLIP_RAD)
     assert math.sqrt(P[(k.ATT + 2) * n + k.ATT + 2]) == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize("sideslip_deg", [0.0, 2.0, 6.0])
+def test_the_sideslip_allowance_is_the_scenario_keys(sideslip_deg):
+    """``[imu.filter.ins15] heading_sideslip_deg`` (default 2) reaches the filter: the first heading's sigma
+    from a GNSS velocity is the course's ``atan(sigma_v / speed)`` with the allowance in quadrature."""
+    from hybridnav.fusion.ins import filter_settings
+    from hybridnav.scenario import Ins15Settings, ins15_config
+    settings = {} if sideslip_deg == 2.0 else {"heading_sideslip_deg": sideslip_deg}
+    fcfg_cfg, _prm, _gate = filter_settings(ins15_config(Ins15Settings(**settings)))
+    assert fcfg_cfg[f.FC_HEADING_SIDESLIP_RAD] == pytest.approx(math.radians(sideslip_deg), rel=1e-15)
+    fcfg, fs, nom, P, n, phi, hist = _filter()
+    fcfg[f.FC_HEADING_SIDESLIP_RAD] = fcfg_cfg[f.FC_HEADING_SIDESLIP_RAD]
+    scr = (np.zeros(n), np.zeros(6), np.zeros(6 * n), np.zeros(36), np.zeros(ekf.update_work_size(n, 6)))
+    out, _ = f.update_gnss_velocity(fcfg, fs, nom, P, n, phi, scr, np.zeros(7), np.zeros(f.RQ_SIZE), 2.0, 0.0, 0.45,
+                                    0.0, 0.1, 0.1, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, hist)
+    assert out == f.OUT_HEADING_INIT
+    expected = math.hypot(math.atan2(math.sqrt(0.02), 0.45), math.radians(sideslip_deg))
+    assert math.sqrt(P[(k.ATT + 2) * n + k.ATT + 2]) == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize("value", [-1.0, 50.0, float("nan")])
+def test_a_bad_sideslip_allowance_is_refused_naming_the_key(value):
+    from hybridnav.scenario import Ins15Settings
+    with pytest.raises(ValueError, match="heading_sideslip_deg"):
+        Ins15Settings(heading_sideslip_deg=value)
 
 
 def test_setting_the_heading_turns_the_tilt_covariance_with_the_attitude():

@@ -35,6 +35,7 @@ def _fcfg(window_s=45.0, heading_sigmas=5.0, vrw=0.0):
     fcfg[f.FC_HEADING_SIGMAS] = heading_sigmas
     fcfg[f.FC_VRW] = vrw
     fcfg[f.FC_HEADING_ALIGNMENT] = f.HEADING_VELOCITY_MATCH
+    fcfg[f.FC_HEADING_SIDESLIP_RAD] = f.SIDESLIP_RAD
     return fcfg
 
 

@@ -94,6 +94,10 @@ def nt_to_ut(x_nt):
 #: which checks ``odometer_delay_s`` against it, loads no kernel.
 ODOMETER_HISTORY_ENTRIES = 64
 
+#: the first heading from a course: the sideslip a course may hold beside the body's heading, added in
+#: quadrature to the course's sigma (ins15 ``heading_sideslip_deg``) [deg]
+HEADING_SIDESLIP_DEG = 2.0
+
 
 def max_odometer_delay_s(constraint_interval_s):
     """The longest odometer delay [s] the filter's history reaches with ``constraint_interval_s`` [s]:

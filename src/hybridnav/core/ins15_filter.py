@@ -107,7 +107,8 @@ import math
 from hybridnav.core import ins15 as k
 from hybridnav.core import measurements as meas
 from hybridnav.core._jit import jit
-from hybridnav.core.constants import ODOMETER_HISTORY_ENTRIES, RAD_DEG, STANDARD_GRAVITY_MPS2, WGS84_OMEGA_IE_RADPS
+from hybridnav.core.constants import (HEADING_SIDESLIP_DEG, ODOMETER_HISTORY_ENTRIES, RAD_DEG, STANDARD_GRAVITY_MPS2,
+                                      WGS84_OMEGA_IE_RADPS)
 from hybridnav.core.earth import earth_rate_n
 from hybridnav.core.ekf import ekf_update
 from hybridnav.core.frames import curvilinear_offset_from_geodetic, geodetic_from_curvilinear_offset
@@ -187,8 +188,8 @@ FS_SIZE = FS_ODO + ODO_MAX * ODO_ITEM
 #: the mean velocity of a course fit is set with at least this sigma [m/s] (the speed changes
 #: within the fitted span)
 COURSE_VEL_SIGMA_MPS = 2.0
-#: sideslip allowance of a course taken for the heading [rad] (2 deg)
-SIDESLIP_RAD = 2.0 / RAD_DEG
+#: the default sideslip allowance of a course taken for the heading [rad] (``FC_HEADING_SIDESLIP_RAD``)
+SIDESLIP_RAD = HEADING_SIDESLIP_DEG / RAD_DEG
 
 # filter settings (fcfg)
 FC_REANCHOR_M = 0  # re-anchor the offset origin beyond this [m]
@@ -209,7 +210,8 @@ FC_HEADING_ALIGNMENT = 14  # HEADING_COURSE or HEADING_VELOCITY_MATCH: how a GNS
 FC_ODOMETER_HISTORY_S = 15  # the odometer's history: an entry this often [s] (the constraint interval; 0: none)
 FC_ARW_AXES = 16  # 3: the gyro white-noise density per body axis [rad/s/sqrt(Hz)] (the static gyro-bias sigma per
 #                  axis; all 0: FC_ARW on each)
-FC_SIZE = 19
+FC_HEADING_SIDESLIP_RAD = 19  # the sideslip allowance of a course taken for the heading [rad]
+FC_SIZE = 20
 HEADING_COURSE = 0  # the velocity's course minus FC_HEADING_OFFSET_RAD (a body tied to its travel)
 HEADING_VELOCITY_MATCH = 1  # the mechanisation's velocity changes matched to the fixes' (velocity_match_fit)
 
@@ -1080,7 +1082,7 @@ def course_from_positions(fcfg, fs, nom, P, n, phi, dx, t, lat_rad, lon_rad, sig
     reset_block(fcfg, fs, nom, P, n, phi, dx, k.VEL, vn - nom[k.NOM_VEL], ve - nom[k.NOM_VEL + 1], 0.0,
                 sig_v * sig_v, sig_v * sig_v, P[(k.VEL + 2) * n + k.VEL + 2], hist)
     set_heading(fcfg, fs, nom, P, n, phi, course - fcfg[FC_HEADING_OFFSET_RAD],
-                math.sqrt(sig_course * sig_course + SIDESLIP_RAD * SIDESLIP_RAD), hist)
+                math.sqrt(sig_course * sig_course + fcfg[FC_HEADING_SIDESLIP_RAD] * fcfg[FC_HEADING_SIDESLIP_RAD]), hist)
     return OUT_HEADING_INIT
 
 
@@ -1337,7 +1339,7 @@ def update_gnss_velocity(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, vn, ve, vd,
         if speed >= fcfg[FC_HEADING_SPEED_MPS] and speed >= fcfg[FC_HEADING_SIGMAS] * sig_v:
             a = math.atan2(sig_v, speed)
             set_heading(fcfg, fs, nom, P, n, phi, math.atan2(ve, vn) - fcfg[FC_HEADING_OFFSET_RAD],
-                        math.sqrt(a * a + SIDESLIP_RAD * SIDESLIP_RAD), hist)
+                        math.sqrt(a * a + fcfg[FC_HEADING_SIDESLIP_RAD] * fcfg[FC_HEADING_SIDESLIP_RAD]), hist)
             return OUT_HEADING_INIT, -1.0
         return OUT_RESET_UNALIGNED, -1.0
     if horizontal_only:

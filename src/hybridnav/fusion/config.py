@@ -11,6 +11,8 @@ import math
 import re
 from dataclasses import dataclass, field
 
+from hybridnav.core.constants import HEADING_SIDESLIP_DEG
+
 _NAME_PART = re.compile(r"^[a-z0-9_]+$")
 
 
@@ -179,6 +181,7 @@ class Ins15Config:
     odometer_scale_rw_rths: float = 0.0  # its random walk [1/sqrt(s)]
     gyro_coupling_sigma_rad: object = None  # prior sigma [rad] of the gyro coupling states; None: no such states
     odometer_delay_s: float = 0.0  # the odometer speed describes the vehicle this long before its row [s]
+    heading_sideslip_deg: float = HEADING_SIDESLIP_DEG  # a course's sideslip allowance for the first heading [deg]
 
     kind = "ins15"
     model = "ins15"

@@ -258,6 +258,7 @@ def filter_settings(config):
     fcfg[f.FC_REANCHOR_M] = _finite("reanchor_m", config.reanchor_m, positive=True)
     fcfg[f.FC_HEADING_SPEED_MPS] = _finite("heading_speed_mps", config.heading_speed_mps, nonneg=True)
     fcfg[f.FC_HEADING_SIGMAS] = _finite("heading_sigmas", config.heading_sigmas, positive=True)
+    fcfg[f.FC_HEADING_SIDESLIP_RAD] = deg_to_rad(_finite("heading_sideslip_deg", config.heading_sideslip_deg, nonneg=True))
     fcfg[f.FC_COURSE_WINDOW_S] = _finite("heading_window_s", config.heading_window_s, positive=True)
     fcfg[f.FC_HEADING_OFFSET_RAD] = deg_to_rad(_finite("heading_offset_deg", config.heading_offset_deg))
     fcfg[f.FC_HEADING_ALIGNMENT] = (f.HEADING_VELOCITY_MATCH if config.heading_alignment == "velocity_match"
