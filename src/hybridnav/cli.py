@@ -15,6 +15,7 @@ import csv
 import enum
 import errno
 import json
+import math
 import os
 import sys
 from importlib import metadata, resources
@@ -1321,6 +1322,17 @@ def _pairs(values, option):
     return out
 
 
+def _angles_option(text, option):
+    """Three finite numbers ``A,B,C`` of an option (a usage error names the option and the value)."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        _fail("%s %r: expected three numbers ROLL,PITCH,YAW [deg]" % (option, text))
+    return values
+
+
 def _read_imu_log(path, fmt, columns, units, topic, tag_file, rate_hz, start_s=None, end_s=None):
     """A whole IMU log as arrays (:func:`hybridnav.runner.imu_logs.load_imu_arrays`), a progress bar
     while it is read; exit 2 naming the problem."""
@@ -1606,6 +1618,13 @@ def allan_command(
     rate_hz: float = _IMU_RATE_OPTION,
     start_s: float = _LOG_START_OPTION,
     end_s: float = _LOG_END_OPTION,
+    mounting_deg: str = typer.Option(
+        "0,0,0", "--mounting-deg", metavar="ROLL,PITCH,YAW",
+        help="The scenario's imu.mounting_deg: the gyro densities are written per vehicle axis, the log's axes "
+             "turned by it."),
+    misalignment_deg: str = typer.Option(
+        "0,0,0", "--misalignment-deg", metavar="ROLL,PITCH,YAW",
+        help="... and its imu.misalignment_deg (added angle by angle, as the scenario does)."),
 ):
     """Allan deviation of a still IMU log and its noise keys.
 
@@ -1615,25 +1634,28 @@ def allan_command(
     accel_bias_instability_ug, bias_tau_s) as measured, ready to paste; the curves in allan.csv
     and allan.json, the figure in allan.png (docs/formats.md, 'Allan deviation').
     """
-    from hybridnav.sensors.allan import AllanError, allan_analysis, ins15_noise_keys, write_allan_files
+    from hybridnav.sensors.allan import AllanError, allan_analysis, ins15_noise_keys, key_text, write_allan_files
+    from hybridnav.sensors.imu_log import mounting_angles_deg
 
     _check_report_extra()
+    angles_deg = mounting_angles_deg(_angles_option(mounting_deg, "--mounting-deg"),
+                                     _angles_option(misalignment_deg, "--misalignment-deg"))
     a = _read_imu_log(log, fmt, columns, units, topic, tag_file, rate_hz, start_s, end_s)
     try:
         result = _with_progress("Allan deviation", lambda progress: allan_analysis(
             a.acc_mps2, a.gyro_radps, a.rate_hz, str(log), progress=progress))
-        files = write_allan_files(result, out)
+        files = write_allan_files(result, out, angles_deg)
         from hybridnav.report.allan_figure import write_allan_png
 
         files.append(write_allan_png(result, Path(out) / "allan.png"))
     except (AllanError, OSError) as exc:
         _fail(exc)
-    keys, notes = ins15_noise_keys(result)
+    keys, notes = ins15_noise_keys(result, angles_deg)
     err = Console(stderr=True, highlight=False, soft_wrap=True)
     sys.stdout.write("[imu.filter.ins15] from %s (%d samples, %.1f s):\n" % (log, result.n_samples,
                                                                              result.n_samples / result.rate_hz))
     for key, value in keys.items():
-        sys.stdout.write("  %s = %.6g\n" % (key, value))
+        sys.stdout.write("  %s = %s\n" % (key, key_text(value)))
     for note in notes:
         err.print("note: " + note, markup=False)
     for path in files:

@@ -319,8 +319,9 @@ class Ins15Settings(_Strict):
         0.0, description="random walk of those states [deg/sqrt(h)] (0: constants; read with "
                          "mount_misalignment_sigma_deg only)")
     zupt_sigma_mps: Positive = Field(0.02, description="ZUPT 1-sigma [m/s]")
-    zaru_sigma_degps: Optional[Positive] = Field(
-        None, description="ZARU 1-sigma [deg/s] (default: the white-noise mean of one constraint interval)")
+    zaru_sigma_degps: Optional[Union[Positive, Tuple[FinitePositive, FinitePositive, FinitePositive]]] = Field(
+        None, description="ZARU 1-sigma [deg/s]: one for every axis, or [x, y, z] (default: the white-noise mean of "
+                          "one constraint interval, per axis from gyro_arw_degps_rthz)")
     odometer: bool = Field(False, description="odometer / wheel-speed updates (the IMU source's speed_mps)")
     odometer_sigma_mps: Positive = Field(0.1, description="odometer 1-sigma [m/s]")
     odometer_scale_sigma: Optional[FinitePositive] = Field(
@@ -1613,7 +1614,9 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
                                       else tuple(deg_to_rad(float(v)) for v in st.mount_misalignment_sigma_deg)),
         mount_misalignment_rw_rad_rts=degprth_to_radprts(st.mount_misalignment_rw_degprth),
         zupt_sigma_mps=st.zupt_sigma_mps,
-        zaru_sigma_radps=None if st.zaru_sigma_degps is None else degps_to_radps(st.zaru_sigma_degps),
+        zaru_sigma_radps=(None if st.zaru_sigma_degps is None
+                          else tuple(degps_to_radps(v) for v in st.zaru_sigma_degps)
+                          if isinstance(st.zaru_sigma_degps, tuple) else degps_to_radps(st.zaru_sigma_degps)),
         odometer_sigma_mps=st.odometer_sigma_mps, ahrs_interval_s=st.ahrs_interval_s,
         ahrs_tilt_sigma_deg=st.ahrs_tilt_sigma_deg, ahrs_yaw_sigma_deg=st.ahrs_yaw_sigma_deg,
         ahrs_steady_s=st.ahrs_steady_s, ahrs_steady_rate_radps=degps_to_radps(st.ahrs_steady_rate_degps),

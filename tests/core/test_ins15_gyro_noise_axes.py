@@ -1,5 +1,6 @@
 """core/ins15.py: a gyro white noise that differs between the body axes (``PRM_GYRO_ARW_EXTRA``), and the
-scenario key that sets it (``[imu.filter.ins15] gyro_arw_degps_rthz = [x, y, z]``).
+scenario key that sets it (``[imu.filter.ins15] gyro_arw_degps_rthz = [x, y, z]``), and the ZARU's sigma per
+axis that follows from it (or ``zaru_sigma_degps = [x, y, z]``).
 
 References: a dense numpy integral of ``C(t) diag(q_b) C(t)^T dt`` over a tilted body turning about its
 z axis (the attitude noise a per-axis white noise makes in the navigation frame), with and without the
@@ -15,7 +16,9 @@ import pytest
 from hybridnav.core import ins15 as k
 from hybridnav.core.earth import earth_rate_n, normal_gravity
 from hybridnav.core.rotation import dcm_from_quat, quat_from_euler
+from hybridnav.core import engine_ins15 as ei
 from hybridnav.fusion.ins import ImuNoise, InsConfigError, filter_settings, vehicle_noise
+from hybridnav.fusion.runners import ins15_runtime_settings
 from hybridnav.scenario import Ins15Settings, ins15_config
 
 LAT_RAD = 0.7
@@ -82,7 +85,7 @@ def test_the_scenario_key_takes_three_densities_in_the_vehicle_axes():
     noise = ins15_config(st).noise
     axes = tuple(math.radians(v) for v in (0.16, 0.60, 0.057))
     assert noise.gyro_arw_axes_radps_rthz == pytest.approx(axes, rel=1e-15)
-    assert noise.gyro_arw_radps_rthz == max(noise.gyro_arw_axes_radps_rthz)  # the static alignment's and ZARU's
+    assert noise.gyro_arw_radps_rthz == max(noise.gyro_arw_axes_radps_rthz)
     _fcfg, prm, _gate = filter_settings(ins15_config(st))
     low = math.radians(0.057)
     assert prm[k.PRM_GYRO_ARW] == pytest.approx(low, rel=1e-15)
@@ -90,6 +93,28 @@ def test_the_scenario_key_takes_three_densities_in_the_vehicle_axes():
                                np.square(axes) - low * low, rtol=1e-12, atol=1e-20)
     # one number: every axis alike, as before
     assert ins15_config(Ins15Settings(gyro_arw_degps_rthz=0.22)).noise.gyro_arw_axes_radps_rthz is None
+
+
+def test_the_zaru_sigma_is_each_axis_white_noise_mean_of_one_constraint_interval():
+    """By default each axis's ZARU sigma is its own density's mean over one constraint interval,
+    ``ARW_i sqrt(rate / step)``; ``zaru_sigma_degps`` sets one for every axis or three."""
+    rate_hz = 100.0
+    step = 10  # constraint_interval_s 0.1 s at 100 Hz
+    st = Ins15Settings(gyro_arw_degps_rthz=[0.22, 0.22, 0.057], constraint_interval_s=0.1)
+    cfg, _icfg = ins15_runtime_settings(ins15_config(st), "ned", rate_hz)
+    want = [math.radians(v) * math.sqrt(rate_hz / step) for v in (0.22, 0.22, 0.057)]
+    np.testing.assert_allclose(cfg[ei.CF_ZARU:ei.CF_ZARU + 3], want, rtol=1e-15)
+    cfg, _icfg = ins15_runtime_settings(ins15_config(Ins15Settings(gyro_arw_degps_rthz=0.22)), "ned", rate_hz)
+    np.testing.assert_allclose(cfg[ei.CF_ZARU:ei.CF_ZARU + 3], [math.radians(0.22) * math.sqrt(10.0)] * 3,
+                               rtol=1e-15)
+    # the key: one for every axis, or x, y, z [deg/s]
+    for key, sigmas in ((0.3, (0.3, 0.3, 0.3)), ([0.3, 0.4, 0.05], (0.3, 0.4, 0.05))):
+        st = Ins15Settings(gyro_arw_degps_rthz=[0.22, 0.22, 0.057], zaru_sigma_degps=key)
+        cfg, _icfg = ins15_runtime_settings(ins15_config(st), "ned", rate_hz)
+        np.testing.assert_allclose(cfg[ei.CF_ZARU:ei.CF_ZARU + 3], [math.radians(v) for v in sigmas], rtol=1e-15)
+    for bad in ([0.1, 0.2], [0.1, 0.0, 0.2], -0.1):
+        with pytest.raises(ValueError, match="zaru_sigma_degps"):
+            Ins15Settings(zaru_sigma_degps=bad)
 
 
 @pytest.mark.parametrize("value, message", [

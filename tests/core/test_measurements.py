@@ -56,7 +56,7 @@ def _models(rng):
                                                                      z, H, R)),
         ("odometer", lambda nom, n, z, H, R: meas.odometer_speed(nom, n, C_VB, 13.0, 0.1, math.nan, z, H, R)),
         ("zupt", lambda nom, n, z, H, R: meas.zero_velocity(nom, n, 0.01, z, H, R)),
-        ("zaru", lambda nom, n, z, H, R: meas.zero_angular_rate(nom, n, 1e-3, -2e-3, 5e-4, 1e-4, z, H, R)),
+        ("zaru", lambda nom, n, z, H, R: meas.zero_angular_rate(nom, n, 1e-3, -2e-3, 5e-4, 1e-4, 2e-4, 5e-5, z, H, R)),
         ("attitude", lambda nom, n, z, H, R: meas.attitude_euler(
             nom, n, 0.21, 0.29, -2.31, 0.01, 0.01, 0.02, 1, 1, 1, z, H, R)),
         ("yaw_only", lambda nom, n, z, H, R: meas.attitude_euler(

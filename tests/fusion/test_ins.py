@@ -280,6 +280,44 @@ def test_static_alignment_gives_each_gyro_bias_its_own_axis_sigma():
     assert g.covariance()[11, 11] == pytest.approx(GYRO_ARW ** 2 * RATE_HZ / ns + e_h ** 2, rel=1e-12)
 
 
+def test_zaru_takes_each_axis_its_own_sigma():
+    """A ZARU with a 1-sigma per axis: its R is diag(sigma^2), and the update is the dense Kalman
+    update with that R (each gyro bias's variance falls by its own axis's information); one sigma
+    is the same on every axis; anything but one or three positive numbers is refused."""
+    imu = Imu(1)
+    f = make_filter()
+    f.initialise(0.0, START["lat_deg"], START["lon_deg"], START["alt_hae_m"])
+    ns = 1500
+    f.align_static(imu.acc[1:ns].mean(axis=0), imu.gyro[1:ns].mean(axis=0), n_samples=ns, rate_hz=RATE_HZ)
+    f.set_heading(math.radians(30.0), math.radians(3.0))
+    n = f.n
+    sigmas = (4.0 * GYRO_ARW, GYRO_ARW, 0.25 * GYRO_ARW)  # [rad/s], the window mean's
+    z, H, R = np.zeros(6), np.zeros(6 * n), np.zeros(36)
+    ZeroAngularRate((0.0, 0.0, 0.0), sigmas).fill_ins15(f.state(), n, z, H, R, None)
+    # measured = predicted (z = measured - predicted: the gate takes it whatever the sigmas)
+    m = ZeroAngularRate(-z[:3], sigmas)
+    rows = m.fill_ins15(f.state(), n, z, H, R, None)
+    assert np.allclose(z[:3], 0.0, atol=1e-15)
+    assert rows == 3
+    assert np.allclose(R[:9].reshape(3, 3), np.diag(np.square(sigmas)), rtol=1e-15, atol=0.0)
+    P0 = f.covariance()
+    Hm = H[:3 * n].reshape(3, n)
+    expect = P0 - P0 @ Hm.T @ np.linalg.solve(Hm @ P0 @ Hm.T + np.diag(np.square(sigmas)), Hm @ P0)
+    res = f.update(m)
+    assert res.status == "ok"
+    P1 = f.covariance()
+    bg = slice(k.BG, k.BG + 3)
+    assert np.allclose(np.diag(P1)[bg], np.diag(expect)[bg], rtol=1e-9, atol=0.0)
+    # the least sigma teaches its bias the most
+    shrink = np.diag(P1)[bg] / np.diag(P0)[bg]
+    assert shrink[2] < shrink[1] < shrink[0] < 1.0
+    one = ZeroAngularRate((0.0, 0.0, 0.0), GYRO_ARW)
+    assert one.sigma_radps == (GYRO_ARW,) * 3
+    for bad in ((GYRO_ARW, GYRO_ARW), (GYRO_ARW, 0.0, GYRO_ARW), (GYRO_ARW, math.nan, GYRO_ARW), -1.0):
+        with pytest.raises(MeasurementError, match="ZeroAngularRate.sigma_radps"):
+            ZeroAngularRate((0.0, 0.0, 0.0), bad)
+
+
 def test_levelling_again_gives_the_tilt_the_bias_rows_through_gravity_and_no_new_information():
     """Levelling a tilted, headed IMU with a bias estimate: the tilt error's covariance rows are
     J times the bias rows, J the numerical derivative of the levelled attitude's error

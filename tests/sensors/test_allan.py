@@ -47,7 +47,7 @@ def test_white_noise_is_given_back():
     for axis in ACC:
         assert result.fits[axis].white == pytest.approx(vrw, rel=0.10)
     keys, _notes = ins15_noise_keys(result)
-    assert keys["gyro_arw_degps_rthz"] == pytest.approx(0.05, rel=0.10)
+    assert keys["gyro_arw_degps_rthz"] == pytest.approx([0.05] * 3, rel=0.10)  # per axis
     assert keys["accel_vrw_ug_rthz"] == pytest.approx(vrw / g_to_mps2(1e-6), rel=0.10)
     assert "gyro_bias_instability_degph" not in keys
     # at tau = 1 s the white noise's deviation is N itself (IEEE 952 C.1)
@@ -127,17 +127,70 @@ def test_allan_command_writes_a_fragment_the_scenario_schema_loads(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["allan.csv", "allan.json", "allan.png", "imu_noise.toml"]
     fragment = tomllib.loads((out / "imu_noise.toml").read_text())
     ins15 = fragment["imu"]["filter"]["ins15"]
-    assert ins15["gyro_arw_degps_rthz"] == pytest.approx(0.01, rel=0.10)
+    assert ins15["gyro_arw_degps_rthz"] == pytest.approx([0.01] * 3, rel=0.10)
     assert ins15["accel_vrw_ug_rthz"] == pytest.approx(150.0, rel=0.10)
     # pasted into an [[imu]] of a scenario, it loads through the schema
     scenario = scenario_from_dict({
         "run": {"name": "pasted"}, "trajectory": {"start": {"lat_deg": 40.0, "lon_deg": -105.0},
                                                   "segments": [{"kind": "wait", "duration_s": 5.0}]},
         "imu": [{"name": "mine", "preset": "consumer", "filter": {"models": ["ins15"], "ins15": ins15}}]})
-    assert scenario.imus[0].filter.ins15.gyro_arw_degps_rthz == ins15["gyro_arw_degps_rthz"]
+    assert scenario.imus[0].filter.ins15.gyro_arw_degps_rthz == tuple(ins15["gyro_arw_degps_rthz"])
     doc = json.loads((out / "allan.json").read_text())
-    assert doc["format"] == "hybridnav-allan" and doc["ins15"] == pytest.approx(ins15, rel=1e-5)
+    assert doc["format"] == "hybridnav-allan" and sorted(doc["ins15"]) == sorted(ins15)
+    for key, value in ins15.items():
+        assert doc["ins15"][key] == pytest.approx(value, rel=1e-5), key
     with open(out / "allan.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == len(doc["tau_s"])
     assert float(rows[3]["gyro_y_radps"]) == pytest.approx(doc["axes"]["gyro_y"]["adev"][3], rel=1e-8)
+
+
+def _white_log(path, gyro_degps_rthz, n=60000, rate=100.0, seed=5):
+    """A still log of white noise, the gyro's density per sensor axis [deg/s/sqrt(Hz)]; its gyro samples."""
+    rng = np.random.default_rng(seed)
+    gyro = rng.normal(0.0, 1.0, (n, 3)) * degps_to_radps(np.asarray(gyro_degps_rthz)) * math.sqrt(rate)
+    acc = rng.normal(0.0, g_to_mps2(150e-6) * math.sqrt(rate), (n, 3)) + [0.0, 0.0, -9.8]
+    with open(path, "w") as fh:
+        fh.write("t_s,acc_x_mps2,acc_y_mps2,acc_z_mps2,gyro_x_radps,gyro_y_radps,gyro_z_radps\n")
+        for k in range(n):
+            fh.write("%.3f,%.7f,%.7f,%.7f,%.9f,%.9f,%.9f\n" % ((1.6e9 + k / rate,) + tuple(acc[k]) + tuple(gyro[k])))
+    return gyro
+
+
+@pytest.mark.parametrize("mounting, misalignment", [
+    ("0,0,90", "0,0,0"),  # the sensor's x is the vehicle's -y: x and y swap
+    ("180,0,180", "0,-6.79,5.35"),  # the car drive's roof mount (scenarios/car-drive-15s.toml)
+])
+def test_allan_writes_the_gyro_noise_per_vehicle_axis(tmp_path, mounting, misalignment):
+    """Axes of different noise: ``gyro_arw_degps_rthz = [x, y, z]`` in the vehicle's axes, against the
+    white noise of the log's samples turned into those axes by the scenario's own mounting
+    (``hybridnav.runner.sources.Mounting``, what a run feeds the filter): each vehicle axis's sample
+    deviation over sqrt(rate)."""
+    from hybridnav.runner.sources import Mounting
+    from hybridnav.scenario import Imu
+
+    rate = 100.0
+    gyro = _white_log(tmp_path / "still.csv", (0.01, 0.04, 0.003), rate=rate)
+    out = tmp_path / "noise"
+    result = CliRunner().invoke(app, ["allan", str(tmp_path / "still.csv"), "--out", str(out),
+                                      "--mounting-deg", mounting, "--misalignment-deg", misalignment])
+    assert result.exit_code == 0, result.output
+    written = tomllib.loads((out / "imu_noise.toml").read_text())["imu"]["filter"]["ins15"]["gyro_arw_degps_rthz"]
+    m = Mounting(Imu(name="roof", file="still.csv", mounting_deg=[float(v) for v in mounting.split(",")],
+                           misalignment_deg=[float(v) for v in misalignment.split(",")]))
+    turned = gyro @ m.C_vehicle_imu.T
+    want = np.degrees(turned.std(axis=0) / math.sqrt(rate))
+    assert written == pytest.approx(want, rel=0.05)
+    if mounting == "0,0,90":
+        assert written == pytest.approx([0.04, 0.01, 0.003], rel=0.05)
+    assert "x, y, z of the vehicle's axes (the log's turned by the mounting" in (out / "imu_noise.toml").read_text()
+
+
+@pytest.mark.parametrize("value", ["0,0", "a,b,c", "0,nan,0"])
+def test_allan_refuses_a_bad_mounting_naming_the_option(tmp_path, value):
+    _white_log(tmp_path / "still.csv", (0.01, 0.01, 0.01), n=2000)
+    result = CliRunner().invoke(app, ["allan", str(tmp_path / "still.csv"), "--out", str(tmp_path / "o"),
+                                      "--mounting-deg", value])
+    assert result.exit_code == 2
+    assert "--mounting-deg" in result.output and "expected three numbers" in result.output
+    assert not (tmp_path / "o").exists()

@@ -113,7 +113,8 @@ def test_real_drive_standstill_and_walk_end_to_end(tmp_path):
     import tomllib
 
     ins15 = tomllib.loads((out / "imu_noise.toml").read_text())["imu"]["filter"]["ins15"]
-    assert 0.0038 / 1.6 < ins15["gyro_arw_degps_rthz"] < 0.0038 * 1.6
+    gyro_rms = math.sqrt(sum(v * v for v in ins15["gyro_arw_degps_rthz"]) / 3.0)  # written per axis: one figure
+    assert 0.0038 / 1.6 < gyro_rms < 0.0038 * 1.6
     assert 70.0 / 1.6 < ins15["accel_vrw_ug_rthz"] < 70.0 * 1.6
     # six-position on a drive: refused, naming the missing positions
     result = CliRunner().invoke(app, ["calibrate", "six-position", str(drive), "--format", "raw_timetag", "--out",

@@ -128,36 +128,36 @@ CF_STATIC_MAX_SPEED = 8
 CF_NHC_LATERAL = 9  # [m/s]
 CF_NHC_VERTICAL = 10
 CF_ZUPT = 11  # [m/s]
-CF_ZARU = 12  # [rad/s]
-CF_ODOMETER = 13  # [m/s]
-CF_AHRS_TILT = 14  # [rad]
-CF_AHRS_YAW = 15  # [rad]
-CF_DECL = 16  # fixed declination [rad]
-CF_SIG_H_DEFAULT = 17  # GNSS horizontal sigma when the fix gives none [m]
-CF_SIG_D_DEFAULT = 18  # ... vertical [m]
-CF_SIGV_DEFAULT = 19  # GNSS velocity sigma when the fix gives none [m/s]
-CF_INIT_SIG_POS_MIN = 20  # the initial position sigma is the fix's, at least this [m]
-CF_INIT_SIG_VEL = 21  # [m/s]
-CF_INIT_SIG_TILT = 22  # [rad]
-CF_INIT_SIG_YAW = 23  # [rad]
-CF_BG_SIGMA0 = 24  # turn-on bias and scale-factor sigmas
-CF_BA_SIGMA0 = 25
-CF_SG_SIGMA0 = 26
-CF_SA_SIGMA0 = 27
-CF_LEVER = 28  # 3: IMU -> antenna in body axes [m]
-CF_RATE_HZ = 31  # nominal IMU rate (the static gyro-bias sigma)
-CF_AHRS_STEADY_S = 32  # the AHRS is used after this long of steady driving [s] (0: always)
-CF_AHRS_STEADY_RATE = 33  # steady: window-mean rate about the vertical below [rad/s]
-CF_AHRS_STEADY_ACC = 34  # ... and window-mean horizontal specific force below [m/s^2]
-CF_NHC_LEVER = 35  # 3: IMU -> the point where the NHC holds, body axes [m]
-CF_STATIC_YAW_TOL = 38  # static: window-mean rate about the vertical within this of the run's [rad/s] (0: off)
-CF_STATIC_F_TOL = 39  # static: window-mean specific force within this of the run's [m/s^2] (0: off)
-CF_NHC_RATE_K = 40  # 2: the adaptive NHC's lateral sigma per rad/s of yaw rate, vertical per rad/s of pitch rate [m]
-CF_NHC_ACCEL_K = 42  # the adaptive NHC's vertical sigma per m/s^2 of forward acceleration [s] (all three 0: off)
-CF_NHC_INNOV_ALPHA = 43  # the NHC innovations' mean test: constraint interval / window (0: off)
-CF_ODOMETER_DELAY_S = 44  # the odometer speed describes the vehicle this long before its row [s] (0: current;
+CF_ZARU = 12  # 3: per body axis x, y, z [rad/s]
+CF_ODOMETER = 15  # [m/s]
+CF_AHRS_TILT = 16  # [rad]
+CF_AHRS_YAW = 17  # [rad]
+CF_DECL = 18  # fixed declination [rad]
+CF_SIG_H_DEFAULT = 19  # GNSS horizontal sigma when the fix gives none [m]
+CF_SIG_D_DEFAULT = 20  # ... vertical [m]
+CF_SIGV_DEFAULT = 21  # GNSS velocity sigma when the fix gives none [m/s]
+CF_INIT_SIG_POS_MIN = 22  # the initial position sigma is the fix's, at least this [m]
+CF_INIT_SIG_VEL = 23  # [m/s]
+CF_INIT_SIG_TILT = 24  # [rad]
+CF_INIT_SIG_YAW = 25  # [rad]
+CF_BG_SIGMA0 = 26  # turn-on bias and scale-factor sigmas
+CF_BA_SIGMA0 = 27
+CF_SG_SIGMA0 = 28
+CF_SA_SIGMA0 = 29
+CF_LEVER = 30  # 3: IMU -> antenna in body axes [m]
+CF_RATE_HZ = 33  # nominal IMU rate (the static gyro-bias sigma)
+CF_AHRS_STEADY_S = 34  # the AHRS is used after this long of steady driving [s] (0: always)
+CF_AHRS_STEADY_RATE = 35  # steady: window-mean rate about the vertical below [rad/s]
+CF_AHRS_STEADY_ACC = 36  # ... and window-mean horizontal specific force below [m/s^2]
+CF_NHC_LEVER = 37  # 3: IMU -> the point where the NHC holds, body axes [m]
+CF_STATIC_YAW_TOL = 40  # static: window-mean rate about the vertical within this of the run's [rad/s] (0: off)
+CF_STATIC_F_TOL = 41  # static: window-mean specific force within this of the run's [m/s^2] (0: off)
+CF_NHC_RATE_K = 42  # 2: the adaptive NHC's lateral sigma per rad/s of yaw rate, vertical per rad/s of pitch rate [m]
+CF_NHC_ACCEL_K = 44  # the adaptive NHC's vertical sigma per m/s^2 of forward acceleration [s] (all three 0: off)
+CF_NHC_INNOV_ALPHA = 45  # the NHC innovations' mean test: constraint interval / window (0: off)
+CF_ODOMETER_DELAY_S = 46  # the odometer speed describes the vehicle this long before its row [s] (0: current;
 # predicted from the filter's history, ins15_filter.odometer_history_speed)
-CF_SIZE = 45
+CF_SIZE = 47
 
 # runtime floats (st)
 ES_T_KEPT = 0  # time of the last kept sample
@@ -704,7 +704,8 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
             _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ZUPT, EI_ZUPT, hist, t)
         if icfg[IC_ZARU] == 1 and aligned:
             g0, g1, g2 = _ring_mean(ring, icfg[IC_WINDOW], ist[EI_KEPT], 0)
-            m = meas.zero_angular_rate(nom, n, g0, g1, g2, cfg[CF_ZARU], z, H, R)
+            m = meas.zero_angular_rate(nom, n, g0, g1, g2, cfg[CF_ZARU], cfg[CF_ZARU + 1], cfg[CF_ZARU + 2],
+                                       z, H, R)
             _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ZARU, EI_ZARU, hist, t)
         return True
     if not aligned:

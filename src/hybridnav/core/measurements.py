@@ -452,10 +452,12 @@ def zero_velocity(nom, n, sigma_mps, z, H, R):
 
 
 @jit
-def zero_angular_rate(nom, n, gyro_x_radps, gyro_y_radps, gyro_z_radps, sigma_radps, z, H, R):
+def zero_angular_rate(nom, n, gyro_x_radps, gyro_y_radps, gyro_z_radps, sigma_x_radps, sigma_y_radps,
+                      sigma_z_radps, z, H, R):
     """Zero angular-rate update (Groves section 16.2.2): a static IMU turns with the Earth only.
 
-    The raw gyro (mean over the static window) is predicted as
+    Each body axis has its own 1-sigma (the gyro's white noise differs between the axes of a
+    vibrating vehicle).  The raw gyro (mean over the static window) is predicted as
     ``(1 + s) C_nb^T omega_ie_n + b``; ``z`` = measured - predicted;
     ``H_bg = I``, ``H_psi = -(1 + s) C_nb^T [omega_ie x]``, ``H_sg = diag(C_nb^T omega_ie)``.
     """
@@ -465,6 +467,7 @@ def zero_angular_rate(nom, n, gyro_x_radps, gyro_y_radps, gyro_z_radps, sigma_ra
     lat, lon, h = nominal_geodetic(nom)
     w = earth_rate_n(lat)
     meas = (gyro_x_radps, gyro_y_radps, gyro_z_radps)
+    sigmas = (sigma_x_radps, sigma_y_radps, sigma_z_radps)
     for a in range(3):
         # (C^T w)[a] = sum_k C[k, a] w[k]
         wb = c[a] * w[0] + c[3 + a] * w[1] + c[6 + a] * w[2]
@@ -481,7 +484,7 @@ def zero_angular_rate(nom, n, gyro_x_radps, gyro_y_radps, gyro_z_radps, sigma_ra
         H[a * n + ATT + 0] = -(1.0 + s) * (ca1 * w[2] - ca2 * w[1])
         H[a * n + ATT + 1] = -(1.0 + s) * (ca2 * w[0] - ca0 * w[2])
         H[a * n + ATT + 2] = -(1.0 + s) * (ca0 * w[1] - ca1 * w[0])
-        R[a * 3 + a] = sigma_radps * sigma_radps
+        R[a * 3 + a] = sigmas[a] * sigmas[a]
     return m
 
 

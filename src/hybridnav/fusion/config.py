@@ -97,8 +97,8 @@ class Ins15Config:
     """The strapdown INS/GNSS filter on raw rates (:mod:`hybridnav.core.engine_ins15` says what each does).
 
     ``noise`` is a :class:`hybridnav.fusion.ins.ImuNoise`; ``lever_arm_b_m`` the antenna
-    position relative to the IMU in body (vehicle) axes; ``zaru_sigma_radps`` None: the white
-    noise mean of one constraint interval; ``declination_deg`` None: WMM at the initialising
+    position relative to the IMU in body (vehicle) axes; ``zaru_sigma_radps`` (one for every
+    axis, or x, y, z) None: the white noise mean of one constraint interval, per axis; ``declination_deg`` None: WMM at the initialising
     fix (used by the AHRS aiding only); ``gate_chi2_prob`` None: no gate; ``ahrs_steady_s`` 0:
     the AHRS aiding on every AHRS grid sample (no steady-driving gate); ``nhc_correlation_s`` None:
     no NHC Gauss-Markov states (else they are 2 more states, :mod:`hybridnav.core.ins15`);

@@ -99,9 +99,10 @@ class ImuNoise:
     gyro_arw_axes_radps_rthz : 3 floats or None, optional
         The gyro white-noise density per body axis x, y, z [rad/s/sqrt(Hz)] when the axes differ (a
         vehicle's vibration); default None (``gyro_arw_radps_rthz`` on every axis).  When given,
-        ``gyro_arw_radps_rthz`` is their largest (what the static alignment's bias sigma and the
-        ZARU's sigma take) and the attitude's process noise is per axis
-        (:data:`hybridnav.core.ins15.PRM_GYRO_ARW_EXTRA`).
+        ``gyro_arw_radps_rthz`` must be their largest (a bound for what reads one figure);
+        the attitude's process noise (:data:`hybridnav.core.ins15.PRM_GYRO_ARW_EXTRA`), each gyro
+        bias's sigma after the static alignment and each axis's default ZARU sigma are per axis
+        (:meth:`gyro_arw_per_axis`).
     gyro_misalignment_rad, accel_misalignment_rad : float, optional
         Sigma of each cross-axis (misalignment) term of the triad [rad], not estimated; default
         0 (none).  The gyro's: a process noise on the attitude from the turn rate
@@ -143,6 +144,12 @@ class ImuNoise:
         for name in ("gyro_bias_tau_s", "accel_bias_tau_s"):
             if not getattr(self, name) > 0.0:
                 raise InsConfigError("ImuNoise.%s must be > 0" % name)
+
+    def gyro_arw_per_axis(self):
+        """The gyro white-noise density of each body axis x, y, z [rad/s/sqrt(Hz)]."""
+        if self.gyro_arw_axes_radps_rthz is not None:
+            return tuple(self.gyro_arw_axes_radps_rthz)
+        return (self.gyro_arw_radps_rthz,) * 3
 
     @classmethod
     def from_error_model(cls, model):

@@ -224,17 +224,21 @@ class ZeroVelocity(Measurement):
 
 
 class ZeroAngularRate(Measurement):
-    """Zero angular-rate update: the (window-mean) raw gyro of a static IMU observes the gyro bias."""
+    """Zero angular-rate update: the (window-mean) raw gyro of a static IMU observes the gyro bias.
+    ``sigma_radps``: one 1-sigma for every axis, or three (x, y, z)."""
 
     kind = "zaru"
 
     def __init__(self, gyro_radps, sigma_radps):
         self.gyro_radps = vector3("ZeroAngularRate.gyro_radps", gyro_radps)
-        self.sigma_radps = finite("ZeroAngularRate.sigma_radps", sigma_radps, positive=True)
+        if np.ndim(sigma_radps) == 0:
+            sigma_radps = (sigma_radps,) * 3
+        self.sigma_radps = vector3("ZeroAngularRate.sigma_radps", sigma_radps, positive=True)
 
     def fill_ins15(self, nom, n, z, H, R, gyro_radps):
         g = self.gyro_radps
-        return meas.zero_angular_rate(nom, n, g[0], g[1], g[2], self.sigma_radps, z, H, R)
+        s = self.sigma_radps
+        return meas.zero_angular_rate(nom, n, g[0], g[1], g[2], s[0], s[1], s[2], z, H, R)
 
 
 class Odometer(Measurement):

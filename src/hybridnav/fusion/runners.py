@@ -736,9 +736,14 @@ def ins15_runtime_settings(config, euler_convention, rate_hz):
     step = max(1, int(round(c.constraint_interval_s * rate)))
     # ZARU: the window-mean gyro of successive (overlapping) windows is not independent; one update
     # per constraint interval carries the information of that interval's samples only:
-    # sigma = ARW sqrt(rate / step) (the white-noise mean of `step` samples)
-    cfg[ei.CF_ZARU] = (c.zaru_sigma_radps if c.zaru_sigma_radps is not None
-                       else noise.gyro_arw_radps_rthz * math.sqrt(rate / step))
+    # sigma = ARW sqrt(rate / step) per axis (the white-noise mean of `step` samples)
+    if c.zaru_sigma_radps is None:
+        zaru = [density * math.sqrt(rate / step) for density in noise.gyro_arw_per_axis()]
+    elif isinstance(c.zaru_sigma_radps, (tuple, list)):
+        zaru = list(c.zaru_sigma_radps)
+    else:
+        zaru = [c.zaru_sigma_radps] * 3
+    cfg[ei.CF_ZARU:ei.CF_ZARU + 3] = zaru
     cfg[ei.CF_ODOMETER] = c.odometer_sigma_mps
     cfg[ei.CF_ODOMETER_DELAY_S] = c.odometer_delay_s
     cfg[ei.CF_AHRS_TILT] = deg_to_rad(c.ahrs_tilt_sigma_deg)

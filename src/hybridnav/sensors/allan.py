@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from hybridnav.core.constants import degph_to_radps, degps_to_radps, g_to_mps2
+from hybridnav.sensors.imu_log import mounting_dcm
 
 #: The axes of a curve set, in file order.
 AXES = ("gyro_x", "gyro_y", "gyro_z", "acc_x", "acc_y", "acc_z")
@@ -275,15 +276,30 @@ def _rms(values):
     return math.sqrt(sum(v * v for v in values) / len(values)) if values else None
 
 
-def ins15_noise_keys(result):
+def gyro_white_per_vehicle_axis(result, mounting_deg=(0.0, 0.0, 0.0)):
+    """The gyro white-noise density of each vehicle axis [rad/s/sqrt(Hz)] (None when an axis has
+    none resolved): the log's axes turned by ``mounting_deg`` (the scenario's ``imu.mounting_deg``
+    plus ``misalignment_deg``, :func:`hybridnav.sensors.imu_log.mounting_dcm`).  Independent
+    axes of variances ``q_s`` give vehicle axis ``i`` the variance ``sum_j C_ij^2 q_s,j``, the
+    diagonal of ``C diag(q_s) C^T`` (the cross terms a per-axis key cannot hold are left out)."""
+    white = [result.fits[a].white for a in AXES[:3]]
+    if any(not (w is not None and w > 0.0) for w in white):
+        return None
+    c = mounting_dcm(*mounting_deg)
+    return tuple(float(v) for v in np.sqrt((c * c) @ np.square(white)))
+
+
+def ins15_noise_keys(result, mounting_deg=(0.0, 0.0, 0.0)):
     """The ``[imu.filter.ins15]`` noise keys (scenario units) of an :class:`AllanResult`, and the
     comment lines of what has no key or was not resolved.
 
-    Each key is the RMS over the sensor's three axes: ``gyro_arw_degps_rthz`` and
-    ``accel_vrw_ug_rthz`` the white noise, ``gyro_bias_instability_degph`` and
-    ``accel_bias_instability_ug`` the Gauss-Markov sigma, ``bias_tau_s`` the median correlation
-    time of the axes that have one; rate random walk (no scenario key) and the IEEE 952 bias
-    instability as comments.
+    ``gyro_arw_degps_rthz`` is per vehicle axis, ``[x, y, z]``
+    (:func:`gyro_white_per_vehicle_axis`: the log's axes turned by ``mounting_deg``), when all
+    three axes have a white noise, else the RMS of those that do; the other keys are the RMS over
+    the sensor's three axes: ``accel_vrw_ug_rthz`` the white noise, ``gyro_bias_instability_degph``
+    and ``accel_bias_instability_ug`` the Gauss-Markov sigma, ``bias_tau_s`` the median
+    correlation time of the axes that have one; rate random walk (no scenario key) and the IEEE
+    952 bias instability as comments.
     """
     per_degps = degps_to_radps(1.0)
     per_degph = degph_to_radps(1.0)
@@ -298,6 +314,14 @@ def ins15_noise_keys(result):
             comments.append("%s: no white noise resolved" % name)
         else:
             keys[name] = value / unit
+    axes = gyro_white_per_vehicle_axis(result, mounting_deg)
+    if axes is not None:
+        turned = any(float(a) != 0.0 for a in mounting_deg)
+        comments.append("gyro_arw_degps_rthz: x, y, z of %s; one figure for every axis: %.6g (their RMS)" % (
+            "the vehicle's axes (the log's turned by the mounting %s deg)" % ", ".join("%g" % a for a in mounting_deg)
+            if turned else "the log's axes (the vehicle's when the IMU has no mounting_deg)",
+            keys["gyro_arw_degps_rthz"]))
+        keys["gyro_arw_degps_rthz"] = [v / per_degps for v in axes]
     for name, fits, unit in (("gyro_bias_instability_degph", gyro, per_degph),
                              ("accel_bias_instability_ug", acc, per_ug)):
         value = _rms([x.gm_sigma for x in fits])
@@ -317,14 +341,19 @@ def ins15_noise_keys(result):
     return keys, comments
 
 
-def imu_noise_toml(result):
+def key_text(value):
+    """A key's value as TOML: a number, or a list of numbers, 6 significant digits."""
+    return "[%s]" % ", ".join("%.6g" % v for v in value) if isinstance(value, list) else "%.6g" % value
+
+
+def imu_noise_toml(result, mounting_deg=(0.0, 0.0, 0.0)):
     """``imu_noise.toml``: an ``[imu.filter.ins15]`` table of :func:`ins15_noise_keys`, ready to paste."""
-    keys, comments = ins15_noise_keys(result)
+    keys, comments = ins15_noise_keys(result, mounting_deg)
     lines = ["# IMU noise measured by hybridnav allan from %s (%d samples at %.6g Hz, %.1f s), as measured:"
              % (result.source, result.n_samples, result.rate_hz, result.n_samples / result.rate_hz),
              "# not inflated for vehicle vibration. Paste under the [[imu]] it belongs to.",
              "[imu.filter.ins15]"]
-    lines += ["%s = %.6g" % (k, v) for k, v in keys.items()]
+    lines += ["%s = %s" % (k, key_text(v)) for k, v in keys.items()]
     lines += ["# " + c for c in comments]
     return "\n".join(lines) + "\n"
 
@@ -335,20 +364,21 @@ def _fit_doc(fit):
             "flat": fit.flat, "rms_log_error": fit.rms_log_error}
 
 
-def write_allan_files(result, out_dir):
+def write_allan_files(result, out_dir, mounting_deg=(0.0, 0.0, 0.0)):
     """Write ``imu_noise.toml``, ``allan.csv`` (the curves) and ``allan.json`` (curves and fits) into
-    ``out_dir`` (created); returns their paths.  Formats: docs/formats.md, "Allan deviation"."""
+    ``out_dir`` (created); returns their paths.  ``mounting_deg``: :func:`ins15_noise_keys`.
+    Formats: docs/formats.md, "Allan deviation"."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     toml_path, csv_path, json_path = out / "imu_noise.toml", out / "allan.csv", out / "allan.json"
-    toml_path.write_text(imu_noise_toml(result), encoding="utf-8")
+    toml_path.write_text(imu_noise_toml(result, mounting_deg), encoding="utf-8")
     units = {a: ("radps" if a.startswith("gyro") else "mps2") for a in AXES}
     with open(csv_path, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(["tau_s", "n_terms"] + ["%s_%s" % (a, units[a]) for a in AXES])
         for i, tau in enumerate(result.tau_s):
             w.writerow(["%.9g" % tau, int(result.n_terms[i])] + ["%.9g" % result.adev[a][i] for a in AXES])
-    keys, comments = ins15_noise_keys(result)
+    keys, comments = ins15_noise_keys(result, mounting_deg)
     doc = {"format": "hybridnav-allan", "version": 1, "source": result.source, "rate_hz": result.rate_hz,
            "samples": result.n_samples, "tau_s": list(map(float, result.tau_s)),
            "n_terms": list(map(int, result.n_terms)),
