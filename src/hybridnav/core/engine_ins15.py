@@ -683,12 +683,18 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
     ve = nom[k.NOM_VEL + 1]
     aligned = fs[f.FS_HEADING] == 1.0
     speed = math.sqrt(vn * vn + ve * ve)
-    if not aligned and icfg[IC_ZUPT] == 0 and not math.isfinite(st[ES_GNSS_SPEED]):
-        # unaligned, fed positions alone and no ZUPT: nothing holds the INS velocity (it runs away
-        # before the detector first holds), so it is no gate; the detector alone decides (with
-        # ZUPT on its updates hold the velocity, and a gate on it keeps them off a moving vehicle)
+    if not aligned and not math.isfinite(st[ES_GNSS_SPEED]) and (icfg[IC_ZUPT] == 0
+                                                                 or ist[EI_STATIC_ALIGNMENTS] == 0):
+        # unaligned and fed positions alone: nothing holds the INS velocity without ZUPT, nor with
+        # it before the first levelling (it runs away in the detector's first window and hold on
+        # a consumer IMU's turn-on biases, and a gate on that speed kept ZUPT and the levelling
+        # off at rest for good), so it is no gate; the detector alone decides.  With ZUPT on and
+        # levelled once, its updates hold the velocity, and the gate keeps them off a moving vehicle
         speed = 0.0
     if held and speed < cfg[CF_STATIC_MAX_SPEED]:
+        if not aligned and icfg[IC_ZUPT] == 1:
+            # the detector trusted (ZUPT on): the fixes at rest hold no course, the fit starts at the move-off
+            f.course_restart(fs)
         if not aligned:
             rn = float(ist[EI_RUN_N])
             f.align_static(fcfg, fs, nom, P, n, phi, st[ES_RUN_SUM + 3] / rn, st[ES_RUN_SUM + 4] / rn,

@@ -956,6 +956,14 @@ def update_gnss_position(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, lat_rad, lo
 
 
 @jit
+def course_restart(fs):
+    """Empty the course ring: fixes of a body at rest hold no course, only their scatter (the
+    engine calls it while the stationary detector holds with ZUPT on, so that minutes of rest do
+    not give the noise's course a chance at every fix; the fit starts at the move-off)."""
+    fs[FS_COURSE_N] = 0.0
+
+
+@jit
 def _course_push(fcfg, fs, t, lat_rad, lon_rad, sigma_h):
     """Add a fix to the course ring, dropping first those older than ``FC_COURSE_WINDOW_S`` before it
     (or not before the newest: a time that went back restarts the ring)."""
