@@ -359,7 +359,8 @@ class Ins15Settings(_Strict):
         5.0, description="... and only when its speed is this many times its own sigma (a GNSS velocity's, or "
                          "that of the velocity fitted to the positions): the heading sigma is then at most "
                          "atan(1 / heading_sigmas); a vehicle at rest passes 3 sigmas by chance within 30 s of "
-                         "1 Hz fixes in 73 % of runs, 4 in 6 %, 5 in under 0.05 %")
+                         "1 Hz fixes in 73 % of runs, 4 in 6 %, 5 in under 0.05 % (with ZUPT on, fixes while the "
+                         "stationary detector holds never count)")
     heading_sideslip_deg: Annotated[float, Field(ge=0, le=45, allow_inf_nan=False)] = Field(
         HEADING_SIDESLIP_DEG, description="the first heading from a course (a GNSS velocity's, RMC's or the positions'): "
                                           "the sideslip the course may hold beside the body's heading, added in "
