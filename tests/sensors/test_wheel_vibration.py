@@ -6,6 +6,8 @@ import pytest
 
 from conftest import REPO_ROOT, shared_path
 from hybridnav.core.stream import IM_ACC, IM_GYRO, IM_SIZE, IM_STALE, IM_T
+from hybridnav.core import _jit
+from hybridnav.sensors import wheel_vibration
 from hybridnav.sensors.wheel_vibration import WheelVibrationError, WheelVibrationEstimator
 
 CIRCUMFERENCE_M = 1.9
@@ -101,6 +103,33 @@ def test_synthetic_drive_in_blocks_gives_the_same_estimates_as_one_block():
     np.testing.assert_array_equal(whole.speed_mps[whole.given], pieces.speed_mps[pieces.given])
     assert sum(len(g) for g in given2) == len(given1[0]) == whole.given.sum()
     np.testing.assert_array_equal(np.concatenate([g.speed_mps for g in given2]), given1[0].speed_mps)
+
+
+@pytest.mark.skipif(not _jit.ENABLED, reason="numba off (HYBRIDNAV_NO_JIT): the kernel's loops would run "
+                    "interpreted, about 65 ms a window")
+def test_compiled_kernel_and_interpreted_numpy_steps_give_the_same_estimates(monkeypatch):
+    """The kernel a numba process runs and the numpy steps an interpreted one runs
+    (wheel_vibration._windows_steps): the same windows given, moving and with a line, the same
+    speeds to the bit (the same sums in the same order), on a synthetic drive with a gap."""
+    rows, _speed, _line = synthetic_drive(4)
+    rows = rows[(rows[:, IM_T] < 70.0) | (rows[:, IM_T] > 71.0)]
+    _e1, compiled, _ = _trace(rows, CIRCUMFERENCE_M)
+    monkeypatch.setattr(wheel_vibration, "_windows_steps", wheel_vibration._windows_interpreted)
+    _e2, interpreted, _ = _trace(rows, CIRCUMFERENCE_M)
+    assert compiled.given.sum() > 50 and len(compiled.given) == len(interpreted.given)
+    for name in ("t_available_s", "t_centre_s", "speed_mps", "sigma_mps", "quality", "moving", "given"):
+        np.testing.assert_array_equal(getattr(compiled, name), getattr(interpreted, name))
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 40, 41, 64, 65, 1229, 1230])
+def test_the_kernels_median_is_numpys(n):
+    """wheel_vibration._median (by rank up to 64 values, a quickselect above) against np.median,
+    with ties at the middle and without."""
+    rng = np.random.default_rng(n)
+    for values in (rng.normal(size=n), np.round(rng.normal(size=n), 1), np.full(n, 2.5)):
+        scratch = values.copy()
+        assert wheel_vibration._median(scratch, n) == np.median(values)
+        assert np.array_equal(np.sort(scratch), np.sort(values))  # reordered, not changed
 
 
 def test_estimates_describe_the_window_centre_and_arrive_at_its_end():

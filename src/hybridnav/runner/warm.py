@@ -158,8 +158,9 @@ def start_background_warmup():
 
 def warm_caches():
     """Compile every loop a run uses into numba's cache: the bundled thesis route with the seed's
-    filters and the strapdown INS (smoothed) beside them, written to a temporary folder; then
-    mark the loops warm.  Returns the run's solution names."""
+    filters and the strapdown INS (smoothed) beside them, written to a temporary folder, the RTKLIB
+    reader's parser and the wheel-vibration speedometer's steps; then mark the loops warm.  Returns
+    the run's solution names."""
     from importlib import resources
 
     from hybridnav.core._jit import mark_warm
@@ -178,9 +179,26 @@ def warm_caches():
             "0.0010 1.00 3.00 0.0000 9.7000 0.0000 0.0500 0.0500 0.0500 0.0000 0.0000 0.0000" % k
             for k in range(2)) + "\n")
         read_pos(pos)
+    _warm_wheel_vibration()
     for name in ("ahrs9", "ins15"):
         mark_warm(name)
     return list(result.solutions)
+
+
+def _warm_wheel_vibration():
+    """The wheel-vibration speedometer's compiled steps (``[imu.odometer] source = "vibration"``, the
+    car drive's): 10 s of noise through an estimator, enough for a few windows."""
+    import numpy as np
+
+    from hybridnav.core.stream import IM_ACC, IM_GYRO, IM_SIZE, IM_STALE, IM_T
+    from hybridnav.sensors.wheel_vibration import WheelVibrationEstimator
+
+    rows = np.zeros((1000, IM_SIZE))
+    rows[:, IM_T] = np.arange(1000) / 100.0
+    rows[:, IM_STALE] = 0.0
+    rows[:, IM_ACC:IM_ACC + 3] = np.random.default_rng(0).normal(size=(1000, 3))
+    rows[:, IM_GYRO:IM_GYRO + 3] = np.random.default_rng(1).normal(size=(1000, 3))
+    WheelVibrationEstimator(1.9, 100.0).push(rows)
 
 
 def main():

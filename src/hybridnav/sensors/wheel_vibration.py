@@ -37,7 +37,9 @@ IMU rows (``IM_*`` of :mod:`hybridnav.core.stream`, vehicle axes) into speed est
    max_sigma_mps``; else none.
 
 The estimate describes the window's centre: it is available ``delay_s`` later (half a window),
-at the row that completes the window. Everything runs on the host (numpy), not on a board.
+at the row that completes the window. Everything runs on the host, not on a board: the spectra
+of a block's windows in one numpy FFT, steps 3 to 6 window by window in a numba kernel
+(:func:`_windows_kernel`; numpy per window when numba is off, the same estimates).
 
 The defaults come from the drive of ``drive_0708`` (benchmarks/drive_wheel_vibration.py): the
 weights from its order analysis; 4 s windows (3 s gave a third of the estimates, 6 s more but
@@ -51,10 +53,13 @@ drive) can hold the tracker for a second or two with a small sigma; the filter's
 is the backstop.
 """
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from hybridnav.core import _jit
+from hybridnav.core._jit import jit
 from hybridnav.core.stream import IM_ACC, IM_GYRO, IM_STALE, IM_T
 
 #: The constructor's settings a scenario sets (``[imu.odometer] vibration_<name>``, docs/formats.md).
@@ -220,34 +225,33 @@ class WheelVibrationEstimator:
         self.min_quality = float(min_quality)
         self.max_sigma_mps = float(max_sigma_mps)
         self.sigma_floor_mps = float(sigma_floor_mps)
-        self.temperature = float(temperature)
-        self.null_score = float(null_score)
-        self.switch_probability = float(switch_probability)
-        self.moving_level_gap = float(moving_level_gap)
         self.max_gap_s = 5.0 / self.rate_hz if max_gap_s is None else float(max_gap_s)
         self.speed_grid_mps = np.arange(min_speed_mps, max_speed_mps + 0.5 * speed_step_mps, speed_step_mps)
-        self._speed_step_mps = float(speed_step_mps)
         self._hann = np.hanning(self.window_n)
         self._nfft = int(nfft)
         freq_hz = np.fft.rfftfreq(self._nfft, 1.0 / self.rate_hz)
-        self._level_band = (freq_hz >= level_band_hz[0]) & (freq_hz <= level_band_hz[1])
-        self.whitening_step = float(whitening_step)
-        self.whitening_quantile = float(whitening_quantile)
-        self.whitening_warmup = int(whitening_warmup)
+        self._level_bins = np.flatnonzero((freq_hz >= level_band_hz[0]) & (freq_hz <= level_band_hz[1]))
         self._freq_hz = freq_hz
         per_block = max(int(round(trend_block_hz / (freq_hz[1] - freq_hz[0]))), 1)
         first = int(np.searchsorted(freq_hz, band_hz[0]))
         n_blocks = max((int(np.searchsorted(freq_hz, band_hz[1], side="right")) - first) // per_block, 1)
-        self._trend_bins = first + np.arange(n_blocks * per_block).reshape(n_blocks, per_block)
-        self._trend_centres_hz = freq_hz[self._trend_bins].mean(axis=1)
-        self._harmonic_sum = HarmonicSum(freq_hz, self.speed_grid_mps, self.circumference_m, weights, band_hz)
+        trend_bins = first + np.arange(n_blocks * per_block).reshape(n_blocks, per_block)
+        self._trend_first, self._trend_blocks, self._trend_per_block = first, n_blocks, per_block
+        self._trend_centres_hz = freq_hz[trend_bins].mean(axis=1)
+        self._score_index, self._score_weight = harmonic_sum_table(freq_hz, self.speed_grid_mps, self.circumference_m,
+                                                                   weights, band_hz)
+        nonzero = self._score_weight != 0.0
+        self._score_span = np.array([[np.argmax(row), len(row) - np.argmax(row[::-1])] if row.any() else [0, 0]
+                                     for row in nonzero], dtype=np.int64)
         self._transition_kernel = _gaussian_kernel(accel_sigma_mps2 * self.hop_n / self.rate_hz, speed_step_mps)
+        self._settings = np.array([moving_level_gap, whitening_step, whitening_quantile, whitening_warmup,
+                                   switch_probability, temperature, null_score, sigma_floor_mps], dtype=float)
         n_grid = len(self.speed_grid_mps)
+        # the tracker's state, updated in place by _windows_steps: the posterior over the grid and
+        # "no line" (last), the per-bin background, [background started, windows whitened, quietest level]
         self._posterior = np.r_[np.zeros(n_grid), 1.0]  # start in "no line"
-        self._background = None
-        self._n_harmonics = weights.shape[1]
-        self._n_windows_whitened = 0
-        self._quietest_level = np.inf
+        self._background = np.zeros((len(CHANNELS), len(freq_hz)))
+        self._counters = np.array([0.0, 0.0, np.inf])
         # the uniform clock and the buffer of uniform samples
         self._t_uniform0_s = None
         self._k_next = 0  # index of the next uniform sample to make
@@ -290,7 +294,8 @@ class WheelVibrationEstimator:
         self._t_uniform0_s = None
         self._last_row = None
         self._buffer = np.zeros((0, len(CHANNELS)))
-        self._posterior = np.r_[np.zeros(len(self.speed_grid_mps)), 1.0]
+        self._posterior[:] = 0.0
+        self._posterior[-1] = 1.0
         self.n_restarts += 1
 
     def push(self, rows):
@@ -335,134 +340,373 @@ class WheelVibrationEstimator:
         self._buffer = np.vstack([self._buffer, new])
         self._k_next = k_last + 1
         self._last_row = (float(t_all[-1]), v_all[-1].copy())
+        ends = np.arange(self._k_window_end, self._k_next, self.hop_n)
         out = []
-        while self._k_window_end < self._k_next:
-            a = self._k_window_end - self.window_n + 1 - self._k_buffer0
-            window = self._buffer[a:a + self.window_n]
-            t_end_s = self._t_uniform0_s + self._k_window_end / self.rate_hz
-            t_available_s = float(t_all[np.searchsorted(t_all, t_end_s - 1e-9)])
-            t_centre_s = t_end_s - self.delay_s
-            est = self._window(window, t_available_s, t_centre_s)
-            if est is not None:
-                out.append(est)
-            self._k_window_end += self.hop_n
+        for a in range(0, len(ends), _WINDOWS_PER_CALL):
+            out += self._windows(ends[a:a + _WINDOWS_PER_CALL], t_all)
+        if len(ends):
+            self._k_window_end = int(ends[-1]) + self.hop_n
         drop = self._k_window_end - self.window_n + 1 - self._k_buffer0
         if drop > 0:
             self._buffer = self._buffer[drop:]
             self._k_buffer0 += drop
         return out
 
-    def _window(self, window, t_available_s, t_centre_s):
-        """Steps 2 to 6 for one window; the estimate row or None."""
-        self.n_windows += 1
-        x = (window - window.mean(axis=0)) * self._hann[:, None]
-        # step 2: L_c(f) = ln |X_c(f)|^2 (a floor keeps a silent channel finite)
-        log_power = np.log(np.abs(np.fft.rfft(x, self._nfft, axis=0)) ** 2 + 1e-30).T
-        # step 5: the road noise over the level band, against the quietest window so far
-        level = float(np.mean(np.median(log_power[:3, self._level_band], axis=1)))
-        self._quietest_level = min(self._quietest_level, level)
-        moving = level > self._quietest_level + self.moving_level_gap
-        # step 3: W_c(f) = L_c(f) - m_c(f), m_c the running mean of the previous windows
-        whitened = self._whiten(log_power)
-        # step 4: S(v) = sum_ch w_ch W_c(h v / C) / sqrt(sum_ch w_ch^2)
-        score = self._harmonic_sum.score(whitened)
-        # step 6: the HMM forward step
-        quality, speed, sigma = self._track(score, moving)
-        self._learn_background(log_power)
-        self.n_moving += int(moving)
-        self.n_line += int(quality >= self.min_quality)
-        given = moving and quality >= self.min_quality and sigma <= self.max_sigma_mps
+    def _windows(self, ends, t_all):
+        """Steps 2 to 6 for the windows ending at uniform samples ``ends``: their spectra in one
+        batch (step 2), the tracker window by window (:func:`_windows_kernel`); the estimate rows."""
+        first = ends - self.window_n + 1 - self._k_buffer0
+        windows = self._buffer[first[:, None] + np.arange(self.window_n)]  # (windows, samples, channels)
+        x = (windows - windows.mean(axis=1, keepdims=True)) * self._hann[None, :, None]
+        # step 2: L_c(f) = ln |X_c(f)|^2 (a floor keeps a silent channel finite), (windows, channels, bins)
+        log_power = np.abs(np.fft.rfft(np.ascontiguousarray(x.transpose(0, 2, 1)), self._nfft, axis=2))
+        log_power *= log_power
+        log_power += 1e-30
+        np.log(log_power, out=log_power)
+        result = np.empty((len(ends), 4))
+        _windows_steps(log_power, self._background, self._counters, self._posterior, self._level_bins,
+                       self._trend_first, self._trend_blocks, self._trend_per_block, self._trend_centres_hz,
+                       self._freq_hz, self._score_index, self._score_weight, self._score_span,
+                       self._transition_kernel, self.speed_grid_mps, self._settings, result)
+        t_end_s = self._t_uniform0_s + ends / self.rate_hz
+        t_available_s = t_all[np.searchsorted(t_all, t_end_s - 1e-9)]
+        t_centre_s = t_end_s - self.delay_s
+        quality, speed, sigma, moving = result.T
+        moving = moving == 1.0
+        given = moving & (quality >= self.min_quality) & (sigma <= self.max_sigma_mps)
+        self.n_windows += len(ends)
+        self.n_moving += int(moving.sum())
+        self.n_line += int((quality >= self.min_quality).sum())
+        self.n_estimates += int(given.sum())
         if self._trace is not None:
-            self._trace.append((t_available_s, t_centre_s, speed, sigma, quality, float(moving), float(given)))
-        if not given:
-            return None
-        self.n_estimates += 1
-        return t_available_s, t_centre_s, speed, sigma, quality
-
-    def _whiten(self, log_power):
-        """Step 3: ``W = L - b - t``: ``b`` the per-bin background of the previous windows
-        (:meth:`_learn_background`), ``t`` the window's own trend over frequency (the medians of
-        ``trend_block_hz`` blocks, interpolated)."""
-        if self._background is None:
-            self._background = log_power.copy()
-        whitened = log_power - self._background
-        block_medians = np.median(whitened[:, self._trend_bins], axis=2)
-        trend = np.stack([np.interp(self._freq_hz, self._trend_centres_hz, m) for m in block_medians])
-        return whitened - trend
-
-    def _learn_background(self, log_power):
-        """The background after this window: the plain mean of the first ``whitening_warmup``
-        windows, then a running lower quantile (``whitening_quantile``): in each bin a step of
-        ``whitening_step * q`` up when the window is above it, ``whitening_step * (1 - q)`` down
-        when below. It settles where the bin is above it a fraction ``q`` of the time: a fixed
-        line (the engine's, the body's) is learnt, a speed held for a while much more slowly."""
-        self._n_windows_whitened += 1
-        if self._n_windows_whitened <= self.whitening_warmup:
-            self._background += (log_power - self._background) / self._n_windows_whitened
-            return
-        q = self.whitening_quantile
-        above = log_power > self._background
-        self._background += self.whitening_step * np.where(above, q, q - 1.0)
-
-    def _track(self, score, moving):
-        """One forward step: predict through the transition, weigh by the emission, normalise."""
-        p_line = self._posterior[:-1]
-        p_none = self._posterior[-1]
-        s = self.switch_probability
-        n_grid = len(p_line)
-        # predict: p(v_k) = (1 - s) sum_j K(v_k - v_j) p(v_j) + s p(none) / n;  p(none) = s P(line) + (1 - s) p(none)
-        pred_line = (1.0 - s) * np.convolve(p_line, self._transition_kernel, mode="same") + s * p_none / n_grid
-        pred_none = s * p_line.sum() + (1.0 - s) * p_none
-        # emission: exp(S(v) / T) for a speed, exp(S0 / T) for no line; a standstill has no line
-        if moving:
-            log_e = np.r_[score, self.null_score] / self.temperature
-            log_e -= log_e.max()
-            post = np.r_[pred_line, pred_none] * np.exp(log_e)
-        else:
-            post = np.r_[np.zeros(n_grid), 1.0]
-        total = post.sum()
-        post = post / total if total > 0 else np.r_[np.zeros(n_grid), 1.0]
-        self._posterior = post
-        quality = 1.0 - post[-1]
-        if quality <= 0.0:
-            return 0.0, np.nan, np.nan
-        p = post[:-1] / quality
-        speed = float(p @ self.speed_grid_mps)
-        var = float(p @ (self.speed_grid_mps - speed) ** 2)
-        # the spread the posterior does not hold (the smeared line of a changing speed, the grid)
-        sigma = float(np.sqrt(var + self.sigma_floor_mps ** 2))
-        return float(quality), speed, sigma
+            self._trace += zip(t_available_s, t_centre_s, speed, sigma, quality, moving.astype(float),
+                               given.astype(float))
+        return list(zip(t_available_s[given], t_centre_s[given], speed[given], sigma[given], quality[given]))
 
 
-class HarmonicSum:
-    """Step 4 as a table: for every (channel, harmonic) term and grid speed, the two spectrum bins
-    around ``h v / C`` and their linear-interpolation weights times ``w_ch / sqrt(sum w^2)`` (terms
-    outside the band weigh 0)."""
+#: Windows whose spectra are made in one batch (bounds the memory of a long block: about 300 kB a
+#: window with the default 4,096-point FFT).
+_WINDOWS_PER_CALL = 16
 
-    def __init__(self, freq_hz, speed_grid_mps, circumference_m, weights, band_hz):
-        n_channels, n_harmonics = weights.shape
-        n_bins = len(freq_hz)
-        df = freq_hz[1] - freq_hz[0]
-        index, weight = [], []
+
+@jit
+def _windows_kernel(log_power, background, counters, posterior, level_bins, trend_first, n_blocks, per_block,
+                    trend_centres_hz, freq_hz, score_index, score_weight, score_span, transition_kernel,
+                    speed_grid_mps, settings, result):
+    """Steps 3 to 6 for a batch of windows, in order (each window's background is the previous
+    windows', the tracker carries its posterior). ``score_span`` (terms, 2): the grid indices
+    [first, end) where each row of ``score_weight`` is not 0 (outside them it adds nothing).
+
+    ``log_power`` (windows, channels, bins): the windows' log spectra (step 2). Updated in place:
+    ``background`` (channels, bins) (:func:`_learn_background`), ``counters`` [background started,
+    windows whitened, quietest level], ``posterior`` (grid + "no line"). ``settings``:
+    [moving_level_gap, whitening_step, whitening_quantile, whitening_warmup, switch_probability,
+    temperature, null_score, sigma_floor_mps]. ``result`` (windows, 4): quality, speed, sigma, moving
+    (1.0 or 0.0) of each window."""
+    n_channels, n_bins = log_power.shape[1], log_power.shape[2]
+    scratch = np.empty(max(len(level_bins), per_block))
+    medians = np.empty(n_blocks)
+    slopes = np.empty(max(n_blocks - 1, 1))
+    whitened = np.empty(n_bins)
+    score = np.empty(score_index.shape[1])
+    spread = np.empty(len(speed_grid_mps) + len(transition_kernel) - 1)
+    for w in range(log_power.shape[0]):
+        lp = log_power[w]
+        # step 5: the road noise over the level band, against the quietest window so far
+        level = 0.0
+        for c in range(3):
+            for i in range(len(level_bins)):
+                scratch[i] = lp[c, level_bins[i]]
+            level += _median(scratch, len(level_bins))
+        level = level / 3.0
+        counters[2] = min(counters[2], level)
+        moving = level > counters[2] + settings[0]
+        # step 3: W = L - b - t: b the background of the previous windows, t the window's own
+        # trend over frequency (the medians of trend_block_hz blocks, interpolated)
+        if counters[0] == 0.0:
+            background[:, :] = lp
+            counters[0] = 1.0
+        # step 4 as it goes: S(v) = sum_ch w_ch W_c(h v / C) / sqrt(sum_ch w_ch^2), terms in channel order
+        score[:] = 0.0
+        terms_per_channel = score_index.shape[0] // n_channels
         for c in range(n_channels):
-            for h in range(1, n_harmonics + 1):
-                f = h * speed_grid_mps / circumference_m
-                inside = (f >= band_hz[0]) & (f <= band_hz[1])
-                i0 = np.minimum(np.floor(f / df).astype(int), n_bins - 2)
-                frac = f / df - i0
-                w = weights[c, h - 1] * inside
-                index += [c * n_bins + i0, c * n_bins + i0 + 1]
-                weight += [w * (1.0 - frac), w * frac]
-        self.index = np.array(index)
-        weight = np.array(weight)
-        # the terms' weights w_ch (each split over two bins): sum w^2 from the pairs' sums
-        w_term = weight[0::2] + weight[1::2]
-        norm = np.sqrt((w_term ** 2).sum(axis=0))
-        self.weight = weight / np.where(norm > 0, norm, 1.0)
+            for i in range(n_bins):
+                whitened[i] = lp[c, i] - background[c, i]
+            for b in range(n_blocks):
+                start = trend_first + b * per_block
+                for i in range(per_block):
+                    scratch[i] = whitened[start + i]
+                medians[b] = _median(scratch, per_block)
+            _subtract_interpolated(whitened, freq_hz, trend_centres_hz, medians, slopes)
+            offset = c * n_bins
+            for k in range(c * terms_per_channel, (c + 1) * terms_per_channel):
+                for v in range(score_span[k, 0], score_span[k, 1]):
+                    score[v] += whitened[score_index[k, v] - offset] * score_weight[k, v]
+        # step 6: the HMM forward step
+        quality, speed, sigma = _track(posterior, score, moving, transition_kernel, speed_grid_mps, settings[4],
+                                       settings[5], settings[6], settings[7], spread)
+        _learn_background(background, counters, lp, settings[1], settings[2], settings[3])
+        result[w, 0] = quality
+        result[w, 1] = speed
+        result[w, 2] = sigma
+        result[w, 3] = 1.0 if moving else 0.0
 
-    def score(self, whitened):
-        """``S(v)`` for the ``(channels, bins)`` whitened log spectra."""
-        return (whitened.ravel()[self.index] * self.weight).sum(axis=0)
+
+@jit
+def _median(values, n):
+    """The median of ``values[:n]`` (as ``np.median``), reordering them: by rank for a few values
+    (the trend's blocks: no branch to mispredict), else a quickselect."""
+    half = n // 2
+    if n <= _RANK_MEDIAN_MAX:
+        upper = _kth_by_rank(values, n, half)
+        return upper if n % 2 == 1 else (_kth_by_rank(values, n, half - 1) + upper) / 2.0
+    upper = _select(values, n, half)
+    if n % 2 == 1:
+        return upper
+    lower = values[0]
+    for i in range(1, half):  # after the select, values[:half] hold the half below
+        lower = max(lower, values[i])
+    return (lower + upper) / 2.0
+
+
+#: Up to this many values :func:`_median` counts ranks (n^2 comparisons) rather than selects.
+_RANK_MEDIAN_MAX = 64
+
+
+@jit
+def _kth_by_rank(values, n, k):
+    """The ``k``-th smallest of ``values[:n]`` (0-based): the value with ``k`` values below it (or,
+    among ties, the one whose run of equal values covers ``k``)."""
+    for i in range(n):
+        below = 0
+        for j in range(n):
+            below += values[j] < values[i]
+        if below == k:
+            return values[i]
+    for i in range(n):  # ties at the k-th: no value has exactly k below it
+        below, not_above = 0, 0
+        for j in range(n):
+            below += values[j] < values[i]
+            not_above += values[j] <= values[i]
+        if below <= k < not_above:
+            return values[i]
+    return np.nan
+
+
+@jit
+def _select(values, n, k):
+    """The ``k``-th smallest of ``values[:n]`` (0-based), moved to ``values[k]`` with none larger
+    before it: a quickselect with Hoare's partition about the middle element."""
+    lo, hi = 0, n - 1
+    while lo < hi:
+        pivot = values[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while values[i] < pivot:
+                i += 1
+            while pivot < values[j]:
+                j -= 1
+            if i <= j:
+                values[i], values[j] = values[j], values[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:  # values[j + 1:i] all equal the pivot
+            return values[k]
+    return values[k]
+
+
+@jit
+def _subtract_interpolated(y, x, xp, fp, slopes):
+    """``y -= np.interp(x, xp, fp)`` for ascending ``x`` and ``xp``, with numpy's formula (each
+    interval's slope, computed once, times the distance from its left end, plus its left value; the
+    end values outside), so the same bits. ``slopes``: scratch of ``len(xp) - 1``."""
+    n_p = len(xp)
+    for j in range(n_p - 1):
+        slopes[j] = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    j = 0
+    for i in range(len(x)):
+        xi = x[i]
+        if xi < xp[0]:
+            value = fp[0]
+        elif xi >= xp[n_p - 1]:
+            value = fp[n_p - 1]
+        else:
+            while xp[j + 1] <= xi:
+                j += 1
+            if xi == xp[j]:
+                value = fp[j]
+            else:
+                value = slopes[j] * (xi - xp[j]) + fp[j]
+        y[i] -= value
+
+
+@jit
+def _learn_background(background, counters, log_power, step, q, warmup):
+    """The background after this window: the plain mean of the first ``warmup`` windows, then a
+    running lower quantile ``q``: in each bin a step of ``step * q`` up when the window is above it,
+    ``step * (1 - q)`` down when below. It settles where the bin is above it a fraction ``q`` of the
+    time: a fixed line (the engine's, the body's) is learnt, a speed held for a while much more slowly."""
+    counters[1] += 1.0
+    warming = counters[1] <= warmup
+    for c in range(background.shape[0]):
+        for i in range(background.shape[1]):
+            if warming:
+                background[c, i] += (log_power[c, i] - background[c, i]) / counters[1]
+            elif log_power[c, i] > background[c, i]:
+                background[c, i] += step * q
+            else:
+                background[c, i] += step * (q - 1.0)
+
+
+@jit
+def _track(posterior, score, moving, transition_kernel, speed_grid_mps, s, temperature, null_score, sigma_floor_mps,
+           spread):
+    """One forward step of the tracker (``posterior`` updated in place; ``spread`` scratch of the
+    grid's and the kernel's length less 1): predict through the transition, weigh by the emission,
+    normalise; (quality, speed, sigma)."""
+    n_grid = len(speed_grid_mps)
+    n_kernel = len(transition_kernel)
+    half = (n_kernel - 1) // 2
+    total = 0.0
+    if moving:  # (a standstill has no line: its posterior is "no line", whatever the prediction)
+        # predict: p(v_k) = (1 - s) sum_j K(v_k - v_j) p(v_j) + s p(none) / n;  p(none) = s P(line) + (1 - s) p(none)
+        p_none = posterior[n_grid]
+        spread[:] = 0.0
+        p_line = 0.0
+        for j in range(n_grid):  # each p(v_j) spread over its neighbours, spread[half + k] the grid's v_k
+            p_line += posterior[j]
+            for i in range(n_kernel):
+                spread[j + i] += posterior[j] * transition_kernel[i]  # (the kernel is even)
+        found = s * p_none / n_grid
+        for k in range(n_grid):
+            posterior[k] = (1.0 - s) * spread[half + k] + found
+        posterior[n_grid] = s * p_line + (1.0 - s) * p_none
+        # emission: exp(S(v) / T) for a speed, exp(S0 / T) for no line
+        top = null_score
+        for k in range(n_grid):
+            top = max(top, score[k])
+        top = top / temperature
+        for k in range(n_grid):
+            posterior[k] *= math.exp(score[k] / temperature - top)
+            total += posterior[k]
+        posterior[n_grid] *= math.exp(null_score / temperature - top)
+        total += posterior[n_grid]
+    if total > 0.0:
+        for k in range(n_grid + 1):
+            posterior[k] /= total
+    else:
+        posterior[:] = 0.0
+        posterior[n_grid] = 1.0
+    quality = 1.0 - posterior[n_grid]
+    if quality <= 0.0:
+        return 0.0, np.nan, np.nan
+    speed = 0.0
+    for k in range(n_grid):
+        speed += posterior[k] / quality * speed_grid_mps[k]
+    var = 0.0
+    for k in range(n_grid):
+        var += posterior[k] / quality * (speed_grid_mps[k] - speed) ** 2
+    # the spread the posterior does not hold (the smeared line of a changing speed, the grid)
+    return quality, speed, math.sqrt(var + sigma_floor_mps ** 2)
+
+
+def _windows_interpreted(log_power, background, counters, posterior, level_bins, trend_first, n_blocks, per_block,
+                         trend_centres_hz, freq_hz, score_index, score_weight, score_span, transition_kernel,
+                         speed_grid_mps, settings, result):
+    """:func:`_windows_kernel` for an interpreter without numba (``HYBRIDNAV_NO_JIT``, or a first run
+    on a cold cache that runs interpreted, :mod:`hybridnav.runner.warm`): the same steps, each
+    window's in numpy (about 0.6 ms a window on the drive, where the kernel takes 0.13 ms compiled
+    and 65 ms interpreted; docs/performance.md), every sum in the kernel's order (``np.cumsum``,
+    the spread kernel tap by tap) and ``math.exp``: the same bits as the compiled kernel, so an
+    interpreted run writes the same files (``tests/sensors/test_wheel_vibration.py``).
+    ``score_span`` is not needed (the weights outside it are 0, the spectra finite)."""
+    gap, step, q, warmup, s, temperature, null_score, sigma_floor_mps = settings
+    n_channels, n_grid = log_power.shape[1], len(speed_grid_mps)
+    n_kernel = len(transition_kernel)
+    half = (n_kernel - 1) // 2
+    trend = slice(trend_first, trend_first + n_blocks * per_block)
+    spread = np.zeros(n_grid + n_kernel - 1)
+    for w, lp in enumerate(log_power):
+        # step 5
+        m = np.median(lp[:3, level_bins], axis=1)
+        level = (m[0] + m[1] + m[2]) / 3.0
+        counters[2] = min(counters[2], level)
+        moving = level > counters[2] + gap
+        # step 3
+        if counters[0] == 0.0:
+            background[:] = lp
+            counters[0] = 1.0
+        whitened = lp - background
+        medians = np.median(whitened[:, trend].reshape(n_channels, n_blocks, per_block), axis=2)
+        whitened -= np.stack([np.interp(freq_hz, trend_centres_hz, m) for m in medians])
+        # step 4
+        score = np.cumsum(whitened.ravel()[score_index] * score_weight, axis=0)[-1]
+        # step 6
+        total = 0.0
+        if moving:
+            p_none = posterior[n_grid]
+            spread[:] = 0.0
+            for i in range(n_kernel - 1, -1, -1):  # each output's terms in the order of the grid, as the kernel
+                spread[i:i + n_grid] += posterior[:n_grid] * transition_kernel[i]
+            p_line = np.cumsum(posterior[:n_grid])[-1]
+            posterior[:n_grid] = (1.0 - s) * spread[half:half + n_grid] + s * p_none / n_grid
+            posterior[n_grid] = s * p_line + (1.0 - s) * p_none
+            top = max(score.max(), null_score) / temperature
+            posterior[:n_grid] *= [math.exp(x) for x in score / temperature - top]
+            posterior[n_grid] *= math.exp(null_score / temperature - top)
+            total = np.cumsum(posterior)[-1]
+        if total > 0.0:
+            posterior /= total
+        else:
+            posterior[:] = 0.0
+            posterior[n_grid] = 1.0
+        quality = 1.0 - posterior[n_grid]
+        if quality <= 0.0:
+            result[w, :3] = 0.0, np.nan, np.nan
+        else:
+            speed = np.cumsum(posterior[:n_grid] / quality * speed_grid_mps)[-1]
+            var = np.cumsum(posterior[:n_grid] / quality * (speed_grid_mps - speed) ** 2)[-1]
+            result[w, :3] = quality, speed, math.sqrt(var + sigma_floor_mps ** 2)
+        result[w, 3] = 1.0 if moving else 0.0
+        # the background after this window (_learn_background)
+        counters[1] += 1.0
+        if counters[1] <= warmup:
+            background += (lp - background) / counters[1]
+        else:
+            background += step * np.where(lp > background, q, q - 1.0)
+
+
+#: Steps 3 to 6 as this process runs them: the compiled kernel, or numpy when numba is off.
+_windows_steps = _windows_kernel if _jit.ENABLED else _windows_interpreted
+
+
+def harmonic_sum_table(freq_hz, speed_grid_mps, circumference_m, weights, band_hz):
+    """Step 4 as a table: for every (channel, harmonic) term and grid speed, the two spectrum bins
+    around ``h v / C`` (``index`` into the channels' spectra laid end to end) and their
+    linear-interpolation weights times ``w_ch / sqrt(sum w^2)`` (``weight``; terms outside the band
+    weigh 0), both (2 * terms, grid): ``S(v) = sum over rows of W.ravel()[index] * weight``."""
+    n_channels, n_harmonics = weights.shape
+    n_bins = len(freq_hz)
+    df = freq_hz[1] - freq_hz[0]
+    index, weight = [], []
+    for c in range(n_channels):
+        for h in range(1, n_harmonics + 1):
+            f = h * speed_grid_mps / circumference_m
+            inside = (f >= band_hz[0]) & (f <= band_hz[1])
+            i0 = np.minimum(np.floor(f / df).astype(int), n_bins - 2)
+            frac = f / df - i0
+            w = weights[c, h - 1] * inside
+            index += [c * n_bins + i0, c * n_bins + i0 + 1]
+            weight += [w * (1.0 - frac), w * frac]
+    weight = np.array(weight)
+    # the terms' weights w_ch (each split over two bins): sum w^2 from the pairs' sums
+    w_term = weight[0::2] + weight[1::2]
+    norm = np.sqrt((w_term ** 2).sum(axis=0))
+    return np.array(index, dtype=np.int64), weight / np.where(norm > 0, norm, 1.0)
 
 
 def _gaussian_kernel(sigma_mps, step_mps):
