@@ -319,6 +319,10 @@ class Ins15Settings(_Strict):
         0.0, description="random walk of those states [deg/sqrt(h)] (0: constants; read with "
                          "mount_misalignment_sigma_deg only)")
     zupt_sigma_mps: Positive = Field(0.02, description="ZUPT 1-sigma [m/s]")
+    zupt_before_heading: Literal["navigation", "all"] = Field(
+        "navigation", description="the states a ZUPT corrects before the heading is known: 'navigation' (position "
+                                  "and velocity; the tilt from the static levelling) or 'all' (the Kalman gain on every "
+                                  "state: at a long rest the tilt-bias pair walks and the yaw sigma collapses)")
     zaru_sigma_degps: Optional[Union[Positive, Tuple[FinitePositive, FinitePositive, FinitePositive]]] = Field(
         None, description="ZARU 1-sigma [deg/s]: one for every axis, or [x, y, z] (default: the white-noise mean of "
                           "one constraint interval, per axis from gyro_arw_degps_rthz)")
@@ -1614,7 +1618,7 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
         mount_misalignment_sigma_rad=(None if st.mount_misalignment_sigma_deg is None
                                       else tuple(deg_to_rad(float(v)) for v in st.mount_misalignment_sigma_deg)),
         mount_misalignment_rw_rad_rts=degprth_to_radprts(st.mount_misalignment_rw_degprth),
-        zupt_sigma_mps=st.zupt_sigma_mps,
+        zupt_sigma_mps=st.zupt_sigma_mps, zupt_before_heading=st.zupt_before_heading,
         zaru_sigma_radps=(None if st.zaru_sigma_degps is None
                           else tuple(degps_to_radps(v) for v in st.zaru_sigma_degps)
                           if isinstance(st.zaru_sigma_degps, tuple) else degps_to_radps(st.zaru_sigma_degps)),

@@ -162,6 +162,45 @@ def test_ekf_update_matches_dense_kalman(n, m, joseph):
         assert np.array_equal(Pb.reshape(n, n), Pb.reshape(n, n).T)
 
 
+@pytest.mark.parametrize("lo, hi", [(0, 6), (3, 6), (6, 15)])
+def test_ekf_update_on_a_range_of_states_is_the_dense_consider_update(lo, hi):
+    """``ekf_update_states``: the Kalman gain with the rows outside ``lo .. hi - 1`` set to 0, and the
+    Joseph form with that gain, against the dense numpy formulas; the states outside keep their
+    estimates and their covariance block, and the corrected block is the same as ``ekf_update``'s
+    to the extent that the gain is (its own rows are the optimal ones)."""
+    rng = np.random.default_rng(lo * 100 + hi)
+    n, m = 15, 3
+    a = rng.normal(size=(n, n))
+    P = a @ a.T + np.eye(n)
+    x = rng.normal(size=n) * 0.1
+    H = np.zeros((m, n))
+    H[np.arange(m), 3 + np.arange(m)] = 1.0  # a ZUPT's rows: the velocity
+    R = np.diag([0.02 ** 2] * m)
+    z = rng.normal(size=m)
+    S = H @ P @ H.T + R
+    K = P @ H.T @ np.linalg.inv(S)
+    outside = np.r_[0:lo, hi:n]
+    K[outside] = 0.0
+    x_ref = x + K @ (z - H @ x)
+    A = np.eye(n) - K @ H
+    P_ref = A @ P @ A.T + K @ R @ K.T
+    xb, Pb = x.copy(), P.ravel().copy()
+    work = np.zeros(ekf.update_work_size(n, m))
+    st, _nis = ekf.ekf_update_states(xb, Pb, n, z, H.ravel(), R.ravel(), m, 0.0, 1, work, lo, hi)
+    assert st == ekf.STATUS_OK
+    Pb = Pb.reshape(n, n)
+    assert np.allclose(xb, x_ref, rtol=1e-9, atol=1e-12) and np.array_equal(xb[outside], x[outside])
+    assert np.allclose(Pb, P_ref, rtol=1e-8, atol=1e-10)
+    assert np.allclose(Pb[np.ix_(outside, outside)], P[np.ix_(outside, outside)], rtol=1e-12, atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(Pb) > 0.0)
+    # a range is refused with the standard form, and out of bounds
+    for args in ((0, lo, hi), (1, -1, hi), (1, lo, n + 1), (1, hi, hi)):
+        joseph, a_lo, a_hi = args
+        st, _ = ekf.ekf_update_states(x.copy(), P.ravel().copy(), n, z, H.ravel(), R.ravel(), m, 0.0, joseph, work,
+                                      a_lo, a_hi)
+        assert st == ekf.STATUS_BAD_SIZE, args
+
+
 def test_ekf_update_standard_form_is_not_symmetrised():
     """With the optimal gain both forms give the same ``x`` and ``P`` up to rounding (the dense
     references above cannot tell them apart), so what tells them apart is the symmetrisation:

@@ -79,3 +79,75 @@ def test_no_heading_at_rest_and_levelled_there(tmp_path, seed):
     assert REST_S - 1.0 < after_start_s < REST_S + 15.0, after_start_s
     # levelled at rest: the detector held through most of it (a static alignment per 0.1 s grid sample)
     assert st["static_alignments"] > 0.8 * REST_S / 0.1
+
+
+OUTAGES_AT_REST = """
+[run]
+name = "parked_robot_outages"
+seed = {seed}
+t0_utc = 2024-06-15T10:00:00Z
+
+[trajectory]
+start = {{ lat_deg = 45.0, lon_deg = 7.6, alt_hae_m = 250.0, heading_deg = 30.0 }}
+rate_hz = 100.0
+segments = [
+  {{ kind = "wait", duration_s = 600.0 }},
+  {{ kind = "accelerate", speed_mps = 1.0, accel_mps2 = 0.2 }},
+  {{ kind = "straight", duration_s = 40.0 }},
+]
+
+[[imu]]
+name = "imu"
+preset = "consumer"
+rate_hz = 100.0
+  [imu.filter]
+  models = ["ins15"]
+  [imu.filter.ins15]
+  gnss_velocity = false
+  zupt_before_heading = "{mode}"
+  static_gyro_mean_max_radps = 0.1
+  static_acc_tol_mps2 = 0.6
+
+[gnss]
+source = "sim"
+rate_hz = 1.0
+latency_s = 0.0
+noise_h_m = 2.0
+hdop = 0.5
+
+[outage_schedule]
+first_start_after_first_epoch_s = 60.0
+period_s = 90.0
+length_s = 30.0
+end_margin_s = 60.0
+
+[evaluation]
+checkpoints_s = [30.0]
+reference = "sim"
+"""
+
+
+def _outage_ends(tmp_path, seed, mode):
+    path = tmp_path / ("outages_%d_%s.toml" % (seed, mode))
+    path.write_text(OUTAGES_AT_REST.format(seed=seed, mode=mode))
+    scenario, _ = load_scenario_for_run(path)
+    result = run_scenario(scenario, tmp_path / ("outages_%d_%s" % (seed, mode)))
+    return [c["horizontal_m"] for c in result.metrics["checkpoints"]], result.stats["ins15"]["imu"]
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_a_parked_body_stays_put_through_outages_at_rest(tmp_path, seed):
+    """A body parked 10 min with GNSS outages of 30 s every 90 s, positions only, ZUPT on: before the
+    heading the ZUPT corrects position and velocity only (``zupt_before_heading = "navigation"``, the
+    default), so the detector holds it through the rest and each outage ends within the fixes' noise
+    (2 m per axis) of where it is. Seed 2 with the full update (``"all"``) is the failure it fixes: the
+    held filter's accelerometer bias walks with its tilt, the detector loses the rest, and the
+    unaligned INS runs away in the outages (27, 411, 977 m at the last three ends)."""
+    ends, st = _outage_ends(tmp_path, seed, "navigation")
+    assert len(ends) == 6 and max(ends) < 8.0, ends
+    assert st["static_alignments"] >= 5900  # held through the rest: one levelling per 0.1 s grid sample
+    after_s = st["heading_init_t_s"] - st["init_t_s"]
+    assert 600.0 < after_s < 615.0, after_s  # the heading once moving
+    if seed == 2:
+        ends_all, st_all = _outage_ends(tmp_path, seed, "all")
+        assert max(ends_all) > 100.0 and st_all["static_alignments"] < 4000, (ends_all, st_all["static_alignments"])

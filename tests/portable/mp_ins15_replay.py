@@ -111,7 +111,7 @@ def replay(write, new_buffer=None):
                 st = k.flush_covariance(nom, P, n, prm, phi, 0, work)
                 if st == ekf.STATUS_OK and m > 0:
                     # the update, and the history's sum of the velocity corrections
-                    st, _nis = f.filter_apply(fcfg, fs, nom, P, n, phi, scr, m, 0.0, hist)
+                    st, _nis = f.filter_apply(fcfg, fs, nom, P, n, phi, scr, m, 0.0, hist, 0, n)
             else:
                 a = 0.05 * s
                 st = k.propagate_rates(

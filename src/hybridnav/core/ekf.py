@@ -42,10 +42,20 @@ def update_work_size(n, m):
 
 @jit
 def ekf_update(x, P, n, z, H, R, m, gate_chi2, joseph, work):
+    """:func:`ekf_update_states` on every state: the optimal Kalman update."""
+    return ekf_update_states(x, P, n, z, H, R, m, gate_chi2, joseph, work, 0, n)
+
+
+@jit
+def ekf_update_states(x, P, n, z, H, R, m, gate_chi2, joseph, work, gain_lo, gain_hi):
     """Kalman update ``x += K (z - H x)`` with the Joseph-form covariance, gated on the NIS.
 
     The one measurement update of the package: the error-state INS and the seed's 9-state
-    filter (both models) call it.
+    filter (both models) call it.  Only the states ``gain_lo .. gain_hi - 1`` take the
+    correction (``0, n``: all, the Kalman update, :func:`ekf_update`): the other rows of ``K``
+    are set to 0 after it is formed, so their estimates and covariance stay, their
+    cross-covariances follow from the Joseph form (a "consider" update; the strapdown INS's ZUPT
+    before the heading, docs/results.md).
 
     ``nu = z - H x``; ``S = H P H^T + R``; ``NIS = nu^T S^-1 nu``.  When
     ``gate_chi2 > 0`` and ``NIS > gate_chi2`` the update is rejected and
@@ -69,6 +79,8 @@ def ekf_update(x, P, n, z, H, R, m, gate_chi2, joseph, work):
     gate_chi2 : float, NIS threshold; <= 0 disables the gate.
     joseph : int, 1 for the Joseph form (exactly symmetric ``P``), 0 for the standard form.
     work : buffer of at least ``update_work_size(n, m)``.
+    gain_lo, gain_hi : int, ``0 <= gain_lo < gain_hi <= n``: the states corrected; any other
+        range than ``0, n`` needs ``joseph`` 1 (the standard form holds for the optimal gain only).
 
     Returns
     -------
@@ -77,6 +89,8 @@ def ekf_update(x, P, n, z, H, R, m, gate_chi2, joseph, work):
         ``x`` and ``P`` are unchanged unless the status is ``STATUS_OK``.
     """
     if m < 1 or n < 1 or m > n:
+        return STATUS_BAD_SIZE, -1.0
+    if gain_lo < 0 or gain_hi > n or gain_lo >= gain_hi or (joseph != 1 and (gain_lo > 0 or gain_hi < n)):
         return STATUS_BAD_SIZE, -1.0
     if not all_finite(z, 0, m) or not all_finite(H, 0, m * n) or not all_finite(R, 0, m * m):
         return STATUS_NONFINITE_INPUT, -1.0
@@ -130,6 +144,13 @@ def ekf_update(x, P, n, z, H, R, m, gate_chi2, joseph, work):
         return STATUS_GATE_REJECTED, nis
     # K^T = S^-1 H P
     cholesky_solve_inplace(work, w_s, m, work, w_kt, n)
+    if gain_lo > 0 or gain_hi < n:
+        # only the states gain_lo .. gain_hi - 1 take the correction (the others are "considered": their
+        # gain rows 0, their covariance and estimate kept; the Joseph form below holds for any gain)
+        for a in range(m):
+            for i in range(n):
+                if i < gain_lo or i >= gain_hi:
+                    work[w_kt + a * n + i] = 0.0
     for i in range(n):
         s = x[i]
         for a in range(m):

@@ -49,7 +49,8 @@ Per IMU sample, in this order:
    the detector holds static and the filter's own horizontal speed is below
    ``static_max_speed`` (unaligned, without ZUPT and without any GNSS velocity, the detector
    alone decides), with the static alignment while the heading is unknown (and, ZUPT off, the
-   velocity zeroed: nothing else holds an unaligned INS fed positions alone), else the non-holonomic
+   velocity zeroed: nothing else holds an unaligned INS fed positions alone; ZUPT on, its update then
+   corrects position and velocity only unless ``IC_ZUPT_ALL_UNALIGNED``), else the non-holonomic
    constraint (its sigmas, with ``CF_NHC_RATE_K`` or ``CF_NHC_ACCEL_K`` set, widened by the constraint
    interval's mean yaw and pitch rate and forward acceleration: :func:`nhc_adaptive_sigmas`) and the
    odometer (a delayed one predicted from the filter's history: ``ins15_filter.odometer_rows``; a speed
@@ -110,7 +111,8 @@ IC_EULER = 6  # the device's AHRS Euler convention: rotation.EULER_NED, EULER_NW
 IC_DECL_FROM_FIX = 7  # 1: the declination of the initialising fix (WMM); 0: CF_DECL
 IC_WINDOW = 8  # stationary-detector window [kept samples] (<= RING_MAX)
 IC_HOLD = 9  # consecutive static samples before the detector holds
-IC_SIZE = 10
+IC_ZUPT_ALL_UNALIGNED = 10  # 1: a ZUPT before the heading corrects every state; 0: position and velocity only
+IC_SIZE = 11
 AHRS_OFF = 0
 AHRS_YAW = 1
 AHRS_ATTITUDE = 2
@@ -524,9 +526,10 @@ def _apply_velocity(cfg, st, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hist,
 
 
 @jit
-def _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, kind, counter, hist, t):
-    """One constraint update through the gate, counted under ``counter``."""
-    stc, _nis = f.update_constraint(fcfg, fs, nom, P, n, phi, scr, m, gate[m], rq, kind, t, hist)
+def _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, kind, counter, hist, t, gain_lo, gain_hi):
+    """One constraint update through the gate, counted under ``counter``, correcting the error states
+    ``gain_lo`` .. ``gain_hi - 1`` (``0, n``: all)."""
+    stc, _nis = f.update_constraint(fcfg, fs, nom, P, n, phi, scr, m, gate[m], rq, kind, t, hist, gain_lo, gain_hi)
     if stc == STATUS_OK:
         ist[counter] += 1
     elif stc == STATUS_GATE_REJECTED:
@@ -707,12 +710,16 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
                 f.zero_velocity_unaligned(fcfg, fs, nom, P, n, phi, scr[0], cfg[CF_ZUPT], hist)
         if icfg[IC_ZUPT] == 1:
             m = meas.zero_velocity(nom, n, _zupt_sigma(cfg, icfg, st, ist), z, H, R)
-            _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ZUPT, EI_ZUPT, hist, t)
+            # before the heading, position and velocity only (zupt_before_heading = "navigation"): a held
+            # filter's full update walks the tilt-bias pair no standstill separates, and linearised about
+            # the wrong bias the yaw looks observable (docs/results.md, "A ZUPT before the heading")
+            gain_hi = n if aligned or icfg[IC_ZUPT_ALL_UNALIGNED] == 1 else k.VEL + 3
+            _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ZUPT, EI_ZUPT, hist, t, 0, gain_hi)
         if icfg[IC_ZARU] == 1 and aligned:
             g0, g1, g2 = _ring_mean(ring, icfg[IC_WINDOW], ist[EI_KEPT], 0)
             m = meas.zero_angular_rate(nom, n, g0, g1, g2, cfg[CF_ZARU], cfg[CF_ZARU + 1], cfg[CF_ZARU + 2],
                                        z, H, R)
-            _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ZARU, EI_ZARU, hist, t)
+            _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ZARU, EI_ZARU, hist, t, 0, n)
         return True
     if not aligned:
         return False
@@ -724,7 +731,7 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
                                fs[f.FS_LAST_GYRO + 1], fs[f.FS_LAST_GYRO + 2], z, H, R)
         if cfg[CF_NHC_INNOV_ALPHA] > 0.0:
             _nhc_mean_test(cfg, st, P, n, z, H, R)
-        _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_NHC, EI_NHC, hist, t)
+        _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_NHC, EI_NHC, hist, t, 0, n)
         changed = True
     if icfg[IC_ODOMETER] == 1 and math.isfinite(speed_mps):
         m = f.odometer_rows(fs, nom, n, c_vb, t, speed_mps, cfg[CF_ODOMETER], cfg[CF_ODOMETER_DELAY_S], z, H, R)
@@ -732,7 +739,7 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
             # the speed describes a time the filter's history does not reach yet
             ist[EI_ODOMETER_NO_HISTORY] += 1
         else:
-            _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ODOMETER, EI_ODOMETER, hist, t)
+            _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ODOMETER, EI_ODOMETER, hist, t, 0, n)
             changed = True
     return changed
 
@@ -767,7 +774,7 @@ def _ahrs_aiding(cfg, icfg, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hist, 
     use_tilt = 1 if icfg[IC_AHRS] == AHRS_ATTITUDE else 0
     m = meas.attitude_euler(nom, n, roll, pitch, yaw, cfg[CF_AHRS_TILT], cfg[CF_AHRS_TILT], cfg[CF_AHRS_YAW],
                             use_tilt, use_tilt, 1, scr[1], scr[2], scr[3])
-    _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ATTITUDE, EI_ATTITUDE, hist, t)
+    _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ATTITUDE, EI_ATTITUDE, hist, t, 0, n)
     return True
 
 

@@ -110,7 +110,7 @@ from hybridnav.core._jit import jit
 from hybridnav.core.constants import (HEADING_SIDESLIP_DEG, ODOMETER_HISTORY_ENTRIES, RAD_DEG, STANDARD_GRAVITY_MPS2,
                                       WGS84_OMEGA_IE_RADPS)
 from hybridnav.core.earth import earth_rate_n
-from hybridnav.core.ekf import ekf_update
+from hybridnav.core.ekf import ekf_update_states
 from hybridnav.core.frames import curvilinear_offset_from_geodetic, geodetic_from_curvilinear_offset
 from hybridnav.core.rotation import dcm_from_quat, euler_from_quat, quat_from_euler
 from hybridnav.core.status import STATUS_GATE_REJECTED, STATUS_OK
@@ -478,14 +478,16 @@ def _inject(fcfg, fs, nom, n, dx, hist):
 
 
 @jit
-def filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist):
+def filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist, gain_lo, gain_hi):
     """The update of a filled ``(z, H, R)`` (``m`` rows) on the zero error state, gated
-    (``gate_chi2 <= 0``: no gate), injected when accepted.  Returns ``(status, nis)``."""
+    (``gate_chi2 <= 0``: no gate), injected when accepted; only the error states ``gain_lo`` ..
+    ``gain_hi - 1`` corrected (``0, n``: all, the Kalman update; :func:`ekf_update_states`).
+    Returns ``(status, nis)``."""
     dx, z, H, R, uwork = scr
     for i in range(n):
         dx[i] = 0.0
     history_open_for_update(fcfg, fs, P, n, nom, phi, hist)
-    st, nis = ekf_update(dx, P, n, z, H, R, m, gate_chi2, 1, uwork)
+    st, nis = ekf_update_states(dx, P, n, z, H, R, m, gate_chi2, 1, uwork, gain_lo, gain_hi)
     if st == STATUS_OK:
         _inject(fcfg, fs, nom, n, dx, hist)
     return st, nis
@@ -924,7 +926,7 @@ def _gnss_update(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, rq, kind, t, hist)
     update, or on a gate rejection the re-acquisition (module docstring).  Returns
     ``(OUT_*, nis)`` (NIS -1 when not computed)."""
     dx, z, H, R, uwork = scr
-    st, nis = filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist)
+    st, nis = filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist, 0, n)
     if st == STATUS_OK:
         accepted(fs, rq, kind, t)
         return OUT_OK, nis
@@ -1356,10 +1358,11 @@ def update_gnss_velocity(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, vn, ve, vd,
 
 
 @jit
-def update_constraint(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, rq, kind, t, hist):
+def update_constraint(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, rq, kind, t, hist, gain_lo, gain_hi):
     """A filled constraint or aiding measurement (NHC, ZUPT, ZARU, odometer, attitude) through the
-    gate; returns its kernel status (``STATUS_OK``: applied and booked) and NIS (-1: not computed)."""
-    st, nis = filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist)
+    gate, correcting the error states ``gain_lo`` .. ``gain_hi - 1`` (:func:`filter_apply`); returns its
+    kernel status (``STATUS_OK``: applied and booked) and NIS (-1: not computed)."""
+    st, nis = filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist, gain_lo, gain_hi)
     if st == STATUS_OK:
         accepted(fs, rq, kind, t)
     return st, nis

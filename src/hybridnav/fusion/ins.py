@@ -688,7 +688,8 @@ class Ins15Filter:
         else:
             m = measurement.fill_ins15(self.nom, self.n, self.z, self.H, self.R,
                                        self.fs[f.FS_LAST_GYRO:f.FS_LAST_GYRO + 3])
-        st, nis = f.update_constraint(*args, m, self.gate[m], self.rq, KIND_SLOTS.get(measurement.kind, 0), t, h)
+        st, nis = f.update_constraint(*args, m, self.gate[m], self.rq, KIND_SLOTS.get(measurement.kind, 0), t, h,
+                                     0, self.n)
         if st != STATUS_OK:
             self._count(status_name(st))
             return UpdateResult(status_name(st), _nis_or_none(nis), m)
