@@ -44,9 +44,7 @@ rate_hz = 100.0
   models = ["ins15"]
   [imu.filter.ins15]
   gnss_velocity = false
-  zupt = {zupt}
-  zaru = {zupt}
-  heading_sigmas = 3.0
+{ins15}
   static_gyro_mean_max_radps = 0.1
   static_acc_tol_mps2 = 0.6
 
@@ -56,15 +54,16 @@ rate_hz = 1.0
 latency_s = 0.0
 noise_h_m = 2.0
 hdop = 0.5
-
+{more}
 [evaluation]
 reference = "sim"
-"""
+{evaluation}"""
 
 
 def _stats(tmp_path, seed, zupt):
     path = tmp_path / ("rest_%d_%s.toml" % (seed, zupt))
-    path.write_text(SCENARIO.format(seed=seed, rest=REST_S, zupt=zupt))
+    ins15 = "  zupt = %s\n  zaru = %s\n  heading_sigmas = 3.0" % (zupt, zupt)
+    path.write_text(SCENARIO.format(seed=seed, rest=REST_S, ins15=ins15, more="", evaluation=""))
     scenario, _ = load_scenario_for_run(path)
     out = tmp_path / ("run_%d_%s" % (seed, zupt))
     run_scenario(scenario, out)
@@ -81,55 +80,20 @@ def test_no_heading_at_rest_and_levelled_there(tmp_path, seed):
     assert st["static_alignments"] > 0.8 * REST_S / 0.1
 
 
-OUTAGES_AT_REST = """
-[run]
-name = "parked_robot_outages"
-seed = {seed}
-t0_utc = 2024-06-15T10:00:00Z
-
-[trajectory]
-start = {{ lat_deg = 45.0, lon_deg = 7.6, alt_hae_m = 250.0, heading_deg = 30.0 }}
-rate_hz = 100.0
-segments = [
-  {{ kind = "wait", duration_s = 600.0 }},
-  {{ kind = "accelerate", speed_mps = 1.0, accel_mps2 = 0.2 }},
-  {{ kind = "straight", duration_s = 40.0 }},
-]
-
-[[imu]]
-name = "imu"
-preset = "consumer"
-rate_hz = 100.0
-  [imu.filter]
-  models = ["ins15"]
-  [imu.filter.ins15]
-  gnss_velocity = false
-  zupt_before_heading = "{mode}"
-  static_gyro_mean_max_radps = 0.1
-  static_acc_tol_mps2 = 0.6
-
-[gnss]
-source = "sim"
-rate_hz = 1.0
-latency_s = 0.0
-noise_h_m = 2.0
-hdop = 0.5
-
+#: 30 s GNSS outages every 90 s from a minute after the first fix (``SCENARIO``'s [outage_schedule])
+OUTAGES = """
 [outage_schedule]
 first_start_after_first_epoch_s = 60.0
 period_s = 90.0
 length_s = 30.0
 end_margin_s = 60.0
-
-[evaluation]
-checkpoints_s = [30.0]
-reference = "sim"
 """
 
 
 def _outage_ends(tmp_path, seed, mode):
     path = tmp_path / ("outages_%d_%s.toml" % (seed, mode))
-    path.write_text(OUTAGES_AT_REST.format(seed=seed, mode=mode))
+    path.write_text(SCENARIO.format(seed=seed, rest=600.0, ins15='  zupt_before_heading = "%s"' % mode, more=OUTAGES,
+                                    evaluation="checkpoints_s = [30.0]"))
     scenario, _ = load_scenario_for_run(path)
     result = run_scenario(scenario, tmp_path / ("outages_%d_%s" % (seed, mode)))
     return [c["horizontal_m"] for c in result.metrics["checkpoints"]], result.stats["ins15"]["imu"]
