@@ -58,8 +58,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybridnav.core import _jit
-from hybridnav.core._jit import jit
+from hybridnav.core._jit import ENABLED as JIT_ENABLED, jit
 from hybridnav.core.stream import IM_ACC, IM_GYRO, IM_STALE, IM_T
 
 #: The constructor's settings a scenario sets (``[imu.odometer] vibration_<name>``, docs/formats.md).
@@ -681,7 +680,7 @@ def _windows_interpreted(log_power, background, counters, posterior, level_bins,
 
 
 #: Steps 3 to 6 as this process runs them: the compiled kernel, or numpy when numba is off.
-_windows_steps = _windows_kernel if _jit.ENABLED else _windows_interpreted
+_windows_steps = _windows_kernel if JIT_ENABLED else _windows_interpreted
 
 
 def harmonic_sum_table(freq_hz, speed_grid_mps, circumference_m, weights, band_hz):
