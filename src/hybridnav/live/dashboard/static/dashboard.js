@@ -19,6 +19,7 @@
     traces: {}, status: null, rawImu: null, show: "", recording: false, pending: {}, noAttitudeSigma: [],
     switchSent: {},  // switch name -> the id of its control not yet replied to (the box shows the user's click)
     closing: false,  // an update said the server is stopping: no tile requests, no reconnecting
+    closingAcks: [],  // closing updates' seqs, acknowledged once the tile request in flight has its answer
   };
   const $ = (id) => document.getElementById(id);
 
@@ -198,12 +199,15 @@
       tiles.busy = false;
       tiles.key = key;
       tiles.triedAt = Date.now();
+      // the server waits for these before it stops: now nothing is asked of it
+      for (const seq of state.closingAcks.splice(0)) ack(seq);
       if (tiles.again) { tiles.again = false; setTimeout(refreshTiles, 0); }  // the view changed meanwhile
     };
     fetch("map/tiles?" + query.toString(), {credentials: "same-origin"})
       .then((r) => (r.ok ? r.json() : Promise.reject(new Error("HTTP " + r.status))))
       .then((answer) => {
         done();
+        if (state.closing) return;  // no tile images to load from a server that is stopping
         if (answer.images.length) {
           tiles.shown = true;
           Plotly.relayout(div, {images: answer.images, "title.text": mapTitle("tiles " + answer.attribution)});
@@ -480,8 +484,15 @@
       window.hybridnavLastStatus = msg.status;
     }
     document.body.dataset.seq = msg.seq;
-    // taken in: the server sends this page at most two updates ahead of its acknowledgements
-    if (state.ws && state.ws.readyState === WebSocket.OPEN) state.ws.send(JSON.stringify({type: "ack", seq: msg.seq}));
+    // taken in: the server sends this page at most two updates ahead of its acknowledgements; a closing
+    // update only once no tile request is in flight (the server stops when it has the acknowledgement, and
+    // a request it has not answered by then would meet a closed port)
+    if (state.closing && tiles.busy) state.closingAcks.push(msg.seq);
+    else ack(msg.seq);
+  }
+
+  function ack(seq) {
+    if (state.ws && state.ws.readyState === WebSocket.OPEN) state.ws.send(JSON.stringify({type: "ack", seq: seq}));
   }
 
   function connect() {
