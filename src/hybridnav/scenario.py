@@ -319,10 +319,11 @@ class Ins15Settings(_Strict):
         0.0, description="random walk of those states [deg/sqrt(h)] (0: constants; read with "
                          "mount_misalignment_sigma_deg only)")
     zupt_sigma_mps: Positive = Field(0.02, description="ZUPT 1-sigma [m/s]")
-    zupt_before_heading: Literal["navigation", "all"] = Field(
-        "navigation", description="the states a ZUPT corrects before the heading is known: 'navigation' (position "
-                                  "and velocity; the tilt from the static levelling) or 'all' (the Kalman gain on every "
-                                  "state: at a long rest the tilt-bias pair walks and the yaw sigma collapses)")
+    zupt_before_heading: Literal["observable", "navigation", "all"] = Field(
+        "observable", description="what a ZUPT corrects before the heading is known: 'observable' (position, velocity "
+                                  "and the accelerometer bias along gravity; the tilt from the static levelling), "
+                                  "'navigation' (position and velocity) or 'all' (the Kalman gain on every state: at a "
+                                  "long rest the tilt-bias pair walks and the yaw sigma collapses)")
     zaru_sigma_degps: Optional[Union[Positive, Tuple[FinitePositive, FinitePositive, FinitePositive]]] = Field(
         None, description="ZARU 1-sigma [deg/s]: one for every axis, or [x, y, z] (default: the white-noise mean of "
                           "one constraint interval, per axis from gyro_arw_degps_rthz)")

@@ -206,7 +206,8 @@ def test_positions_alone_give_the_heading_with_the_course_sigma_and_reset_the_ve
 
 def test_a_slow_gnss_velocity_gives_the_heading_once_above_its_noise():
     fcfg, fs, nom, P, n, phi, hist = _filter()
-    scr = (np.zeros(n), np.zeros(6), np.zeros(6 * n), np.zeros(36), np.zeros(ekf.update_work_size(n, 6)))
+    scr = (np.zeros(n), np.zeros(6), np.zeros(6 * n), np.zeros(36), np.zeros(ekf.update_work_size(n, 6)),
+           np.zeros(n * n))
     gate = np.zeros(7)
     rq = np.zeros(f.RQ_SIZE)
     # 0.25 m/s with a 0.1 m/s sigma per axis: 1.77 of sqrt(2) x 0.1 -> no heading
@@ -232,7 +233,8 @@ def test_the_sideslip_allowance_is_the_scenario_keys(sideslip_deg):
     assert fcfg_cfg[f.FC_HEADING_SIDESLIP_RAD] == pytest.approx(math.radians(sideslip_deg), rel=1e-15)
     fcfg, fs, nom, P, n, phi, hist = _filter()
     fcfg[f.FC_HEADING_SIDESLIP_RAD] = fcfg_cfg[f.FC_HEADING_SIDESLIP_RAD]
-    scr = (np.zeros(n), np.zeros(6), np.zeros(6 * n), np.zeros(36), np.zeros(ekf.update_work_size(n, 6)))
+    scr = (np.zeros(n), np.zeros(6), np.zeros(6 * n), np.zeros(36), np.zeros(ekf.update_work_size(n, 6)),
+           np.zeros(n * n))
     out, _ = f.update_gnss_velocity(fcfg, fs, nom, P, n, phi, scr, np.zeros(7), np.zeros(f.RQ_SIZE), 2.0, 0.0, 0.45,
                                     0.0, 0.1, 0.1, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, hist)
     assert out == f.OUT_HEADING_INIT

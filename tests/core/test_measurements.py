@@ -162,13 +162,23 @@ def test_ekf_update_matches_dense_kalman(n, m, joseph):
         assert np.array_equal(Pb.reshape(n, n), Pb.reshape(n, n).T)
 
 
-@pytest.mark.parametrize("lo, hi", [(0, 6), (3, 6), (6, 15)])
-def test_ekf_update_on_a_range_of_states_is_the_dense_consider_update(lo, hi):
-    """``ekf_update_states``: the Kalman gain with the rows outside ``lo .. hi - 1`` set to 0, and the
-    Joseph form with that gain, against the dense numpy formulas; the states outside keep their
-    estimates and their covariance block, and the corrected block is the same as ``ekf_update``'s
-    to the extent that the gain is (its own rows are the optimal ones)."""
-    rng = np.random.default_rng(lo * 100 + hi)
+def _kept_block_projector(n, lo, hi, u=None):
+    """The projector of the states ``lo .. hi - 1`` (a diagonal of 1), with ``u`` also ``u u^T`` on the
+    states 12-14 (a bias block's direction)."""
+    proj = np.zeros((n, n))
+    proj[np.arange(lo, hi), np.arange(lo, hi)] = 1.0
+    if u is not None:
+        proj[12:15, 12:15] = np.outer(u, u)
+    return proj
+
+
+@pytest.mark.parametrize("lo, hi, with_direction", [(0, 6, False), (3, 6, False), (6, 15, False), (0, 6, True)])
+def test_ekf_update_with_a_projected_gain_is_the_dense_consider_update(lo, hi, with_direction):
+    """``ekf_update_states`` with ``project`` 1: the Kalman gain ``K`` made ``Pi K``, and the Joseph form
+    with that gain, against the dense numpy formulas.  A diagonal ``Pi`` keeps the states outside its
+    range at their estimates and covariance block; ``u u^T`` on a block moves that block's estimate along
+    ``u`` alone and keeps its variance across ``u``."""
+    rng = np.random.default_rng(lo * 100 + hi + with_direction)
     n, m = 15, 3
     a = rng.normal(size=(n, n))
     P = a @ a.T + np.eye(n)
@@ -177,28 +187,44 @@ def test_ekf_update_on_a_range_of_states_is_the_dense_consider_update(lo, hi):
     H[np.arange(m), 3 + np.arange(m)] = 1.0  # a ZUPT's rows: the velocity
     R = np.diag([0.02 ** 2] * m)
     z = rng.normal(size=m)
+    u = None
+    if with_direction:
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+    proj = _kept_block_projector(n, lo, hi, u)
     S = H @ P @ H.T + R
-    K = P @ H.T @ np.linalg.inv(S)
-    outside = np.r_[0:lo, hi:n]
-    K[outside] = 0.0
+    K = proj @ (P @ H.T @ np.linalg.inv(S))
     x_ref = x + K @ (z - H @ x)
     A = np.eye(n) - K @ H
     P_ref = A @ P @ A.T + K @ R @ K.T
     xb, Pb = x.copy(), P.ravel().copy()
     work = np.zeros(ekf.update_work_size(n, m))
-    st, _nis = ekf.ekf_update_states(xb, Pb, n, z, H.ravel(), R.ravel(), m, 0.0, 1, work, lo, hi)
+    st, _nis = ekf.ekf_update_states(xb, Pb, n, z, H.ravel(), R.ravel(), m, 0.0, 1, work, proj.ravel(), 1)
     assert st == ekf.STATUS_OK
     Pb = Pb.reshape(n, n)
-    assert np.allclose(xb, x_ref, rtol=1e-9, atol=1e-12) and np.array_equal(xb[outside], x[outside])
+    assert np.allclose(xb, x_ref, rtol=1e-9, atol=1e-12)
     assert np.allclose(Pb, P_ref, rtol=1e-8, atol=1e-10)
-    assert np.allclose(Pb[np.ix_(outside, outside)], P[np.ix_(outside, outside)], rtol=1e-12, atol=1e-12)
     assert np.all(np.linalg.eigvalsh(Pb) > 0.0)
-    # a range is refused with the standard form, and out of bounds
-    for args in ((0, lo, hi), (1, -1, hi), (1, lo, n + 1), (1, hi, hi)):
-        joseph, a_lo, a_hi = args
+    outside = np.r_[0:lo, hi:12, 15:n] if with_direction else np.r_[0:lo, hi:n]
+    assert np.array_equal(xb[outside], x[outside])
+    assert np.allclose(Pb[np.ix_(outside, outside)], P[np.ix_(outside, outside)], rtol=1e-12, atol=1e-12)
+    if with_direction:
+        step = xb[12:15] - x[12:15]
+        assert np.linalg.norm(step) > 1e-6 and np.allclose(np.cross(step, u), 0.0, atol=1e-12)
+        across = np.linalg.svd(np.outer(u, u))[0][:, 1:]  # two unit vectors across u
+        assert np.allclose(across.T @ Pb[12:15, 12:15] @ across, across.T @ P[12:15, 12:15] @ across,
+                           rtol=1e-12, atol=1e-12)
+    # the identity projects nothing away: the Kalman update to rounding
+    xk, Pk = x.copy(), P.ravel().copy()
+    ekf.ekf_update(xk, Pk, n, z, H.ravel(), R.ravel(), m, 0.0, 1, work)
+    xi, Pi = x.copy(), P.ravel().copy()
+    ekf.ekf_update_states(xi, Pi, n, z, H.ravel(), R.ravel(), m, 0.0, 1, work, np.eye(n).ravel(), 1)
+    assert np.allclose(xi, xk, rtol=1e-12, atol=1e-14) and np.allclose(Pi, Pk, rtol=1e-10, atol=1e-12)
+    # a projected gain is refused with the standard form, and a flag other than 0 or 1
+    for joseph, project in ((0, 1), (1, 2), (1, -1)):
         st, _ = ekf.ekf_update_states(x.copy(), P.ravel().copy(), n, z, H.ravel(), R.ravel(), m, 0.0, joseph, work,
-                                      a_lo, a_hi)
-        assert st == ekf.STATUS_BAD_SIZE, args
+                                      proj.ravel(), project)
+        assert st == ekf.STATUS_BAD_SIZE, (joseph, project)
 
 
 def test_ekf_update_standard_form_is_not_symmetrised():

@@ -14,10 +14,18 @@ kept ZUPT and the levelling off for good (12 of 20 seeds of a 30 min rest never 
 """
 
 import json
+import math
 
+import numpy as np
 import pytest
 
+from hybridnav.core.frames import geodetic_from_curvilinear_offset
+from hybridnav.core.rotation import dcm_from_euler
+from hybridnav.core.stream import FX_ALT, FX_LAT, FX_LON, FX_SIG, FX_SIZE, FX_T, FX_USE, IM_ACC, IM_GYRO, IM_SIZE, \
+    IM_SPEED, IM_T, USE_INIT, USE_UPDATE
+from hybridnav.fusion.runners import Ins15Runner
 from hybridnav.runner import load_scenario_for_run, run_scenario
+from hybridnav.scenario import Ins15Settings, ins15_config
 
 REST_S = 300.0
 
@@ -102,12 +110,13 @@ def _outage_ends(tmp_path, seed, mode):
 @pytest.mark.parametrize("seed", [2, 3])
 def test_a_parked_body_stays_put_through_outages_at_rest(tmp_path, seed):
     """A body parked 10 min with GNSS outages of 30 s every 90 s, positions only, ZUPT on: before the
-    heading the ZUPT corrects position and velocity only (``zupt_before_heading = "navigation"``, the
-    default), so the detector holds it through the rest and each outage ends within the fixes' noise
-    (2 m per axis) of where it is. Seed 2 with the full update (``"all"``) is the failure it fixes: the
-    held filter's accelerometer bias walks with its tilt, the detector loses the rest, and the
-    unaligned INS runs away in the outages (27, 411, 977 m at the last three ends)."""
-    ends, st = _outage_ends(tmp_path, seed, "navigation")
+    heading the ZUPT corrects what a standstill observes (``zupt_before_heading = "observable"``, the
+    default: position, velocity, the accelerometer bias along gravity), so the detector holds it through
+    the rest and each outage ends within the fixes' noise (2 m per axis) of where it is. Seed 2 with the
+    full update (``"all"``) is the failure it fixes: the held filter's accelerometer bias walks with its
+    tilt, the detector loses the rest, and the unaligned INS runs away in the outages (27, 411, 977 m at
+    the last three ends)."""
+    ends, st = _outage_ends(tmp_path, seed, "observable")
     assert len(ends) == 6 and max(ends) < 8.0, ends
     assert st["static_alignments"] >= 5900  # held through the rest: one levelling per 0.1 s grid sample
     after_s = st["heading_init_t_s"] - st["init_t_s"]
@@ -115,3 +124,64 @@ def test_a_parked_body_stays_put_through_outages_at_rest(tmp_path, seed):
     if seed == 2:
         ends_all, st_all = _outage_ends(tmp_path, seed, "all")
         assert max(ends_all) > 100.0 and st_all["static_alignments"] < 4000, (ends_all, st_all["static_alignments"])
+
+
+def _somigliana_mps2(lat_rad, alt_m):
+    """WGS84 normal gravity (Somigliana's formula, NIMA TR8350.2 eq. 4-1) with the free-air
+    gradient's first term (-3.086e-6 s^-2 per metre)."""
+    s2 = math.sin(lat_rad) ** 2
+    g0 = 9.7803253359 * (1.0 + 0.00193185265241 * s2) / math.sqrt(1.0 - 0.00669437999013 * s2)
+    return g0 - 3.086e-6 * alt_m
+
+
+def _parked_runner(mode, bias_b, seed=7, rest_s=120.0, rate_hz=100.0):
+    """A tilted IMU at rest for ``rest_s`` (roll 3 deg, pitch -2 deg, yaw 40 deg), its accelerometer biased
+    by ``bias_b`` (body frame, m/s^2), white noise on both triads; 1 Hz fixes of 2 m noise, positions only;
+    ZUPT and ZARU on, ``zupt_before_heading = mode``.  Returns the runner after the run and the body
+    frame's down (the unit vector of gravity in the body frame)."""
+    rng = np.random.default_rng(seed)
+    lat, lon, alt = math.radians(45.0), math.radians(7.6), 250.0
+    c_nb = np.array(dcm_from_euler(math.radians(3.0), math.radians(-2.0), math.radians(40.0))).reshape(3, 3)
+    down_b = c_nb.T @ np.array([0.0, 0.0, 1.0])
+    earth_rate = 7.292115e-5
+    omega_n = np.array([earth_rate * math.cos(lat), 0.0, -earth_rate * math.sin(lat)])
+    n = int(rest_s * rate_hz)
+    t0 = 1.75e9
+    imu = np.zeros((n, IM_SIZE))
+    imu[:, IM_T] = t0 + np.arange(n) / rate_hz
+    imu[:, IM_ACC:IM_ACC + 3] = -_somigliana_mps2(lat, alt) * down_b + np.asarray(bias_b) + rng.normal(0.0, 0.02, (n, 3))
+    imu[:, IM_GYRO:IM_GYRO + 3] = c_nb.T @ omega_n + math.radians(0.2) + rng.normal(0.0, 2e-3, (n, 3))
+    imu[:, IM_SPEED] = math.nan
+    fixes = np.full((int(rest_s) - 1, FX_SIZE), math.nan)
+    for a, row in enumerate(fixes):
+        dn, de, dd = rng.normal(0.0, 2.0, 3)
+        la, lo, h = geodetic_from_curvilinear_offset(dn, de, dd, lat, lon, alt)
+        row[FX_T] = t0 + 1.0 + a
+        row[FX_USE] = USE_INIT | USE_UPDATE
+        row[FX_LAT], row[FX_LON], row[FX_ALT] = math.degrees(la), math.degrees(lo), h
+        row[FX_SIG:FX_SIG + 3] = (2.0, 2.0, 2.0)
+    config = ins15_config(Ins15Settings(zupt=True, zaru=True, zupt_before_heading=mode), lever_arm_b_m=(0.0, 0.0, 0.0))
+    runner = Ins15Runner("parked-ins15", "parked", config, "ned", rate_hz, 0.0)
+    runner.add_fixes(fixes)
+    runner.run(imu)
+    return runner, down_b
+
+
+def test_before_the_heading_a_zupt_learns_the_accelerometer_bias_along_gravity_alone():
+    """At rest a ZUPT sees the accelerometer's error along gravity (the vertical velocity's drift
+    between its updates), whatever the yaw; the error across gravity trades with the tilt, which no
+    standstill separates.  So before the heading ``"observable"`` learns the bias along the body
+    frame's down and leaves the bias across it at its prior mean (0), while ``"navigation"`` learns no
+    bias at all: its ZUPTs then take the vertical error as velocity noise, and the filter's vertical
+    speed hides a 0.2 m/s^2 error until the ZUPT stops (a parked consumer IMU that ran away in an
+    outage after 13 min, docs/results.md)."""
+    bias_b = np.array([0.08, -0.05, 0.20])
+    runner, down_b = _parked_runner("observable", bias_b)
+    est = runner.filter.accel_bias_mps2()
+    assert not runner.filter.heading_aligned
+    assert abs(est @ down_b - bias_b @ down_b) < 0.01, (est @ down_b, bias_b @ down_b)
+    across = est - (est @ down_b) * down_b
+    assert np.linalg.norm(across) < 0.01, across
+    assert abs(runner.filter.velocity_ned_mps()[2]) < 0.01
+    runner_nav, _ = _parked_runner("navigation", bias_b)
+    assert np.array_equal(runner_nav.filter.accel_bias_mps2(), np.zeros(3))

@@ -88,7 +88,7 @@ def replay(write, new_buffer=None):
         fs[f.FS_HEADING] = 1.0
         fs[f.FS_T] = 0.0
         f.odometer_history_push(fcfg, fs, nom)
-        scr = (dx, z, H, R, uwork)
+        scr = (dx, z, H, R, uwork, dx)  # no projected update: the projector is never read
         hist = (dx, dx, dx, dx, dx, dx)  # no smoother (FC_SMOOTH 0): never read
         dt = 0.01
         for s in range(n_steps):
@@ -111,7 +111,7 @@ def replay(write, new_buffer=None):
                 st = k.flush_covariance(nom, P, n, prm, phi, 0, work)
                 if st == ekf.STATUS_OK and m > 0:
                     # the update, and the history's sum of the velocity corrections
-                    st, _nis = f.filter_apply(fcfg, fs, nom, P, n, phi, scr, m, 0.0, hist, 0, n)
+                    st, _nis = f.filter_apply(fcfg, fs, nom, P, n, phi, scr, m, 0.0, hist, 0)
             else:
                 a = 0.05 * s
                 st = k.propagate_rates(

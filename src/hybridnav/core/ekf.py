@@ -43,19 +43,19 @@ def update_work_size(n, m):
 @jit
 def ekf_update(x, P, n, z, H, R, m, gate_chi2, joseph, work):
     """:func:`ekf_update_states` on every state: the optimal Kalman update."""
-    return ekf_update_states(x, P, n, z, H, R, m, gate_chi2, joseph, work, 0, n)
+    return ekf_update_states(x, P, n, z, H, R, m, gate_chi2, joseph, work, work, 0)
 
 
 @jit
-def ekf_update_states(x, P, n, z, H, R, m, gate_chi2, joseph, work, gain_lo, gain_hi):
+def ekf_update_states(x, P, n, z, H, R, m, gate_chi2, joseph, work, gain_proj, project):
     """Kalman update ``x += K (z - H x)`` with the Joseph-form covariance, gated on the NIS.
 
     The one measurement update of the package: the error-state INS and the seed's 9-state
-    filter (both models) call it.  Only the states ``gain_lo .. gain_hi - 1`` take the
-    correction (``0, n``: all, the Kalman update, :func:`ekf_update`): the other rows of ``K``
-    are set to 0 after it is formed, so their estimates and covariance stay, their
-    cross-covariances follow from the Joseph form (a "consider" update; the strapdown INS's ZUPT
-    before the heading, docs/results.md).
+    filter (both models) call it.  With ``project`` 1 the correction is restricted to the range of
+    the projector ``Pi = gain_proj``: the gain formed, ``K`` becomes ``Pi K``, so a state (or a
+    direction in the state space) outside that range keeps its estimate and its covariance, its
+    cross-covariances following from the Joseph form (a "consider" update; the strapdown INS's ZUPT
+    before the heading, docs/results.md).  ``project`` 0: the Kalman update, :func:`ekf_update`.
 
     ``nu = z - H x``; ``S = H P H^T + R``; ``NIS = nu^T S^-1 nu``.  When
     ``gate_chi2 > 0`` and ``NIS > gate_chi2`` the update is rejected and
@@ -79,8 +79,11 @@ def ekf_update_states(x, P, n, z, H, R, m, gate_chi2, joseph, work, gain_lo, gai
     gate_chi2 : float, NIS threshold; <= 0 disables the gate.
     joseph : int, 1 for the Joseph form (exactly symmetric ``P``), 0 for the standard form.
     work : buffer of at least ``update_work_size(n, m)``.
-    gain_lo, gain_hi : int, ``0 <= gain_lo < gain_hi <= n``: the states corrected; any other
-        range than ``0, n`` needs ``joseph`` 1 (the standard form holds for the optimal gain only).
+    gain_proj : buffer (n*n), row-major, read when ``project`` is 1: the projector ``Pi`` (any
+        matrix: a diagonal of 0 and 1 keeps a set of states, ``u u^T`` on a block keeps the block's
+        direction ``u``).
+    project : int, 1 to apply ``gain_proj`` (needs ``joseph`` 1: the standard form holds for the
+        optimal gain only), 0 for the optimal gain.
 
     Returns
     -------
@@ -90,7 +93,7 @@ def ekf_update_states(x, P, n, z, H, R, m, gate_chi2, joseph, work, gain_lo, gai
     """
     if m < 1 or n < 1 or m > n:
         return STATUS_BAD_SIZE, -1.0
-    if gain_lo < 0 or gain_hi > n or gain_lo >= gain_hi or (joseph != 1 and (gain_lo > 0 or gain_hi < n)):
+    if project != 0 and (project != 1 or joseph != 1):
         return STATUS_BAD_SIZE, -1.0
     if not all_finite(z, 0, m) or not all_finite(H, 0, m * n) or not all_finite(R, 0, m * m):
         return STATUS_NONFINITE_INPUT, -1.0
@@ -144,13 +147,20 @@ def ekf_update_states(x, P, n, z, H, R, m, gate_chi2, joseph, work, gain_lo, gai
         return STATUS_GATE_REJECTED, nis
     # K^T = S^-1 H P
     cholesky_solve_inplace(work, w_s, m, work, w_kt, n)
-    if gain_lo > 0 or gain_hi < n:
-        # only the states gain_lo .. gain_hi - 1 take the correction (the others are "considered": their
-        # gain rows 0, their covariance and estimate kept; the Joseph form below holds for any gain)
+    if project == 1:
+        # K <- Pi K: the correction within the projector's range (outside it the states are
+        # "considered": estimate and covariance kept; the Joseph form below holds for any gain).
+        # Column by column of K (a row of K^T), through w_a, which is free until (I - K H) P
         for a in range(m):
             for i in range(n):
-                if i < gain_lo or i >= gain_hi:
-                    work[w_kt + a * n + i] = 0.0
+                s = 0.0
+                for j in range(n):
+                    p = gain_proj[i * n + j]
+                    if p != 0.0:
+                        s += p * work[w_kt + a * n + j]
+                work[w_a + i] = s
+            for i in range(n):
+                work[w_kt + a * n + i] = work[w_a + i]
     for i in range(n):
         s = x[i]
         for a in range(m):

@@ -50,7 +50,7 @@ Per IMU sample, in this order:
    ``static_max_speed`` (unaligned, without ZUPT and without any GNSS velocity, the detector
    alone decides), with the static alignment while the heading is unknown (and, ZUPT off, the
    velocity zeroed: nothing else holds an unaligned INS fed positions alone; ZUPT on, its update then
-   corrects position and velocity only unless ``IC_ZUPT_ALL_UNALIGNED``), else the non-holonomic
+   corrects what a standstill observes, ``IC_ZUPT_BEFORE_HEADING``), else the non-holonomic
    constraint (its sigmas, with ``CF_NHC_RATE_K`` or ``CF_NHC_ACCEL_K`` set, widened by the constraint
    interval's mean yaw and pitch rate and forward acceleration: :func:`nhc_adaptive_sigmas`) and the
    odometer (a delayed one predicted from the filter's history: ``ins15_filter.odometer_rows``; a speed
@@ -111,7 +111,11 @@ IC_EULER = 6  # the device's AHRS Euler convention: rotation.EULER_NED, EULER_NW
 IC_DECL_FROM_FIX = 7  # 1: the declination of the initialising fix (WMM); 0: CF_DECL
 IC_WINDOW = 8  # stationary-detector window [kept samples] (<= RING_MAX)
 IC_HOLD = 9  # consecutive static samples before the detector holds
-IC_ZUPT_ALL_UNALIGNED = 10  # 1: a ZUPT before the heading corrects every state; 0: position and velocity only
+IC_ZUPT_BEFORE_HEADING = 10  # what a ZUPT before the heading corrects: ZUPT_BH_*
+# ... the values: position, velocity and the accelerometer bias along gravity; position and velocity; every state
+ZUPT_BH_OBSERVABLE = 0
+ZUPT_BH_NAVIGATION = 1
+ZUPT_BH_ALL = 2
 IC_SIZE = 11
 AHRS_OFF = 0
 AHRS_YAW = 1
@@ -526,10 +530,10 @@ def _apply_velocity(cfg, st, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hist,
 
 
 @jit
-def _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, kind, counter, hist, t, gain_lo, gain_hi):
-    """One constraint update through the gate, counted under ``counter``, correcting the error states
-    ``gain_lo`` .. ``gain_hi - 1`` (``0, n``: all)."""
-    stc, _nis = f.update_constraint(fcfg, fs, nom, P, n, phi, scr, m, gate[m], rq, kind, t, hist, gain_lo, gain_hi)
+def _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, kind, counter, hist, t, project):
+    """One constraint update through the gate, counted under ``counter``; with ``project`` 1 correcting
+    within the range of the projector ``scr[5]`` only (0: the Kalman update)."""
+    stc, _nis = f.update_constraint(fcfg, fs, nom, P, n, phi, scr, m, gate[m], rq, kind, t, hist, project)
     if stc == STATUS_OK:
         ist[counter] += 1
     elif stc == STATUS_GATE_REJECTED:
@@ -710,16 +714,19 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
                 f.zero_velocity_unaligned(fcfg, fs, nom, P, n, phi, scr[0], cfg[CF_ZUPT], hist)
         if icfg[IC_ZUPT] == 1:
             m = meas.zero_velocity(nom, n, _zupt_sigma(cfg, icfg, st, ist), z, H, R)
-            # before the heading, position and velocity only (zupt_before_heading = "navigation"): a held
-            # filter's full update walks the tilt-bias pair no standstill separates, and linearised about
-            # the wrong bias the yaw looks observable (docs/results.md, "A ZUPT before the heading")
-            gain_hi = n if aligned or icfg[IC_ZUPT_ALL_UNALIGNED] == 1 else k.VEL + 3
-            _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ZUPT, EI_ZUPT, hist, t, 0, gain_hi)
+            # before the heading, what a standstill observes (zupt_before_heading): a held filter's full
+            # update walks the tilt-bias pair no standstill separates, and linearised about the wrong bias
+            # the yaw looks observable (docs/results.md, "A ZUPT before the heading")
+            project = 0
+            if not aligned and icfg[IC_ZUPT_BEFORE_HEADING] != ZUPT_BH_ALL:
+                f.zupt_projector_unaligned(nom, n, scr[5], icfg[IC_ZUPT_BEFORE_HEADING] == ZUPT_BH_OBSERVABLE)
+                project = 1
+            _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ZUPT, EI_ZUPT, hist, t, project)
         if icfg[IC_ZARU] == 1 and aligned:
             g0, g1, g2 = _ring_mean(ring, icfg[IC_WINDOW], ist[EI_KEPT], 0)
             m = meas.zero_angular_rate(nom, n, g0, g1, g2, cfg[CF_ZARU], cfg[CF_ZARU + 1], cfg[CF_ZARU + 2],
                                        z, H, R)
-            _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ZARU, EI_ZARU, hist, t, 0, n)
+            _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ZARU, EI_ZARU, hist, t, 0)
         return True
     if not aligned:
         return False
@@ -731,7 +738,7 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
                                fs[f.FS_LAST_GYRO + 1], fs[f.FS_LAST_GYRO + 2], z, H, R)
         if cfg[CF_NHC_INNOV_ALPHA] > 0.0:
             _nhc_mean_test(cfg, st, P, n, z, H, R)
-        _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_NHC, EI_NHC, hist, t, 0, n)
+        _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_NHC, EI_NHC, hist, t, 0)
         changed = True
     if icfg[IC_ODOMETER] == 1 and math.isfinite(speed_mps):
         m = f.odometer_rows(fs, nom, n, c_vb, t, speed_mps, cfg[CF_ODOMETER], cfg[CF_ODOMETER_DELAY_S], z, H, R)
@@ -739,7 +746,7 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
             # the speed describes a time the filter's history does not reach yet
             ist[EI_ODOMETER_NO_HISTORY] += 1
         else:
-            _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ODOMETER, EI_ODOMETER, hist, t, 0, n)
+            _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ODOMETER, EI_ODOMETER, hist, t, 0)
             changed = True
     return changed
 
@@ -774,7 +781,7 @@ def _ahrs_aiding(cfg, icfg, ist, fcfg, fs, nom, P, n, phi, scr, gate, rq, hist, 
     use_tilt = 1 if icfg[IC_AHRS] == AHRS_ATTITUDE else 0
     m = meas.attitude_euler(nom, n, roll, pitch, yaw, cfg[CF_AHRS_TILT], cfg[CF_AHRS_TILT], cfg[CF_AHRS_YAW],
                             use_tilt, use_tilt, 1, scr[1], scr[2], scr[3])
-    _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ATTITUDE, EI_ATTITUDE, hist, t, 0, n)
+    _constraint(ist, fcfg, fs, nom, P, n, phi, scr, m, gate, rq, f.KIND_ATTITUDE, EI_ATTITUDE, hist, t, 0)
     return True
 
 

@@ -22,7 +22,7 @@ Buffers (allocated by the host, sizes below):
 * smoother history (``smooth`` 1): ``h_t`` (cap), ``h_nom`` (cap * NOM_SIZE), ``h_pp``, ``h_pf``,
   ``h_phi`` (cap * n * n each) and ``h_u`` (cap * n), ``fs[FS_HIST_CAP]`` rows, passed as the
   tuple ``hist``; the RTS pass over it is host work (:meth:`hybridnav.fusion.ins.Ins15Filter.smooth`).
-  The scratch buffers go as the tuple ``scr = (dx, z, H, R, uwork)``.  (Grouped, so that no step
+  The scratch buffers go as the tuple ``scr = (dx, z, H, R, uwork, proj)`` (``proj``: n*n, a gain's projector).  (Grouped, so that no step
   takes 30 arguments or more: Python then passes them as ``*args``, which numba cannot inline.)
 
 The covariance: :func:`hybridnav.core.ins15.propagate_increments` may gather steps before it
@@ -478,16 +478,16 @@ def _inject(fcfg, fs, nom, n, dx, hist):
 
 
 @jit
-def filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist, gain_lo, gain_hi):
+def filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist, project):
     """The update of a filled ``(z, H, R)`` (``m`` rows) on the zero error state, gated
-    (``gate_chi2 <= 0``: no gate), injected when accepted; only the error states ``gain_lo`` ..
-    ``gain_hi - 1`` corrected (``0, n``: all, the Kalman update; :func:`ekf_update_states`).
+    (``gate_chi2 <= 0``: no gate), injected when accepted; with ``project`` 1 the correction within the
+    range of the projector ``scr[5]`` only (0: the Kalman update; :func:`ekf_update_states`).
     Returns ``(status, nis)``."""
-    dx, z, H, R, uwork = scr
+    dx, z, H, R, uwork, proj = scr
     for i in range(n):
         dx[i] = 0.0
     history_open_for_update(fcfg, fs, P, n, nom, phi, hist)
-    st, nis = ekf_update_states(dx, P, n, z, H, R, m, gate_chi2, 1, uwork, gain_lo, gain_hi)
+    st, nis = ekf_update_states(dx, P, n, z, H, R, m, gate_chi2, 1, uwork, proj, project)
     if st == STATUS_OK:
         _inject(fcfg, fs, nom, n, dx, hist)
     return st, nis
@@ -679,6 +679,28 @@ def zero_velocity_unaligned(fcfg, fs, nom, P, n, phi, dx, sigma_mps, hist):
     fs[FS_VM_T] = math.nan  # the velocity changes: the velocity matching's open interval ends unused
     reset_block(fcfg, fs, nom, P, n, phi, dx, k.VEL, -nom[k.NOM_VEL], -nom[k.NOM_VEL + 1], -nom[k.NOM_VEL + 2], s2, s2,
                 s2, hist)
+
+
+@jit
+def zupt_projector_unaligned(nom, n, proj, vertical_bias):
+    """The gain's projector (``filter_apply``'s ``project`` 1, into ``proj``, n*n) of a ZUPT before the
+    heading: the position and velocity error states, and with ``vertical_bias`` the accelerometer bias
+    along gravity too (``u u^T`` on the bias block, ``u = C_nb^T e_down`` the body frame's down).
+
+    At rest the vertical channel sees that bias alone (the vertical velocity's drift between the
+    updates, whatever the yaw and the mount); the bias across gravity trades with the tilt, which no
+    standstill separates (each levelling gives the tilt back to gravity and a full update walks the
+    bias), and the tilt, the yaw and the gyro biases are the levelling's and the heading's to set
+    (docs/results.md, "A ZUPT before the heading")."""
+    for i in range(n * n):
+        proj[i] = 0.0
+    for i in range(k.POS, k.VEL + 3):
+        proj[i * n + i] = 1.0
+    if vertical_bias:
+        c = dcm_from_quat((nom[k.NOM_Q], nom[k.NOM_Q + 1], nom[k.NOM_Q + 2], nom[k.NOM_Q + 3]))
+        for a in range(3):
+            for b in range(3):
+                proj[(k.BA + a) * n + k.BA + b] = c[6 + a] * c[6 + b]
 
 
 @jit
@@ -925,8 +947,8 @@ def _gnss_update(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, rq, kind, t, hist)
     """A filled GNSS position or velocity measurement once the heading is known: the gated
     update, or on a gate rejection the re-acquisition (module docstring).  Returns
     ``(OUT_*, nis)`` (NIS -1 when not computed)."""
-    dx, z, H, R, uwork = scr
-    st, nis = filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist, 0, n)
+    dx, z, H, R, uwork, proj = scr
+    st, nis = filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist, 0)
     if st == STATUS_OK:
         accepted(fs, rq, kind, t)
         return OUT_OK, nis
@@ -944,7 +966,7 @@ def update_gnss_position(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, lat_rad, lo
     """A GNSS antenna position at the filter's time (Groves eq. 14.110): before the heading is known
     it resets the position block to the fix; then through the gate (and the re-acquisition).
     Returns ``(OUT_*, nis)``; a position update accepted sets the row's update flag."""
-    dx, z, H, R, uwork = scr
+    dx, z, H, R, uwork, proj = scr
     m = meas.gnss_position(nom, n, lat_rad, lon_rad, alt_hae_m, sigma_n, sigma_e, sigma_d, lever_x, lever_y,
                            lever_z, z, H, R)
     if fs[FS_HEADING] != 1.0:
@@ -1333,7 +1355,7 @@ def update_gnss_velocity(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, vn, ve, vd,
     2 deg sideslip allowance), with ``HEADING_VELOCITY_MATCH`` the velocity matching
     (:func:`velocity_match_push`: the yaw of a body not tied to its travel); then through the gate
     ``gate[m]`` (and the re-acquisition).  Returns ``(OUT_*, nis)``."""
-    dx, z, H, R, uwork = scr
+    dx, z, H, R, uwork, proj = scr
     horizontal_only = not math.isfinite(vd)
     m = meas.gnss_velocity(nom, n, vn, ve, 0.0 if horizontal_only else vd, sigma_n, sigma_e, sigma_d, lever_x,
                            lever_y, lever_z, gx, gy, gz, z, H, R)
@@ -1358,11 +1380,12 @@ def update_gnss_velocity(fcfg, fs, nom, P, n, phi, scr, gate, rq, t, vn, ve, vd,
 
 
 @jit
-def update_constraint(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, rq, kind, t, hist, gain_lo, gain_hi):
+def update_constraint(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, rq, kind, t, hist, project):
     """A filled constraint or aiding measurement (NHC, ZUPT, ZARU, odometer, attitude) through the
-    gate, correcting the error states ``gain_lo`` .. ``gain_hi - 1`` (:func:`filter_apply`); returns its
-    kernel status (``STATUS_OK``: applied and booked) and NIS (-1: not computed)."""
-    st, nis = filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist, gain_lo, gain_hi)
+    gate, with ``project`` 1 correcting within the range of the projector ``scr[5]`` only
+    (:func:`filter_apply`); returns its kernel status (``STATUS_OK``: applied and booked) and NIS (-1:
+    not computed)."""
+    st, nis = filter_apply(fcfg, fs, nom, P, n, phi, scr, m, gate_chi2, hist, project)
     if st == STATUS_OK:
         accepted(fs, rq, kind, t)
     return st, nis

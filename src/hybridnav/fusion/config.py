@@ -182,7 +182,7 @@ class Ins15Config:
     gyro_coupling_sigma_rad: object = None  # prior sigma [rad] of the gyro coupling states; None: no such states
     odometer_delay_s: float = 0.0  # the odometer speed describes the vehicle this long before its row [s]
     heading_sideslip_deg: float = HEADING_SIDESLIP_DEG  # a course's sideslip allowance for the first heading [deg]
-    zupt_before_heading: str = "navigation"  # the states a ZUPT corrects before the heading: "navigation" or "all"
+    zupt_before_heading: str = "observable"  # what a ZUPT corrects before the heading: "observable", "navigation", "all"
 
     kind = "ins15"
     model = "ins15"

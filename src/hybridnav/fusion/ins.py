@@ -463,7 +463,8 @@ class Ins15Filter:
         self.H = np.zeros(6 * n)
         self.R = np.zeros(36)
         self.uwork = np.zeros(ekf.update_work_size(n, 6))
-        self.scr = (self.dx, self.z, self.H, self.R, self.uwork)
+        self.proj = np.zeros(n * n)
+        self.scr = (self.dx, self.z, self.H, self.R, self.uwork, self.proj)
         self.rq = np.zeros(f.RQ_SIZE)
         self.history = SmootherHistory(n, smoother_capacity, smoother_path) if config.smooth else None
         self._sync_capacity()
@@ -504,7 +505,7 @@ class Ins15Filter:
 
     def engine_buffers(self):
         """The buffers of the pipeline's compiled loop, in its argument order:
-        ``(fcfg, fs, nom, P, n, prm, work, phi, scr, gate, rq)`` (``scr = (dx, z, H, R, uwork)``)."""
+        ``(fcfg, fs, nom, P, n, prm, work, phi, scr, gate, rq)`` (``scr = (dx, z, H, R, uwork, proj)``)."""
         return (self.fcfg, self.fs, self.nom, self.P, self.n, self.prm, self.work, self.phi, self.scr, self.gate,
                 self.rq)
 
@@ -688,8 +689,7 @@ class Ins15Filter:
         else:
             m = measurement.fill_ins15(self.nom, self.n, self.z, self.H, self.R,
                                        self.fs[f.FS_LAST_GYRO:f.FS_LAST_GYRO + 3])
-        st, nis = f.update_constraint(*args, m, self.gate[m], self.rq, KIND_SLOTS.get(measurement.kind, 0), t, h,
-                                     0, self.n)
+        st, nis = f.update_constraint(*args, m, self.gate[m], self.rq, KIND_SLOTS.get(measurement.kind, 0), t, h, 0)
         if st != STATUS_OK:
             self._count(status_name(st))
             return UpdateResult(status_name(st), _nis_or_none(nis), m)

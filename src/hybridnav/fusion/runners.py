@@ -776,5 +776,6 @@ def ins15_runtime_settings(config, euler_convention, rate_hz):
     icfg[ei.IC_DECL_FROM_FIX] = 1 if (c.declination_deg is None and c.ahrs_aiding != "off") else 0
     icfg[ei.IC_WINDOW] = w
     icfg[ei.IC_HOLD] = max(1, int(round(c.static_hold_s * rate)))
-    icfg[ei.IC_ZUPT_ALL_UNALIGNED] = 1 if c.zupt_before_heading == "all" else 0
+    icfg[ei.IC_ZUPT_BEFORE_HEADING] = {"observable": ei.ZUPT_BH_OBSERVABLE, "navigation": ei.ZUPT_BH_NAVIGATION,
+                                        "all": ei.ZUPT_BH_ALL}[c.zupt_before_heading]
     return cfg, icfg
