@@ -411,6 +411,10 @@ class Ins15Settings(_Strict):
         None, description="stationary: the window-mean specific force within this of the static run's mean "
                           "[m/s^2] (a move-off in a straight line, which |f| shows only as a^2 / 2g); none: no "
                           "such test")
+    static_level_tau_s: Positive = Field(
+        10.0, description="the levelling before the heading: the static run's specific force averaged with this "
+                          "time constant [s] (a bias that wanders over a long rest levelled as it is now); inf: the "
+                          "whole run's mean")
     static_hold_s: Positive = Field(0.5, description="stationary for this long before ZUPT/ZARU [s]")
     static_max_speed_mps: Positive = Field(0.2, description="... and the filter's own speed below this [m/s]")
     jump_factor: Positive = Field(2.0, description="an IMU step longer than this many periods is a time jump")
@@ -1633,7 +1637,7 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
         static_gyro_std_radps=st.static_gyro_std_radps, static_gyro_mean_max_radps=st.static_gyro_mean_max_radps,
         static_yaw_rate_tol_radps=(None if st.static_yaw_rate_tol_degps is None
                                    else degps_to_radps(st.static_yaw_rate_tol_degps)),
-        static_acc_change_tol_mps2=st.static_acc_change_tol_mps2,
+        static_acc_change_tol_mps2=st.static_acc_change_tol_mps2, static_level_tau_s=st.static_level_tau_s,
         static_hold_s=st.static_hold_s, static_max_speed_mps=st.static_max_speed_mps, jump_factor=st.jump_factor,
         smoother_interval_s=st.smoother_interval_s, covariance_interval_s=st.covariance_interval_s,
         gyro_misalignment_correlation_s=st.gyro_misalignment_correlation_s,

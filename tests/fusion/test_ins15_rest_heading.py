@@ -22,7 +22,7 @@ import pytest
 from hybridnav.core.frames import geodetic_from_curvilinear_offset
 from hybridnav.core.rotation import dcm_from_euler
 from hybridnav.core.stream import FX_ALT, FX_LAT, FX_LON, FX_SIG, FX_SIZE, FX_T, FX_USE, IM_ACC, IM_GYRO, IM_SIZE, \
-    IM_SPEED, IM_T, USE_INIT, USE_UPDATE
+    IM_SPEED, IM_T, ROW_T, ROW_VEL, USE_INIT, USE_UPDATE
 from hybridnav.fusion.runners import Ins15Runner
 from hybridnav.runner import load_scenario_for_run, run_scenario
 from hybridnav.scenario import Ins15Settings, ins15_config
@@ -98,12 +98,12 @@ end_margin_s = 60.0
 """
 
 
-def _outage_ends(tmp_path, seed, mode):
-    path = tmp_path / ("outages_%d_%s.toml" % (seed, mode))
-    path.write_text(SCENARIO.format(seed=seed, rest=600.0, ins15='  zupt_before_heading = "%s"' % mode, more=OUTAGES,
-                                    evaluation="checkpoints_s = [30.0]"))
+def _outage_ends(tmp_path, seed, mode, level_tau="10.0"):
+    path = tmp_path / ("outages_%d_%s_%s.toml" % (seed, mode, level_tau))
+    ins15 = '  zupt_before_heading = "%s"\n  static_level_tau_s = %s' % (mode, level_tau)
+    path.write_text(SCENARIO.format(seed=seed, rest=600.0, ins15=ins15, more=OUTAGES, evaluation="checkpoints_s = [30.0]"))
     scenario, _ = load_scenario_for_run(path)
-    result = run_scenario(scenario, tmp_path / ("outages_%d_%s" % (seed, mode)))
+    result = run_scenario(scenario, tmp_path / ("outages_%d_%s_%s" % (seed, mode, level_tau)))
     return [c["horizontal_m"] for c in result.metrics["checkpoints"]], result.stats["ins15"]["imu"]
 
 
@@ -113,16 +113,17 @@ def test_a_parked_body_stays_put_through_outages_at_rest(tmp_path, seed):
     heading the ZUPT corrects what a standstill observes (``zupt_before_heading = "observable"``, the
     default: position, velocity, the accelerometer bias along gravity), so the detector holds it through
     the rest and each outage ends within the fixes' noise (2 m per axis) of where it is. Seed 2 with the
-    full update (``"all"``) is the failure it fixes: the held filter's accelerometer bias walks with its
-    tilt, the detector loses the rest, and the unaligned INS runs away in the outages (27, 411, 977 m at
-    the last three ends)."""
+    full update and the whole static run's mean for the levelling (``"all"``, ``static_level_tau_s = inf``:
+    the code before 2026-12-25) is the failure it fixes: the held filter's accelerometer bias walks with
+    its tilt, the detector loses the rest, and the unaligned INS runs away in the outages (27, 411, 977 m
+    at the last three ends; with the 10 s levelling mean the full update holds there too, 0.5-4.0 m)."""
     ends, st = _outage_ends(tmp_path, seed, "observable")
     assert len(ends) == 6 and max(ends) < 8.0, ends
     assert st["static_alignments"] >= 5900  # held through the rest: one levelling per 0.1 s grid sample
     after_s = st["heading_init_t_s"] - st["init_t_s"]
     assert 600.0 < after_s < 615.0, after_s  # the heading once moving
     if seed == 2:
-        ends_all, st_all = _outage_ends(tmp_path, seed, "all")
+        ends_all, st_all = _outage_ends(tmp_path, seed, "all", "inf")
         assert max(ends_all) > 100.0 and st_all["static_alignments"] < 4000, (ends_all, st_all["static_alignments"])
 
 
@@ -134,11 +135,13 @@ def _somigliana_mps2(lat_rad, alt_m):
     return g0 - 3.086e-6 * alt_m
 
 
-def _parked_runner(mode, bias_b, seed=7, rest_s=120.0, rate_hz=100.0):
+def _parked_runner(mode, bias_b, seed=7, rest_s=120.0, rate_hz=100.0, bias_drift_b_mps3=(0.0, 0.0, 0.0),
+                   **settings):
     """A tilted IMU at rest for ``rest_s`` (roll 3 deg, pitch -2 deg, yaw 40 deg), its accelerometer biased
-    by ``bias_b`` (body frame, m/s^2), white noise on both triads; 1 Hz fixes of 2 m noise, positions only;
-    ZUPT and ZARU on, ``zupt_before_heading = mode``.  Returns the runner after the run and the body
-    frame's down (the unit vector of gravity in the body frame)."""
+    by ``bias_b`` (body frame, m/s^2) plus ``bias_drift_b_mps3`` times the time, white noise on both triads;
+    1 Hz fixes of 2 m noise, positions only; ZUPT and ZARU on, ``zupt_before_heading = mode``, and
+    ``settings`` (more ``Ins15Settings``).  Returns the runner after the run, its solution rows and the
+    body frame's down (the unit vector of gravity in the body frame)."""
     rng = np.random.default_rng(seed)
     lat, lon, alt = math.radians(45.0), math.radians(7.6), 250.0
     c_nb = np.array(dcm_from_euler(math.radians(3.0), math.radians(-2.0), math.radians(40.0))).reshape(3, 3)
@@ -149,7 +152,9 @@ def _parked_runner(mode, bias_b, seed=7, rest_s=120.0, rate_hz=100.0):
     t0 = 1.75e9
     imu = np.zeros((n, IM_SIZE))
     imu[:, IM_T] = t0 + np.arange(n) / rate_hz
-    imu[:, IM_ACC:IM_ACC + 3] = -_somigliana_mps2(lat, alt) * down_b + np.asarray(bias_b) + rng.normal(0.0, 0.02, (n, 3))
+    drift = np.arange(n)[:, None] / rate_hz * np.asarray(bias_drift_b_mps3)
+    imu[:, IM_ACC:IM_ACC + 3] = (-_somigliana_mps2(lat, alt) * down_b + np.asarray(bias_b) + drift
+                                 + rng.normal(0.0, 0.02, (n, 3)))
     imu[:, IM_GYRO:IM_GYRO + 3] = c_nb.T @ omega_n + math.radians(0.2) + rng.normal(0.0, 2e-3, (n, 3))
     imu[:, IM_SPEED] = math.nan
     fixes = np.full((int(rest_s) - 1, FX_SIZE), math.nan)
@@ -160,11 +165,12 @@ def _parked_runner(mode, bias_b, seed=7, rest_s=120.0, rate_hz=100.0):
         row[FX_USE] = USE_INIT | USE_UPDATE
         row[FX_LAT], row[FX_LON], row[FX_ALT] = math.degrees(la), math.degrees(lo), h
         row[FX_SIG:FX_SIG + 3] = (2.0, 2.0, 2.0)
-    config = ins15_config(Ins15Settings(zupt=True, zaru=True, zupt_before_heading=mode), lever_arm_b_m=(0.0, 0.0, 0.0))
+    config = ins15_config(Ins15Settings(zupt=True, zaru=True, zupt_before_heading=mode, **settings),
+                          lever_arm_b_m=(0.0, 0.0, 0.0))
     runner = Ins15Runner("parked-ins15", "parked", config, "ned", rate_hz, 0.0)
     runner.add_fixes(fixes)
-    runner.run(imu)
-    return runner, down_b
+    rows = runner.run(imu)
+    return runner, rows, down_b
 
 
 def test_before_the_heading_a_zupt_learns_the_accelerometer_bias_along_gravity_alone():
@@ -176,12 +182,37 @@ def test_before_the_heading_a_zupt_learns_the_accelerometer_bias_along_gravity_a
     speed hides a 0.2 m/s^2 error until the ZUPT stops (a parked consumer IMU that ran away in an
     outage after 13 min, docs/results.md)."""
     bias_b = np.array([0.08, -0.05, 0.20])
-    runner, down_b = _parked_runner("observable", bias_b)
+    runner, _rows, down_b = _parked_runner("observable", bias_b)
     est = runner.filter.accel_bias_mps2()
     assert not runner.filter.heading_aligned
     assert abs(est @ down_b - bias_b @ down_b) < 0.01, (est @ down_b, bias_b @ down_b)
     across = est - (est @ down_b) * down_b
     assert np.linalg.norm(across) < 0.01, across
     assert abs(runner.filter.velocity_ned_mps()[2]) < 0.01
-    runner_nav, _ = _parked_runner("navigation", bias_b)
+    runner_nav, _rows, _ = _parked_runner("navigation", bias_b)
     assert np.array_equal(runner_nav.filter.accel_bias_mps2(), np.zeros(3))
+
+
+@pytest.mark.parametrize("tau_s, holds", [(10.0, True), (math.inf, False)])
+def test_a_wandering_accelerometer_bias_is_levelled_as_it_is_now(tau_s, holds):
+    """Before the heading the levelling sets the tilt from the static run's mean specific force; over a
+    long rest an in-run bias wanders (the consumer preset's 1 mg Gauss-Markov), and the run's whole mean
+    levels the bias as it was on average: the INS then accelerates across gravity by the difference
+    between the updates, and the position-and-velocity ZUPT (the tilt-bias pair is not its to correct)
+    balances it only at a speed offset that grows with the rest.  Here the bias across gravity drifts by
+    0.1 m/s^2 over 300 s at rest.  With the levelling's mean forgetting at 10 s (``static_level_tau_s``,
+    the default) the speed stays within 0.01 m/s and every grid sample is held; with the whole run's mean
+    (``inf``, the code before 2026-12-25) it creeps past 0.02 m/s (0.028 m/s here) (a simulated seed of a 30 min rest lost
+    its detector that way, docs/results.md, "The levelling at a long rest")."""
+    rest_s = 300.0
+    runner, rows, _down = _parked_runner("observable", (0.05, 0.02, 0.1), rest_s=rest_s,
+                                         bias_drift_b_mps3=(0.1 / rest_s, -0.04 / rest_s, 0.0),
+                                         static_level_tau_s=tau_s)
+    late = rows[:, ROW_T] > rows[0, ROW_T] + 0.8 * rest_s
+    speed = np.hypot(rows[late, ROW_VEL], rows[late, ROW_VEL + 1])
+    stats = runner.stats()
+    if holds:
+        assert speed.max() < 0.01, speed.max()
+        assert stats["static_alignments"] > 0.95 * rest_s / 0.1, stats["static_alignments"]
+    else:
+        assert speed.max() > 0.02, speed.max()

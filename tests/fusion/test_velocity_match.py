@@ -171,7 +171,7 @@ def test_the_specific_force_error_covariance_is_j_p_jt_and_vanishes_after_a_leve
     phi = np.eye(n).ravel()
     hist = tuple(np.zeros(1) for _ in range(6))
     fcfg[f.FC_VRW] = 1e-4
-    f.align_static(fcfg, fs, nom, P, n, phi, 0.3, -0.2, -9.78, 0.0, 0.0, 0.0, 1000.0, 100.0, hist)
+    f.align_static(fcfg, fs, nom, P, n, phi, 0.3, -0.2, -9.78, 0.0, 0.0, 0.0, 1000.0, 1000.0, 100.0, hist)
     c = np.array(f.dcm_from_quat(tuple(nom[k.NOM_Q:k.NOM_Q + 4])))
     nn, _ne, ee = f._horizontal_force_covariance(c, P, n, math.sqrt(0.3 ** 2 + 0.2 ** 2 + 9.78 ** 2))
     assert nn < 1e-6 * 1e-2 * g * g and ee < 1e-6 * 1e-2 * g * g

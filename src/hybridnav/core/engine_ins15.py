@@ -163,7 +163,8 @@ CF_NHC_ACCEL_K = 44  # the adaptive NHC's vertical sigma per m/s^2 of forward ac
 CF_NHC_INNOV_ALPHA = 45  # the NHC innovations' mean test: constraint interval / window (0: off)
 CF_ODOMETER_DELAY_S = 46  # the odometer speed describes the vehicle this long before its row [s] (0: current;
 # predicted from the filter's history, ins15_filter.odometer_history_speed)
-CF_SIZE = 47
+CF_LEVEL_DECAY = 47  # per held sample, the weight kept by the levelling's specific-force mean (1: the run's mean)
+CF_SIZE = 48
 
 # runtime floats (st)
 ES_T_KEPT = 0  # time of the last kept sample
@@ -184,7 +185,10 @@ ES_NHC_N = 33  # samples in those sums
 ES_NHC_INNOV = 34  # 2: exponential mean of the NHC's lateral and vertical innovations [m/s] (the mean test)
 ES_NHC_S = 36  # 2: ... of their variances S = H P H' + R [m^2/s^2]
 ES_NHC_W = 38  # the weight those means have gathered (1 - (1 - alpha)^k)
-ES_SIZE = 39
+ES_LEVEL_SUM = 39  # 3: the static run's specific force, weighted by CF_LEVEL_DECAY per sample (the levelling's)
+ES_LEVEL_W = 42  # the sum of those weights
+ES_LEVEL_Q = 43  # ... and of their squares (the mean's white noise is that of W^2 / Q samples)
+ES_SIZE = 44
 
 # runtime ints (ist)
 EI_RAW = 0  # rows seen
@@ -382,10 +386,21 @@ def _detect(cfg, icfg, st, ist, ring, gx, gy, gz, ax, ay, az):
                     s += ring[((r + 1 + q) % w) * RING_COLS + a]
                 st[ES_RUN_SUM + a] = s
             ist[EI_RUN_N] = w
+            for a in range(3):
+                st[ES_LEVEL_SUM + a] = st[ES_RUN_SUM + 3 + a]
+            st[ES_LEVEL_W] = float(w)
+            st[ES_LEVEL_Q] = float(w)
         else:
             for a in range(6):
                 st[ES_RUN_SUM + a] += ring[o + a]
             ist[EI_RUN_N] += 1
+            # the levelling's mean forgets at CF_LEVEL_DECAY per sample: a bias that wanders over a long rest
+            # (its in-run instability) is levelled as it is now, not as it was on average (1: the run's mean)
+            lam = cfg[CF_LEVEL_DECAY]
+            for a in range(3):
+                st[ES_LEVEL_SUM + a] = lam * st[ES_LEVEL_SUM + a] + ring[o + 3 + a]
+            st[ES_LEVEL_W] = lam * st[ES_LEVEL_W] + 1.0
+            st[ES_LEVEL_Q] = lam * lam * st[ES_LEVEL_Q] + 1.0
     ist[EI_HELD] = 1 if held else 0
     return held
 
@@ -704,9 +719,10 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
             f.course_restart(fs)
         if not aligned:
             rn = float(ist[EI_RUN_N])
-            f.align_static(fcfg, fs, nom, P, n, phi, st[ES_RUN_SUM + 3] / rn, st[ES_RUN_SUM + 4] / rn,
-                           st[ES_RUN_SUM + 5] / rn, st[ES_RUN_SUM] / rn, st[ES_RUN_SUM + 1] / rn,
-                           st[ES_RUN_SUM + 2] / rn, rn, cfg[CF_RATE_HZ], hist)
+            lw = st[ES_LEVEL_W]
+            f.align_static(fcfg, fs, nom, P, n, phi, st[ES_LEVEL_SUM] / lw, st[ES_LEVEL_SUM + 1] / lw,
+                           st[ES_LEVEL_SUM + 2] / lw, st[ES_RUN_SUM] / rn, st[ES_RUN_SUM + 1] / rn,
+                           st[ES_RUN_SUM + 2] / rn, rn, lw * lw / st[ES_LEVEL_Q], cfg[CF_RATE_HZ], hist)
             ist[EI_STATIC_ALIGNMENTS] += 1
             if icfg[IC_ZUPT] == 0:
                 # without ZUPT the velocity is still zeroed while unaligned and static, or the INS

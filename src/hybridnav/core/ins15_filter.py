@@ -568,13 +568,14 @@ def set_heading(fcfg, fs, nom, P, n, phi, yaw_rad, sigma_rad, hist):
 
 
 @jit
-def align_static(fcfg, fs, nom, P, n, phi, fx, fy, fz, wx, wy, wz, n_samples, rate_hz, hist):
+def align_static(fcfg, fs, nom, P, n, phi, fx, fy, fz, wx, wy, wz, n_samples, n_level_samples, rate_hz, hist):
     """Static alignment (Groves 5.6.1): roll and pitch by levelling the mean specific force, the gyro
     bias from the mean rate minus the Earth rate resolved in the levelled body frame with the
     current yaw (exact when the heading is known; otherwise the horizontal Earth rate, at most
     7.3e-5 rad/s, is left in the bias uncertainty).  The tilt error becomes the accelerometer-bias
     error seen through gravity (below), the gyro-bias sigma that of the mean of ``n_samples`` of
-    white noise, ``ARW sqrt(rate / n)`` (plus the unknown-heading Earth-rate term).  For the
+    white noise, ``ARW sqrt(rate / n)`` (plus the unknown-heading Earth-rate term), the tilt's own that of
+    a mean of ``n_level_samples`` (a weighted mean's equivalent count, ``W^2 / sum w^2``).  For the
     smoother a reset of the tilt and gyro-bias rows (module docstring) whose tilt rows follow the
     accelerometer bias's."""
     history_reset_begin(fcfg, fs, P, n, nom, phi, hist)
@@ -644,7 +645,7 @@ def align_static(fcfg, fs, nom, P, n, phi, fx, fy, fz, wx, wy, wz, n_samples, ra
         q00 += jm0 * u0
         q01 += jm0 * u1
         q11 += jm1 * u1
-    own = max(fcfg[FC_VRW] * fcfg[FC_VRW] * rate_hz / n_samples, SIGMA_FLOOR_1E9 * SIGMA_FLOOR_1E9) / (g * g)
+    own = max(fcfg[FC_VRW] * fcfg[FC_VRW] * rate_hz / n_level_samples, SIGMA_FLOOR_1E9 * SIGMA_FLOOR_1E9) / (g * g)
     P[a0 * n + a0] = q00 + own
     P[a1 * n + a1] = q11 + own
     P[a0 * n + a1] = q01

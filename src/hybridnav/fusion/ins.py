@@ -712,9 +712,9 @@ class Ins15Filter:
         self._flush()
         a = [_finite("acc_mean_b_mps2", x) for x in acc_mean_b_mps2]
         w = [_finite("gyro_mean_b_radps", x) for x in gyro_mean_b_radps]
+        count = _finite("n_samples", n_samples, positive=True)
         f.align_static(self.fcfg, self.fs, self.nom, self.P, self.n, self.phi, a[0], a[1], a[2], w[0], w[1], w[2],
-                       _finite("n_samples", n_samples, positive=True), _finite("rate_hz", rate_hz, positive=True),
-                       self.history_buffers())
+                       count, count, _finite("rate_hz", rate_hz, positive=True), self.history_buffers())
 
     def set_heading(self, yaw_rad, sigma_rad):
         """Set the yaw (true north, ZYX) keeping roll and pitch; its covariance row becomes ``sigma^2`` only."""
