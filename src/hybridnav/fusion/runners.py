@@ -725,7 +725,8 @@ def ins15_runtime_settings(config, euler_convention, rate_hz):
     cfg[ei.CF_STATIC_MAX_SPEED] = c.static_max_speed_mps
     cfg[ei.CF_STATIC_YAW_TOL] = 0.0 if c.static_yaw_rate_tol_radps is None else c.static_yaw_rate_tol_radps
     cfg[ei.CF_STATIC_F_TOL] = 0.0 if c.static_acc_change_tol_mps2 is None else c.static_acc_change_tol_mps2
-    cfg[ei.CF_LEVEL_DECAY] = math.exp(-1.0 / (rate * c.static_level_tau_s))  # inf: 1, the run's mean
+    cfg[ei.CF_LEVEL_DECAY] = (1.0 if c.static_level_tau_s is None  # the run's mean
+                              else math.exp(-1.0 / (rate * c.static_level_tau_s)))
     cfg[ei.CF_NHC_LATERAL] = c.nhc_sigma_mps[0]
     cfg[ei.CF_NHC_VERTICAL] = c.nhc_sigma_mps[1]
     cfg[ei.CF_NHC_LEVER:ei.CF_NHC_LEVER + 3] = c.nhc_lever_arm_b_m
