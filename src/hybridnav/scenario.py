@@ -412,9 +412,10 @@ class Ins15Settings(_Strict):
                           "[m/s^2] (a move-off in a straight line, which |f| shows only as a^2 / 2g); none: no "
                           "such test")
     static_level_tau_s: Optional[Positive] = Field(
-        None, description="the levelling before the heading: the static run's specific force averaged with this "
-                          "time constant [s] (a bias that wanders over a long rest levelled as it is now; a shorter "
-                          "mean takes in more of a move-off's first acceleration); none: the whole run's mean")
+        10.0, description="the levelling before the heading: the static run's specific force, each sample as it "
+                          "leaves the detector's window, averaged with this time constant [s] (a bias that wanders "
+                          "over a long rest levelled as it is now, a move-off's first samples left out); none or "
+                          "inf: the whole run's mean")
     static_hold_s: Positive = Field(0.5, description="stationary for this long before ZUPT/ZARU [s]")
     static_max_speed_mps: Positive = Field(0.2, description="... and the filter's own speed below this [m/s]")
     jump_factor: Positive = Field(2.0, description="an IMU step longer than this many periods is a time jump")

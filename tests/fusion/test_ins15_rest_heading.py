@@ -98,9 +98,9 @@ end_margin_s = 60.0
 """
 
 
-def _outage_ends(tmp_path, seed, mode):
+def _outage_ends(tmp_path, seed, mode, more_ins15=""):
     path = tmp_path / ("outages_%d_%s.toml" % (seed, mode))
-    ins15 = '  zupt_before_heading = "%s"' % mode
+    ins15 = '  zupt_before_heading = "%s"\n%s' % (mode, more_ins15)
     path.write_text(SCENARIO.format(seed=seed, rest=600.0, ins15=ins15, more=OUTAGES, evaluation="checkpoints_s = [30.0]"))
     scenario, _ = load_scenario_for_run(path)
     result = run_scenario(scenario, tmp_path / ("outages_%d_%s" % (seed, mode)))
@@ -113,16 +113,17 @@ def test_a_parked_body_stays_put_through_outages_at_rest(tmp_path, seed):
     heading the ZUPT corrects what a standstill observes (``zupt_before_heading = "observable"``, the
     default: position, velocity, the accelerometer bias along gravity), so the detector holds it through
     the rest and each outage ends within the fixes' noise (2 m per axis) of where it is. Seed 2 with the
-    full update (``"all"``) is the failure it fixes: the held filter's accelerometer bias walks with its
+    full update and the whole run's mean for the levelling (``"all"``, ``static_level_tau_s = inf``: the
+    code before 2026-12-25) is the failure it fixes: the held filter's accelerometer bias walks with its
     tilt, the detector loses the rest, and the unaligned INS runs away in the outages (27, 411, 977 m at
-    the last three ends; with ``static_level_tau_s = 10`` the full update holds there too, 0.5-4.0 m)."""
+    the last three ends; with the default 10 s mean the full update holds there too, 0.5-4.0 m)."""
     ends, st = _outage_ends(tmp_path, seed, "observable")
     assert len(ends) == 6 and max(ends) < 8.0, ends
     assert st["static_alignments"] >= 5900  # held through the rest: one levelling per 0.1 s grid sample
     after_s = st["heading_init_t_s"] - st["init_t_s"]
     assert 600.0 < after_s < 615.0, after_s  # the heading once moving
     if seed == 2:
-        ends_all, st_all = _outage_ends(tmp_path, seed, "all")
+        ends_all, st_all = _outage_ends(tmp_path, seed, "all", "  static_level_tau_s = inf")
         assert max(ends_all) > 100.0 and st_all["static_alignments"] < 4000, (ends_all, st_all["static_alignments"])
 
 
@@ -199,10 +200,10 @@ def test_a_wandering_accelerometer_bias_is_levelled_as_it_is_now(tau_s, holds):
     levels the bias as it was on average: the INS then accelerates across gravity by the difference
     between the updates, and the position-and-velocity ZUPT (the tilt-bias pair is not its to correct)
     balances it only at a speed offset that grows with the rest.  Here the bias across gravity drifts by
-    0.1 m/s^2 over 300 s at rest.  With the levelling's mean forgetting at 10 s (``static_level_tau_s =
-    10``) the speed stays within 0.01 m/s and every grid sample is held; with the whole run's mean (the
-    default, none, or ``inf``) it creeps past 0.02 m/s (0.028 m/s here; a simulated seed of a 30 min rest
-    lost its detector that way, docs/results.md, "The levelling at a long rest")."""
+    0.1 m/s^2 over 300 s at rest.  With the levelling's mean forgetting at 10 s (``static_level_tau_s``,
+    the default) the speed stays within 0.01 m/s and every grid sample is held; with the whole run's mean
+    (none or ``inf``, the code before 2026-12-25) it creeps past 0.02 m/s (0.028 m/s here; a simulated seed
+    of a 30 min rest lost its detector that way, docs/results.md, "The levelling at a long rest")."""
     rest_s = 300.0
     runner, rows, _down = _parked_runner("observable", (0.05, 0.02, 0.1), rest_s=rest_s,
                                          bias_drift_b_mps3=(0.1 / rest_s, -0.04 / rest_s, 0.0),

@@ -224,7 +224,8 @@ EI_RATE_REF = 45  # 1: ES_RATE_REF and ES_F_REF hold the means of a run a run te
 EI_YAW_BREAKS = 46  # static runs the vertical-rate test ended
 EI_ACC_BREAKS = 47  # static runs the specific-force test ended
 EI_ODOMETER_NO_HISTORY = 48  # odometer speeds older than the filter's history reaches (odometer_delay_s)
-EI_SIZE = 49
+EI_LEVEL_SKIP = 49  # held samples still to come whose leaving sample is in the levelling mean already
+EI_SIZE = 50
 
 RING_MAX = 1024
 RING_COLS = 8  # gyro (3), specific force (3), |f|, |omega| of the last `window` kept samples
@@ -346,6 +347,10 @@ def _detect(cfg, icfg, st, ist, ring, gx, gy, gz, ax, ay, az):
     c = ist[EI_KEPT]
     r = c % w
     o = r * RING_COLS
+    # the specific force of the sample leaving the window (the levelling's forgetting mean takes it then)
+    l0 = ring[o + 3]
+    l1 = ring[o + 4]
+    l2 = ring[o + 5]
     if c >= w:
         # the window is full: its oldest sample (this slot) leaves the window sums
         for a in range(6):
@@ -390,17 +395,25 @@ def _detect(cfg, icfg, st, ist, ring, gx, gy, gz, ax, ay, az):
                 st[ES_LEVEL_SUM + a] = st[ES_RUN_SUM + 3 + a]
             st[ES_LEVEL_W] = float(w)
             st[ES_LEVEL_Q] = float(w)
+            ist[EI_LEVEL_SKIP] = w
         else:
             for a in range(6):
                 st[ES_RUN_SUM + a] += ring[o + a]
             ist[EI_RUN_N] += 1
-            # the levelling's mean forgets at CF_LEVEL_DECAY per sample: a bias that wanders over a long rest
-            # (its in-run instability) is levelled as it is now, not as it was on average (1: the run's mean)
-            lam = cfg[CF_LEVEL_DECAY]
-            for a in range(3):
-                st[ES_LEVEL_SUM + a] = lam * st[ES_LEVEL_SUM + a] + ring[o + 3 + a]
-            st[ES_LEVEL_W] = lam * st[ES_LEVEL_W] + 1.0
-            st[ES_LEVEL_Q] = lam * lam * st[ES_LEVEL_Q] + 1.0
+            # the levelling's mean forgets at CF_LEVEL_DECAY per sample (< 1): a bias that wanders over a long
+            # rest (its in-run instability) is levelled as it is now, not as it was on average.  It takes each
+            # sample as it leaves the detector's window, so that the newest window, where a move-off shows
+            # first (the detector holds for a few samples into it), never enters it; the run's first window
+            # is in it from the start (its samples are skipped as they leave)
+            if ist[EI_LEVEL_SKIP] > 0:
+                ist[EI_LEVEL_SKIP] -= 1
+            else:
+                lam = cfg[CF_LEVEL_DECAY]
+                st[ES_LEVEL_SUM] = lam * st[ES_LEVEL_SUM] + l0
+                st[ES_LEVEL_SUM + 1] = lam * st[ES_LEVEL_SUM + 1] + l1
+                st[ES_LEVEL_SUM + 2] = lam * st[ES_LEVEL_SUM + 2] + l2
+                st[ES_LEVEL_W] = lam * st[ES_LEVEL_W] + 1.0
+                st[ES_LEVEL_Q] = lam * lam * st[ES_LEVEL_Q] + 1.0
     ist[EI_HELD] = 1 if held else 0
     return held
 
@@ -719,10 +732,21 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
             f.course_restart(fs)
         if not aligned:
             rn = float(ist[EI_RUN_N])
-            lw = st[ES_LEVEL_W]
-            f.align_static(fcfg, fs, nom, P, n, phi, st[ES_LEVEL_SUM] / lw, st[ES_LEVEL_SUM + 1] / lw,
-                           st[ES_LEVEL_SUM + 2] / lw, st[ES_RUN_SUM] / rn, st[ES_RUN_SUM + 1] / rn,
-                           st[ES_RUN_SUM + 2] / rn, rn, lw * lw / st[ES_LEVEL_Q], cfg[CF_RATE_HZ], hist)
+            if cfg[CF_LEVEL_DECAY] < 1.0:
+                # the forgetting mean (static_level_tau_s), the newest window left out
+                lw = st[ES_LEVEL_W]
+                fx = st[ES_LEVEL_SUM] / lw
+                fy = st[ES_LEVEL_SUM + 1] / lw
+                fz = st[ES_LEVEL_SUM + 2] / lw
+                n_level = lw * lw / st[ES_LEVEL_Q]
+            else:
+                # the whole run's mean
+                fx = st[ES_RUN_SUM + 3] / rn
+                fy = st[ES_RUN_SUM + 4] / rn
+                fz = st[ES_RUN_SUM + 5] / rn
+                n_level = rn
+            f.align_static(fcfg, fs, nom, P, n, phi, fx, fy, fz, st[ES_RUN_SUM] / rn, st[ES_RUN_SUM + 1] / rn,
+                           st[ES_RUN_SUM + 2] / rn, rn, n_level, cfg[CF_RATE_HZ], hist)
             ist[EI_STATIC_ALIGNMENTS] += 1
             if icfg[IC_ZUPT] == 0:
                 # without ZUPT the velocity is still zeroed while unaligned and static, or the INS
