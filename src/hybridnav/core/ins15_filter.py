@@ -22,8 +22,9 @@ Buffers (allocated by the host, sizes below):
 * smoother history (``smooth`` 1): ``h_t`` (cap), ``h_nom`` (cap * NOM_SIZE), ``h_pp``, ``h_pf``,
   ``h_phi`` (cap * n * n each) and ``h_u`` (cap * n), ``fs[FS_HIST_CAP]`` rows, passed as the
   tuple ``hist``; the RTS pass over it is host work (:meth:`hybridnav.fusion.ins.Ins15Filter.smooth`).
-  The scratch buffers go as the tuple ``scr = (dx, z, H, R, uwork, proj)`` (``proj``: n*n, a gain's projector).  (Grouped, so that no step
-  takes 30 arguments or more: Python then passes them as ``*args``, which numba cannot inline.)
+  The scratch buffers go as the tuple ``scr = (dx, z, H, R, uwork, proj)`` (``proj``: n*n, a gain's
+  projector).  (Grouped, so that no step takes 30 arguments or more: Python then passes them as ``*args``,
+  which numba cannot inline.)
 
 The covariance: :func:`hybridnav.core.ins15.propagate_increments` may gather steps before it
 propagates ``P`` (``PRM_COV_INTERVAL``); every step here that reads or writes ``P`` expects it
