@@ -700,6 +700,47 @@ class Odometer(_Strict):
         return self
 
 
+class Vibration(_Strict):
+    """``[imu.vibration]``: the shaking a simulated IMU feels on its vehicle (:mod:`hybridnav.sim.vibration`):
+    per vehicle axis x, y, z, 1-sigma per sample, at rest (idle) and at ``full_speed_mps`` and above
+    (moving), linear between; a ``profile``'s figures, each overridden by the key given."""
+
+    profile: Literal["none", "car_roof"] = Field(
+        "none", description="none: no vibration; car_roof: measured on the real car drive's roof IMU "
+                            "(benchmarks/drive_vibration.py)")
+    accel_idle_mps2: Optional[Vector3] = Field(None, description="the accelerometer's at rest [m/s^2] (the profile's)")
+    accel_moving_mps2: Optional[Vector3] = Field(None, description="... moving [m/s^2] (the profile's)")
+    gyro_idle_degps: Optional[Vector3] = Field(None, description="the gyro's at rest [deg/s] (the profile's)")
+    gyro_moving_degps: Optional[Vector3] = Field(None, description="... moving [deg/s] (the profile's)")
+    full_speed_mps: Optional[FinitePositive] = Field(
+        None, description="the speed from which the moving figures hold [m/s] (the profile's)")
+
+    @model_validator(mode="after")
+    def _valid(self):
+        self.model()
+        return self
+
+    def model(self):
+        """The :class:`hybridnav.sim.vibration.VibrationModel` these keys give (ValueError naming the key)."""
+        from hybridnav.core.constants import degps_to_radps
+        from hybridnav.sim.vibration import PROFILES, VibrationModel
+
+        base = PROFILES[self.profile]
+        values = {"accel_idle_mps2": base.accel_idle_mps2, "accel_moving_mps2": base.accel_moving_mps2,
+                  "gyro_idle_radps": base.gyro_idle_radps, "gyro_moving_radps": base.gyro_moving_radps,
+                  "full_speed_mps": base.full_speed_mps}
+        for key in ("accel_idle_mps2", "accel_moving_mps2", "full_speed_mps"):
+            if getattr(self, key) is not None:
+                values[key] = getattr(self, key)
+        for key in ("gyro_idle", "gyro_moving"):
+            given = getattr(self, key + "_degps")
+            if given is not None:
+                if not all(math.isfinite(v) and v >= 0.0 for v in given):
+                    raise ValueError("%s_degps: expected three finite numbers >= 0 (x, y, z), got %r" % (key, given))
+                values[key + "_radps"] = tuple(degps_to_radps(v) for v in given)
+        return VibrationModel(**values)
+
+
 class DataQuality(_Strict):
     """``[imu.data_quality]``: what a run does with the IMU samples a log should not have
     (:mod:`hybridnav.runner.quality`, applied to every IMU source before the filters).  Each rule's
@@ -777,6 +818,7 @@ class Imu(_Strict):
     lever_arm_b_m: Vector3 = Field(
         (0.0, 0.0, 0.0), description="IMU position from the vehicle reference point, body FRD [m]")
     odometer: Odometer = Field(default_factory=Odometer)
+    vibration: Vibration = Field(default_factory=Vibration)
     data_quality: DataQuality = Field(default_factory=DataQuality)
     filter: FilterSettings = Field(default_factory=FilterSettings)
 
@@ -829,6 +871,8 @@ class Imu(_Strict):
             raise ValueError("a simulated IMU (preset) is aligned with the vehicle and on the GNSS clock: "
                              "mounting_deg, misalignment_deg and time_offset_s are for IMU logs (write the logs with "
                              "`hybridnav sim` and rotate or shift them to try these)")
+        if self.preset is None and self.vibration.model_fields_set:
+            raise ValueError("vibration: the shaking of a simulated IMU (preset); an IMU log or a device has its own")
         if self.format == "raw_timetag" and self.ahrs == "device":
             raise ValueError("ahrs = 'device': a raw log has no AHRS angles (use 'computed' or 'auto')")
         return self
@@ -1522,10 +1566,12 @@ def simulated_inputs(scenario):
     traj = scenario.trajectory
     imus = {imu.name: (imu.preset, imu.nominal_rate_hz) for imu in scenario.imus}
     odometers = {imu.name: (imu.odometer.noise_mps, imu.odometer.scale_error) for imu in scenario.imus}
+    vibrations = {imu.name: imu.vibration.model() for imu in scenario.imus}
     try:
         gnss_model = GnssErrorModel(**scenario.gnss.sim_model_values())
         return simulate(traj.start.model_dump(), traj.segment_dicts(), imus, gnss_model, seed=scenario.run.seed,
-                        t0_s=scenario.run.t0_posix_s, rate_hz=traj.rate_hz, odometers=odometers)
+                        t0_s=scenario.run.t0_posix_s, rate_hz=traj.rate_hz, odometers=odometers,
+                        vibrations=vibrations)
     except TrajectoryError as exc:
         n_body = len(traj.segments) - (1 if traj.segments[0].kind == "wait" else 0)
         raise ScenarioError(scenario.path or "<scenario>", [("trajectory.segments", "%s (the list expanded for %d "

@@ -17,6 +17,7 @@ from hybridnav.sim.ahrs import device_ahrs, magnetic_field_n_ut, mahony_ahrs, si
 from hybridnav.sim.gnss import GnssErrorModel, nmea_text, simulate_gnss
 from hybridnav.sim.imu_errors import apply_errors, get_model
 from hybridnav.sim.trajectory import DEFAULT_RATE_HZ, build_trajectory, sample
+from hybridnav.sim.vibration import PROFILES as VIBRATION_PROFILES, simulate_vibration
 
 IMU_COLUMNS = (
     "t_s", "acc_x_mps2", "acc_y_mps2", "acc_z_mps2", "gyro_x_radps", "gyro_y_radps", "gyro_z_radps",
@@ -46,7 +47,7 @@ class SimResult:
         self.seed = seed
 
 
-def simulate_imu(traj, rate_hz, model, rng, device_name, mag_field_n_ut, odometer=(0.05, 0.002)):
+def simulate_imu(traj, rate_hz, model, rng, device_name, mag_field_n_ut, odometer=(0.05, 0.002), vibration=None):
     """One IMU's log at ``rate_hz`` (a divisor of the trajectory rate) as columns.
 
     Raw accelerometer and gyro from :func:`~hybridnav.sim.imu_errors.apply_errors`,
@@ -57,17 +58,25 @@ def simulate_imu(traj, rate_hz, model, rng, device_name, mag_field_n_ut, odomete
     device's Euler convention (as the generic IMU CSV, docs/formats.md).  The vehicle's
     odometer (a wheel speed) rides with the IMU: ``speed_mps`` is the along-track speed times
     ``1 + scale_error`` plus white noise, ``odometer = (noise_mps, scale_error)`` (drawn after
-    every other error, so the IMU's own errors do not depend on it).
+    every other error, so the IMU's own errors do not depend on it).  ``vibration`` (a
+    :class:`~hybridnav.sim.vibration.VibrationModel`, None: none) shakes the ideal specific force and rate
+    before the errors, from a child stream of its own (no vibration: every draw as without the argument);
+    the device AHRS model sees the shaken specific force.
     """
     model = get_model(model)
     sub = sample(traj, rate_hz)
-    acc, gyro = apply_errors(sub.f_b, sub.omega_ib_b, rate_hz, model, rng)
+    # child streams: [0] the device AHRS's errors, [1] the vibration (spawning draws nothing from rng)
+    children = rng.spawn(2)
+    vibration = VIBRATION_PROFILES["none"] if vibration is None else vibration
+    acc_vib, gyro_vib = simulate_vibration(sub.speed_mps, vibration, children[1])
+    f_b, omega_b = sub.f_b + acc_vib, sub.omega_ib_b + gyro_vib
+    acc, gyro = apply_errors(f_b, omega_b, rate_hz, model, rng)
     mag = simulate_mag_b(sub.roll_rad, sub.pitch_rad, sub.yaw_rad, mag_field_n_ut, model.mag_noise_ut, rng)
     if model.ahrs_model == "device":
         # its own child stream: the AHRS errors change no other draw (the raw samples, the odometer)
         declination_rad = math.atan2(mag_field_n_ut[1], mag_field_n_ut[0])
-        roll, pitch, yaw = device_ahrs(sub.t_s, sub.roll_rad, sub.pitch_rad, sub.yaw_rad, sub.f_b, model,
-                                       rng.spawn(1)[0], declination_rad, moving=sub.speed_mps > 0.1)
+        roll, pitch, yaw = device_ahrs(sub.t_s, sub.roll_rad, sub.pitch_rad, sub.yaw_rad, f_b, model,
+                                       children[0], declination_rad, moving=sub.speed_mps > 0.1)
     else:
         roll, pitch, yaw = mahony_ahrs(gyro, acc, mag, rate_hz, model.ahrs_kp_radps, model.ahrs_ki_radps2)
     roll, pitch, yaw = to_device_convention(roll, pitch, yaw, model.euler_convention)
@@ -103,7 +112,7 @@ def _decimal_year(t_s):
 
 
 def simulate(start, segments, imus, gnss_model=None, seed=0, t0_s=0.0, rate_hz=DEFAULT_RATE_HZ,
-             mag_field_n_ut=None, odometers=None):
+             mag_field_n_ut=None, odometers=None, vibrations=None):
     """Simulate a drive: truth, IMUs and GNSS.
 
     Parameters
@@ -120,6 +129,8 @@ def simulate(start, segments, imus, gnss_model=None, seed=0, t0_s=0.0, rate_hz=D
         NED field [uT]; None takes the World Magnetic Model at the start point and date.
     odometers : dict name -> (noise_mps, scale_error), optional
         Each IMU's odometer errors (:func:`simulate_imu`; default 0.05 m/s and 0.2 %).
+    vibrations : dict name -> VibrationModel, optional
+        Each IMU's vibration (:mod:`hybridnav.sim.vibration`; default none).
 
     Returns
     -------
@@ -137,5 +148,6 @@ def simulate(start, segments, imus, gnss_model=None, seed=0, t0_s=0.0, rate_hz=D
     imu = {}
     for (name, (model, imu_rate_hz)), stream in zip(imus.items(), streams[1:]):
         odo = (odometers or {}).get(name, (0.05, 0.002))
-        imu[name] = simulate_imu(traj, imu_rate_hz, model, np.random.default_rng(stream), name, mag_field_n_ut, odo)
+        imu[name] = simulate_imu(traj, imu_rate_hz, model, np.random.default_rng(stream), name, mag_field_n_ut, odo,
+                                 (vibrations or {}).get(name))
     return SimResult(traj, imu, fixes, nmea_text(fixes), mag_field_n_ut, seed)

@@ -1,0 +1,172 @@
+"""The vehicle's vibration in the simulator (:mod:`hybridnav.sim.vibration`, ``[imu.vibration]``).
+
+References: the model's own definition (each sample's spread at a speed, linear between idle and
+``full_speed_mps``; the shaking's sum bounded where white noise of the same spread random-walks), the
+simulator without vibration (bit for bit, and the difference a vibration makes to the raw samples is the
+vibration through the IMU's own scale factors), the scenario's error contract, and the stationary detector
+of a whole run: a robot rolling at 1 m/s with the car's vibration gets no ZUPT while it moves.
+"""
+
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import REPO_ROOT
+from hybridnav.runner import load_scenario_for_run, run_scenario
+from hybridnav.scenario import ScenarioError, scenario_from_dict
+from hybridnav.sim.imu_errors import get_model
+from hybridnav.sim.simulate import simulate
+from hybridnav.sim.vibration import PROFILES, VibrationError, VibrationModel, shaking, simulate_vibration
+
+sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
+from slow_alignment import ROBOT  # noqa: E402  (the benchmark's slow robot: one scenario text)
+
+MODEL = VibrationModel(accel_idle_mps2=(0.1, 0.05, 0.2), accel_moving_mps2=(0.5, 0.45, 0.6),
+                       gyro_idle_radps=(0.01, 0.04, 0.002), gyro_moving_radps=(0.03, 0.1, 0.01), full_speed_mps=4.0)
+N = 40000
+
+
+@pytest.mark.parametrize("speed_mps, fraction", [(0.0, 0.0), (1.0, 0.25), (2.0, 0.5), (4.0, 1.0), (9.0, 1.0)])
+def test_each_sample_has_the_spread_of_its_speed(speed_mps, fraction):
+    acc, gyro = simulate_vibration(np.full(N, speed_mps), MODEL, np.random.default_rng(5))
+    acc_expected = MODEL.accel_idle_mps2 + fraction * (MODEL.accel_moving_mps2 - MODEL.accel_idle_mps2)
+    gyro_expected = MODEL.gyro_idle_radps + fraction * (MODEL.gyro_moving_radps - MODEL.gyro_idle_radps)
+    assert acc.std(axis=0) == pytest.approx(acc_expected, rel=0.03)
+    assert gyro.std(axis=0) == pytest.approx(gyro_expected, rel=0.03)
+    assert np.abs(acc.mean(axis=0)).max() < 1e-3  # zero mean: far below the spread / sqrt(N)
+
+
+def test_the_shaking_sums_to_no_drift_where_white_noise_walks():
+    """Its running sum telescopes to its ends: at most a few spreads, over 40,000 samples; white noise of
+    the same spread wanders to about sqrt(N) = 200 spreads."""
+    std = np.full((N, 3), 0.5)
+    x = shaking(std, np.random.default_rng(9))
+    assert x.std(axis=0) == pytest.approx([0.5] * 3, rel=0.03)
+    assert np.abs(np.cumsum(x, axis=0)).max() < 6 * 0.5
+    white = np.random.default_rng(9).normal(0.0, 0.5, (N, 3))
+    assert np.abs(np.cumsum(white, axis=0)).max() > 50 * 0.5
+
+
+def test_a_speed_change_keeps_the_spread_of_each_side():
+    speed = np.concatenate([np.zeros(N // 2), np.full(N // 2, 8.0)])
+    acc, _ = simulate_vibration(speed, MODEL, np.random.default_rng(2))
+    assert acc[:N // 2].std(axis=0) == pytest.approx(MODEL.accel_idle_mps2, rel=0.03)
+    assert acc[N // 2:].std(axis=0) == pytest.approx(MODEL.accel_moving_mps2, rel=0.03)
+
+
+def test_no_vibration_is_zeros_and_draws_nothing():
+    rng = np.random.default_rng(4)
+    acc, gyro = simulate_vibration(np.ones(10), PROFILES["none"], rng)
+    assert not acc.any() and not gyro.any()
+    assert rng.random() == np.random.default_rng(4).random()
+
+
+@pytest.mark.parametrize("values, key", [
+    ({"accel_idle_mps2": (0.1, -0.1, 0.0)}, "accel_idle_mps2"),
+    ({"gyro_moving_radps": (0.1, float("nan"), 0.0)}, "gyro_moving_radps"),
+    ({"accel_moving_mps2": (0.1, 0.2)}, "accel_moving_mps2"),
+    ({"full_speed_mps": 0.0}, "full_speed_mps"),
+    ({"full_speed_mps": float("inf")}, "full_speed_mps"),
+])
+def test_bad_figures_are_refused_naming_the_field(values, key):
+    with pytest.raises(VibrationError, match=key):
+        VibrationModel(**values)
+
+
+START = {"lat_deg": 45.0, "lon_deg": 7.6, "alt_hae_m": 250.0, "heading_deg": 30.0}
+SEGMENTS = [{"kind": "wait", "duration_s": 60.0}, {"kind": "accelerate", "speed_mps": 8.0, "accel_mps2": 2.0},
+            {"kind": "straight", "duration_s": 60.0}]
+
+
+@pytest.mark.parametrize("preset", ["consumer", "mti"])  # a Mahony AHRS and a device AHRS (its own stream)
+def test_the_simulated_imu_carries_the_vibration_through_its_own_errors(preset):
+    plain = simulate(START, SEGMENTS, {"imu": (preset, 100.0)}, seed=11)
+    none = simulate(START, SEGMENTS, {"imu": (preset, 100.0)}, seed=11, vibrations={"imu": PROFILES["none"]})
+    car = simulate(START, SEGMENTS, {"imu": (preset, 100.0)}, seed=11, vibrations={"imu": PROFILES["car_roof"]})
+    columns = ("acc_x_mps2", "acc_y_mps2", "acc_z_mps2", "gyro_x_radps", "gyro_y_radps", "gyro_z_radps",
+               "roll_rad", "yaw_rad", "speed_mps")
+    for col in columns:
+        assert np.array_equal(plain.imu["imu"][col], none.imu["imu"][col]), col
+    assert plain.nmea == car.nmea  # the receiver's draws are its own
+    assert np.array_equal(plain.imu["imu"]["speed_mps"], car.imu["imu"]["speed_mps"])
+    t = car.imu["imu"]["t_s"] - car.imu["imu"]["t_s"][0]
+    speed = car.truth.speed_mps[::int(round(car.truth.rate_hz / 100.0))][:len(t)]
+    idle = (t > 1.0) & (t < 59.0)
+    moving = (speed >= 8.0 - 1e-9) & (t > 66.0)
+    profile = PROFILES["car_roof"]
+    errors = get_model(preset)
+    for which, d_of, figures in (
+            ("acc", lambda c, a: c.imu["imu"]["acc_%s_mps2" % a], (profile.accel_idle_mps2, profile.accel_moving_mps2)),
+            ("gyro", lambda c, a: c.imu["imu"]["gyro_%s_radps" % a], (profile.gyro_idle_radps, profile.gyro_moving_radps))):
+        for sel, figure in zip((idle, moving), figures):
+            # the same draws but for the vibration: the difference is it, through (I + S + M): each axis's
+            # spread within 5 % (3 sigma of a 1 % scale factor, and the sample spread) plus 3 sigma of the
+            # cross-axis terms times the other axes' spread
+            d = np.column_stack([d_of(car, a) - d_of(plain, a) for a in "xyz"])[sel]
+            for i in range(3):
+                others = np.hypot(*np.delete(figure, i))
+                assert abs(d[:, i].std() - figure[i]) <= 0.05 * figure[i] + 3 * errors.misalignment_rad * others, (
+                    which, i)
+            if which == "acc":
+                assert np.abs(np.sum(d, axis=0) * 0.01).max() < 0.02  # bounded: a few mm/s of velocity
+
+
+def _imu_document(**vibration):
+    return {
+        "run": {"name": "vib", "t0_utc": "2024-06-15T10:00:00Z"},
+        "trajectory": {"start": START, "segments": SEGMENTS},
+        "imu": [{"name": "imu", "preset": "consumer", "rate_hz": 100.0, "vibration": vibration}],
+        "gnss": {"source": "sim"},
+    }
+
+
+def test_the_scenario_takes_a_profile_and_overrides_its_figures():
+    imu = scenario_from_dict(_imu_document(profile="car_roof", gyro_idle_degps=[0.0, 1.0, 0.0],
+                                           full_speed_mps=8.0)).imus[0]
+    model = imu.vibration.model()
+    assert np.array_equal(model.accel_moving_mps2, PROFILES["car_roof"].accel_moving_mps2)
+    assert model.gyro_idle_radps == pytest.approx([0.0, np.radians(1.0), 0.0])
+    assert model.full_speed_mps == 8.0
+    assert scenario_from_dict(_imu_document()).imus[0].vibration.model().is_none
+
+
+@pytest.mark.parametrize("vibration, where", [
+    ({"profile": "bus"}, r"imu\[0\]\.vibration\.profile: expected 'none' or 'car_roof'"),
+    ({"gyro_moving_degps": [1.0, -2.0, 0.0]}, r"imu\[0\]\.vibration: gyro_moving_degps: expected three finite"),
+    ({"accel_idle_mps2": [0.1, float("nan"), 0.0]}, r"imu\[0\]\.vibration: accel_idle_mps2: expected three finite"),
+    ({"full_speed_mps": -1.0}, r"imu\[0\]\.vibration\.full_speed_mps"),
+    ({"accel_moving": [1.0, 1.0, 1.0]}, r"unknown key 'accel_moving' \(did you mean 'accel_moving_mps2'\?\)"),
+])
+def test_a_bad_vibration_key_names_the_field(vibration, where):
+    with pytest.raises(ScenarioError, match=where):
+        scenario_from_dict(_imu_document(**vibration))
+
+
+def test_an_imu_log_takes_no_simulated_vibration(tmp_path):
+    doc = {"run": {"name": "log"}, "imu": [{"name": "imu", "file": "imu.csv", "vibration": {"profile": "car_roof"}}],
+           "gnss": {"source": "file", "file": "gnss.nmea"}}
+    with pytest.raises(ScenarioError, match=r"imu\[0\]: vibration: the shaking of a simulated IMU \(preset\)"):
+        scenario_from_dict(doc)
+
+
+def _robot_zupts(tmp_path, profile):
+    path = tmp_path / ("robot_%s.toml" % profile)
+    path.write_text(ROBOT.format(preset="consumer", speed=1.0, seed=100, heading=0.0, wait=20.0, noise=2.0, hdop=0.5,
+                                 period=90.0, length=30.0))
+    overrides = ["imu.filter.ins15.zupt=true", "imu.filter.ins15.zaru=true", 'imu.vibration.profile="%s"' % profile]
+    scenario, body = load_scenario_for_run(path, overrides=overrides)
+    result = run_scenario(scenario, tmp_path / profile, scenario_text=body, overrides=overrides)
+    return result.stats["ins15"]["imu"]
+
+
+def test_with_the_cars_vibration_a_robot_rolling_at_1_mps_gets_no_zupt_while_it_moves(tmp_path):
+    """The benchmark's slow robot with ZUPT on, 30 s outages every 90 s: without vibration the detector
+    takes the constant-speed rolling for rest (the smooth simulated IMU) and its ZUPTs hold the filter's
+    speed at zero after an outage; with the car's vibration (1 m/s: a fifth of the way from idle to moving)
+    it gets the 20 s wait's ZUPTs (10 a second after the 0.5 s hold, 195) and the final stop's alone."""
+    stats = _robot_zupts(tmp_path, "car_roof")
+    assert stats["static_alignments"] >= 190  # the idle's vibration is still rest to the detector
+    assert stats["zupt_updates"] <= 230
+    smooth = _robot_zupts(tmp_path, "none")
+    assert smooth["zupt_updates"] > 1000
