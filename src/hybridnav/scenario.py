@@ -416,6 +416,10 @@ class Ins15Settings(_Strict):
                           "leaves the detector's window, averaged with this time constant [s] (a bias that wanders "
                           "over a long rest levelled as it is now, a move-off's first samples left out); none or "
                           "inf: the whole run's mean")
+    static_gyro_tau_s: Optional[Positive] = Field(
+        10.0, description="the static alignment's gyro bias: the static run's rate, each sample as it leaves the "
+                          "detector's window, averaged with this time constant [s] (an in-run bias that wanders "
+                          "over a long rest taken as it is at the move-off); none or inf: the whole run's mean")
     static_hold_s: Positive = Field(0.5, description="stationary for this long before ZUPT/ZARU [s]")
     static_max_speed_mps: Positive = Field(0.2, description="... and the filter's own speed below this [m/s]")
     jump_factor: Positive = Field(2.0, description="an IMU step longer than this many periods is a time jump")
@@ -1685,6 +1689,7 @@ def ins15_config(settings, lever_arm_b_m=(0.0, 0.0, 0.0), declination_deg=None, 
         static_yaw_rate_tol_radps=(None if st.static_yaw_rate_tol_degps is None
                                    else degps_to_radps(st.static_yaw_rate_tol_degps)),
         static_acc_change_tol_mps2=st.static_acc_change_tol_mps2, static_level_tau_s=st.static_level_tau_s,
+        static_gyro_tau_s=st.static_gyro_tau_s,
         static_hold_s=st.static_hold_s, static_max_speed_mps=st.static_max_speed_mps, jump_factor=st.jump_factor,
         smoother_interval_s=st.smoother_interval_s, covariance_interval_s=st.covariance_interval_s,
         gyro_misalignment_correlation_s=st.gyro_misalignment_correlation_s,

@@ -136,9 +136,10 @@ def _somigliana_mps2(lat_rad, alt_m):
 
 
 def _parked_runner(mode, bias_b, seed=7, rest_s=120.0, rate_hz=100.0, bias_drift_b_mps3=(0.0, 0.0, 0.0),
-                   **settings):
+                   gyro_drift_b_radps2=(0.0, 0.0, 0.0), **settings):
     """A tilted IMU at rest for ``rest_s`` (roll 3 deg, pitch -2 deg, yaw 40 deg), its accelerometer biased
-    by ``bias_b`` (body frame, m/s^2) plus ``bias_drift_b_mps3`` times the time, white noise on both triads;
+    by ``bias_b`` (body frame, m/s^2) plus ``bias_drift_b_mps3`` times the time, its gyro by 0.2 deg/s per
+    axis plus ``gyro_drift_b_radps2`` times the time, white noise on both triads;
     1 Hz fixes of 2 m noise, positions only; ZUPT and ZARU on, ``zupt_before_heading = mode``, and
     ``settings`` (more ``Ins15Settings``).  Returns the runner after the run, its solution rows and the
     body frame's down (the unit vector of gravity in the body frame)."""
@@ -155,7 +156,9 @@ def _parked_runner(mode, bias_b, seed=7, rest_s=120.0, rate_hz=100.0, bias_drift
     drift = np.arange(n)[:, None] / rate_hz * np.asarray(bias_drift_b_mps3)
     imu[:, IM_ACC:IM_ACC + 3] = (-_somigliana_mps2(lat, alt) * down_b + np.asarray(bias_b) + drift
                                  + rng.normal(0.0, 0.02, (n, 3)))
-    imu[:, IM_GYRO:IM_GYRO + 3] = c_nb.T @ omega_n + math.radians(0.2) + rng.normal(0.0, 2e-3, (n, 3))
+    gyro_drift = np.arange(n)[:, None] / rate_hz * np.asarray(gyro_drift_b_radps2)
+    imu[:, IM_GYRO:IM_GYRO + 3] = (c_nb.T @ omega_n + math.radians(0.2) + gyro_drift
+                                   + rng.normal(0.0, 2e-3, (n, 3)))
     imu[:, IM_SPEED] = math.nan
     fixes = np.full((int(rest_s) - 1, FX_SIZE), math.nan)
     for a, row in enumerate(fixes):
@@ -216,3 +219,28 @@ def test_a_wandering_accelerometer_bias_is_levelled_as_it_is_now(tau_s, holds):
         assert stats["static_alignments"] > 0.95 * rest_s / 0.1, stats["static_alignments"]
     else:
         assert speed.max() > 0.02, speed.max()
+
+
+@pytest.mark.parametrize("tau_s, current", [(10.0, True), (math.inf, False), (None, False)])
+def test_a_wandering_gyro_bias_is_taken_as_it_is_at_the_end_of_the_rest(tau_s, current):
+    """The static alignment's gyro bias is the static run's mean rate; over a long rest an in-run bias
+    wanders (the consumer preset's 100 deg/h Gauss-Markov), and the whole run's mean gives the move-off the
+    bias as it was on average.  Here each axis's bias drifts by 0.1 deg/s over 300 s at rest.  With the
+    rate's mean forgetting at 10 s (``static_gyro_tau_s``, the default) the bias at the end is within
+    0.01 deg/s of the truth then (the mean's lag of about 11 s, 0.004 deg/s, and the horizontal Earth rate
+    an unknown yaw leaves in it, 0.003 deg/s); with the whole run's mean (none or ``inf``, the code before
+    2026-12-25) it is half the drift behind, 0.05 deg/s."""
+    rest_s = 300.0
+    drift_radps2 = np.radians([0.1, -0.1, 0.1]) / rest_s
+    runner, _rows, _down = _parked_runner("observable", (0.05, 0.02, 0.1), rest_s=rest_s,
+                                          gyro_drift_b_radps2=tuple(drift_radps2), static_gyro_tau_s=tau_s)
+    assert not runner.filter.heading_aligned
+    truth_end = math.radians(0.2) + drift_radps2 * (rest_s - 1.0 / 100.0)
+    # the filter takes the Earth rate out with its levelled attitude and its yaw, unknown before the heading
+    # (the horizontal Earth rate's error, up to 0.003 deg/s here, stays in the bias)
+    error_degps = np.degrees(runner.filter.gyro_bias_radps() - truth_end)
+    if current:
+        assert np.abs(error_degps).max() < 0.01, error_degps
+    else:
+        assert np.abs(np.abs(error_degps) - 0.05).max() < 0.01, error_degps
+

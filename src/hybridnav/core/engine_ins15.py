@@ -21,7 +21,10 @@ Per IMU sample, in this order:
    mean; with ``static_f_tol`` > 0, the window-mean specific force within it of the run's: the
    run tests of :func:`_run_steady`); held after ``hold``
    consecutive static samples.  While held, the static run's mean specific force and rate (from
-   the window of its first sample on) are kept for the alignment.  With AHRS aiding and its
+   the window of its first sample on) are kept for the alignment, and beside them forgetting means
+   of both (``static_level_tau_s``, ``static_gyro_tau_s``) fed each sample as it leaves the
+   window, so that the alignment takes the biases as they are now and a move-off's first samples
+   never reach it.  With AHRS aiding and its
    gate on (``ahrs_steady_s > 0``), the time of the last sample that was not *steady driving*
    is kept: steady when, over the same window, the mean rate (bias-corrected) about the vertical
    is below ``ahrs_steady_rate`` and the mean horizontal specific force below
@@ -164,7 +167,8 @@ CF_NHC_INNOV_ALPHA = 45  # the NHC innovations' mean test: constraint interval /
 CF_ODOMETER_DELAY_S = 46  # the odometer speed describes the vehicle this long before its row [s] (0: current;
 # predicted from the filter's history, ins15_filter.odometer_history_speed)
 CF_LEVEL_DECAY = 47  # per held sample, the weight kept by the levelling's specific-force mean (1: the run's mean)
-CF_SIZE = 48
+CF_GYRO_DECAY = 48  # ... and by the static gyro bias's rate mean (1: the run's mean)
+CF_SIZE = 49
 
 # runtime floats (st)
 ES_T_KEPT = 0  # time of the last kept sample
@@ -188,7 +192,10 @@ ES_NHC_W = 38  # the weight those means have gathered (1 - (1 - alpha)^k)
 ES_LEVEL_SUM = 39  # 3: the static run's specific force, weighted by CF_LEVEL_DECAY per sample (the levelling's)
 ES_LEVEL_W = 42  # the sum of those weights
 ES_LEVEL_Q = 43  # ... and of their squares (the mean's white noise is that of W^2 / Q samples)
-ES_SIZE = 44
+ES_GYRO_SUM = 44  # 3: the static run's rate, weighted by CF_GYRO_DECAY per sample (the gyro bias's), the same feed
+ES_GYRO_W = 47  # the sum of those weights
+ES_GYRO_Q = 48  # ... and of their squares
+ES_SIZE = 49
 
 # runtime ints (ist)
 EI_RAW = 0  # rows seen
@@ -347,7 +354,10 @@ def _detect(cfg, icfg, st, ist, ring, gx, gy, gz, ax, ay, az):
     c = ist[EI_KEPT]
     r = c % w
     o = r * RING_COLS
-    # the specific force of the sample leaving the window (the levelling's forgetting mean takes it then)
+    # the sample leaving the window (the forgetting means of the static alignment take it then)
+    g0 = ring[o]
+    g1 = ring[o + 1]
+    g2 = ring[o + 2]
     l0 = ring[o + 3]
     l1 = ring[o + 4]
     l2 = ring[o + 5]
@@ -393,8 +403,11 @@ def _detect(cfg, icfg, st, ist, ring, gx, gy, gz, ax, ay, az):
             ist[EI_RUN_N] = w
             for a in range(3):
                 st[ES_LEVEL_SUM + a] = st[ES_RUN_SUM + 3 + a]
+                st[ES_GYRO_SUM + a] = st[ES_RUN_SUM + a]
             st[ES_LEVEL_W] = float(w)
             st[ES_LEVEL_Q] = float(w)
+            st[ES_GYRO_W] = float(w)
+            st[ES_GYRO_Q] = float(w)
             ist[EI_LEVEL_SKIP] = w
         else:
             for a in range(6):
@@ -414,6 +427,14 @@ def _detect(cfg, icfg, st, ist, ring, gx, gy, gz, ax, ay, az):
                 st[ES_LEVEL_SUM + 2] = lam * st[ES_LEVEL_SUM + 2] + l2
                 st[ES_LEVEL_W] = lam * st[ES_LEVEL_W] + 1.0
                 st[ES_LEVEL_Q] = lam * lam * st[ES_LEVEL_Q] + 1.0
+                # the gyro bias's mean the same way (static_gyro_tau_s): an in-run bias that wanders over
+                # a long rest is taken as it is at the move-off
+                mu = cfg[CF_GYRO_DECAY]
+                st[ES_GYRO_SUM] = mu * st[ES_GYRO_SUM] + g0
+                st[ES_GYRO_SUM + 1] = mu * st[ES_GYRO_SUM + 1] + g1
+                st[ES_GYRO_SUM + 2] = mu * st[ES_GYRO_SUM + 2] + g2
+                st[ES_GYRO_W] = mu * st[ES_GYRO_W] + 1.0
+                st[ES_GYRO_Q] = mu * mu * st[ES_GYRO_Q] + 1.0
     ist[EI_HELD] = 1 if held else 0
     return held
 
@@ -745,8 +766,19 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
                 fy = st[ES_RUN_SUM + 4] / rn
                 fz = st[ES_RUN_SUM + 5] / rn
                 n_level = rn
-            f.align_static(fcfg, fs, nom, P, n, phi, fx, fy, fz, st[ES_RUN_SUM] / rn, st[ES_RUN_SUM + 1] / rn,
-                           st[ES_RUN_SUM + 2] / rn, rn, n_level, cfg[CF_RATE_HZ], hist)
+            if cfg[CF_GYRO_DECAY] < 1.0:
+                # the rate's forgetting mean (static_gyro_tau_s), the newest window left out
+                gw = st[ES_GYRO_W]
+                wx = st[ES_GYRO_SUM] / gw
+                wy = st[ES_GYRO_SUM + 1] / gw
+                wz = st[ES_GYRO_SUM + 2] / gw
+                n_gyro = gw * gw / st[ES_GYRO_Q]
+            else:
+                wx = st[ES_RUN_SUM] / rn
+                wy = st[ES_RUN_SUM + 1] / rn
+                wz = st[ES_RUN_SUM + 2] / rn
+                n_gyro = rn
+            f.align_static(fcfg, fs, nom, P, n, phi, fx, fy, fz, wx, wy, wz, n_gyro, n_level, cfg[CF_RATE_HZ], hist)
             ist[EI_STATIC_ALIGNMENTS] += 1
             if icfg[IC_ZUPT] == 0:
                 # without ZUPT the velocity is still zeroed while unaligned and static, or the INS

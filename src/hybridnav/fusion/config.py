@@ -164,6 +164,7 @@ class Ins15Config:
     static_yaw_rate_tol_radps: object = None  # None: no vertical-rate test
     static_acc_change_tol_mps2: object = None  # None: no specific-force test
     static_level_tau_s: object = 10.0  # the levelling's specific-force mean forgets with this time constant [s]; None: the run's mean
+    static_gyro_tau_s: object = 10.0  # the static gyro bias's rate mean, the same way [s]; None: the run's mean
     static_hold_s: float
     static_max_speed_mps: float
     jump_factor: float

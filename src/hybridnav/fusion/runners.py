@@ -727,6 +727,7 @@ def ins15_runtime_settings(config, euler_convention, rate_hz):
     cfg[ei.CF_STATIC_F_TOL] = 0.0 if c.static_acc_change_tol_mps2 is None else c.static_acc_change_tol_mps2
     cfg[ei.CF_LEVEL_DECAY] = (1.0 if c.static_level_tau_s is None  # the run's mean
                               else math.exp(-1.0 / (rate * c.static_level_tau_s)))
+    cfg[ei.CF_GYRO_DECAY] = (1.0 if c.static_gyro_tau_s is None else math.exp(-1.0 / (rate * c.static_gyro_tau_s)))
     cfg[ei.CF_NHC_LATERAL] = c.nhc_sigma_mps[0]
     cfg[ei.CF_NHC_VERTICAL] = c.nhc_sigma_mps[1]
     cfg[ei.CF_NHC_LEVER:ei.CF_NHC_LEVER + 3] = c.nhc_lever_arm_b_m
