@@ -189,7 +189,8 @@ ES_NHC_N = 33  # samples in those sums
 ES_NHC_INNOV = 34  # 2: exponential mean of the NHC's lateral and vertical innovations [m/s] (the mean test)
 ES_NHC_S = 36  # 2: ... of their variances S = H P H' + R [m^2/s^2]
 ES_NHC_W = 38  # the weight those means have gathered (1 - (1 - alpha)^k)
-ES_LEVEL_SUM = 39  # 3: the static run's specific force, weighted by CF_LEVEL_DECAY per sample (the levelling's)
+ES_LEVEL_SUM = 39  # 3: the static run's specific force, weighted by CF_LEVEL_DECAY per sample (the levelling's;
+# each forgetting mean is 5 floats: its sums, then W and Q, _forget)
 ES_LEVEL_W = 42  # the sum of those weights
 ES_LEVEL_Q = 43  # ... and of their squares (the mean's white noise is that of W^2 / Q samples)
 ES_GYRO_SUM = 44  # 3: the static run's rate, weighted by CF_GYRO_DECAY per sample (the gyro bias's), the same feed
@@ -258,6 +259,28 @@ def _window_stats(ring, w, count):
         va += da * da
         vg += dg * dg
     return a_mean, math.sqrt(va / w), g_mean, math.sqrt(vg / w)
+
+
+@jit
+def _forget(st, at, lam, x, y, z):
+    """One sample ``(x, y, z)`` into the forgetting mean kept at ``st[at:at + 5]`` (its three weighted sums,
+    then the sum of the weights W and of their squares Q), each earlier sample's weight times ``lam``."""
+    st[at] = lam * st[at] + x
+    st[at + 1] = lam * st[at + 1] + y
+    st[at + 2] = lam * st[at + 2] + z
+    st[at + 3] = lam * st[at + 3] + 1.0
+    st[at + 4] = lam * lam * st[at + 4] + 1.0
+
+
+@jit
+def _static_mean(st, at, lam, run_at, rn):
+    """A static alignment mean of three channels and its equivalent count of white samples: the forgetting
+    mean at ``st[at:at + 5]`` when ``lam < 1`` (``W^2 / Q``), else the static run's mean from
+    ``st[run_at:run_at + 3]`` (its ``rn`` samples)."""
+    if lam < 1.0:
+        w = st[at + 3]
+        return st[at] / w, st[at + 1] / w, st[at + 2] / w, w * w / st[at + 4]
+    return st[run_at] / rn, st[run_at + 1] / rn, st[run_at + 2] / rn, rn
 
 
 @jit
@@ -404,10 +427,8 @@ def _detect(cfg, icfg, st, ist, ring, gx, gy, gz, ax, ay, az):
             for a in range(3):
                 st[ES_LEVEL_SUM + a] = st[ES_RUN_SUM + 3 + a]
                 st[ES_GYRO_SUM + a] = st[ES_RUN_SUM + a]
-            st[ES_LEVEL_W] = float(w)
-            st[ES_LEVEL_Q] = float(w)
-            st[ES_GYRO_W] = float(w)
-            st[ES_GYRO_Q] = float(w)
+            for at in (ES_LEVEL_W, ES_LEVEL_Q, ES_GYRO_W, ES_GYRO_Q):
+                st[at] = float(w)
             ist[EI_LEVEL_SKIP] = w
         else:
             for a in range(6):
@@ -421,20 +442,10 @@ def _detect(cfg, icfg, st, ist, ring, gx, gy, gz, ax, ay, az):
             if ist[EI_LEVEL_SKIP] > 0:
                 ist[EI_LEVEL_SKIP] -= 1
             else:
-                lam = cfg[CF_LEVEL_DECAY]
-                st[ES_LEVEL_SUM] = lam * st[ES_LEVEL_SUM] + l0
-                st[ES_LEVEL_SUM + 1] = lam * st[ES_LEVEL_SUM + 1] + l1
-                st[ES_LEVEL_SUM + 2] = lam * st[ES_LEVEL_SUM + 2] + l2
-                st[ES_LEVEL_W] = lam * st[ES_LEVEL_W] + 1.0
-                st[ES_LEVEL_Q] = lam * lam * st[ES_LEVEL_Q] + 1.0
+                _forget(st, ES_LEVEL_SUM, cfg[CF_LEVEL_DECAY], l0, l1, l2)
                 # the gyro bias's mean the same way (static_gyro_tau_s): an in-run bias that wanders over
                 # a long rest is taken as it is at the move-off
-                mu = cfg[CF_GYRO_DECAY]
-                st[ES_GYRO_SUM] = mu * st[ES_GYRO_SUM] + g0
-                st[ES_GYRO_SUM + 1] = mu * st[ES_GYRO_SUM + 1] + g1
-                st[ES_GYRO_SUM + 2] = mu * st[ES_GYRO_SUM + 2] + g2
-                st[ES_GYRO_W] = mu * st[ES_GYRO_W] + 1.0
-                st[ES_GYRO_Q] = mu * mu * st[ES_GYRO_Q] + 1.0
+                _forget(st, ES_GYRO_SUM, cfg[CF_GYRO_DECAY], g0, g1, g2)
     ist[EI_HELD] = 1 if held else 0
     return held
 
@@ -753,31 +764,10 @@ def _grid_constraints(cfg, icfg, st, ist, ring, fcfg, fs, nom, P, n, phi, scr, g
             f.course_restart(fs)
         if not aligned:
             rn = float(ist[EI_RUN_N])
-            if cfg[CF_LEVEL_DECAY] < 1.0:
-                # the forgetting mean (static_level_tau_s), the newest window left out
-                lw = st[ES_LEVEL_W]
-                fx = st[ES_LEVEL_SUM] / lw
-                fy = st[ES_LEVEL_SUM + 1] / lw
-                fz = st[ES_LEVEL_SUM + 2] / lw
-                n_level = lw * lw / st[ES_LEVEL_Q]
-            else:
-                # the whole run's mean
-                fx = st[ES_RUN_SUM + 3] / rn
-                fy = st[ES_RUN_SUM + 4] / rn
-                fz = st[ES_RUN_SUM + 5] / rn
-                n_level = rn
-            if cfg[CF_GYRO_DECAY] < 1.0:
-                # the rate's forgetting mean (static_gyro_tau_s), the newest window left out
-                gw = st[ES_GYRO_W]
-                wx = st[ES_GYRO_SUM] / gw
-                wy = st[ES_GYRO_SUM + 1] / gw
-                wz = st[ES_GYRO_SUM + 2] / gw
-                n_gyro = gw * gw / st[ES_GYRO_Q]
-            else:
-                wx = st[ES_RUN_SUM] / rn
-                wy = st[ES_RUN_SUM + 1] / rn
-                wz = st[ES_RUN_SUM + 2] / rn
-                n_gyro = rn
+            # the forgetting means (static_level_tau_s, static_gyro_tau_s; the newest window left out), or
+            # the whole run's means
+            fx, fy, fz, n_level = _static_mean(st, ES_LEVEL_SUM, cfg[CF_LEVEL_DECAY], ES_RUN_SUM + 3, rn)
+            wx, wy, wz, n_gyro = _static_mean(st, ES_GYRO_SUM, cfg[CF_GYRO_DECAY], ES_RUN_SUM, rn)
             f.align_static(fcfg, fs, nom, P, n, phi, fx, fy, fz, wx, wy, wz, n_gyro, n_level, cfg[CF_RATE_HZ], hist)
             ist[EI_STATIC_ALIGNMENTS] += 1
             if icfg[IC_ZUPT] == 0:
