@@ -68,6 +68,7 @@ def test_no_vibration_is_zeros_and_draws_nothing():
     ({"accel_moving_mps2": (0.1, 0.2)}, "accel_moving_mps2"),
     ({"full_speed_mps": 0.0}, "full_speed_mps"),
     ({"full_speed_mps": float("inf")}, "full_speed_mps"),
+    ({"full_speed_mps": True}, "full_speed_mps"),
 ])
 def test_bad_figures_are_refused_naming_the_field(values, key):
     with pytest.raises(VibrationError, match=key):

@@ -53,7 +53,8 @@ class VibrationModel:
             if v.shape != (3,) or not np.all(np.isfinite(v)) or np.any(v < 0.0):
                 raise VibrationError("%s: expected three finite numbers >= 0 (x, y, z), got %r" % (name, value))
             setattr(self, name, v)
-        if not (isinstance(full_speed_mps, (int, float)) and math.isfinite(full_speed_mps) and full_speed_mps > 0.0):
+        if not (isinstance(full_speed_mps, (int, float)) and not isinstance(full_speed_mps, bool)
+                and math.isfinite(full_speed_mps) and full_speed_mps > 0.0):
             raise VibrationError("full_speed_mps: expected a finite number > 0 [m/s], got %r" % (full_speed_mps,))
         self.full_speed_mps = float(full_speed_mps)
 
