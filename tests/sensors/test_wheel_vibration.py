@@ -115,10 +115,28 @@ def test_compiled_kernel_and_interpreted_numpy_steps_give_the_same_estimates(mon
     rows = rows[(rows[:, IM_T] < 70.0) | (rows[:, IM_T] > 71.0)]
     _e1, compiled, _ = _trace(rows, CIRCUMFERENCE_M)
     monkeypatch.setattr(wheel_vibration, "_windows_steps", wheel_vibration._windows_interpreted)
+    monkeypatch.setattr(wheel_vibration, "_weighted_windows", wheel_vibration._weighted_windows_numpy)
     _e2, interpreted, _ = _trace(rows, CIRCUMFERENCE_M)
     assert compiled.given.sum() > 50 and len(compiled.given) == len(interpreted.given)
     for name in ("t_available_s", "t_centre_s", "speed_mps", "sigma_mps", "quality", "moving", "given"):
         np.testing.assert_array_equal(getattr(compiled, name), getattr(interpreted, name))
+
+
+@pytest.mark.parametrize("window_n", [16, 255, 400, 1000])
+def test_the_compiled_windows_are_numpys_to_the_bit(window_n):
+    """The demeaned, Hann-weighted windows of step 2: the kernel (the mean summed in the samples'
+    order) against numpy's mean over the rows, on channels of very different sizes and offsets."""
+    rng = np.random.default_rng(window_n)
+    buffer = rng.normal(size=(3 * window_n, 6)) * [1e-3, 0.5, 9.81, 2.0, 1e2, 7.0] + [0.1, -3.0, 9.8, 0.0, 50.0, -1.0]
+    first = np.sort(rng.integers(0, 2 * window_n, size=11))
+    hann = np.hanning(window_n)
+    compiled = np.empty((len(first), 6, window_n))
+    numpy_made = np.empty_like(compiled)
+    wheel_vibration._weighted_windows_kernel(buffer, first, hann, compiled)
+    wheel_vibration._weighted_windows_numpy(buffer, first, hann, numpy_made)
+    np.testing.assert_array_equal(compiled, numpy_made)
+    expected = (buffer[first[3]:first[3] + window_n, 4] - buffer[first[3]:first[3] + window_n, 4].mean()) * hann
+    np.testing.assert_allclose(compiled[3, 4], expected, rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 40, 41, 64, 65, 1229, 1230])

@@ -1,8 +1,10 @@
 """JIT shim: the one core module allowed to import anything but math.
 
-``jit(fn)`` compiles ``fn`` with ``numba.njit(cache=True)`` when numba is
-importable and ``HYBRIDNAV_NO_JIT`` is unset (or "0"); otherwise it returns
-``fn`` unchanged.  Under MicroPython ``os`` has no ``environ`` and numba does
+``jit(fn)`` compiles ``fn`` with ``numba.njit(cache=True, nogil=True)`` when
+numba is importable and ``HYBRIDNAV_NO_JIT`` is unset (or "0"); otherwise it
+returns ``fn`` unchanged.  ``nogil``: a compiled loop releases the GIL while it
+runs, so a source's worker thread (``hybridnav.runner.prefetch``) makes the
+next block meanwhile.  Under MicroPython ``os`` has no ``environ`` and numba does
 not exist, so kernels run as plain Python there.
 
 Cache invalidation: numba checks only the source file of the compiled function,
@@ -134,5 +136,5 @@ def jit(fn):
     """Compile ``fn`` with numba when enabled (one specialisation per argument types), else return it."""
     if ENABLED:
         _decorated[0] += 1
-        return _unliteral_call_template(_numba.njit(cache=True)(fn))
+        return _unliteral_call_template(_numba.njit(cache=True, nogil=True)(fn))
     return fn

@@ -1324,7 +1324,7 @@ def _put_general(buf, pos, x, prec, e2):
     return _put_digits(buf, pos + 2, abs(exponent), 2)
 
 
-@_compiled()
+@_compiled(nogil=True)  # the next IMU block is made meanwhile (hybridnav.runner.prefetch)
 def _format_block(data, bits, kinds, precs, buf, row_end, fallback):
     """Format the rows of ``data`` (float64, rows x columns) as CSV lines into ``buf``.
 

@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from hybridnav.evaluation import BEFORE_UPDATE_LEGEND, BEFORE_UPDATE_MARK, metrics_dict, numbered_window_label
-from hybridnav.core._jit import mark_warm
+from hybridnav.core._jit import enabled as jit_enabled, mark_warm
 from hybridnav.core.stream import FX_SIZE, FX_T, FX_USE, IM_T, USE_INIT
 from hybridnav.fusion.pipeline import Pipeline, PipelineError
 from hybridnav.io.csv_formats import (
@@ -74,6 +74,7 @@ from hybridnav.io.run_folder import (
     solution_file,
 )
 from hybridnav.runner.pacing import Pacer
+from hybridnav.runner.prefetch import Prefetched
 from hybridnav.runner.sinks import RunFolderSink, SolutionFile
 from hybridnav.runner.sources import RunError, imu_source, read_gnss
 from hybridnav.scenario import Outage, ScenarioError, pipeline_config, simulated_inputs
@@ -613,6 +614,7 @@ def _run_into(scenario, out_dir, progress, scenario_text, overrides, smooth, sin
     total = None if any(s.max_rows is None for s in sources) else sum(s.max_rows for s in sources)
     counter = [0, total]
     pacer = None if realtime_speed is None else Pacer(result.t0_s, realtime_speed)
+    prefetching = []
     if progress is not None:
         progress(0, total)  # the total before the first block
     try:
@@ -627,9 +629,12 @@ def _run_into(scenario, out_dir, progress, scenario_text, overrides, smooth, sin
         else:
             pipe.add_fixes(gnss.fixes)
         gnss.fixes = None  # in the filters' fix tables now (a .pos log's columns go with its records)
-        every = [_named_blocks(source) for source in sources]
         if pacer is not None:  # the IMUs side by side on the wall clock, as live devices
-            every = [pacer.interleaved(every)]
+            every = [pacer.interleaved([_named_blocks(source) for source in sources])]
+        elif jit_enabled():  # each source makes its next block while the compiled filters run the current one
+            every = prefetching = [Prefetched(_named_blocks(source)) for source in sources]
+        else:  # interpreted (numba off, or a cold cache's first run): one thread, the GIL would serialise two
+            every = [_named_blocks(source) for source in sources]
         watchers = [s for s in sinks if hasattr(s, "imu_arrived")]
         segment_of = {source.name: 0 for source in sources}
         for blocks in every:
@@ -652,6 +657,8 @@ def _run_into(scenario, out_dir, progress, scenario_text, overrides, smooth, sin
         folder.abort()
         raise
     finally:
+        for worker in prefetching:
+            worker.close()
         for tmp in tmpdirs:
             tmp.cleanup()
     for kind in {r.kind for r in pipe.runners()}:

@@ -355,10 +355,10 @@ class WheelVibrationEstimator:
         """Steps 2 to 6 for the windows ending at uniform samples ``ends``: their spectra in one
         batch (step 2), the tracker window by window (:func:`_windows_kernel`); the estimate rows."""
         first = ends - self.window_n + 1 - self._k_buffer0
-        windows = self._buffer[first[:, None] + np.arange(self.window_n)]  # (windows, samples, channels)
-        x = (windows - windows.mean(axis=1, keepdims=True)) * self._hann[None, :, None]
+        x = np.empty((len(ends), len(CHANNELS), self.window_n))  # (windows, channels, samples)
+        _weighted_windows(self._buffer, first, self._hann, x)
         # step 2: L_c(f) = ln |X_c(f)|^2 (a floor keeps a silent channel finite), (windows, channels, bins)
-        log_power = np.abs(np.fft.rfft(np.ascontiguousarray(x.transpose(0, 2, 1)), self._nfft, axis=2))
+        log_power = np.abs(np.fft.rfft(x, self._nfft, axis=2))
         log_power *= log_power
         log_power += 1e-30
         np.log(log_power, out=log_power)
@@ -381,6 +381,32 @@ class WheelVibrationEstimator:
             self._trace += zip(t_available_s, t_centre_s, speed, sigma, quality, moving.astype(float),
                                given.astype(float))
         return list(zip(t_available_s[given], t_centre_s[given], speed[given], sigma[given], quality[given]))
+
+
+@jit
+def _weighted_windows_kernel(buffer, first, hann, out):
+    """Step 2's input: ``out[w, c, k] = (buffer[first[w] + k, c] - mean) * hann[k]``, the mean over
+    the window's samples summed in their order (as numpy's mean over a window's rows: the same
+    bits as :func:`_weighted_windows_numpy`, tests/sensors/test_wheel_vibration.py)."""
+    n = len(hann)
+    for w in range(len(first)):
+        for c in range(buffer.shape[1]):
+            total = 0.0
+            for k in range(n):
+                total += buffer[first[w] + k, c]
+            mean = total / n
+            for k in range(n):
+                out[w, c, k] = (buffer[first[w] + k, c] - mean) * hann[k]
+
+
+def _weighted_windows_numpy(buffer, first, hann, out):
+    """:func:`_weighted_windows_kernel` in numpy (numba off)."""
+    windows = buffer[first[:, None] + np.arange(len(hann))]  # (windows, samples, channels)
+    out[:] = ((windows - windows.mean(axis=1, keepdims=True)) * hann[None, :, None]).transpose(0, 2, 1)
+
+
+#: The windows' demeaned, Hann-weighted samples as this process makes them.
+_weighted_windows = _weighted_windows_kernel if JIT_ENABLED else _weighted_windows_numpy
 
 
 #: Windows whose spectra are made in one batch (bounds the memory of a long block: about 300 kB a
