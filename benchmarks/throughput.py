@@ -20,7 +20,8 @@ Prints (``--json``: one object):
   through :func:`hybridnav.runner.run_scenario`, the function the command calls: read the raw
   IMU log and the RTKLIB ``.pos``, run ins15 with its constraints and the 11 scheduled outages,
   write the run folder and evaluate; repeated until at least ``--drive-samples`` (500,000) IMU
-  rows were processed.
+  rows were processed (all the rows over all the time; ``drive_detail`` also has each run's time
+  ``run_s`` and the rates of the median and the best run, ``median_run_sps`` / ``best_run_sps``).
 * ``process_*_s``: whole processes as a user waits for them (wall clock from spawn to exit:
   interpreter start, imports, numba's cache or compilation, the run, writing, the table):
   ``python -c pass``, ``python -c "import hybridnav.cli"``, ``hybridnav run
@@ -378,13 +379,20 @@ def bench_drive(fn, min_samples):
         out = os.path.join(tmp, "run")
         n, info = fn(out)  # warm-up: numba cache loaded / compiled, files in the page cache
         total = 0
+        runs_s = []
         t0 = time.perf_counter()
         c0 = time.process_time()
         while total < min_samples:
+            t_run = time.perf_counter()
             n, info = fn(out)
+            runs_s.append(time.perf_counter() - t_run)
             total += n
         el = time.perf_counter() - t0
         info["cpu_time_sps"] = total / max(time.process_time() - c0, 1e-9)
+        # the host's load moves single runs by a factor of two: each run's time, and the rate of the median one
+        info["run_s"] = [round(x, 4) for x in runs_s]
+        info["median_run_sps"] = n / float(np.median(runs_s))
+        info["best_run_sps"] = n / min(runs_s)
         info["solution_csv_bytes"] = os.path.getsize(os.path.join(out, "solution_imu-ins15.csv"))
     info["samples"] = total
     info["seconds"] = el

@@ -114,3 +114,19 @@ def test_a_run_with_its_sources_in_a_worker_writes_the_run_folder_of_a_run_witho
     assert sorted(worker) == sorted(caller) and len(worker) > 4
     for name in caller:
         assert worker[name] == caller[name], name
+
+
+def test_a_run_asked_for_one_thread_makes_no_worker(tmp_path, monkeypatch):
+    """``source_thread=False`` (a sweep's runs: the workers already fill the cores): the sources are
+    iterated in the caller's thread, the run folder the same as with the worker."""
+    scenario, text = load_scenario_for_run(REPO_ROOT / "scenarios" / "thesis-route.toml")
+    made = []
+    real = run_module.Prefetched
+    monkeypatch.setattr(run_module, "Prefetched", lambda blocks: made.append(1) or real(blocks))
+    monkeypatch.setattr(run_module, "jit_enabled", lambda: True)
+    run_scenario(scenario, tmp_path / "one", scenario_text=text, source_thread=False)
+    assert made == []
+    run_scenario(scenario, tmp_path / "two", scenario_text=text)
+    assert len(made) == len(scenario.imus)
+    one, two = _folder_bytes(tmp_path / "one"), _folder_bytes(tmp_path / "two")
+    assert one == two

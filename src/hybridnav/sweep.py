@@ -197,7 +197,8 @@ def run_one(scenario_path, scenario_sha256, data_dir, overrides, seed):
         scenario, toml_text = load_scenario_for_run(scenario_path, data_dir=data_dir,
                                                     overrides=list(overrides) + ["run.seed=%d" % seed])
         with tempfile.TemporaryDirectory(prefix="hybridnav-sweep-") as tmp:
-            result = run_scenario(scenario, Path(tmp) / "run", scenario_text=toml_text)
+            # the workers already fill the cores: no second thread per run (runner.prefetch)
+            result = run_scenario(scenario, Path(tmp) / "run", scenario_text=toml_text, source_thread=False)
             figures = run_figures(result)
         return {"status": "ok", "figures": figures, "elapsed_s": time.perf_counter() - started}
     except Exception as exc:  # noqa: BLE001  (the run's failure is its result)

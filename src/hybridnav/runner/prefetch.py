@@ -9,7 +9,8 @@ overlap on two cores. The compiled kernels release the GIL (``nogil``, :mod:`hyb
 and numpy's FFT does, so the overlap is real; the blocks, their order and everything computed
 from them are the same as when the generator runs in the caller's thread.
 
-Used by :func:`hybridnav.runner.run_scenario` for runs that are not paced to the wall clock (a
+Used by :func:`hybridnav.runner.run_scenario` (``source_thread``, default on; a sweep's workers
+turn it off: they already fill the cores) for runs that are not paced to the wall clock (a
 paced run's sources wait on the clock anyway) and whose loops are compiled (interpreted, the two
 threads would take turns at the GIL, and a cold cache's first run shares the machine with the
 background compilation). The generator runs only in the worker: it starts

@@ -445,7 +445,8 @@ def run_inputs(scenario):
 
 
 def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides=(), smooth=None, overwrite=False,
-                 finish=None, sinks=(), realtime_speed=None, controls=None, fixes_on_arrival=False):
+                 finish=None, sinks=(), realtime_speed=None, controls=None, fixes_on_arrival=False,
+                 source_thread=True):
     """Run a scenario and write its run folder, whole or not at all.
 
     The run writes into a temporary folder beside ``out_dir`` and moves it into place when
@@ -491,6 +492,12 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
         keep their rewind history.  A sink with ``fix_arrived(fix)`` is told of each fix, one with
         ``imu_arrived(imu_name, rows)`` of each IMU block before the pipeline gets it, one with
         ``started(pipeline)`` of the pipeline before the first block.
+    source_thread : bool
+        Make each IMU source's next block in a worker thread while the filters run the current one
+        (:class:`hybridnav.runner.prefetch.Prefetched`; the same run folder either way): True, the
+        default, for a run that has the machine to itself; False where runs already go side by side
+        on every core (a sweep's workers), where a second thread per run only competes. Not used for
+        a paced or an interpreted run (one thread).
 
     Returns
     -------
@@ -508,7 +515,7 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
                                                              "its devices are read live: use `hybridnav live`")])
     with RunFolderTransaction(out_dir, overwrite=overwrite, inputs=run_inputs(scenario)) as tx:
         result = _run_into(scenario, tx.path, progress, scenario_text, overrides, smooth, sinks, realtime_speed,
-                           controls, fixes_on_arrival)
+                           controls, fixes_on_arrival, source_thread)
         tx.mark_complete()
         if finish is not None:
             finish(result)
@@ -540,7 +547,7 @@ class _FixArrivals:
 
 
 def _run_into(scenario, out_dir, progress, scenario_text, overrides, smooth, sinks=(), realtime_speed=None,
-              controls=None, fixes_on_arrival=False):
+              controls=None, fixes_on_arrival=False, source_thread=True):
     """:func:`run_scenario` into the (temporary, empty) folder ``out_dir``."""
     started = time.perf_counter()
     out_dir = Path(out_dir)
@@ -631,9 +638,9 @@ def _run_into(scenario, out_dir, progress, scenario_text, overrides, smooth, sin
         gnss.fixes = None  # in the filters' fix tables now (a .pos log's columns go with its records)
         if pacer is not None:  # the IMUs side by side on the wall clock, as live devices
             every = [pacer.interleaved([_named_blocks(source) for source in sources])]
-        elif jit_enabled():  # each source makes its next block while the compiled filters run the current one
+        elif source_thread and jit_enabled():  # each source makes its next block while the compiled filters run
             every = prefetching = [Prefetched(_named_blocks(source)) for source in sources]
-        else:  # interpreted (numba off, or a cold cache's first run): one thread, the GIL would serialise two
+        else:  # asked for, or interpreted (numba off, a cold cache's first run: the GIL would serialise two)
             every = [_named_blocks(source) for source in sources]
         watchers = [s for s in sinks if hasattr(s, "imu_arrived")]
         segment_of = {source.name: 0 for source in sources}
