@@ -93,7 +93,8 @@ def _folder_bytes(path):
 def test_a_run_with_its_sources_in_a_worker_writes_the_run_folder_of_a_run_without(tmp_path, monkeypatch,
                                                                                    scenario_name, data):
     """The thesis route (two simulated IMUs, taken one after the other) and the real drive (a raw log,
-    the wheel-vibration speedometer in the source): every file of the run folder byte for byte."""
+    the wheel-vibration speedometer in the source), against the same run with ``source_thread=False``
+    (a sweep's runs; no worker made): every file of the run folder byte for byte."""
     data_dir = shared_path(*data) if data else None
     scenario, text = load_scenario_for_run(REPO_ROOT / "scenarios" / scenario_name, data_dir=data_dir)
     threads = []
@@ -108,25 +109,10 @@ def test_a_run_with_its_sources_in_a_worker_writes_the_run_folder_of_a_run_witho
     monkeypatch.setattr(run_module, "jit_enabled", lambda: True)  # the worker also when numba is off
     run_scenario(scenario, tmp_path / "worker", scenario_text=text)
     assert len(threads) == len(scenario.imus)
-    monkeypatch.setattr(run_module, "Prefetched", lambda blocks: iter(blocks))
-    run_scenario(scenario, tmp_path / "caller", scenario_text=text)
+    run_scenario(scenario, tmp_path / "caller", scenario_text=text, source_thread=False)
+    assert len(threads) == len(scenario.imus)  # no worker for that one
     worker, caller = _folder_bytes(tmp_path / "worker"), _folder_bytes(tmp_path / "caller")
     assert sorted(worker) == sorted(caller) and len(worker) > 4
     for name in caller:
         assert worker[name] == caller[name], name
 
-
-def test_a_run_asked_for_one_thread_makes_no_worker(tmp_path, monkeypatch):
-    """``source_thread=False`` (a sweep's runs: the workers already fill the cores): the sources are
-    iterated in the caller's thread, the run folder the same as with the worker."""
-    scenario, text = load_scenario_for_run(REPO_ROOT / "scenarios" / "thesis-route.toml")
-    made = []
-    real = run_module.Prefetched
-    monkeypatch.setattr(run_module, "Prefetched", lambda blocks: made.append(1) or real(blocks))
-    monkeypatch.setattr(run_module, "jit_enabled", lambda: True)
-    run_scenario(scenario, tmp_path / "one", scenario_text=text, source_thread=False)
-    assert made == []
-    run_scenario(scenario, tmp_path / "two", scenario_text=text)
-    assert len(made) == len(scenario.imus)
-    one, two = _folder_bytes(tmp_path / "one"), _folder_bytes(tmp_path / "two")
-    assert one == two
