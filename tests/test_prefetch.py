@@ -5,6 +5,9 @@ and where it comes); the run folders of runs whose sources are iterated in the c
 """
 
 import json
+import os
+import subprocess
+import sys
 import threading
 import time
 
@@ -13,7 +16,7 @@ import pytest
 from conftest import REPO_ROOT, shared_path
 from hybridnav.runner import load_scenario_for_run, run_scenario
 from hybridnav.runner import run as run_module
-from hybridnav.runner.prefetch import DEPTH, Prefetched
+from hybridnav.runner.prefetch import DEPTH, Prefetched, usable_cpus
 
 
 def _blocks(n, log, fail_at=None):
@@ -116,3 +119,27 @@ def test_a_run_with_its_sources_in_a_worker_writes_the_run_folder_of_a_run_witho
     for name in caller:
         assert worker[name] == caller[name], name
 
+
+
+def test_usable_cpus_follow_the_process_affinity():
+    """``taskset`` or a container's cpuset limit what the process may use: one CPU is one."""
+    assert usable_cpus() == len(os.sched_getaffinity(0))
+    code = ("import os; os.sched_setaffinity(0, {min(os.sched_getaffinity(0))}); "
+            "from hybridnav.runner.prefetch import usable_cpus; print(usable_cpus())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "1"
+
+
+def test_a_process_allowed_one_cpu_runs_its_sources_in_its_own_thread(tmp_path, monkeypatch):
+    scenario, text = load_scenario_for_run(REPO_ROOT / "scenarios" / "thesis-route.toml")
+    made = []
+    real = run_module.Prefetched
+    monkeypatch.setattr(run_module, "Prefetched", lambda blocks: made.append(1) or real(blocks))
+    monkeypatch.setattr(run_module, "jit_enabled", lambda: True)
+    monkeypatch.setattr(run_module, "usable_cpus", lambda: 1)
+    run_scenario(scenario, tmp_path / "one", scenario_text=text)
+    assert made == []
+    monkeypatch.setattr(run_module, "usable_cpus", lambda: 2)
+    run_scenario(scenario, tmp_path / "two", scenario_text=text)
+    assert len(made) == len(scenario.imus)
+    assert _folder_bytes(tmp_path / "one") == _folder_bytes(tmp_path / "two")

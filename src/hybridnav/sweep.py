@@ -41,7 +41,6 @@ import hashlib
 import io
 import json
 import math
-import os
 import re
 import tempfile
 import time
@@ -54,6 +53,7 @@ import numpy as np
 from hybridnav.io.csv_formats import write_atomic_text
 from hybridnav.io.json_formats import write_json
 from hybridnav.io.run_folder import FolderLock
+from hybridnav.runner.prefetch import usable_cpus
 
 SWEEP_FORMAT = "hybridnav-sweep"
 SWEEP_VERSION = 1
@@ -602,10 +602,7 @@ def run_sweep(sweep, scheduler=None, workers=2, retry_failed=False, progress=Non
 
 def default_workers():
     """Worker processes of a LocalCluster by default: the CPUs this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:
-        return max(1, os.cpu_count() or 1)
+    return usable_cpus()
 
 
 __all__ = ["Sweep", "SweepError", "expand_grid", "parse_grid_item", "run_key", "run_one",

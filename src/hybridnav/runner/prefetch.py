@@ -10,8 +10,9 @@ and numpy's FFT does, so the overlap is real; the blocks, their order and everyt
 from them are the same as when the generator runs in the caller's thread.
 
 Used by :func:`hybridnav.runner.run_scenario` (``source_thread``, default on; a sweep's workers
-turn it off: they already fill the cores) for runs that are not paced to the wall clock (a
-paced run's sources wait on the clock anyway) and whose loops are compiled (interpreted, the two
+turn it off: they already fill the cores) for runs that may use two CPUs or more
+(:func:`usable_cpus`: one CPU would only share itself between the threads), that are not paced to
+the wall clock (a paced run's sources wait on the clock anyway) and whose loops are compiled (interpreted, the two
 threads would take turns at the GIL, and a cold cache's first run shares the machine with the
 background compilation). The generator runs only in the worker: it starts
 at the first ``next()`` (so two sources taken one after the other never run at the same time, and
@@ -19,6 +20,7 @@ a simulated source's random draws keep their order) and an exception it raises i
 the caller at the block where it happened, with its traceback.
 """
 
+import os
 import queue
 import threading
 
@@ -26,6 +28,14 @@ import threading
 DEPTH = 1
 
 _DONE = object()
+
+
+def usable_cpus():
+    """The CPUs this process may use (its affinity: ``taskset``, a container's cpuset), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # no affinity on this platform
+        return max(1, os.cpu_count() or 1)
 
 
 class Prefetched:

@@ -74,7 +74,7 @@ from hybridnav.io.run_folder import (
     solution_file,
 )
 from hybridnav.runner.pacing import Pacer
-from hybridnav.runner.prefetch import Prefetched
+from hybridnav.runner.prefetch import Prefetched, usable_cpus
 from hybridnav.runner.sinks import RunFolderSink, SolutionFile
 from hybridnav.runner.sources import RunError, imu_source, read_gnss
 from hybridnav.scenario import Outage, ScenarioError, pipeline_config, simulated_inputs
@@ -497,7 +497,7 @@ def run_scenario(scenario, out_dir, progress=None, scenario_text=None, overrides
         (:class:`hybridnav.runner.prefetch.Prefetched`; the same run folder either way): True, the
         default, for a run that has the machine to itself; False where runs already go side by side
         on every core (a sweep's workers), where a second thread per run only competes. Not used for
-        a paced or an interpreted run (one thread).
+        a paced or an interpreted run, nor by a process allowed one CPU (one thread).
 
     Returns
     -------
@@ -638,9 +638,9 @@ def _run_into(scenario, out_dir, progress, scenario_text, overrides, smooth, sin
         gnss.fixes = None  # in the filters' fix tables now (a .pos log's columns go with its records)
         if pacer is not None:  # the IMUs side by side on the wall clock, as live devices
             every = [pacer.interleaved([_named_blocks(source) for source in sources])]
-        elif source_thread and jit_enabled():  # each source makes its next block while the compiled filters run
+        elif source_thread and jit_enabled() and usable_cpus() >= 2:  # the next block made while the filters run
             every = prefetching = [Prefetched(_named_blocks(source)) for source in sources]
-        else:  # asked for, or interpreted (numba off, a cold cache's first run: the GIL would serialise two)
+        else:  # asked for, one CPU, or interpreted (numba off, a cold cache's first run: the GIL would serialise)
             every = [_named_blocks(source) for source in sources]
         watchers = [s for s in sinks if hasattr(s, "imu_arrived")]
         segment_of = {source.name: 0 for source in sources}
