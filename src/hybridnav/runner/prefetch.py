@@ -12,11 +12,11 @@ from them are the same as when the generator runs in the caller's thread.
 Used by :func:`hybridnav.runner.run_scenario` (``source_thread``, default on; a sweep's workers
 turn it off: they already fill the cores) for runs that may use two CPUs or more
 (:func:`usable_cpus`: one CPU would only share itself between the threads), that are not paced to
-the wall clock (a paced run's sources wait on the clock anyway) and whose loops are compiled (interpreted, the two
-threads would take turns at the GIL, and a cold cache's first run shares the machine with the
-background compilation). The generator runs only in the worker: it starts
-at the first ``next()`` (so two sources taken one after the other never run at the same time, and
-a simulated source's random draws keep their order) and an exception it raises is raised again in
+the wall clock (a paced run's sources wait on the clock anyway) and whose loops are compiled
+(interpreted, the two threads would take turns at the GIL, and a cold cache's first run shares the
+machine with the background compilation). The generator runs only in the worker: it starts at the
+first ``next()`` (so two sources taken one after the other never run at the same time, and a
+simulated source's random draws keep their order) and an exception it raises is raised again in
 the caller at the block where it happened, with its traceback.
 """
 
@@ -41,8 +41,8 @@ def usable_cpus():
 class Prefetched:
     """Iterate ``iterable`` (a generator of blocks) in a worker thread, :data:`DEPTH` items ahead.
 
-    ``close()`` (also at the end, on an exception in the caller, or when used as a context manager)
-    stops the worker after the item it is making and closes the generator there.
+    ``close()`` (the run calls it at the end and on any exception) stops the worker after the item
+    it is making and closes the generator there.
     """
 
     def __init__(self, iterable, name="hybridnav-source"):
@@ -110,10 +110,3 @@ class Prefetched:
                 except queue.Empty:
                     pass
             self._thread.join()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-        return False
