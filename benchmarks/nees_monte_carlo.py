@@ -8,7 +8,8 @@ solution file) is averaged over the runs; for consistent sigmas ``M`` times that
 chi-square with ``2 M`` degrees of freedom, so the two-sided 95 % band of the average is
 ``chi2_quantile([0.025, 0.975], 2M) / M`` (``core.ekf.chi2_quantile_int``, fine to 100 dof).  Printed: the average over epochs and runs, the share of
 epochs whose run-average lies inside the band (95 % expected), below and above it, with GNSS
-and inside the outage, for the forward filter and the RTS smoother.  With ``--breakdown`` also
+and inside the outage, for the forward filter and the RTS smoother; and the horizontal error at the
+outage's last epoch over the runs (median, 90th percentile, max).  With ``--breakdown`` also
 the run-average by phase (the stationary start, the first 10 s after the heading, GNSS on,
 stationary, straight or turning, the outage's first 10 s and the
 rest, the 10 s after it) and by component (north, east, down position; horizontal and down
@@ -112,11 +113,14 @@ MISALIGNMENT_RAD = 0.01
 GYRO_COUPLING_OVERRIDE = "imu.filter.ins15.gyro_coupling_sigma_rad=%r" % MISALIGNMENT_RAD
 
 
-def one_run(seed, work, scale_factors=False, overrides=(), breakdown=False, misalignment=False, time_offsets=None):
+def one_run(seed, work, scale_factors=False, overrides=(), breakdown=False, misalignment=False, time_offsets=None,
+            outage_ends=None):
     """Per solution: (reference epoch times, horizontal NEES at them, in-outage flags); with
     ``breakdown`` also the squared normalised errors of each component and the phase of each epoch
     (:func:`component_errors`, :func:`phases`).  With the time-offset state on, its final estimate
-    and sigma (run.json) are appended to ``time_offsets`` (a list) when one is given."""
+    and sigma (run.json) are appended to ``time_offsets`` (a list) when one is given; the horizontal
+    error at each outage's last reference epoch to ``outage_ends[solution]`` (a dict of lists) when
+    one is given."""
     path = work / "mc.toml"
     path.write_text(SCENARIO.format(seed=seed, scale_factors="true" if scale_factors else "false",
                                     misalignment_rad=MISALIGNMENT_RAD if misalignment else 0.0))
@@ -141,6 +145,11 @@ def one_run(seed, work, scale_factors=False, overrides=(), breakdown=False, misa
             inside |= (err["t_s"] >= a) & (err["t_s"] < b)
         ok = err["valid"] & np.isfinite(q) & (err["t_s"] >= t_head + 10.0)
         out[name] = (err["t_s"] - result.t0_s, np.where(ok, q, np.nan), inside)
+        if outage_ends is not None:
+            for a, b, _ in result.windows:
+                last = np.flatnonzero((err["t_s"] >= a) & (err["t_s"] < b) & err["valid"])
+                if len(last):
+                    outage_ends.setdefault(name, []).append(float(err["horizontal_m"][last[-1]]))
         if breakdown:
             z2 = component_errors(err, record.rows(name), ref)
             out[name] += (z2, phases(ref, result.windows, t_head))
@@ -232,14 +241,14 @@ def print_breakdown(name, runs, n_runs):
 
 
 def monte_carlo(n_runs, scale_factors=False, overrides=(), breakdown=False, first_seed=500, misalignment=False,
-                time_offsets=None):
+                time_offsets=None, outage_ends=None):
     """:func:`one_run` for seeds ``first_seed`` .. ``first_seed + n_runs - 1``: per solution, the list of its runs
-    (and the time-offset state's estimates into ``time_offsets``)."""
+    (and the time-offset state's estimates into ``time_offsets``, the outages' end errors into ``outage_ends``)."""
     per = {}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(n_runs):
             for name, run in one_run(first_seed + r, Path(tmp), scale_factors, overrides, breakdown, misalignment,
-                                     time_offsets).items():
+                                     time_offsets, outage_ends).items():
                 per.setdefault(name, []).append(run)
     return per
 
@@ -282,8 +291,9 @@ def main(argv=None):
     if args.gyro_coupling:
         args.set.append(GYRO_COUPLING_OVERRIDE)
     time_offsets = []
+    outage_ends = {}
     per = monte_carlo(args.runs, args.scale_factors, args.set, args.breakdown, misalignment=args.misalignment,
-                      time_offsets=time_offsets)
+                      time_offsets=time_offsets, outage_ends=outage_ends)
     print("%d runs; 95 %% band of the run-average NEES: %.2f .. %.2f (2 dof)" % ((args.runs,) + nees_band(args.runs)))
     print("| solution | epochs | mean NEES | inside the band | below | above | mean NEES with GNSS | in the outage |")
     print("|---|---|---|---|---|---|---|---|")
@@ -296,6 +306,10 @@ def main(argv=None):
         print("    %s: per-run mean NEES median %.2f, runs above 10: %d of %d, largest %.1f (seed %d)" % (
             name, np.median(per_run), int(np.sum(per_run > 10.0)), len(per_run), per_run.max(),
             500 + int(np.argmax(per_run))))
+        ends = np.array(outage_ends.get(name, []))
+        if len(ends):
+            print("    %s: horizontal error at the outage's last epoch: median %.2f, 90th percentile %.2f, max %.2f m"
+                  % (name, np.median(ends), np.percentile(ends, 90), ends.max()))
     if time_offsets:
         # the simulator has no IMU time offset: each final estimate's NEES (tau / sigma)^2, 1 dof
         tau, sig = np.array(time_offsets).T

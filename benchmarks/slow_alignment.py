@@ -170,10 +170,13 @@ def errors_of(result, solution):
 
 
 def fix_rms_m(result):
-    """Horizontal RMS of the GNSS fixes against the truth (the noise the filter is held to)."""
+    """Horizontal RMS of the GNSS fixes against the truth (the noise the filter is held to), at the fixes'
+    own epochs: the 100 Hz truth is sampled at each fix (the fixes as the reference). The other way
+    round, the 1 Hz fixes interpolated to the truth's epochs, averages neighbouring fixes' independent
+    noise and reads sqrt(2/3) of it (2.31 m for 2.83 m: the figure these tables showed until 2026-12-25)."""
     fixes = dict(read_gnss_csv(result.out_dir / "gnss.csv").columns)
     ref = dict(read_reference_csv(result.out_dir / "reference.csv").columns)
-    e = errors_from_columns({k: fixes[k] for k in ("t_s", "lat_deg", "lon_deg", "alt_hae_m")}, ref)
+    e = errors_from_columns(ref, {k: fixes[k] for k in ("t_s", "lat_deg", "lon_deg", "alt_hae_m")})
     ok = e["valid"] & np.isfinite(e["horizontal_m"])
     return float(np.sqrt(np.mean(e["horizontal_m"][ok] ** 2)))
 

@@ -52,11 +52,19 @@ def test_bad_vibration_settings_name_the_field(tmp_path, odometer, message):
     assert message in _error_lines(doc, tmp_path)
 
 
-def test_a_simulated_imu_has_no_wheel_vibration(tmp_path):
+def test_a_simulated_imu_without_wheel_lines_has_no_wheel_vibration(tmp_path):
+    """Refused without the lines (no vibration, or car_roof's shaking alone); car_roof_wheels has them
+    (tests/sim/test_vibration.py runs the speedometer on it)."""
     with open(SIM, "rb") as fh:
         doc = tomllib.load(fh)
     doc["imu"][0]["odometer"] = {"source": "vibration", "wheel_circumference_m": 1.9}
-    assert "imu[0].odometer.source: a simulated IMU has no wheel vibration" in _error_lines(doc, tmp_path)
+    message = ("imu[0].odometer.source: 'vibration' reads the wheel lines in the IMU's vibration, and this simulated "
+               "IMU has none: [imu.vibration] profile = 'car_roof_wheels'")
+    assert message in _error_lines(doc, tmp_path)
+    doc["imu"][0]["vibration"] = {"profile": "car_roof"}
+    assert message in _error_lines(doc, tmp_path)
+    doc["imu"][0]["vibration"] = {"profile": "car_roof_wheels"}
+    scenario_from_dict(doc, str(tmp_path / "good.toml"))
 
 
 def test_each_estimate_fills_one_constraint_interval_of_rows():

@@ -709,31 +709,59 @@ class Vibration(_Strict):
     per vehicle axis x, y, z, 1-sigma per sample, at rest (idle) and at ``full_speed_mps`` and above
     (moving), linear between; a ``profile``'s figures, each overridden by the key given."""
 
-    profile: Literal["none", "car_roof"] = Field(
+    profile: Literal["none", "car_roof", "car_roof_wheels"] = Field(
         "none", description="none: no vibration; car_roof: measured on the real car drive's roof IMU "
-                            "(benchmarks/drive_vibration.py)")
+                            "(benchmarks/drive_vibration.py); car_roof_wheels: car_roof with the drive's wheel "
+                            "lines (benchmarks/drive_wheel_lines.py), which [imu.odometer] source = 'vibration' reads")
     accel_idle_mps2: Optional[Vector3] = Field(None, description="the accelerometer's at rest [m/s^2] (the profile's)")
     accel_moving_mps2: Optional[Vector3] = Field(None, description="... moving [m/s^2] (the profile's)")
     gyro_idle_degps: Optional[Vector3] = Field(None, description="the gyro's at rest [deg/s] (the profile's)")
     gyro_moving_degps: Optional[Vector3] = Field(None, description="... moving [deg/s] (the profile's)")
     full_speed_mps: Optional[FinitePositive] = Field(
         None, description="the speed from which the moving figures hold [m/s] (the profile's)")
+    wheel_circumference_m: Optional[FinitePositive] = Field(
+        None, description="the wheel lines: the simulated tyre's rolling circumference [m] (the profile's; with "
+                          "car_roof, giving it turns them on at the drive's C/N0, without level or frequency "
+                          "wander unless given)")
+    wheel_line_cn0_dbhz: Optional[List[List[Annotated[float, Field(allow_inf_nan=False)]]]] = Field(
+        None, description="the wheel lines' C/N0 against the shaking's density [dB-Hz]: 6 rows (acc_x, acc_y, "
+                          "acc_z, gyro_x, gyro_y, gyro_z) of one figure per harmonic 1, 2, ... (the profile's, or "
+                          "the drive's: hybridnav.sim.vibration.CAR_ROOF_WHEEL_LINES_CN0_DBHZ)")
+    wheel_line_fluctuation_db: Optional[FiniteNonNegative] = Field(
+        None, description="the lines' common level wander, 1-sigma [dB] (the profile's; 0 without one)")
+    wheel_line_tau_s: Optional[FinitePositive] = Field(
+        None, description="... its correlation time [s] (the profile's; 5 without one)")
+    wheel_line_speed_jitter: Optional[FiniteNonNegative] = Field(
+        None, description="the lines' frequency wander about h v / C, 1-sigma fraction of it (the profile's; 0 "
+                          "without one)")
+    wheel_line_jitter_tau_s: Optional[FinitePositive] = Field(
+        None, description="... its correlation time [s] (the profile's; 1.5 without one)")
 
     @model_validator(mode="after")
     def _valid(self):
         self.model()
         return self
 
+    @property
+    def has_wheel_lines(self):
+        """The simulated IMU's vibration carries the wheel lines (the vibration speedometer's signal)."""
+        return self.model().has_wheel_lines
+
     def model(self):
         """The :class:`hybridnav.sim.vibration.VibrationModel` these keys give (ValueError naming the key)."""
         from hybridnav.core.constants import degps_to_radps
-        from hybridnav.sim.vibration import PROFILES, VibrationModel
+        from hybridnav.sim.vibration import PROFILES, VibrationError, VibrationModel
 
         base = PROFILES[self.profile]
         values = {"accel_idle_mps2": base.accel_idle_mps2, "accel_moving_mps2": base.accel_moving_mps2,
                   "gyro_idle_radps": base.gyro_idle_radps, "gyro_moving_radps": base.gyro_moving_radps,
                   "full_speed_mps": base.full_speed_mps}
-        for key in ("accel_idle_mps2", "accel_moving_mps2", "full_speed_mps"):
+        for key in ("wheel_circumference_m", "wheel_line_cn0_dbhz", "wheel_line_fluctuation_db", "wheel_line_tau_s",
+                    "wheel_line_speed_jitter", "wheel_line_jitter_tau_s"):
+            values[key] = getattr(base, key)
+        for key in ("accel_idle_mps2", "accel_moving_mps2", "full_speed_mps", "wheel_circumference_m",
+                    "wheel_line_cn0_dbhz", "wheel_line_fluctuation_db", "wheel_line_tau_s", "wheel_line_speed_jitter",
+                    "wheel_line_jitter_tau_s"):
             if getattr(self, key) is not None:
                 values[key] = getattr(self, key)
         for key in ("gyro_idle", "gyro_moving"):
@@ -742,7 +770,10 @@ class Vibration(_Strict):
                 if not all(math.isfinite(v) and v >= 0.0 for v in given):
                     raise ValueError("%s_degps: expected three finite numbers >= 0 (x, y, z), got %r" % (key, given))
                 values[key + "_radps"] = tuple(degps_to_radps(v) for v in given)
-        return VibrationModel(**values)
+        try:
+            return VibrationModel(**values)
+        except VibrationError as exc:
+            raise ValueError(str(exc)) from None
 
 
 class DataQuality(_Strict):
@@ -1210,9 +1241,11 @@ class Scenario(_Strict):
                                     "samples the truth" % (i, imu.nominal_rate_hz, self.trajectory.rate_hz))
             if imu.odometer.file is not None and imu.preset is not None:
                 problems.append("imu[%d].odometer.file: a simulated IMU's odometer is simulated" % i)
-            if imu.odometer.source == "vibration" and imu.preset is not None:
-                problems.append("imu[%d].odometer.source: a simulated IMU has no wheel vibration (its odometer is "
-                                "simulated)" % i)
+            if imu.odometer.source == "vibration" and imu.preset is not None and not imu.vibration.has_wheel_lines:
+                problems.append("imu[%d].odometer.source: 'vibration' reads the wheel lines in the IMU's vibration, "
+                                "and this simulated IMU has none: [imu.vibration] profile = 'car_roof_wheels' (or a "
+                                "profile with wheel_circumference_m) gives them; without, its odometer is simulated "
+                                "(leave out source)" % i)
             if imu.odometer.source == "vibration" and imu.source is not None:
                 problems.append("imu[%d].odometer.source: 'vibration' reads an IMU log; a live device's samples "
                                 "(source = %r) carry no odometer" % (i, imu.source))

@@ -133,7 +133,7 @@ def test_the_scenario_takes_a_profile_and_overrides_its_figures():
 
 
 @pytest.mark.parametrize("vibration, where", [
-    ({"profile": "bus"}, r"imu\[0\]\.vibration\.profile: expected 'none' or 'car_roof'"),
+    ({"profile": "bus"}, r"imu\[0\]\.vibration\.profile: expected 'none', 'car_roof' or 'car_roof_wheels'"),
     ({"gyro_moving_degps": [1.0, -2.0, 0.0]}, r"imu\[0\]\.vibration: gyro_moving_degps: expected three finite"),
     ({"accel_idle_mps2": [0.1, float("nan"), 0.0]}, r"imu\[0\]\.vibration: accel_idle_mps2: expected three finite"),
     ({"full_speed_mps": -1.0}, r"imu\[0\]\.vibration\.full_speed_mps"),
@@ -171,3 +171,159 @@ def test_with_the_cars_vibration_a_robot_rolling_at_1_mps_gets_no_zupt_while_it_
     assert stats["zupt_updates"] <= 230
     smooth = _robot_zupts(tmp_path, "none")
     assert smooth["zupt_updates"] > 1000
+
+
+# --- the wheel lines (the vibration speedometer's signal) ---------------------------------------------------
+
+RATE_HZ = 100.0
+LINE_CN0 = np.full((6, 3), -60.0)
+LINE_CN0[1, 0] = 10.0  # specific force y, harmonic 1
+LINE_CN0[5, 2] = 3.0  # rate z, harmonic 3
+
+
+def _line_model(**extra):
+    return VibrationModel(accel_idle_mps2=(0.05, 0.05, 0.05), accel_moving_mps2=(0.4, 0.5, 0.3),
+                          gyro_idle_radps=(0.01, 0.01, 0.01), gyro_moving_radps=(0.02, 0.05, 0.03), full_speed_mps=5.0,
+                          wheel_circumference_m=1.9, wheel_line_cn0_dbhz=LINE_CN0, **extra)
+
+
+def _demodulated_amplitude(x, f_hz):
+    """Twice the mean of ``x exp(-2 pi i f t)``: a steady cosine's amplitude (the noise's part falls as
+    1 / sqrt(N))."""
+    t = np.arange(len(x)) / RATE_HZ
+    return 2.0 * abs(np.mean(x * np.exp(-2j * np.pi * f_hz * t)))
+
+
+def test_a_wheel_line_has_its_c_n0_against_the_shakings_density_at_its_frequency():
+    """At a steady 10 m/s on a 1.9 m tyre the lines sit at h x 5.263 Hz, each with the power
+    ``N0 10^(C/N0 / 10)``, ``N0 = 2 s^2 (1 - cos(2 pi f / rate)) / rate`` the shaking's one-sided density
+    (the module's definition): the amplitude ``sqrt(2 N0 10^(C/N0 / 10))``, within 3 % over 400 s."""
+    n = 40000
+    acc, gyro = simulate_vibration(np.full(n, 10.0), _line_model(), np.random.default_rng(3), RATE_HZ)
+    for x, s, h, cn0 in ((acc[:, 1], 0.5, 1, 10.0), (gyro[:, 2], 0.03, 3, 3.0)):
+        f_hz = h * 10.0 / 1.9
+        n0 = 2.0 * s * s * (1.0 - np.cos(2.0 * np.pi * f_hz / RATE_HZ)) / RATE_HZ
+        expected = np.sqrt(2.0 * n0 * 10.0 ** (cn0 / 10.0))
+        assert _demodulated_amplitude(x, f_hz) == pytest.approx(expected, rel=0.03)
+        # the line is at h v / C: half a hertz off it holds only the shaking's share (tens of times less)
+        assert _demodulated_amplitude(x, f_hz + 0.5) < 0.1 * expected
+    # a line of -60 dB-Hz is nothing beside the shaking's own samples
+    assert _demodulated_amplitude(acc[:, 0], 10.0 / 1.9) < 0.01 * 0.4
+
+
+def test_the_wheel_lines_draw_apart_from_the_shaking():
+    """car_roof with the lines is car_roof plus them: with the same generator the difference is the lines
+    alone (steady ones here: no level or frequency wander), all their power at the wheel's harmonics (the
+    shaking's draws are unchanged)."""
+    n = 2 ** 15
+    speed = np.full(n, 12.0)
+    roof = PROFILES["car_roof"]
+    with_lines = VibrationModel(**{k: getattr(roof, k) for k in VibrationModel.VECTORS + ("full_speed_mps",)},
+                                wheel_circumference_m=1.8825)
+    plain_acc, plain_gyro = simulate_vibration(speed, roof, np.random.default_rng(8), RATE_HZ)
+    acc, gyro = simulate_vibration(speed, with_lines, np.random.default_rng(8), RATE_HZ)
+    d = np.column_stack([acc - plain_acc, gyro - plain_gyro])
+    assert np.abs(d).max() > 0.0
+    power = np.abs(np.fft.rfft(d * np.hanning(n)[:, None], axis=0)) ** 2
+    f = np.fft.rfftfreq(n, 1.0 / RATE_HZ)
+    near = np.zeros(len(f), dtype=bool)
+    for h in range(1, 6):
+        near |= np.abs(f - h * 12.0 / 1.8825) < 0.05  # the Hann window's main lobe: 2 bins of 0.003 Hz
+    assert power[~near].sum() < 1e-6 * power[near].sum()
+
+
+def test_the_lines_level_and_frequency_wander_as_their_gauss_markov_figures():
+    """The common level (dB) and the frequency ratio: their spread, and their correlation at one time
+    constant 1 / e, over 20,000 s (the estimators' own scatter: about 3 % and 0.05)."""
+    from hybridnav.sim.vibration import _gauss_markov
+    n = 2_000_000
+    x = _gauss_markov(n, RATE_HZ, 6.0, 10.0, np.random.default_rng(1))
+    assert x.std() == pytest.approx(6.0, rel=0.05)
+    lag = int(10.0 * RATE_HZ)
+    rho = np.corrcoef(x[:-lag], x[lag:])[0, 1]
+    assert rho == pytest.approx(np.exp(-1.0), abs=0.05)
+
+
+@pytest.mark.parametrize("values, key", [
+    ({"wheel_line_cn0_dbhz": LINE_CN0}, "wheel_line_cn0_dbhz: the wheel lines need wheel_circumference_m"),
+    ({"wheel_circumference_m": 1.9, "wheel_line_cn0_dbhz": [[1.0, 2.0]]}, "wheel_line_cn0_dbhz: expected 6 rows"),
+    ({"wheel_circumference_m": -1.0}, "wheel_circumference_m: expected a finite number > 0"),
+    ({"wheel_circumference_m": 1.9, "wheel_line_speed_jitter": -0.01}, "wheel_line_speed_jitter: expected a finite"),
+    ({"wheel_circumference_m": 1.9, "wheel_line_tau_s": 0.0}, "wheel_line_tau_s: expected a finite number > 0"),
+])
+def test_bad_wheel_line_figures_are_refused_naming_the_field(values, key):
+    base = dict(accel_idle_mps2=(0.1, 0.1, 0.1))
+    with pytest.raises(VibrationError, match=key):
+        VibrationModel(**base, **values)
+
+
+def test_wheel_lines_need_shaking_to_be_set_against():
+    with pytest.raises(VibrationError, match="wheel_circumference_m: the wheel lines' level is set against"):
+        VibrationModel(wheel_circumference_m=1.9)
+    doc = _imu_document(wheel_circumference_m=1.9)
+    with pytest.raises(ScenarioError, match=r"imu\[0\]\.vibration: wheel_circumference_m: the wheel lines' level"):
+        scenario_from_dict(doc)
+
+
+def test_the_scenario_turns_the_lines_on_and_overrides_them():
+    model = scenario_from_dict(_imu_document(profile="car_roof_wheels", wheel_line_fluctuation_db=0.0)).imus[0] \
+        .vibration.model()
+    assert model.has_wheel_lines and model.wheel_line_fluctuation_db == 0.0
+    assert model.wheel_circumference_m == PROFILES["car_roof_wheels"].wheel_circumference_m
+    assert model.wheel_line_speed_jitter == PROFILES["car_roof_wheels"].wheel_line_speed_jitter
+    on_car_roof = scenario_from_dict(_imu_document(profile="car_roof", wheel_circumference_m=2.0)).imus[0] \
+        .vibration.model()
+    assert on_car_roof.has_wheel_lines and on_car_roof.wheel_circumference_m == 2.0
+    assert np.array_equal(on_car_roof.wheel_line_cn0_dbhz, PROFILES["car_roof_wheels"].wheel_line_cn0_dbhz)
+    assert on_car_roof.wheel_line_fluctuation_db == 0.0  # car_roof's: no wander unless given
+    assert not scenario_from_dict(_imu_document(profile="car_roof")).imus[0].vibration.model().has_wheel_lines
+
+
+MC_SCENARIO = REPO_ROOT / "benchmarks" / "nees_monte_carlo.py"
+WHEEL_ODOMETER = ['imu.vibration.profile="car_roof_wheels"', 'imu.odometer.source="vibration"',
+                  "imu.odometer.wheel_circumference_m=1.90", "imu.filter.ins15.odometer=true",
+                  "imu.filter.ins15.odometer_sigma_mps=0.2", "imu.filter.ins15.odometer_scale_sigma=0.02"]
+
+
+def test_the_speedometer_reads_a_simulated_imus_wheel_lines(tmp_path):
+    """The Monte Carlo's simulated drive (8 m/s, turns, a 30 s outage) on car_roof_wheels, its odometer the
+    vibration speedometer with a nominal 1.90 m against the simulated tyre's 1.8825 m: the speedometer finds
+    the line in a fifth or more of the windows (the drive's 14 %: the simulated lines have no engine orders
+    beside them), the filter takes its estimates, and learns the tyre's scale, +0.93 %, within 3 of its
+    sigmas; the forward speed the estimates gave is within 1 % of the truth at the median."""
+    from nees_monte_carlo import SCENARIO
+    from hybridnav.io.csv_formats import read_reference_csv
+    path = tmp_path / "wheels.toml"
+    path.write_text(SCENARIO.format(seed=500, scale_factors="true", misalignment_rad=0.0))
+    scenario, body = load_scenario_for_run(path, overrides=WHEEL_ODOMETER)
+    result = run_scenario(scenario, tmp_path / "run", scenario_text=body, overrides=WHEEL_ODOMETER)
+    wheel = result.stats["wheel_vibration"]["imu"]
+    st = result.stats["ins15"]["imu"]
+    assert wheel["share_with_line"] >= 0.2
+    assert st["odometer_updates"] == wheel["estimates"] >= 60
+    truth = 1.90 / 1.8825 - 1.0
+    assert abs(st["odometer_scale"] - truth) <= 3.0 * st["odometer_scale_sigma"]
+    assert st["odometer_scale_sigma"] < 0.005  # learnt: from the 2 % prior to a few tenths of a per cent
+    # the estimates against the truth: the run's rows with an odometer speed
+    from hybridnav.runner.sources import imu_source
+    from hybridnav.scenario import simulated_inputs
+    rows = np.concatenate(list(imu_source(scenario, 0, scenario.imus[0], None, simulated_inputs(scenario)).blocks()))
+    given = np.isfinite(rows[:, 10])
+    ref = dict(read_reference_csv(result.out_dir / "reference.csv").columns)
+    true_speed = np.hypot(ref["vel_north_mps"], ref["vel_east_mps"])
+    delay_s = wheel["delay_s"]
+    at = np.interp(rows[given, 0] - delay_s, ref["t_s"], true_speed)
+    relative = np.abs(rows[given, 10] / (1.0 + truth) - at) / at
+    assert np.median(relative) < 0.01
+
+
+def test_the_profiles_wheel_lines_are_the_drives_measured_ones():
+    """car_roof_wheels' C/N0 table and level wander are what benchmarks/drive_wheel_lines.py measures on the
+    real drive (drive_0708, demodulated at the RTK speed), to their printed tenth of a dB."""
+    from drive_wheel_lines import CIRCUMFERENCE_M, measure
+    cn0, fluctuations, _taus, n_windows = measure()
+    profile = PROFILES["car_roof_wheels"]
+    assert n_windows > 700
+    assert cn0 == pytest.approx(profile.wheel_line_cn0_dbhz, abs=0.051)
+    assert np.median(fluctuations) == pytest.approx(profile.wheel_line_fluctuation_db, abs=0.051)
+    assert profile.wheel_circumference_m == CIRCUMFERENCE_M

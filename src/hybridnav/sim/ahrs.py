@@ -126,7 +126,7 @@ def _first_order_lag(x, alpha):
     return y
 
 
-def _gauss_markov(n, sigma, tau_s, dt_s, rng):
+def gauss_markov(n, sigma, tau_s, dt_s, rng):
     """A stationary first-order Gauss-Markov sequence (Groves eq. 14.72 discretised exactly)."""
     if sigma == 0.0:
         return np.zeros(n)
@@ -197,7 +197,7 @@ def device_ahrs(t_s, roll_rad, pitch_rad, yaw_rad, f_b, model, rng, declination_
     static_roll, static_pitch = rng.normal(0.0, model.ahrs_static_tilt_rad, 2)
     static_yaw = rng.normal(0.0, model.ahrs_static_heading_rad)
     dev_b, dev_c = rng.normal(0.0, model.ahrs_mag_deviation_rad, 2)
-    heading_gm = _gauss_markov(n, model.ahrs_dynamic_heading_rad, model.ahrs_heading_tau_s, dt, rng)
+    heading_gm = gauss_markov(n, model.ahrs_dynamic_heading_rad, model.ahrs_heading_tau_s, dt, rng)
     if moving is not None:
         weight = _first_order_lag(np.asarray(moving, dtype=float), 1.0 - math.exp(-dt / model.ahrs_heading_tau_s))
         heading_gm = heading_gm * weight

@@ -68,7 +68,7 @@ def simulate_imu(traj, rate_hz, model, rng, device_name, mag_field_n_ut, odomete
     # child streams: [0] the device AHRS's errors, [1] the vibration (spawning draws nothing from rng)
     children = rng.spawn(2)
     vibration = VIBRATION_PROFILES["none"] if vibration is None else vibration
-    acc_vib, gyro_vib = simulate_vibration(sub.speed_mps, vibration, children[1])
+    acc_vib, gyro_vib = simulate_vibration(sub.speed_mps, vibration, children[1], rate_hz)
     f_b, omega_b = sub.f_b + acc_vib, sub.omega_ib_b + gyro_vib
     acc, gyro = apply_errors(f_b, omega_b, rate_hz, model, rng)
     mag = simulate_mag_b(sub.roll_rad, sub.pitch_rad, sub.yaw_rad, mag_field_n_ut, model.mag_noise_ut, rng)
