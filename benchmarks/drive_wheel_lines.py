@@ -44,6 +44,10 @@ RATE_HZ = 100.0
 WINDOW_N, HOP_N = 400, 50
 OFF_LINE_ORDERS = (0.78, 1.22)
 FLOOR_DBHZ = -20.0
+#: The lines are at their full level above this speed (the drive: flat from 9 to 16 m/s, falling below) [m/s].
+FULL_SPEED_MPS = 9.0
+#: Bands below it where the lines' fall is measured [m/s].
+SLOPE_BANDS_MPS = ((5.0, 7.0), (7.0, 9.0))
 
 
 def window_means(x, phase, orders, starts, hann):
@@ -91,9 +95,8 @@ def correlation_time_s(power, selected, hop_s, lags_s=(4.0, 6.0, 8.0, 10.0, 12.0
     return -1.0 / slope if slope < 0 else math.inf
 
 
-def measure(min_speed_mps=5.0, harmonics=5):
-    """The drive's lines: ``(cn0 (6, harmonics) [dB-Hz], fluctuations [dB], correlation times [s], windows used)``,
-    the last two over the lines of 0 dB-Hz and more."""
+def _demodulated(harmonics):
+    """The drive's windows: ``(centre speeds, ENBW, per channel and harmonic the powers (line, off-line))``."""
     rows, t_gnss_s, speed_mps = drive_rows()
     rows = rows[rows[:, IM_STALE] != 1.0]
     t = rows[:, IM_T]
@@ -101,41 +104,65 @@ def measure(min_speed_mps=5.0, harmonics=5):
     v = np.interp(t_u, t_gnss_s, speed_mps)
     phase = 2.0 * np.pi * np.cumsum(v / RATE_HZ) / CIRCUMFERENCE_M
     starts = np.arange(0, len(t_u) - WINDOW_N, HOP_N)
-    selected = v[starts + WINDOW_N // 2] > min_speed_mps
     hann = np.hanning(WINDOW_N)
     enbw_hz = RATE_HZ * float(np.sum(hann ** 2)) / float(np.sum(hann)) ** 2
-    cn0 = np.full((len(CHANNELS), harmonics), FLOOR_DBHZ)
-    fluctuations, taus = [], []
+    powers = {}
     for c, col in enumerate(_COLUMNS):
         x = np.interp(t_u, t, rows[:, col])
         for h in range(1, harmonics + 1):
             m = window_means(x, phase, [h] + [q * h for q in OFF_LINE_ORDERS], starts, hann)
             power = np.abs(m) ** 2
-            power_off = np.sqrt(power[1] * power[2])  # the two orders' geometric mean, per window
-            cn0[c, h - 1], fluctuation = line_figures(power[0][selected], power_off[selected], enbw_hz)
-            if cn0[c, h - 1] >= 0.0:
-                fluctuations.append(fluctuation)
-                taus.append(correlation_time_s(power[0], selected, HOP_N / RATE_HZ))
-    return cn0, fluctuations, taus, int(selected.sum())
+            powers[c, h] = (power[0], np.sqrt(power[1] * power[2]))  # off-line: the two orders' geometric mean
+    return v[starts + WINDOW_N // 2], enbw_hz, powers
+
+
+def measure(min_speed_mps=FULL_SPEED_MPS, harmonics=5, bands_mps=SLOPE_BANDS_MPS):
+    """The drive's lines: a dict of ``cn0`` (6, harmonics) [dB-Hz] over the windows above ``min_speed_mps``,
+    ``fluctuations`` [dB] and ``taus`` [s] (over the lines of 0 dB-Hz and more there), ``windows`` (used),
+    ``slopes`` [dB per decade of speed]: for those lines, in each band of ``bands_mps`` below the full speed
+    where the line is still seen (above -20 dB-Hz), its fall from the full level over ``log10(v / v_full)``,
+    ``v`` the band's mean speed."""
+    speed, enbw_hz, powers = _demodulated(harmonics)
+    selected = speed > min_speed_mps
+    cn0 = np.full((len(CHANNELS), harmonics), FLOOR_DBHZ)
+    fluctuations, taus, slopes = [], [], []
+    for (c, h), (line, off) in powers.items():
+        cn0[c, h - 1], fluctuation = line_figures(line[selected], off[selected], enbw_hz)
+        if cn0[c, h - 1] < 0.0:
+            continue
+        fluctuations.append(fluctuation)
+        taus.append(correlation_time_s(line, selected, HOP_N / RATE_HZ))
+        for lo, hi in bands_mps:
+            band = (speed >= lo) & (speed < hi)
+            low, _ = line_figures(line[band], off[band], enbw_hz)
+            if low > FLOOR_DBHZ:
+                slopes.append((cn0[c, h - 1] - low) / math.log10(min_speed_mps / float(speed[band].mean())))
+    return {"cn0": cn0, "fluctuations": fluctuations, "taus": taus, "windows": int(selected.sum()), "slopes": slopes}
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--min-speed-mps", type=float, default=5.0, help="the windows used: centre speed above [m/s]")
+    ap.add_argument("--min-speed-mps", type=float, default=FULL_SPEED_MPS,
+                    help="the full level's windows: centre speed above [m/s]")
     ap.add_argument("--harmonics", type=int, default=5)
     a = ap.parse_args(argv)
-    cn0, fluctuations, taus, n_windows = measure(a.min_speed_mps, a.harmonics)
+    got = measure(a.min_speed_mps, a.harmonics)
+    cn0 = got["cn0"]
     print("wheel lines of drive_0708: C = %.4f m, %d windows of %.0f s above %g m/s"
-          % (CIRCUMFERENCE_M, n_windows, WINDOW_N / RATE_HZ, a.min_speed_mps))
+          % (CIRCUMFERENCE_M, got["windows"], WINDOW_N / RATE_HZ, a.min_speed_mps))
     print("| channel | " + " | ".join("h%d [dB-Hz]" % h for h in range(1, a.harmonics + 1)) + " |")
     print("|---|" + "---|" * a.harmonics)
     for c, name in enumerate(CHANNELS):
         print("| %s | %s |" % (name, " | ".join("%.1f" % x for x in cn0[c])))
-    fl = np.array([f for f in fluctuations if math.isfinite(f)])
-    tu = np.array([x for x in taus if math.isfinite(x)])
+    fl = np.array([f for f in got["fluctuations"] if math.isfinite(f)])
+    tu = np.array([x for x in got["taus"] if math.isfinite(x)])
     print("lines at 0 dB-Hz or more: %d; level fluctuation median %.1f dB (%s); correlation time median %.1f s (%s)"
-          % (len(fluctuations), np.median(fl) if len(fl) else math.nan, ", ".join("%.1f" % f for f in fl),
+          % (len(got["fluctuations"]), np.median(fl) if len(fl) else math.nan, ", ".join("%.1f" % f for f in fl),
              np.median(tu) if len(tu) else math.nan, ", ".join("%.1f" % x for x in tu)))
+    sl = np.array(got["slopes"])
+    print("below %g m/s (bands %s m/s): the fall %s dB per decade of speed, median %.0f (%d of them)"
+          % (a.min_speed_mps, ", ".join("%g-%g" % b for b in SLOPE_BANDS_MPS), ", ".join("%.0f" % x for x in sl),
+             np.median(sl) if len(sl) else math.nan, len(sl)))
     print("as a Python table: [%s]" % ", ".join("[%s]" % ", ".join("%.1f" % x for x in row) for row in cn0))
 
 

@@ -704,6 +704,12 @@ class Odometer(_Strict):
         return self
 
 
+#: The ``[imu.vibration]`` keys of the wheel lines (:class:`hybridnav.sim.vibration.VibrationModel`'s own names).
+WHEEL_LINE_KEYS = ("wheel_circumference_m", "wheel_line_cn0_dbhz", "wheel_line_fluctuation_db", "wheel_line_tau_s",
+                   "wheel_line_speed_jitter", "wheel_line_jitter_tau_s", "wheel_line_full_speed_mps",
+                   "wheel_line_fall_db_per_decade")
+
+
 class Vibration(_Strict):
     """``[imu.vibration]``: the shaking a simulated IMU feels on its vehicle (:mod:`hybridnav.sim.vibration`):
     per vehicle axis x, y, z, 1-sigma per sample, at rest (idle) and at ``full_speed_mps`` and above
@@ -736,6 +742,11 @@ class Vibration(_Strict):
                           "without one)")
     wheel_line_jitter_tau_s: Optional[FinitePositive] = Field(
         None, description="... its correlation time [s] (the profile's; 1.5 without one)")
+    wheel_line_full_speed_mps: Optional[FinitePositive] = Field(
+        None, description="the lines are at their C/N0 above this speed [m/s] (the profile's; 5 without one)")
+    wheel_line_fall_db_per_decade: Optional[FiniteNonNegative] = Field(
+        None, description="... and fall by this much per decade of speed below it [dB] (the profile's; 0 without "
+                          "one: the same level at every speed)")
 
     @model_validator(mode="after")
     def _valid(self):
@@ -756,12 +767,9 @@ class Vibration(_Strict):
         values = {"accel_idle_mps2": base.accel_idle_mps2, "accel_moving_mps2": base.accel_moving_mps2,
                   "gyro_idle_radps": base.gyro_idle_radps, "gyro_moving_radps": base.gyro_moving_radps,
                   "full_speed_mps": base.full_speed_mps}
-        for key in ("wheel_circumference_m", "wheel_line_cn0_dbhz", "wheel_line_fluctuation_db", "wheel_line_tau_s",
-                    "wheel_line_speed_jitter", "wheel_line_jitter_tau_s"):
+        for key in WHEEL_LINE_KEYS:
             values[key] = getattr(base, key)
-        for key in ("accel_idle_mps2", "accel_moving_mps2", "full_speed_mps", "wheel_circumference_m",
-                    "wheel_line_cn0_dbhz", "wheel_line_fluctuation_db", "wheel_line_tau_s", "wheel_line_speed_jitter",
-                    "wheel_line_jitter_tau_s"):
+        for key in ("accel_idle_mps2", "accel_moving_mps2", "full_speed_mps") + WHEEL_LINE_KEYS:
             if getattr(self, key) is not None:
                 values[key] = getattr(self, key)
         for key in ("gyro_idle", "gyro_moving"):

@@ -250,6 +250,8 @@ def test_the_lines_level_and_frequency_wander_as_their_gauss_markov_figures():
     ({"wheel_circumference_m": -1.0}, "wheel_circumference_m: expected a finite number > 0"),
     ({"wheel_circumference_m": 1.9, "wheel_line_speed_jitter": -0.01}, "wheel_line_speed_jitter: expected a finite"),
     ({"wheel_circumference_m": 1.9, "wheel_line_tau_s": 0.0}, "wheel_line_tau_s: expected a finite number > 0"),
+    ({"wheel_circumference_m": 1.9, "wheel_line_full_speed_mps": -1.0}, "wheel_line_full_speed_mps: expected a"),
+    ({"wheel_circumference_m": 1.9, "wheel_line_fall_db_per_decade": float("nan")}, "wheel_line_fall_db_per_decade"),
 ])
 def test_bad_wheel_line_figures_are_refused_naming_the_field(values, key):
     base = dict(accel_idle_mps2=(0.1, 0.1, 0.1))
@@ -288,9 +290,10 @@ WHEEL_ODOMETER = ['imu.vibration.profile="car_roof_wheels"', 'imu.odometer.sourc
 def test_the_speedometer_reads_a_simulated_imus_wheel_lines(tmp_path):
     """The Monte Carlo's simulated drive (8 m/s, turns, a 30 s outage) on car_roof_wheels, its odometer the
     vibration speedometer with a nominal 1.90 m against the simulated tyre's 1.8825 m: the speedometer finds
-    the line in a fifth or more of the windows (the drive's 14 %: the simulated lines have no engine orders
-    beside them), the filter takes its estimates, and learns the tyre's scale, +0.93 %, within 3 of its
-    sigmas; the forward speed the estimates gave is within 1 % of the truth at the median."""
+    the line in a tenth or more of the windows (17 % on seed 500; at 8 m/s the lines are a little below their
+    full level of 9 m/s), the filter takes its estimates (67), and learns the tyre's scale, +0.93 %, within 3
+    of its sigmas (+0.55 +- 0.33 %); the forward speed the estimates gave is within 1 % of the truth at the
+    median."""
     from nees_monte_carlo import SCENARIO
     from hybridnav.io.csv_formats import read_reference_csv
     path = tmp_path / "wheels.toml"
@@ -299,8 +302,8 @@ def test_the_speedometer_reads_a_simulated_imus_wheel_lines(tmp_path):
     result = run_scenario(scenario, tmp_path / "run", scenario_text=body, overrides=WHEEL_ODOMETER)
     wheel = result.stats["wheel_vibration"]["imu"]
     st = result.stats["ins15"]["imu"]
-    assert wheel["share_with_line"] >= 0.2
-    assert st["odometer_updates"] == wheel["estimates"] >= 60
+    assert wheel["share_with_line"] >= 0.1
+    assert st["odometer_updates"] == wheel["estimates"] >= 50
     truth = 1.90 / 1.8825 - 1.0
     assert abs(st["odometer_scale"] - truth) <= 3.0 * st["odometer_scale_sigma"]
     assert st["odometer_scale_sigma"] < 0.005  # learnt: from the 2 % prior to a few tenths of a per cent
@@ -320,10 +323,30 @@ def test_the_speedometer_reads_a_simulated_imus_wheel_lines(tmp_path):
 def test_the_profiles_wheel_lines_are_the_drives_measured_ones():
     """car_roof_wheels' C/N0 table and level wander are what benchmarks/drive_wheel_lines.py measures on the
     real drive (drive_0708, demodulated at the RTK speed), to their printed tenth of a dB."""
-    from drive_wheel_lines import CIRCUMFERENCE_M, measure
-    cn0, fluctuations, _taus, n_windows = measure()
+    from drive_wheel_lines import CIRCUMFERENCE_M, FULL_SPEED_MPS, measure
+    got = measure()
     profile = PROFILES["car_roof_wheels"]
-    assert n_windows > 700
-    assert cn0 == pytest.approx(profile.wheel_line_cn0_dbhz, abs=0.051)
-    assert np.median(fluctuations) == pytest.approx(profile.wheel_line_fluctuation_db, abs=0.051)
+    assert got["windows"] > 400
+    assert got["cn0"] == pytest.approx(profile.wheel_line_cn0_dbhz, abs=0.051)
+    assert np.median(got["fluctuations"]) == pytest.approx(profile.wheel_line_fluctuation_db, abs=0.051)
+    taus = [x for x in got["taus"] if np.isfinite(x)]  # a line whose correlation does not fall has none
+    assert np.median(taus) == pytest.approx(profile.wheel_line_tau_s, abs=0.051)
+    assert np.median(got["slopes"]) == pytest.approx(profile.wheel_line_fall_db_per_decade, abs=0.51)
     assert profile.wheel_circumference_m == CIRCUMFERENCE_M
+    assert profile.wheel_line_full_speed_mps == FULL_SPEED_MPS
+
+
+def test_below_the_full_speed_the_lines_fall_by_their_figure_per_decade():
+    """20 dB per decade below 8 m/s: at 4 m/s (0.301 decade down) a line's power is 6.02 dB down (its
+    amplitude half... times 10^(-0.301)), the shaking's density at its frequency aside; at 8 and 16 m/s
+    the full level."""
+    model = _line_model(wheel_line_full_speed_mps=8.0, wheel_line_fall_db_per_decade=20.0)
+    full = _line_model()
+    n = 40000
+    for speed in (4.0, 8.0, 16.0):
+        f_hz = speed / 1.9
+        acc, _ = simulate_vibration(np.full(n, speed), model, np.random.default_rng(3), RATE_HZ)
+        ref, _ = simulate_vibration(np.full(n, speed), full, np.random.default_rng(3), RATE_HZ)
+        ratio = _demodulated_amplitude(acc[:, 1], f_hz) / _demodulated_amplitude(ref[:, 1], f_hz)
+        expected = 10.0 ** (20.0 * np.log10(min(speed / 8.0, 1.0)) / 20.0)
+        assert ratio == pytest.approx(expected, rel=0.03), speed

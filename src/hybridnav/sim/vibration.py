@@ -26,7 +26,9 @@ shaking's own one-sided density at the line's frequency, ``N0 = 2 (s^2 / rate) (
 shaking's spectrum than against the road's; at rest the line's frequency and its level are zero. All the
 lines share one level fluctuation, ``wheel_line_fluctuation_db`` (1-sigma, a first-order Gauss-Markov
 process of correlation time ``wheel_line_tau_s``): the line clear in stretches and buried in others, as on
-the drive. And the lines' frequency wanders about ``h v / C``: the rotation they follow is ``v (1 + e(t))``,
+the drive. Below ``wheel_line_full_speed_mps`` every line falls by ``wheel_line_fall_db_per_decade`` per decade
+of speed (the drive's lines are flat from 9 to 16 m/s and gone at 5: a wheel's imbalance grows as the square of
+its rate and the road's noise less fast). And the lines' frequency wanders about ``h v / C``: the rotation they follow is ``v (1 + e(t))``,
 ``e`` a first-order Gauss-Markov process of ``wheel_line_speed_jitter`` (1-sigma, a fraction) and
 ``wheel_line_jitter_tau_s`` (the four wheels' mix in a turn, slip, the tyres' flex; the drive's speedometer
 estimates are 0.5 % off at the median, 0.85 % 1-sigma without its false tracks, correlated over 1.5 s). A line
@@ -62,7 +64,8 @@ class VibrationModel:
     ``wheel_line_cn0_dbhz`` (6, H): per channel (specific force x, y, z, rate x, y, z) and harmonic 1..H the
     C/N0 [dB-Hz] (None with a circumference: :data:`CAR_ROOF_WHEEL_LINES_CN0_DBHZ`),
     ``wheel_line_fluctuation_db`` [dB] and ``wheel_line_tau_s`` [s], ``wheel_line_speed_jitter`` [-] and
-    ``wheel_line_jitter_tau_s`` [s].
+    ``wheel_line_jitter_tau_s`` [s], ``wheel_line_full_speed_mps`` [m/s] and ``wheel_line_fall_db_per_decade``
+    [dB] (0: the same level at every speed).
     """
 
     VECTORS = ("accel_idle_mps2", "accel_moving_mps2", "gyro_idle_radps", "gyro_moving_radps")
@@ -70,7 +73,8 @@ class VibrationModel:
     def __init__(self, accel_idle_mps2=(0.0, 0.0, 0.0), accel_moving_mps2=(0.0, 0.0, 0.0),
                  gyro_idle_radps=(0.0, 0.0, 0.0), gyro_moving_radps=(0.0, 0.0, 0.0), full_speed_mps=5.0,
                  wheel_circumference_m=None, wheel_line_cn0_dbhz=None, wheel_line_fluctuation_db=0.0,
-                 wheel_line_tau_s=5.0, wheel_line_speed_jitter=0.0, wheel_line_jitter_tau_s=1.5):
+                 wheel_line_tau_s=5.0, wheel_line_speed_jitter=0.0, wheel_line_jitter_tau_s=1.5,
+                 wheel_line_full_speed_mps=5.0, wheel_line_fall_db_per_decade=0.0):
         values = dict(accel_idle_mps2=accel_idle_mps2, accel_moving_mps2=accel_moving_mps2,
                       gyro_idle_radps=gyro_idle_radps, gyro_moving_radps=gyro_moving_radps)
         for name, value in values.items():
@@ -106,16 +110,21 @@ class VibrationModel:
             raise VibrationError("wheel_line_cn0_dbhz: the wheel lines need wheel_circumference_m (their frequency "
                                  "is the speed over it)")
         for name, value, unit in (("wheel_line_fluctuation_db", wheel_line_fluctuation_db, "dB"),
-                                  ("wheel_line_speed_jitter", wheel_line_speed_jitter, "a fraction")):
+                                  ("wheel_line_speed_jitter", wheel_line_speed_jitter, "a fraction"),
+                                  ("wheel_line_fall_db_per_decade", wheel_line_fall_db_per_decade, "dB")):
             if not (_positive_number(value) or (_is_number(value) and value == 0.0)):
                 raise VibrationError("%s: expected a finite number >= 0 [%s], got %r" % (name, unit, value))
-        for name, value in (("wheel_line_tau_s", wheel_line_tau_s), ("wheel_line_jitter_tau_s", wheel_line_jitter_tau_s)):
+        for name, value, unit in (("wheel_line_tau_s", wheel_line_tau_s, "s"),
+                                  ("wheel_line_jitter_tau_s", wheel_line_jitter_tau_s, "s"),
+                                  ("wheel_line_full_speed_mps", wheel_line_full_speed_mps, "m/s")):
             if not _positive_number(value):
-                raise VibrationError("%s: expected a finite number > 0 [s], got %r" % (name, value))
+                raise VibrationError("%s: expected a finite number > 0 [%s], got %r" % (name, unit, value))
         self.wheel_line_fluctuation_db = float(wheel_line_fluctuation_db)
         self.wheel_line_tau_s = float(wheel_line_tau_s)
         self.wheel_line_speed_jitter = float(wheel_line_speed_jitter)
         self.wheel_line_jitter_tau_s = float(wheel_line_jitter_tau_s)
+        self.wheel_line_full_speed_mps = float(wheel_line_full_speed_mps)
+        self.wheel_line_fall_db_per_decade = float(wheel_line_fall_db_per_decade)
 
     @property
     def is_none(self):
@@ -134,9 +143,11 @@ class VibrationModel:
     def __repr__(self):
         lines = "" if self.wheel_circumference_m is None else (
             ", wheel_circumference_m=%r, wheel_line_cn0_dbhz=%s, wheel_line_fluctuation_db=%r, wheel_line_tau_s=%r, "
-            "wheel_line_speed_jitter=%r, wheel_line_jitter_tau_s=%r"
+            "wheel_line_speed_jitter=%r, wheel_line_jitter_tau_s=%r, wheel_line_full_speed_mps=%r, "
+            "wheel_line_fall_db_per_decade=%r"
             % (self.wheel_circumference_m, self.wheel_line_cn0_dbhz.tolist(), self.wheel_line_fluctuation_db,
-               self.wheel_line_tau_s, self.wheel_line_speed_jitter, self.wheel_line_jitter_tau_s))
+               self.wheel_line_tau_s, self.wheel_line_speed_jitter, self.wheel_line_jitter_tau_s,
+               self.wheel_line_full_speed_mps, self.wheel_line_fall_db_per_decade))
         return "VibrationModel(%s, full_speed_mps=%r%s)" % (
             ", ".join("%s=%s" % (n, getattr(self, n).tolist()) for n in self.VECTORS), self.full_speed_mps, lines)
 
@@ -159,18 +170,19 @@ _CAR_ROOF = dict(
     gyro_moving_radps=tuple(degps_to_radps(v) for v in (1.59, 6.28, 0.58)),
     full_speed_mps=5.0)
 
-#: The wheel lines' C/N0 [dB-Hz] on the real drive (rows specific force x, y, z, rate x, y, z; harmonics 1-5),
-#: measured by benchmarks/drive_wheel_lines.py: each channel demodulated at h times the RTK speed over the
-#: tyre's 1.8825 m, 4 s Hann windows above 5 m/s, the line's power over the noise's density at two off-line
-#: orders (-20: no line). The same script gives the level's fluctuation, 6.1 dB (the median over the three
-#: lines of 0 dB-Hz and more: 6.3, 6.1, 5.1 dB), and its correlation time, 10 s (10.1, 26.0, 2.3 s).
+#: The wheel lines' C/N0 [dB-Hz] on the real drive at their full level (rows specific force x, y, z, rate x, y, z;
+#: harmonics 1-5), measured by benchmarks/drive_wheel_lines.py: each channel demodulated at h times the RTK speed
+#: over the tyre's 1.8825 m, the 447 windows of 4 s above 9 m/s, the line's power over the noise's density at two
+#: off-line orders. The same script gives the level's wander, 5.1 dB (the median over the nine lines of 0 dB-Hz and
+#: more), its correlation time, 4.4 s (a rough median: 2.6-40 s), and the lines' fall below 9 m/s, 92 dB per decade
+#: of speed (the median of 11 line-bands at 5-7 and 7-9 m/s: 11-225).
 CAR_ROOF_WHEEL_LINES_CN0_DBHZ = np.array([
-    [-1.1, 1.9, -3.5, -2.4, -20.0],  # specific force x
-    [-3.7, -2.0, -4.8, -7.4, -5.1],  # y
-    [-6.3, -5.5, -4.6, -4.3, 0.0],  # z
-    [-3.9, -6.0, -5.5, -4.4, -0.9],  # rate x
-    [-6.1, -3.4, -2.5, -1.0, 5.5],  # y
-    [-2.6, 3.8, -1.7, -5.8, -7.9],  # z
+    [-3.1, 2.7, -5.2, -3.3, -11.8],  # specific force x
+    [-0.6, 2.4, -0.7, -7.8, -1.8],  # y
+    [-4.9, -5.7, -3.9, -2.3, 3.0],  # z
+    [1.5, 0.9, -4.2, -1.9, 1.1],  # rate x
+    [-11.3, -3.1, -2.6, -0.5, 7.9],  # y
+    [4.3, 6.2, -2.9, -1.7, -4.1],  # z
 ])
 
 PROFILES = {
@@ -180,8 +192,9 @@ PROFILES = {
     # its time, from benchmarks/drive_wheel_lines.py; the frequency's jitter)
     "car_roof_wheels": VibrationModel(**_CAR_ROOF, wheel_circumference_m=1.8825,
                                       wheel_line_cn0_dbhz=CAR_ROOF_WHEEL_LINES_CN0_DBHZ,
-                                      wheel_line_fluctuation_db=6.1, wheel_line_tau_s=10.0,
-                                      # the drive's estimates, 0.50 % off at the median: 0.8 % gives 0.46-0.52 %
+                                      wheel_line_fluctuation_db=5.1, wheel_line_tau_s=4.4,
+                                      wheel_line_full_speed_mps=9.0, wheel_line_fall_db_per_decade=92.0,
+                                      # the drive's estimates, 0.50 % off at the median: 0.8 % gives 0.49-0.50 %
                                       # on a simulated drive (docs/results.md, "The wheel lines in the simulator")
                                       wheel_line_speed_jitter=0.008, wheel_line_jitter_tau_s=1.5),
 }
@@ -226,6 +239,10 @@ def wheel_lines(speed_mps, std, model, rate_hz, rng):
     level_db = np.zeros(n)
     if model.wheel_line_fluctuation_db > 0.0 and n:
         level_db = _gauss_markov(n, rate_hz, model.wheel_line_fluctuation_db, model.wheel_line_tau_s, rng)
+    if model.wheel_line_fall_db_per_decade > 0.0:
+        # below the full speed the lines fall; at rest they are gone (their frequency is 0 there anyway)
+        slow = np.maximum(np.abs(speed_mps), 1e-3) / model.wheel_line_full_speed_mps
+        level_db = level_db + model.wheel_line_fall_db_per_decade * np.log10(np.minimum(slow, 1.0))
     ratio = np.ones(n)
     if model.wheel_line_speed_jitter > 0.0 and n:
         ratio += _gauss_markov(n, rate_hz, model.wheel_line_speed_jitter, model.wheel_line_jitter_tau_s, rng)
