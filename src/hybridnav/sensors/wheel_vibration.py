@@ -50,7 +50,9 @@ with a 3 s delay and 17 % of them beyond 3 sigma); the temperature 0.5 and the n
 line is seen in about 14 % of the windows above 3 m/s. What it gets wrong: another line that
 scales with the speed (an engine order in a gear: 0.9, 1.14, 1.3 or 5/3 of the wheel's on the
 drive) can hold the tracker for a second or two with a small sigma; the filter's innovation gate
-is the backstop.
+is the backstop. A simulated IMU carries the line with ``[imu.vibration] profile = "car_roof_wheels"``
+(:mod:`hybridnav.sim.vibration`: the drive's lines at their measured C/N0), so the tracker and the filter's use
+of it can be checked against a truth (docs/results.md, "The wheel lines in the simulator").
 """
 
 import math
