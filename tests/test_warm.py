@@ -177,3 +177,17 @@ def test_the_commands_that_also_report_choose_before_the_report_layer_loads_the_
                 os.killpg(int(proc.stderr.split("(pid ")[1].split(",")[0]), signal.SIGTERM)
             except OSError:
                 pass
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in (REPO_ROOT / "scenarios").glob("*.toml")))
+def test_loading_a_bundled_scenario_decorates_no_kernel(name):
+    """The plan is made after the scenario is loaded and before any kernel is decorated (``_jit.disable``
+    refuses after): loading and validating a scenario, its [imu.vibration] included, imports no kernel
+    module (a fresh interpreter; sim.vibration once imported the Mahony kernels through sim.ahrs)."""
+    code = ("import sys; from hybridnav.core import _jit; from hybridnav.runner import load_scenario_for_run; "
+            "load_scenario_for_run(sys.argv[1]); print(_jit._decorated[0])")
+    proc = subprocess.run([sys.executable, "-c", code, str(REPO_ROOT / "scenarios" / name)], capture_output=True,
+                          text=True, timeout=120, env=dict(os.environ, NUMBA_CACHE_DIR=os.environ.get(
+                              "NUMBA_CACHE_DIR", str(REPO_ROOT / ".numba-cache"))))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "0", proc.stdout

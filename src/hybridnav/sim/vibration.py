@@ -46,7 +46,6 @@ import math
 import numpy as np
 
 from hybridnav.core.constants import degps_to_radps
-from hybridnav.sim.ahrs import gauss_markov
 
 
 class VibrationError(ValueError):
@@ -270,6 +269,10 @@ def _gauss_markov(n, rate_hz, sigma, tau_s, rng):
     """A stationary first-order Gauss-Markov process of ``sigma`` and ``tau_s``
     (:func:`hybridnav.sim.ahrs.gauss_markov`) drawn every 1 / :data:`LEVEL_RATE_HZ` and interpolated linearly to
     ``n`` samples at ``rate_hz``."""
+    # imported here: a scenario's validation imports this module before a run decides whether its kernels
+    # compile (runner/warm.py), and sim.ahrs imports the Mahony kernels
+    from hybridnav.sim.ahrs import gauss_markov
+
     step_s = 1.0 / LEVEL_RATE_HZ
     m = int(math.ceil((n - 1) / rate_hz / step_s)) + 2
     x = gauss_markov(m, sigma, tau_s, step_s, rng)
