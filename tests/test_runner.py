@@ -17,7 +17,7 @@ import jsonschema
 import numpy as np
 import pymap3d
 import pytest
-from conftest import short_log_scenario_toml
+from conftest import REPO_ROOT, short_log_scenario_toml
 from pynmeagps import NMEAReader
 
 from hybridnav.io.csv_formats import read_gnss_csv, read_reference_csv, read_solution_csv
@@ -261,6 +261,39 @@ def test_apply_overrides_reads_toml_values():
     apply_overrides(doc, ["gnss.gnss_delay_s=0.25", "imu.filter.models=[\"corrected\"]", "run.name=x"])
     assert doc["gnss"]["gnss_delay_s"] == 0.25 and doc["run"] == {"name": "x"}
     assert doc["imu"][1]["filter"]["models"] == ["corrected"]
+
+
+def test_a_tilde_item_removes_a_key_from_every_entry_or_one():
+    doc = {"imu": [{"filter": {"levelling_s": 3.0, "models": ["faithful"]}, "odometer": {"source": "vibration"}},
+                   {"filter": {"levelling_s": 5.0}, "odometer": {}}], "gnss": {"gnss_delay_s": 0.5}}
+    apply_overrides(doc, ["~imu.filter.levelling_s", "~imu[0].odometer", "~gnss.gnss_delay_s"])
+    assert doc == {"imu": [{"filter": {"models": ["faithful"]}}, {"filter": {}, "odometer": {}}], "gnss": {}}
+
+
+@pytest.mark.parametrize("item, message", [
+    ("~imu.filter.levelling_sec", "--set ~imu.filter.levelling_sec: the scenario has no 'levelling_sec' to remove"),
+    ("~imu[5].filter", "--set ~imu[5].filter: imu has 2 entries, no index 5"),
+    ("~imu.filter.levelling_s=3", "expected ~KEY with a dotted key"),
+    ("~", "expected ~KEY with a dotted key"),
+])
+def test_a_bad_removal_is_a_scenario_error_naming_it(item, message):
+    with pytest.raises(ScenarioError) as info:
+        load_scenario_for_run(SHORT, overrides=[item])
+    assert message in str(info.value)
+
+
+def test_removing_the_odometer_keys_gives_the_scenario_without_them(tmp_path):
+    """scenarios/sim-wheel-speedometer.toml's own comment: three removals are the copy without the odometer."""
+    path = REPO_ROOT / "scenarios" / "sim-wheel-speedometer.toml"
+    removed, text = load_scenario_for_run(path, overrides=["~imu.odometer", "~imu.filter.ins15.odometer",
+                                                           "~imu.filter.ins15.odometer_scale_sigma"])
+    lines = [line for line in path.read_text().splitlines()
+             if not line.startswith(("[imu.odometer]", 'source = "vibration"', "wheel_circumference_m",
+                                     "odometer = true", "odometer_scale_sigma"))]
+    (tmp_path / "copy.toml").write_text("\n".join(lines) + "\n")
+    assert removed.model_dump() == load_scenario(tmp_path / "copy.toml").model_dump()
+    assert removed.imus[0].odometer.source is None and not removed.imus[0].filter.ins15.odometer
+    assert "--set ~imu.odometer" in text.splitlines()[0]
 
 
 def test_levelling_off_changes_the_solutions(short_run, tmp_path):

@@ -535,7 +535,8 @@ def _run_with_progress(scenario, out, text, overrides, overwrite=False, finish=N
 
 
 _SET_HELP = ("Override a scenario key, e.g. --set imu.filter.levelling=off (every IMU) or "
-             "--set imu[1].filter.levelling_s=5; repeat for several.")
+             "--set imu[1].filter.levelling_s=5, or remove one (its default then holds): --set '~imu.odometer'; "
+             "repeat for several.")
 
 
 @app.command("sim")

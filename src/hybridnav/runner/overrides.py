@@ -1,4 +1,4 @@
-"""``--set KEY=VALUE`` overrides of a scenario document, and reading a scenario for a run."""
+"""``--set KEY=VALUE`` (and ``--set ~KEY``) overrides of a scenario document, and reading a scenario for a run."""
 
 import tomllib
 from pathlib import Path
@@ -38,14 +38,19 @@ def apply_overrides(document, overrides, path="<scenario>"):
     (``imu.filter.levelling=off`` turns levelling off for every IMU); ``imu[1].filter.x=...``
     sets one.  Missing intermediate tables are created, so a key the schema does not know is
     refused by the validation as an unknown key.  Values are read as TOML (``10``, ``true``,
-    ``"wmm"``, ``[1, 2]``); anything that is not a TOML value is a string (``off``).
+    ``"wmm"``, ``[1, 2]``); anything that is not a TOML value is a string (``off``).  An item
+    ``~key.path`` removes that key or table (the schema's default then holds: ``~imu.odometer``
+    runs without the file's odometer); removing what the document does not hold is refused.
 
     Raises
     ------
     ScenarioError
-        A malformed item, or an index beyond a list.
+        A malformed item, an index beyond a list, or a removal of a key that is not there.
     """
     for item in overrides:
+        if item.strip().startswith("~"):
+            _remove(document, item.strip()[1:].strip(), item, path)
+            continue
         key, sep, value_text = item.partition("=")
         key = key.strip()
         parts = _parse_key(key) if sep else None
@@ -80,6 +85,37 @@ def apply_overrides(document, overrides, path="<scenario>"):
                     nxt.append(child)
             targets = nxt
     return document
+
+
+def _remove(document, key, item, path):
+    """The ``~key`` item of :func:`apply_overrides`: delete the key from every table the path reaches."""
+    parts = _parse_key(key) if "=" not in key else None
+    if not parts:
+        raise ScenarioError(path, [("--set %s" % item, "expected ~KEY with a dotted key, e.g. ~imu.odometer or "
+                                    "~imu[0].filter.ins15.odometer_scale_sigma")])
+    targets = [document]
+    for depth, (name, index) in enumerate(parts):
+        last = depth == len(parts) - 1
+        nxt = []
+        for target in targets:
+            if not isinstance(target, dict) or name not in target:
+                raise ScenarioError(path, [(key, "--set ~%s: the scenario has no %r to remove" % (key, name))])
+            child = target[name]
+            if index is not None:
+                if not isinstance(child, list):
+                    raise ScenarioError(path, [(key, "--set ~%s: %s is not a list of tables" % (key, name))])
+                if index >= len(child):
+                    raise ScenarioError(path, [(key, "--set ~%s: %s has %d entries, no index %d"
+                                                % (key, name, len(child), index))])
+                if last:
+                    del child[index]
+                else:
+                    nxt.append(child[index])
+            elif last:
+                del target[name]
+            else:
+                nxt += child if isinstance(child, list) else [child]
+        targets = nxt
 
 
 def load_scenario_for_run(path, data_dir=None, overrides=()):
