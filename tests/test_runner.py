@@ -248,6 +248,10 @@ def test_overrides_set_every_imu_or_one_and_the_copy_is_the_effective_scenario(t
     ("imu[5].filter.levelling=off", "imu has 2 entries, no index 5"),
     ("imu.filter.levelling_sec=3", "unknown key 'levelling_sec' (did you mean 'levelling_s'?)"),
     ("imu.rate_hz=-50", "imu[0].rate_hz: expected greater than 0 (got -50)"),
+    ("~imu.filter.levelling_sec", "--set ~imu.filter.levelling_sec: the scenario has no 'levelling_sec' to remove"),
+    ("~imu[5].filter", "--set ~imu[5].filter: imu has 2 entries, no index 5"),
+    ("~imu.filter.levelling_s=3", "expected ~KEY with a dotted key"),
+    ("~", "expected ~KEY with a dotted key"),
 ])
 def test_bad_overrides_are_scenario_errors(item, message):
     with pytest.raises(ScenarioError) as info:
@@ -268,18 +272,6 @@ def test_a_tilde_item_removes_a_key_from_every_entry_or_one():
                    {"filter": {"levelling_s": 5.0}, "odometer": {}}], "gnss": {"gnss_delay_s": 0.5}}
     apply_overrides(doc, ["~imu.filter.levelling_s", "~imu[0].odometer", "~gnss.gnss_delay_s"])
     assert doc == {"imu": [{"filter": {"models": ["faithful"]}}, {"filter": {}, "odometer": {}}], "gnss": {}}
-
-
-@pytest.mark.parametrize("item, message", [
-    ("~imu.filter.levelling_sec", "--set ~imu.filter.levelling_sec: the scenario has no 'levelling_sec' to remove"),
-    ("~imu[5].filter", "--set ~imu[5].filter: imu has 2 entries, no index 5"),
-    ("~imu.filter.levelling_s=3", "expected ~KEY with a dotted key"),
-    ("~", "expected ~KEY with a dotted key"),
-])
-def test_a_bad_removal_is_a_scenario_error_naming_it(item, message):
-    with pytest.raises(ScenarioError) as info:
-        load_scenario_for_run(SHORT, overrides=[item])
-    assert message in str(info.value)
 
 
 def test_removing_the_odometer_keys_gives_the_scenario_without_them(tmp_path):
