@@ -764,11 +764,7 @@ class Vibration(_Strict):
         from hybridnav.sim.vibration import PROFILES, VibrationError, VibrationModel
 
         base = PROFILES[self.profile]
-        values = {"accel_idle_mps2": base.accel_idle_mps2, "accel_moving_mps2": base.accel_moving_mps2,
-                  "gyro_idle_radps": base.gyro_idle_radps, "gyro_moving_radps": base.gyro_moving_radps,
-                  "full_speed_mps": base.full_speed_mps}
-        for key in WHEEL_LINE_KEYS:
-            values[key] = getattr(base, key)
+        values = {key: getattr(base, key) for key in VibrationModel.VECTORS + ("full_speed_mps",) + WHEEL_LINE_KEYS}
         for key in ("accel_idle_mps2", "accel_moving_mps2", "full_speed_mps") + WHEEL_LINE_KEYS:
             if getattr(self, key) is not None:
                 values[key] = getattr(self, key)
